@@ -1,0 +1,218 @@
+"""The cost of ONE grasp candidate (Eq. 1-13).
+
+``candidate_cost(alpha, beta, delta, scene, hand, params)`` is the contract; ``plan.py`` sweeps
+it (through the algebraically identical :func:`row_costs`) and refines with its gradient.
+
+The cost of a candidate with hand points ``p_i`` (Eq. 3) is
+
+    C = sum_i [ N(p_i; target) + w_obs * sum_{o relevant} N(p_i; o) ]      (Eq. 12-13)
+        + a_delta(delta)                                                     (delta charge)
+
+and ``inf`` if the candidate breaks the table rule (Eq. 9). Choices where the paper is ambiguous:
+
+- **Eq. 7-8 (alpha).** The planner chooses alpha for the whole hand per candidate, never per
+  point: every point of a candidate uses the same frame. For a target with a vertical principal
+  axis (Eq. 4's Sigma_z) alpha is 0 or pi/2; ``plan`` also sweeps intermediate alphas for an
+  inclined target (see :func:`is_inclined`).
+- **Eq. 9 (table rule).** The paper forbids side grasps of objects too small for the fingers to
+  pass beside them above the table. We apply that as a feasibility test of the whole candidate:
+  it is infeasible if any of its 10 points is lower than ``table_z + table_clearance``. For a side
+  grasp that is exactly "the object is too low"; it also rejects top grasps that would drive the
+  fingertips into the table. Infeasible candidates cost ``inf`` (a constant, so gradients stay 0,
+  not NaN).
+- **Eq. 10-11 (relevant obstacles).** Eq. 11's ">" would drop the obstacles nearest to the target,
+  the ones most likely to be hit. We read "conflicts with the arm trajectory" as "can be touched by
+  the hand of some candidate": the hand points of every candidate lie in a ball of radius
+  ``delta_max + max_i |P_i|`` about the target's mean, so an obstacle counts when its
+  ``reach_sigmas``-sigma region (radius ``reach_sigmas * sqrt(trace Sigma_o)``, a bound on its
+  largest axis) enters that ball. Other obstacles contribute exactly nothing.
+- **a_delta.** "Charges for a further delta": ``a_delta = delta_charge * n_points * delta``, linear
+  in delta and in the number of hand points (so it keeps its weight against the density sum, which
+  also grows with the number of points). ``delta_charge`` is in density units per metre per point.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Bool, Float
+
+from . import gaussian
+from .hand import hand_points, hand_rotation
+from .types import Gaussian, HandModel, Scene, pytree_dataclass
+
+__all__ = [
+    "CostParams",
+    "CostTerms",
+    "candidate_cost",
+    "relevant_obstacles",
+    "is_inclined",
+    "row_costs",
+]
+
+
+@pytree_dataclass
+class CostParams:
+    """The tunable numbers of the cost; all array leaves, so changing them never recompiles."""
+
+    delta_min: Float[Array, ""]
+    """Smallest palm-to-target distance swept, metres."""
+    delta_max: Float[Array, ""]
+    """Largest palm-to-target distance swept, metres (also sets the obstacle reach, Eq. 11)."""
+    delta_charge: Float[Array, ""]
+    """``a_delta`` slope, density units (1/m^3) per metre of delta per hand point."""
+    table_clearance: Float[Array, ""]
+    """Eq. 9: how far above the table every hand point must stay, metres."""
+    obstacle_weight: Float[Array, ""]
+    """Weight of obstacle densities relative to the target's (1 in the paper)."""
+    reach_sigmas: Float[Array, ""]
+    """Eq. 11: an obstacle's extent in standard deviations when testing if the hand can reach it."""
+    upright_tolerance: Float[Array, ""]
+    """Tilt (radians) of the target's vertical principal axis above which alpha is swept
+    continuously (see :func:`is_inclined`)."""
+
+    @staticmethod
+    def create(
+        *,
+        delta_range: tuple[float, float] = (0.02, 0.25),
+        delta_charge: float = 100.0,
+        table_clearance: float = 0.02,
+        obstacle_weight: float = 1.0,
+        reach_sigmas: float = 3.0,
+        upright_tolerance_deg: float = 10.0,
+    ) -> CostParams:
+        """Validated parameters; ``ValueError`` names the field that is out of range."""
+        try:
+            lo, hi = (float(v) for v in delta_range)
+        except (TypeError, ValueError) as e:
+            raise ValueError(f"delta_range must be two numbers (min, max); got {delta_range!r}") from e
+        if not (jnp.isfinite(lo) and jnp.isfinite(hi)) or lo < 0 or hi <= lo:
+            raise ValueError(
+                f"delta_range must satisfy 0 <= min < max (metres); got ({lo}, {hi}), which is empty"
+            )
+        checks = dict(
+            delta_charge=delta_charge,
+            table_clearance=table_clearance,
+            obstacle_weight=obstacle_weight,
+            reach_sigmas=reach_sigmas,
+            upright_tolerance_deg=upright_tolerance_deg,
+        )
+        for key, val in checks.items():
+            if not (isinstance(val, int | float) and jnp.isfinite(val) and val >= 0):
+                raise ValueError(f"{key} must be a finite number >= 0; got {val!r}")
+        f32 = jnp.float32
+        return CostParams(
+            delta_min=jnp.asarray(lo, f32),
+            delta_max=jnp.asarray(hi, f32),
+            delta_charge=jnp.asarray(delta_charge, f32),
+            table_clearance=jnp.asarray(table_clearance, f32),
+            obstacle_weight=jnp.asarray(obstacle_weight, f32),
+            reach_sigmas=jnp.asarray(reach_sigmas, f32),
+            upright_tolerance=jnp.deg2rad(jnp.asarray(upright_tolerance_deg, f32)),
+        )
+
+
+@pytree_dataclass
+class CostTerms:
+    """The parts of one candidate's cost."""
+
+    total: Float[Array, "*batch"]
+    """``collision + a_delta``, or inf where infeasible; what the planner minimizes."""
+    collision: Float[Array, "*batch"]
+    """The density sum (Eq. 12-13) alone."""
+    feasible: Bool[Array, "*batch"]
+    """Whether the candidate passes the table rule (Eq. 9)."""
+
+
+def relevant_obstacles(scene: Scene, hand: HandModel, params: CostParams) -> Bool[Array, "obstacle"]:
+    """Eq. 10-11: which obstacles the hand can touch (see the module docstring), unbatched."""
+    hand_radius = jnp.max(jnp.linalg.norm(hand.points, axis=-1))
+    reach = params.delta_max + hand_radius
+    d = scene.obstacles.mean - scene.target.mean[None]
+    dist = jnp.sqrt(jnp.sum(d * d, axis=-1))
+    extent = params.reach_sigmas * jnp.sqrt(jnp.trace(scene.obstacles.cov, axis1=-2, axis2=-1))
+    return scene.obstacle_mask & (dist - extent <= reach)
+
+
+def is_inclined(g: Gaussian, tolerance: Float[Array, ""]) -> Bool[Array, ""]:
+    """Whether the vertical is NOT a principal axis of ``g`` within ``tolerance`` radians.
+
+    Measured as the angle between ``Sigma e_z`` and ``e_z`` (zero exactly when e_z is an
+    eigenvector). Eq. 7-8's alpha in {0, pi/2} holds for Eq. 4's Sigma_z; an inclined object
+    also gets intermediate approach angles.
+    """
+    col = g.cov[..., :, 2]
+    horiz = jnp.sqrt(col[..., 0] ** 2 + col[..., 1] ** 2)
+    return jnp.arctan2(horiz, jnp.abs(col[..., 2])) > tolerance
+
+
+def _obstacle_weights(scene: Scene, hand: HandModel, params: CostParams) -> Float[Array, "obstacle"]:
+    rel = relevant_obstacles(scene, hand, params)
+    return jnp.where(rel, params.obstacle_weight, jnp.zeros_like(params.obstacle_weight))
+
+
+def candidate_cost(
+    alpha: Float[Array, ""],
+    beta: Float[Array, ""],
+    delta: Float[Array, ""],
+    scene: Scene,
+    hand: HandModel,
+    params: CostParams,
+) -> CostTerms:
+    """Eq. 1-13 for one candidate and one (unbatched) scene."""
+    p_world = hand_points(alpha, beta, delta, scene.target.mean, hand)
+    weights = _obstacle_weights(scene, hand, params)
+
+    def point_density(p):
+        own = gaussian.density(p, scene.target)
+        obs = jax.vmap(gaussian.density, in_axes=(None, 0))(p, scene.obstacles)
+        return own + jnp.sum(weights * obs)
+
+    collision = jnp.sum(jax.vmap(point_density)(p_world))
+    charge = params.delta_charge * float(hand.points.shape[0]) * delta
+    feasible = jnp.min(p_world[:, 2]) >= scene.table_z + params.table_clearance
+    total = jnp.where(feasible, collision + charge, jnp.inf)
+    return CostTerms(total=total, collision=collision, feasible=feasible)
+
+
+def row_costs(
+    alpha: Float[Array, ""],
+    beta: Float[Array, ""],
+    deltas: Float[Array, "delta"],
+    scene: Scene,
+    hand: HandModel,
+    params: CostParams,
+) -> Float[Array, "delta"]:
+    """``candidate_cost(alpha, beta, d).total`` for every ``d`` in ``deltas``, at one (alpha, beta).
+
+    The same Eq. 1-13, rearranged for speed: every hand point moves by ``-delta * z_hand`` as
+    delta changes, so its whitened offset from Gaussian g is ``a - delta * b`` and its log-density
+    is the quadratic ``A + delta * B + delta^2 * C`` in delta. The per-(alpha, beta) coefficients
+    (10 points x G Gaussians) are found once; each delta then costs 2 multiply-adds and one exp
+    per point and Gaussian. The table rule is the same for all points up to the common shift, so
+    it is one comparison per delta.
+    """
+    R_world_hand = hand_rotation(alpha, beta)
+    z_hand = R_world_hand[:, 2]
+    q_world = scene.target.mean[None] + hand.points @ R_world_hand.T  # points at delta = 0
+    means = jnp.concatenate([scene.target.mean[None], scene.obstacles.mean])
+    covs = jnp.concatenate([scene.target.cov[None], scene.obstacles.cov])
+    gs = Gaussian(means, covs)
+    W = jax.vmap(gaussian.whitening)(gs)  # (G, 3, 3)
+    log_norm = jax.vmap(gaussian.log_normalizer)(gs)  # (G,)
+    weights = jnp.concatenate([jnp.ones((1,), means.dtype), _obstacle_weights(scene, hand, params)])
+    log_w = jnp.where(weights > 0, jnp.log(jnp.where(weights > 0, weights, 1.0)), -jnp.inf)
+
+    a = jnp.einsum("gij,gpj->gpi", W, q_world[None] - means[:, None])  # (G, P, 3)
+    b = jnp.einsum("gij,j->gi", W, z_hand)  # (G, 3)
+    A = (log_w - log_norm)[:, None] - 0.5 * jnp.sum(a * a, axis=-1)  # (G, P)
+    B = jnp.einsum("gpi,gi->gp", a, b)
+    C = jnp.broadcast_to(-0.5 * jnp.sum(b * b, axis=-1)[:, None], A.shape)
+    A, B, C = A.reshape(-1), B.reshape(-1), C.reshape(-1)
+
+    d = deltas[:, None]
+    collision = jnp.sum(jnp.exp(A[None] + d * (B[None] + d * C[None])), axis=-1)
+    charge = params.delta_charge * float(hand.points.shape[0]) * deltas
+    lowest = jnp.min(q_world[:, 2]) - deltas * z_hand[2]
+    feasible = lowest >= scene.table_z + params.table_clearance
+    return jnp.where(feasible, collision + charge, jnp.inf)

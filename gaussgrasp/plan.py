@@ -1,0 +1,296 @@
+"""The sweep and the refinement: the one place that vmaps and jits the cost.
+
+``plan`` evaluates a dense grid of (alpha, beta, delta) candidates in one jitted, vmapped call
+(about 20k by default), takes the best few as seeds, refines their beta and delta with a short
+optax Adam run on :func:`gaussgrasp.cost.candidate_cost`, and returns the best candidate seen,
+which is never worse than the best seed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any, Literal
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from jaxtyping import Array, Float
+
+from .cost import CostParams, candidate_cost, is_inclined, row_costs
+from .hand import hand_points, hand_position, hand_rotation
+from .types import Grasp, HandModel, Scene, pytree_dataclass
+
+__all__ = ["plan", "plan_batch", "grasp_cost", "sweep", "SearchParams", "GridConfig", "make_grid"]
+
+AlphaMode = Literal["auto", "paper", "continuous"]
+
+_trace_count = 0
+"""Times the planner was traced (compiled); tests read it to prove there is no recompilation."""
+
+
+@dataclasses.dataclass(frozen=True)
+class GridConfig:
+    """The static shape of a search: grid sizes and the refinement's length."""
+
+    n_alpha: int
+    """2 for the paper's alpha in {0, pi/2}; more for a continuous sweep of [0, pi/2]."""
+    n_beta: int
+    n_delta: int
+    num_seeds: int = 8
+    refine_steps: int = 25
+
+    @property
+    def num_candidates(self) -> int:
+        return self.n_alpha * self.n_beta * self.n_delta
+
+
+def make_grid(num_candidates: int, continuous: bool, num_seeds: int = 8, refine_steps: int = 25) -> GridConfig:
+    """Grid sizes for about ``num_candidates`` candidates (beta gets 1.6x the delta samples;
+    a continuous alpha sweep uses 8 alphas)."""
+    if not (isinstance(num_candidates, int) and num_candidates >= 16):
+        raise ValueError(f"num_candidates must be an integer >= 16; got {num_candidates!r}")
+    if not (isinstance(num_seeds, int) and num_seeds >= 1):
+        raise ValueError(f"num_seeds must be an integer >= 1; got {num_seeds!r}")
+    if not (isinstance(refine_steps, int) and refine_steps >= 0):
+        raise ValueError(f"refine_steps must be an integer >= 0; got {refine_steps!r}")
+    n_alpha = 8 if continuous else 2
+    per_alpha = num_candidates / n_alpha
+    n_beta = max(4, round(math.sqrt(per_alpha * 1.6)))
+    n_delta = max(2, round(per_alpha / n_beta))
+    seeds = min(num_seeds, n_alpha * n_beta * n_delta)
+    return GridConfig(n_alpha, n_beta, n_delta, seeds, refine_steps)
+
+
+@pytree_dataclass
+class SearchParams:
+    """The numbers of a search (array leaves: changing them never recompiles)."""
+
+    cost: CostParams
+    beta_min: Float[Array, ""]
+    """Start of the beta sweep, radians (included)."""
+    beta_max: Float[Array, ""]
+    """End of the beta sweep, radians (excluded)."""
+
+    @staticmethod
+    def create(beta_range: tuple[float, float] = (-math.pi / 2, math.pi / 2), **cost_options: Any) -> SearchParams:
+        try:
+            lo, hi = (float(v) for v in beta_range)
+        except (TypeError, ValueError) as e:
+            raise ValueError(f"beta_range must be two numbers (min, max); got {beta_range!r}") from e
+        if not (math.isfinite(lo) and math.isfinite(hi)) or hi <= lo or hi - lo > 2 * math.pi + 1e-9:
+            raise ValueError(f"beta_range must satisfy min < max <= min + 2 pi; got ({lo}, {hi})")
+        return SearchParams(
+            cost=CostParams.create(**cost_options),
+            beta_min=jnp.asarray(lo, jnp.float32),
+            beta_max=jnp.asarray(hi, jnp.float32),
+        )
+
+
+def _axes(grid: GridConfig, params: SearchParams):
+    f32 = jnp.float32
+    if grid.n_alpha == 2:
+        alphas = jnp.array([0.0, math.pi / 2], f32)
+    else:
+        alphas = jnp.linspace(0.0, math.pi / 2, grid.n_alpha, dtype=f32)
+    span = params.beta_max - params.beta_min
+    betas = params.beta_min + span * (jnp.arange(grid.n_beta, dtype=f32) / grid.n_beta)
+    c = params.cost
+    deltas = c.delta_min + (c.delta_max - c.delta_min) * jnp.linspace(0.0, 1.0, grid.n_delta, dtype=f32)
+    return alphas, betas, deltas
+
+
+def sweep(scene: Scene, hand: HandModel, params: SearchParams, grid: GridConfig):
+    """Total cost of every grid candidate of one unbatched scene, ``(n_alpha, n_beta, n_delta)``,
+    with the grid's alpha, beta and delta axes. Intermediate alphas cost inf unless the target is
+    inclined (:func:`gaussgrasp.cost.is_inclined`)."""
+    alphas, betas, deltas = _axes(grid, params)
+    rows = jax.vmap(
+        jax.vmap(row_costs, in_axes=(None, 0, None, None, None, None)),
+        in_axes=(0, None, None, None, None, None),
+    )(alphas, betas, deltas, scene, hand, params.cost)
+    paper_alpha = (alphas == 0.0) | (alphas == jnp.float32(math.pi / 2))
+    allowed = paper_alpha | is_inclined(scene.target, params.cost.upright_tolerance)
+    return jnp.where(allowed[:, None, None], rows, jnp.inf), (alphas, betas, deltas)
+
+
+def _refine(scene, hand, params: SearchParams, grid: GridConfig, alpha, beta, delta):
+    """Adam on (beta, delta) of one seed; returns the best (beta, delta, cost) seen, seed included."""
+    c = params.cost
+    beta_step = (params.beta_max - params.beta_min) / grid.n_beta
+    delta_step = (c.delta_max - c.delta_min) / max(grid.n_delta - 1, 1)
+    scale = jnp.stack([beta_step, delta_step])
+
+    def loss(u):
+        x = u * scale
+        return candidate_cost(alpha, x[0], x[1], scene, hand, c).total
+
+    def project(u):
+        x = u * scale
+        x = jnp.stack(
+            [jnp.clip(x[0], params.beta_min, params.beta_max), jnp.clip(x[1], c.delta_min, c.delta_max)]
+        )
+        return x / scale
+
+    u0 = jnp.stack([beta, delta]) / scale
+    best0 = (u0, loss(u0))
+    if grid.refine_steps == 0:
+        return u0 * scale, best0[1]
+    opt = optax.adam(optax.cosine_decay_schedule(0.3, grid.refine_steps))
+    value_and_grad = jax.value_and_grad(loss)
+
+    def step(carry, _):
+        u, state, best_u, best_v = carry
+        _, g = value_and_grad(u)
+        g = jnp.where(jnp.isfinite(g), g, 0.0)
+        with jax.numpy_dtype_promotion("standard"):  # optax mixes its int step count with floats
+            upd, state = opt.update(g, state, u)
+        u = project(optax.apply_updates(u, upd))
+        v = loss(u)
+        better = v < best_v
+        return (u, state, jnp.where(better, u, best_u), jnp.where(better, v, best_v)), None
+
+    with jax.numpy_dtype_promotion("standard"):
+        init = (u0, opt.init(u0), *best0)
+    (_, _, best_u, best_v), _ = jax.lax.scan(step, init, None, length=grid.refine_steps)
+    return best_u * scale, best_v
+
+
+def _plan_one(scene: Scene, hand: HandModel, params: SearchParams, grid: GridConfig) -> Grasp:
+    costs, (alphas, betas, deltas) = sweep(scene, hand, params, grid)
+    flat = costs.reshape(-1)
+    _, idx = jax.lax.top_k(-flat, grid.num_seeds)
+    ia, rem = jnp.divmod(idx, grid.n_beta * grid.n_delta)
+    ib, id_ = jnp.divmod(rem, grid.n_delta)
+    seed_a, seed_b, seed_d = alphas[ia], betas[ib], deltas[id_]
+    x, v = jax.vmap(_refine, in_axes=(None, None, None, None, 0, 0, 0))(
+        scene, hand, params, grid, seed_a, seed_b, seed_d
+    )
+    k = jnp.argmin(v)
+    alpha, beta, delta = seed_a[k], x[k, 0], x[k, 1]
+    terms = candidate_cost(alpha, beta, delta, scene, hand, params.cost)
+    return Grasp(
+        alpha=alpha,
+        beta=beta,
+        delta=delta,
+        cost=terms.total,
+        collision_cost=terms.collision,
+        position=hand_position(alpha, beta, delta, scene.target.mean),
+        rotation=hand_rotation(alpha, beta),
+        finger_points=hand_points(alpha, beta, delta, scene.target.mean, hand),
+        feasible=terms.feasible,
+    )
+
+
+def _plan_impl(scene, hand, params, grid):
+    global _trace_count
+    _trace_count += 1
+    batch = scene.target.mean.ndim - 1
+    fn = _plan_one
+    for _ in range(batch):
+        fn = jax.vmap(fn, in_axes=(0, None, None, None))
+    return fn(scene, hand, params, grid)
+
+
+_plan_jit = jax.jit(_plan_impl, static_argnums=(3,))
+
+
+def _check_scene(scene: Any, batched: bool) -> None:
+    if not isinstance(scene, Scene):
+        raise TypeError(f"scene must be a gaussgrasp.Scene (see Scene.create); got {type(scene).__name__}")
+    ndim = np.ndim(scene.target.mean)
+    if not batched and ndim != 1:
+        raise ValueError(
+            f"plan takes one scene (target.mean of shape (3,)); got shape {np.shape(scene.target.mean)}: "
+            "use plan_batch for stacked scenes"
+        )
+    if batched and ndim != 2:
+        raise ValueError(
+            "plan_batch takes scenes stacked along one leading axis (Scene.stack); "
+            f"got target.mean of shape {np.shape(scene.target.mean)}"
+        )
+    for name, arr in (
+        ("target.mean", scene.target.mean),
+        ("target.cov", scene.target.cov),
+        ("obstacles.mean", scene.obstacles.mean),
+        ("obstacles.cov", scene.obstacles.cov),
+        ("table_z", scene.table_z),
+    ):
+        if not np.all(np.isfinite(np.asarray(arr))):
+            raise ValueError(f"scene.{name} contains NaN or inf")
+
+
+def _setup(scene: Scene, batched: bool, hand: HandModel | None, options: dict[str, Any]):
+    _check_scene(scene, batched)
+    hand = HandModel.default() if hand is None else hand
+    alpha_mode = options.pop("alpha_mode", "auto")
+    grid_opts = {k: options.pop(k) for k in ("num_candidates", "num_seeds", "refine_steps") if k in options}
+    params = SearchParams.create(**options)
+    if alpha_mode == "auto":
+        continuous = bool(np.any(np.asarray(is_inclined(scene.target, params.cost.upright_tolerance))))
+    elif alpha_mode in ("paper", "continuous"):
+        continuous = alpha_mode == "continuous"
+    else:
+        raise ValueError(f"alpha_mode must be 'auto', 'paper' or 'continuous'; got {alpha_mode!r}")
+    grid = make_grid(grid_opts.get("num_candidates", 20_000), continuous,
+                     grid_opts.get("num_seeds", 8), grid_opts.get("refine_steps", 25))
+    return hand, params, grid
+
+
+def plan(scene: Scene, hand: HandModel | None = None, **options: Any) -> Grasp:
+    """The grasp the paper's optimizer chooses for ``scene`` (one, unbatched).
+
+    Options (keyword only; each has a default):
+        num_candidates (20000): size of the dense grid swept at once.
+        alpha_mode ('auto'): 'paper' sweeps alpha in {0, pi/2}; 'continuous' sweeps 8 alphas in
+            [0, pi/2] (intermediate ones only for an inclined target); 'auto' picks 'continuous'
+            when the target is inclined (:func:`gaussgrasp.cost.is_inclined`), else 'paper'.
+        beta_range ((-pi/2, pi/2)): radians, end excluded.
+        delta_range ((0.02, 0.25)): metres.
+        num_seeds (8), refine_steps (25): the refinement.
+        delta_charge, table_clearance, obstacle_weight, reach_sigmas, upright_tolerance_deg:
+            see :class:`gaussgrasp.cost.CostParams`.
+
+    Returns a :class:`Grasp` whose ``cost`` equals ``grasp_cost`` at its own (alpha, beta, delta).
+    Only the grid sizes are static: scenes and numeric options of the same shapes reuse one
+    compiled program.
+    """
+    hand, params, grid = _setup(scene, False, hand, dict(options))
+    return _plan_jit(scene, hand, params, grid)
+
+
+def plan_batch(scenes: Scene, hand: HandModel | None = None, **options: Any) -> Grasp:
+    """:func:`plan` for scenes stacked along a leading axis (``Scene.stack``); returns a Grasp
+    with the same leading axis. In 'auto' alpha mode the whole batch sweeps continuous alphas if
+    any target is inclined (upright targets still only get alpha in {0, pi/2})."""
+    hand, params, grid = _setup(scenes, True, hand, dict(options))
+    return _plan_jit(scenes, hand, params, grid)
+
+
+@jax.jit
+def _grasp_cost_impl(scene, hand, cost_params, alpha, beta, delta):
+    shape = jnp.broadcast_shapes(alpha.shape, beta.shape, delta.shape)
+    a, b, d = (jnp.broadcast_to(x, shape).reshape(-1) for x in (alpha, beta, delta))
+    terms = jax.vmap(candidate_cost, in_axes=(0, 0, 0, None, None, None))(a, b, d, scene, hand, cost_params)
+    return terms.total.reshape(shape)
+
+
+def grasp_cost(scene: Scene, alpha: Any, beta: Any, delta: Any, hand: HandModel | None = None, **cost_options: Any) -> Array:
+    """The total cost (Eq. 1-13 and the delta charge; inf if infeasible) of candidates of one scene,
+    broadcasting over array-valued ``alpha``, ``beta``, ``delta``. ``cost_options`` are those of
+    :class:`gaussgrasp.cost.CostParams` and must match the ones given to :func:`plan`."""
+    _check_scene(scene, False)
+    hand = HandModel.default() if hand is None else hand
+    params = CostParams.create(**cost_options)
+    arrays = []
+    for name, x in (("alpha", alpha), ("beta", beta), ("delta", delta)):
+        arr = np.asarray(x, dtype=np.float32)
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"{name} contains NaN or inf")
+        arrays.append(jnp.asarray(arr))
+    try:
+        np.broadcast_shapes(*(a.shape for a in arrays))
+    except ValueError as e:
+        raise ValueError(f"alpha, beta and delta must broadcast together; got shapes {[a.shape for a in arrays]}") from e
+    return _grasp_cost_impl(scene, hand, params, *arrays)
