@@ -85,7 +85,9 @@ class CostParams:
         try:
             lo, hi = (float(v) for v in delta_range)
         except (TypeError, ValueError) as e:
-            raise ValueError(f"delta_range must be two numbers (min, max); got {delta_range!r}") from e
+            raise ValueError(
+                f"delta_range must be two numbers (min, max); got {delta_range!r}"
+            ) from e
         if not (jnp.isfinite(lo) and jnp.isfinite(hi)) or lo < 0 or hi <= lo:
             raise ValueError(
                 f"delta_range must satisfy 0 <= min < max (metres); got ({lo}, {hi}), which is empty"
@@ -124,7 +126,9 @@ class CostTerms:
     """Whether the candidate passes the table rule (Eq. 9)."""
 
 
-def relevant_obstacles(scene: Scene, hand: HandModel, params: CostParams) -> Bool[Array, "obstacle"]:
+def relevant_obstacles(
+    scene: Scene, hand: HandModel, params: CostParams
+) -> Bool[Array, " obstacle"]:
     """Eq. 10-11: which obstacles the hand can touch (see the module docstring), unbatched."""
     hand_radius = jnp.max(jnp.linalg.norm(hand.points, axis=-1))
     reach = params.delta_max + hand_radius
@@ -146,7 +150,9 @@ def is_inclined(g: Gaussian, tolerance: Float[Array, ""]) -> Bool[Array, ""]:
     return jnp.arctan2(horiz, jnp.abs(col[..., 2])) > tolerance
 
 
-def _obstacle_weights(scene: Scene, hand: HandModel, params: CostParams) -> Float[Array, "obstacle"]:
+def _obstacle_weights(
+    scene: Scene, hand: HandModel, params: CostParams
+) -> Float[Array, " obstacle"]:
     rel = relevant_obstacles(scene, hand, params)
     return jnp.where(rel, params.obstacle_weight, jnp.zeros_like(params.obstacle_weight))
 
@@ -178,11 +184,11 @@ def candidate_cost(
 def row_costs(
     alpha: Float[Array, ""],
     beta: Float[Array, ""],
-    deltas: Float[Array, "delta"],
+    deltas: Float[Array, " delta"],
     scene: Scene,
     hand: HandModel,
     params: CostParams,
-) -> Float[Array, "delta"]:
+) -> Float[Array, " delta"]:
     """``candidate_cost(alpha, beta, d).total`` for every ``d`` in ``deltas``, at one (alpha, beta).
 
     The same Eq. 1-13, rearranged for speed: every hand point moves by ``-delta * z_hand`` as

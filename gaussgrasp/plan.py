@@ -22,7 +22,16 @@ from .cost import CostParams, candidate_cost, is_inclined, row_costs
 from .hand import hand_points, hand_position, hand_rotation
 from .types import Grasp, HandModel, Scene, pytree_dataclass
 
-__all__ = ["plan", "plan_batch", "grasp_cost", "sweep", "SearchParams", "GridConfig", "make_grid"]
+__all__ = [
+    "plan",
+    "plan_batch",
+    "grasp_cost",
+    "sweep",
+    "SearchParams",
+    "GridConfig",
+    "make_grid",
+    "trace_count",
+]
 
 AlphaMode = Literal["auto", "paper", "continuous"]
 
@@ -46,7 +55,9 @@ class GridConfig:
         return self.n_alpha * self.n_beta * self.n_delta
 
 
-def make_grid(num_candidates: int, continuous: bool, num_seeds: int = 8, refine_steps: int = 25) -> GridConfig:
+def make_grid(
+    num_candidates: int, continuous: bool, num_seeds: int = 8, refine_steps: int = 25
+) -> GridConfig:
     """Grid sizes for about ``num_candidates`` candidates (beta gets 1.6x the delta samples;
     a continuous alpha sweep uses 8 alphas)."""
     if not (isinstance(num_candidates, int) and num_candidates >= 16):
@@ -74,12 +85,20 @@ class SearchParams:
     """End of the beta sweep, radians (excluded)."""
 
     @staticmethod
-    def create(beta_range: tuple[float, float] = (-math.pi / 2, math.pi / 2), **cost_options: Any) -> SearchParams:
+    def create(
+        beta_range: tuple[float, float] = (-math.pi / 2, math.pi / 2), **cost_options: Any
+    ) -> SearchParams:
         try:
             lo, hi = (float(v) for v in beta_range)
         except (TypeError, ValueError) as e:
-            raise ValueError(f"beta_range must be two numbers (min, max); got {beta_range!r}") from e
-        if not (math.isfinite(lo) and math.isfinite(hi)) or hi <= lo or hi - lo > 2 * math.pi + 1e-9:
+            raise ValueError(
+                f"beta_range must be two numbers (min, max); got {beta_range!r}"
+            ) from e
+        if (
+            not (math.isfinite(lo) and math.isfinite(hi))
+            or hi <= lo
+            or hi - lo > 2 * math.pi + 1e-9
+        ):
             raise ValueError(f"beta_range must satisfy min < max <= min + 2 pi; got ({lo}, {hi})")
         return SearchParams(
             cost=CostParams.create(**cost_options),
@@ -97,7 +116,9 @@ def _axes(grid: GridConfig, params: SearchParams):
     span = params.beta_max - params.beta_min
     betas = params.beta_min + span * (jnp.arange(grid.n_beta, dtype=f32) / grid.n_beta)
     c = params.cost
-    deltas = c.delta_min + (c.delta_max - c.delta_min) * jnp.linspace(0.0, 1.0, grid.n_delta, dtype=f32)
+    deltas = c.delta_min + (c.delta_max - c.delta_min) * jnp.linspace(
+        0.0, 1.0, grid.n_delta, dtype=f32
+    )
     return alphas, betas, deltas
 
 
@@ -129,7 +150,10 @@ def _refine(scene, hand, params: SearchParams, grid: GridConfig, alpha, beta, de
     def project(u):
         x = u * scale
         x = jnp.stack(
-            [jnp.clip(x[0], params.beta_min, params.beta_max), jnp.clip(x[1], c.delta_min, c.delta_max)]
+            [
+                jnp.clip(x[0], params.beta_min, params.beta_max),
+                jnp.clip(x[1], c.delta_min, c.delta_max),
+            ]
         )
         return x / scale
 
@@ -196,9 +220,17 @@ def _plan_impl(scene, hand, params, grid):
 _plan_jit = jax.jit(_plan_impl, static_argnums=(3,))
 
 
+def trace_count() -> int:
+    """How many times the planner has been traced (compiled) in this process; a diagnostic for
+    checking that new scenes and numeric options reuse the compiled program."""
+    return _trace_count
+
+
 def _check_scene(scene: Any, batched: bool) -> None:
     if not isinstance(scene, Scene):
-        raise TypeError(f"scene must be a gaussgrasp.Scene (see Scene.create); got {type(scene).__name__}")
+        raise TypeError(
+            f"scene must be a gaussgrasp.Scene (see Scene.create); got {type(scene).__name__}"
+        )
     ndim = np.ndim(scene.target.mean)
     if not batched and ndim != 1:
         raise ValueError(
@@ -225,16 +257,24 @@ def _setup(scene: Scene, batched: bool, hand: HandModel | None, options: dict[st
     _check_scene(scene, batched)
     hand = HandModel.default() if hand is None else hand
     alpha_mode = options.pop("alpha_mode", "auto")
-    grid_opts = {k: options.pop(k) for k in ("num_candidates", "num_seeds", "refine_steps") if k in options}
+    grid_opts = {
+        k: options.pop(k) for k in ("num_candidates", "num_seeds", "refine_steps") if k in options
+    }
     params = SearchParams.create(**options)
     if alpha_mode == "auto":
-        continuous = bool(np.any(np.asarray(is_inclined(scene.target, params.cost.upright_tolerance))))
+        continuous = bool(
+            np.any(np.asarray(is_inclined(scene.target, params.cost.upright_tolerance)))
+        )
     elif alpha_mode in ("paper", "continuous"):
         continuous = alpha_mode == "continuous"
     else:
         raise ValueError(f"alpha_mode must be 'auto', 'paper' or 'continuous'; got {alpha_mode!r}")
-    grid = make_grid(grid_opts.get("num_candidates", 20_000), continuous,
-                     grid_opts.get("num_seeds", 8), grid_opts.get("refine_steps", 25))
+    grid = make_grid(
+        grid_opts.get("num_candidates", 20_000),
+        continuous,
+        grid_opts.get("num_seeds", 8),
+        grid_opts.get("refine_steps", 25),
+    )
     return hand, params, grid
 
 
@@ -272,11 +312,20 @@ def plan_batch(scenes: Scene, hand: HandModel | None = None, **options: Any) -> 
 def _grasp_cost_impl(scene, hand, cost_params, alpha, beta, delta):
     shape = jnp.broadcast_shapes(alpha.shape, beta.shape, delta.shape)
     a, b, d = (jnp.broadcast_to(x, shape).reshape(-1) for x in (alpha, beta, delta))
-    terms = jax.vmap(candidate_cost, in_axes=(0, 0, 0, None, None, None))(a, b, d, scene, hand, cost_params)
+    terms = jax.vmap(candidate_cost, in_axes=(0, 0, 0, None, None, None))(
+        a, b, d, scene, hand, cost_params
+    )
     return terms.total.reshape(shape)
 
 
-def grasp_cost(scene: Scene, alpha: Any, beta: Any, delta: Any, hand: HandModel | None = None, **cost_options: Any) -> Array:
+def grasp_cost(
+    scene: Scene,
+    alpha: Any,
+    beta: Any,
+    delta: Any,
+    hand: HandModel | None = None,
+    **cost_options: Any,
+) -> Array:
     """The total cost (Eq. 1-13 and the delta charge; inf if infeasible) of candidates of one scene,
     broadcasting over array-valued ``alpha``, ``beta``, ``delta``. ``cost_options`` are those of
     :class:`gaussgrasp.cost.CostParams` and must match the ones given to :func:`plan`."""
@@ -292,5 +341,7 @@ def grasp_cost(scene: Scene, alpha: Any, beta: Any, delta: Any, hand: HandModel 
     try:
         np.broadcast_shapes(*(a.shape for a in arrays))
     except ValueError as e:
-        raise ValueError(f"alpha, beta and delta must broadcast together; got shapes {[a.shape for a in arrays]}") from e
+        raise ValueError(
+            f"alpha, beta and delta must broadcast together; got shapes {[a.shape for a in arrays]}"
+        ) from e
     return _grasp_cost_impl(scene, hand, params, *arrays)

@@ -95,7 +95,9 @@ class Gaussian:
     """Covariance, square metres, world frame; symmetric positive definite."""
 
     @staticmethod
-    def create(mean: Any, cov: Any, *, min_std: float = MIN_STD, name: str = "gaussian") -> Gaussian:
+    def create(
+        mean: Any, cov: Any, *, min_std: float = MIN_STD, name: str = "gaussian"
+    ) -> Gaussian:
         """Validate plain numbers (lists, numpy) into a Gaussian; ``mean (*batch, 3)``.
 
         Raises ``ValueError`` naming ``{name}_mean`` / ``{name}_cov`` for wrong shapes, NaN or
@@ -283,7 +285,9 @@ class Scene:
                     target=s.target,
                     obstacles=Gaussian(
                         jnp.concatenate([s.obstacles.mean, jnp.zeros((extra, 3))]),
-                        jnp.concatenate([s.obstacles.cov, jnp.broadcast_to(jnp.eye(3), (extra, 3, 3))]),
+                        jnp.concatenate(
+                            [s.obstacles.cov, jnp.broadcast_to(jnp.eye(3), (extra, 3, 3))]
+                        ),
                     ),
                     obstacle_mask=jnp.concatenate([s.obstacle_mask, jnp.zeros(extra, bool)]),
                     table_z=s.table_z,
