@@ -33,6 +33,8 @@ and ``inf`` if the candidate breaks the table rule (Eq. 9). Choices where the pa
 
 from __future__ import annotations
 
+from typing import Any
+
 import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float
@@ -47,6 +49,7 @@ __all__ = [
     "candidate_cost",
     "relevant_obstacles",
     "is_inclined",
+    "vertical_tilt",
     "row_costs",
 ]
 
@@ -138,16 +141,21 @@ def relevant_obstacles(
     return scene.obstacle_mask & (dist - extent <= reach)
 
 
+def vertical_tilt(cov: Any, xp: Any = jnp) -> Any:
+    """Angle (radians) between ``Sigma e_z`` and ``e_z``: zero exactly when the vertical is a
+    principal axis of ``Sigma``. ``xp`` is ``jax.numpy`` or ``numpy`` (the host-side check)."""
+    col = cov[..., :, 2]
+    horiz = xp.sqrt(col[..., 0] ** 2 + col[..., 1] ** 2)
+    return xp.arctan2(horiz, xp.abs(col[..., 2]))
+
+
 def is_inclined(g: Gaussian, tolerance: Float[Array, ""]) -> Bool[Array, ""]:
     """Whether the vertical is NOT a principal axis of ``g`` within ``tolerance`` radians.
 
-    Measured as the angle between ``Sigma e_z`` and ``e_z`` (zero exactly when e_z is an
-    eigenvector). Eq. 7-8's alpha in {0, pi/2} holds for Eq. 4's Sigma_z; an inclined object
-    also gets intermediate approach angles.
+    Eq. 7-8's alpha in {0, pi/2} holds for Eq. 4's Sigma_z (an upright or flat-lying object); an
+    inclined object also gets intermediate approach angles. See :func:`vertical_tilt`.
     """
-    col = g.cov[..., :, 2]
-    horiz = jnp.sqrt(col[..., 0] ** 2 + col[..., 1] ** 2)
-    return jnp.arctan2(horiz, jnp.abs(col[..., 2])) > tolerance
+    return vertical_tilt(g.cov) > tolerance
 
 
 def _obstacle_weights(
@@ -200,7 +208,7 @@ def row_costs(
     """
     R_world_hand = hand_rotation(alpha, beta)
     z_hand = R_world_hand[:, 2]
-    q_world = scene.target.mean[None] + hand.points @ R_world_hand.T  # points at delta = 0
+    q_world = hand_points(alpha, beta, jnp.zeros_like(alpha), scene.target.mean, hand)  # delta = 0
     means = jnp.concatenate([scene.target.mean[None], scene.obstacles.mean])
     covs = jnp.concatenate([scene.target.cov[None], scene.obstacles.cov])
     gs = Gaussian(means, covs)
@@ -209,10 +217,12 @@ def row_costs(
     weights = jnp.concatenate([jnp.ones((1,), means.dtype), _obstacle_weights(scene, hand, params)])
     log_w = jnp.where(weights > 0, jnp.log(jnp.where(weights > 0, weights, 1.0)), -jnp.inf)
 
-    a = jnp.einsum("gij,gpj->gpi", W, q_world[None] - means[:, None])  # (G, P, 3)
-    b = jnp.einsum("gij,j->gi", W, z_hand)  # (G, 3)
+    # Matrix products written as broadcast multiply-and-sum: for 3x3 blocks XLA fuses these into
+    # the elementwise kernel, where a dot would call a (TF32 by default on GPUs) GEMM.
+    a = jnp.sum(W[:, None] * (q_world[None] - means[:, None])[:, :, None, :], axis=-1)  # (G, P, 3)
+    b = jnp.sum(W * z_hand[None, None], axis=-1)  # (G, 3)
     A = (log_w - log_norm)[:, None] - 0.5 * jnp.sum(a * a, axis=-1)  # (G, P)
-    B = jnp.einsum("gpi,gi->gp", a, b)
+    B = jnp.sum(a * b[:, None], axis=-1)
     C = jnp.broadcast_to(-0.5 * jnp.sum(b * b, axis=-1)[:, None], A.shape)
     A, B, C = A.reshape(-1), B.reshape(-1), C.reshape(-1)
 

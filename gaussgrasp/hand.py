@@ -63,4 +63,5 @@ def hand_points(
     """Eq. 3: the 10 hand points P0..P9 of one candidate, metres, world frame."""
     R_world_hand = hand_rotation(alpha, beta)
     p_world_palm = p_world_target - delta * R_world_hand[:, 2]
-    return p_world_palm[None] + hand.points @ R_world_hand.T
+    # R @ p for each point as multiply-and-sum (exact float32 on GPUs, where a dot may use TF32)
+    return p_world_palm[None] + jnp.sum(R_world_hand[None] * hand.points[:, None, :], axis=-1)

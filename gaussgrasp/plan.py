@@ -9,6 +9,7 @@ which is never worse than the best seed.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from typing import Any, Literal
 
@@ -18,7 +19,7 @@ import numpy as np
 import optax
 from jaxtyping import Array, Float
 
-from .cost import CostParams, candidate_cost, is_inclined, row_costs
+from .cost import CostParams, candidate_cost, is_inclined, row_costs, vertical_tilt
 from .hand import hand_points, hand_position, hand_rotation
 from .types import Grasp, HandModel, Scene, pytree_dataclass
 
@@ -226,7 +227,8 @@ def trace_count() -> int:
     return _trace_count
 
 
-def _check_scene(scene: Any, batched: bool) -> None:
+def _check_scene(scene: Any, batched: bool) -> np.ndarray:
+    """Validate a scene on the host; returns the target covariance as numpy."""
     if not isinstance(scene, Scene):
         raise TypeError(
             f"scene must be a gaussgrasp.Scene (see Scene.create); got {type(scene).__name__}"
@@ -242,29 +244,53 @@ def _check_scene(scene: Any, batched: bool) -> None:
             "plan_batch takes scenes stacked along one leading axis (Scene.stack); "
             f"got target.mean of shape {np.shape(scene.target.mean)}"
         )
-    for name, arr in (
-        ("target.mean", scene.target.mean),
-        ("target.cov", scene.target.cov),
-        ("obstacles.mean", scene.obstacles.mean),
-        ("obstacles.cov", scene.obstacles.cov),
-        ("table_z", scene.table_z),
-    ):
-        if not np.all(np.isfinite(np.asarray(arr))):
+    names = ("target.mean", "target.cov", "obstacles.mean", "obstacles.cov", "table_z")
+    arrays = jax.device_get(
+        (
+            scene.target.mean,
+            scene.target.cov,
+            scene.obstacles.mean,
+            scene.obstacles.cov,
+            scene.table_z,
+        )
+    )
+    for name, arr in zip(names, arrays, strict=True):
+        if not np.all(np.isfinite(arr)):
             raise ValueError(f"scene.{name} contains NaN or inf")
+    return arrays[1]
+
+
+@functools.lru_cache(maxsize=64)
+def _cached_params(items: tuple[tuple[str, Any], ...]) -> SearchParams:
+    return SearchParams.create(**dict(items))
+
+
+@functools.lru_cache(maxsize=1)
+def _default_hand() -> HandModel:
+    return HandModel.default()
+
+
+def _search_params(options: dict[str, Any]) -> SearchParams:
+    """SearchParams for ``options``, cached (device arrays are made once per set of options)."""
+    items = tuple(sorted(options.items()))
+    try:
+        hash(items)
+    except TypeError:
+        return SearchParams.create(**options)
+    return _cached_params(items)
 
 
 def _setup(scene: Scene, batched: bool, hand: HandModel | None, options: dict[str, Any]):
-    _check_scene(scene, batched)
-    hand = HandModel.default() if hand is None else hand
+    target_cov = _check_scene(scene, batched)
+    hand = _default_hand() if hand is None else hand
     alpha_mode = options.pop("alpha_mode", "auto")
     grid_opts = {
         k: options.pop(k) for k in ("num_candidates", "num_seeds", "refine_steps") if k in options
     }
-    params = SearchParams.create(**options)
+    params = _search_params(options)
     if alpha_mode == "auto":
-        continuous = bool(
-            np.any(np.asarray(is_inclined(scene.target, params.cost.upright_tolerance)))
-        )
+        tilt = vertical_tilt(np.asarray(target_cov, np.float64), np)
+        continuous = bool(np.any(tilt > float(params.cost.upright_tolerance)))
     elif alpha_mode in ("paper", "continuous"):
         continuous = alpha_mode == "continuous"
     else:
@@ -330,7 +356,7 @@ def grasp_cost(
     broadcasting over array-valued ``alpha``, ``beta``, ``delta``. ``cost_options`` are those of
     :class:`gaussgrasp.cost.CostParams` and must match the ones given to :func:`plan`."""
     _check_scene(scene, False)
-    hand = HandModel.default() if hand is None else hand
+    hand = _default_hand() if hand is None else hand
     params = CostParams.create(**cost_options)
     arrays = []
     for name, x in (("alpha", alpha), ("beta", beta), ("delta", delta)):

@@ -60,3 +60,13 @@ def test_flat_covariance_is_floored_to_min_std():
 def test_bad_gaussian_input_names_the_field(mean, cov, match):
     with pytest.raises(ValueError, match=match):
         gg.Gaussian.create(mean, cov)
+
+
+def test_closed_form_cholesky_matches_lapack():
+    rng = np.random.default_rng(3)
+    covs = np.stack([random_cov(rng, 0.005, 0.2) for _ in range(50)])
+    L = np.asarray(gaussian.cholesky3(jnp.asarray(covs, jnp.float32)), np.float64)
+    np.testing.assert_allclose(L, np.linalg.cholesky(covs), rtol=2e-4, atol=1e-7)
+    d = rng.normal(size=(50, 3))
+    u = np.asarray(gaussian.solve_lower3(jnp.asarray(L, jnp.float32), jnp.asarray(d, jnp.float32)))
+    np.testing.assert_allclose(u, np.linalg.solve(L, d[..., None])[..., 0], rtol=1e-4, atol=1e-4)
