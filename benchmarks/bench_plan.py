@@ -267,7 +267,10 @@ def main(
     # plan() latency
     plan_rows = []
     for n_obs in (0, 4, 10, 16, 64) if not quick else (0, 10):
-        scene, _ = scene_with(n_obs, seed=1)
+        scene, raw = scene_with(n_obs, seed=1)
+        scene = gg.Scene.create(
+            *raw, 0.0
+        )  # default padding (16 slots, more if needed), as users get
         t0 = time.perf_counter()
         jax.block_until_ready(gg.plan(scene))
         compile_s = time.perf_counter() - t0
