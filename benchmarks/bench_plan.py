@@ -361,12 +361,12 @@ def markdown(result) -> str:
         "",
         "## plan() latency (sweep + refinement + Grasp), warm",
         "",
-        "| obstacles | candidates | warm ms | compile s |",
+        "| obstacles (slots) | candidates | warm ms | compile s |",
         "|---:|---:|---:|---:|",
     ]
     for p in result["plan"]:
         lines.append(
-            f"| {p['obstacles']} | {p['candidates']} | {p['warm_ms']:.2f} | {p['compile_s']:.1f} |"
+            f"| {p["obstacles"]} ({p["slots"]}) | {p['candidates']} | {p['warm_ms']:.2f} | {p['compile_s']:.1f} |"
         )
     return "\n".join(lines) + "\n"
 
