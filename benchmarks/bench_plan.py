@@ -366,7 +366,7 @@ def markdown(result) -> str:
     ]
     for p in result["plan"]:
         lines.append(
-            f"| {p["obstacles"]} ({p["slots"]}) | {p['candidates']} | {p['warm_ms']:.2f} | {p['compile_s']:.1f} |"
+            f"| {p['obstacles']} ({p['slots']}) | {p['candidates']} | {p['warm_ms']:.2f} | {p['compile_s']:.1f} |"
         )
     return "\n".join(lines) + "\n"
 
