@@ -279,6 +279,7 @@ def main(
         plan_rows.append(
             dict(
                 obstacles=n_obs,
+                slots=int(scene.obstacle_mask.shape[0]),
                 warm_ms=sec * 1e3,
                 compile_s=compile_s,
                 cost=float(g.cost),
