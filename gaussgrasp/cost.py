@@ -29,6 +29,10 @@ and ``inf`` if the candidate breaks the table rule (Eq. 9). Choices where the pa
 - **a_delta.** "Charges for a further delta": ``a_delta = delta_charge * n_points * delta``, linear
   in delta and in the number of hand points (so it keeps its weight against the density sum, which
   also grows with the number of points). ``delta_charge`` is in density units per metre per point.
+  The default, 600, was chosen on the built-in kitchen objects (4-9 cm wide, 4-25 cm tall): with
+  100 the hand backs off until its fingertips stop short of the object (the Gaussian tails beside
+  the object cost more than 7 cm of delta); with 600 the fingertips reach past the target's centre
+  for all but the widest objects (8.5 cm cans, nearly the hand's 11 cm opening).
 """
 
 from __future__ import annotations
@@ -78,7 +82,7 @@ class CostParams:
     def create(
         *,
         delta_range: tuple[float, float] = (0.02, 0.25),
-        delta_charge: float = 100.0,
+        delta_charge: float = 600.0,
         table_clearance: float = 0.02,
         obstacle_weight: float = 1.0,
         reach_sigmas: float = 3.0,

@@ -54,16 +54,16 @@ def test_small_low_object_gets_a_top_grasp():
 def test_obstacle_where_the_fingers_were_moves_the_grasp():
     t, cov = [0.4, 0.0, 0.10], box_cov(0.05, 0.05, 0.20)
     g0 = gg.plan(gg.Scene.create(t, cov))
-    tips = np.asarray(g0.finger_points)[7:]
-    blocker = tips.mean(0) + 0.5 * (tips.mean(0) - np.asarray(t))  # where the fingertips reached
-    scene = gg.Scene.create(t, cov, [blocker], [np.eye(3) * 0.02**2])
-    g1 = gg.plan(scene)
-    # the old pose is now expensive, the new one avoids the obstacle
-    old = float(gg.grasp_cost(scene, g0.alpha, g0.beta, g0.delta))
-    assert float(g1.cost) < 0.5 * old
-    d_old = np.linalg.norm(np.asarray(g0.finger_points) - blocker, axis=1).min()
-    d_new = np.linalg.norm(np.asarray(g1.finger_points) - blocker, axis=1).min()
-    assert d_new > d_old + 0.03
+    sigma = 0.015
+    for finger_tip in (7, 8):  # the thumb tip, then one finger tip
+        blocker = np.asarray(g0.finger_points)[finger_tip]
+        scene = gg.Scene.create(t, cov, [blocker], [np.eye(3) * sigma**2])
+        g1 = gg.plan(scene)
+        # the old pose is now expensive, the new one keeps every hand point 3 sigma away
+        old = float(gg.grasp_cost(scene, g0.alpha, g0.beta, g0.delta))
+        assert float(g1.cost) < 0.5 * old
+        d_new = np.linalg.norm(np.asarray(g1.finger_points) - blocker, axis=1).min()
+        assert d_new > 3 * sigma
 
 
 def test_far_obstacle_changes_nothing():

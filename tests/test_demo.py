@@ -1,0 +1,55 @@
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import gaussgrasp as gg
+from gaussgrasp.demo import kitchen_table, run_demo, table_scenes
+from gaussgrasp.objects import KITCHEN_OBJECTS, find_object, solid_covariance
+
+
+def test_solid_covariances_match_sampled_points():
+    rng = np.random.default_rng(0)
+    box = rng.uniform(-0.5, 0.5, (200_000, 3)) * np.array([0.06, 0.035, 0.2])
+    np.testing.assert_allclose(
+        solid_covariance("box", (0.06, 0.035, 0.2)), np.cov(box.T), rtol=1e-2, atol=2e-6
+    )
+    r = 0.04 * np.sqrt(rng.uniform(0, 1, 200_000))
+    th = rng.uniform(0, 2 * np.pi, 200_000)
+    cyl = np.c_[r * np.cos(th), r * np.sin(th), rng.uniform(-0.06, 0.06, 200_000)]
+    np.testing.assert_allclose(
+        solid_covariance("cylinder", (0.08, 0.08, 0.12)), np.cov(cyl.T), rtol=1e-2, atol=2e-6
+    )
+    with pytest.raises(ValueError, match="shape must be"):
+        solid_covariance("sphere", (0.1, 0.1, 0.1))
+
+
+def test_find_object_ignores_case_spaces_underscores():
+    assert find_object("nivea_shower_gel").name == "Nivea shower gel"
+    assert find_object("Iced Tea box") is find_object("icedteabox")
+    with pytest.raises(ValueError, match="unknown object"):
+        find_object("teapot")
+    assert len(KITCHEN_OBJECTS) == 15
+
+
+def test_demo_plans_every_object_and_saves_a_picture(tmp_path, capsys):
+    path = run_demo(tmp_path, seed=1)
+    out = capsys.readouterr().out
+    assert path.exists() and path.stat().st_size > 20_000
+    for obj in KITCHEN_OBJECTS:
+        assert obj.name in out
+    # the low objects get top grasps, and every grasp is feasible
+    layout = kitchen_table(1)
+    grasps = gg.plan_batch(gg.Scene.stack(table_scenes(layout)))
+    assert np.all(np.asarray(grasps.feasible))
+    for k, (obj, _, _) in enumerate(layout):
+        if obj.height < 0.05:
+            assert float(grasps.alpha[k]) == pytest.approx(np.pi / 2)
+
+
+def test_cli_help():
+    res = subprocess.run(
+        [sys.executable, "-m", "gaussgrasp", "demo", "--help"], capture_output=True, text=True
+    )
+    assert res.returncode == 0 and "--out" in res.stdout
