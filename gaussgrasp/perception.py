@@ -133,14 +133,24 @@ def fit_plane(
     their inliers (|distance| < ``threshold``) among ``num_samples`` random valid points.
     Hypotheses whose normal is more than ``arccos(cos_max_tilt)`` from ``up``, or whose height
     ``-d`` along ``up`` lies outside ``height_range``, score -1 (priors; pass ``cos_max_tilt=-1``
-    and an infinite range for none). The best is refit twice by least squares on all points.
+    and an infinite range for none); with a height range, hypotheses and scoring samples are
+    drawn only from points at those heights. The best is refit twice by least squares on all
+    points.
 
     Returns ``(normal (3,), offset, inlier_count)`` with the normal oriented toward the origin
     (``toward_origin``) or along ``up``.
     """
     n_pts = points.shape[0]
-    count = jnp.sum(valid)
-    idx = jnp.nonzero(valid, size=n_pts, fill_value=0)[0]
+    # a height prior also restricts which points hypotheses are drawn from (so that a table's
+    # points are sampled even when the floor holds most of the cloud)
+    along_up = points @ up
+    eligible = (
+        valid
+        & (along_up >= height_range[0] - threshold)
+        & (along_up <= height_range[1] + threshold)
+    )
+    count = jnp.sum(eligible)
+    idx = jnp.nonzero(eligible, size=n_pts, fill_value=0)[0]
     k1, k2 = jax.random.split(key)
     hi = jnp.maximum(count, 1)
     sample = points[idx[jax.random.randint(k1, (num_samples,), 0, hi)]]
@@ -154,7 +164,7 @@ def fit_plane(
     score = jnp.sum(jnp.abs(sample @ nrm.T + d[None]) < threshold, axis=0)
     height = -d * jnp.sign(nrm @ up)
     good &= (nrm @ up >= cos_max_tilt) & (height >= height_range[0]) & (height <= height_range[1])
-    score = jnp.where(good, score, -1)
+    score = jnp.where(good & (count >= 3), score, -1)
     best = jnp.argmax(score)
     n, dd = nrm[best], d[best]
     for _ in range(2):
@@ -375,11 +385,21 @@ def perceive(
         cos_tilt = float(
             np.cos(np.radians(30.0 if max_plane_tilt_deg is None else max_plane_tilt_deg))
         )
-    hr = (
-        (-np.inf, np.inf)
-        if plane_height_range is None
-        else tuple(float(v) for v in plane_height_range)
-    )
+    if plane_height_range is None:
+        hr = (-np.inf, np.inf)
+    else:
+        if up is None:
+            raise CloudError("plane_height_range needs an up direction (up= or camera_to_world=)")
+        try:
+            hr = tuple(float(v) for v in plane_height_range)
+        except (TypeError, ValueError) as e:
+            raise CloudError(
+                f"plane_height_range must be (lo, hi) metres; got {plane_height_range!r}"
+            ) from e
+        if len(hr) != 2 or not hr[0] < hr[1]:
+            raise CloudError(
+                f"plane_height_range must be (lo, hi) with lo < hi; got {plane_height_range!r}"
+            )
     clean = np.where(valid[:, None], flat, 0.0).astype(np.float32)
 
     # plane (an unorganized cloud is padded to a bucketed size, so that clouds of similar size

@@ -1,0 +1,40 @@
+"""Access to the shared real sensor clouds (../shared/data/real/, see its README)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+REAL = next(
+    (
+        p
+        for p in (ROOT / "shared" / "data" / "real", ROOT.parent / "shared" / "data" / "real")
+        if p.is_dir()
+    ),
+    ROOT.parent / "shared" / "data" / "real",
+)
+
+needs_real_data = pytest.mark.skipif(
+    not REAL.is_dir(), reason=f"real sensor data not found at {REAL}"
+)
+
+
+def mosd_labels(name: str) -> np.ndarray:
+    """Per-pixel ground-truth labels (480, 640) of an mOSD scene: 0 invalid, 1-9 table, 10k+ object k."""
+    import pypcd4
+
+    pc = pypcd4.PointCloud.from_path(REAL / "mosd" / f"{name}.pcd")
+    return pc.numpy(("label",))[:, 0].astype(np.int64).reshape(480, 640)
+
+
+def mosd_stats() -> dict[str, dict[str, str]]:
+    lines = (REAL / "mosd" / "scene_stats.tsv").read_text().splitlines()
+    head = lines[0].split("\t")
+    out = {}
+    for line in lines[1:]:
+        row = dict(zip(head, line.split("\t"), strict=True))
+        out[Path(row["file"]).stem] = row
+    return out
