@@ -6,11 +6,18 @@ time-of-flight range data and finger torque information* (IROS 2010), in JAX.
     import gaussgrasp as gg
     scene = gg.Scene.create(target_mean, target_cov, obstacle_means, obstacle_covs, table_z=0.0)
     grasp = gg.plan(scene)
+
+    perception = gg.perceive(gg.load_cloud("scene.pcd"))   # plane, clusters, Gaussians
+    grasp = gg.plan(perception.scene(target_index=0))       # in the table frame
 """
 
 from .cost import CostParams as CostParams
 from .cost import CostTerms as CostTerms
 from .cost import candidate_cost as candidate_cost
+from .io import CloudError as CloudError
+from .io import load_cloud as load_cloud
+from .perception import Perception as Perception
+from .perception import perceive as perceive
 from .plan import grasp_cost as grasp_cost
 from .plan import plan as plan
 from .plan import plan_batch as plan_batch

@@ -53,3 +53,37 @@ def test_cli_help():
         [sys.executable, "-m", "gaussgrasp", "demo", "--help"], capture_output=True, text=True
     )
     assert res.returncode == 0 and "--out" in res.stdout
+
+
+@pytest.mark.skipif(
+    not __import__("tests.realdata", fromlist=["REAL"]).REAL.is_dir(), reason="no real data"
+)
+def test_cli_demo_on_a_real_cloud(tmp_path):
+    from tests.realdata import REAL
+
+    cloud = REAL / "pcl" / "table_scene_mug_stereo_textured.pcd"
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "gaussgrasp",
+            "demo",
+            "--cloud",
+            str(cloud),
+            "--crop-depth",
+            "1.5",
+            "--out",
+            str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert res.returncode == 0, res.stderr
+    assert "object 1" in res.stdout
+    assert (tmp_path / "demo_table_scene_mug_stereo_textured.png").stat().st_size > 20_000
+    bad = subprocess.run(
+        [sys.executable, "-m", "gaussgrasp", "demo", "--cloud", str(tmp_path / "none.pcd")],
+        capture_output=True,
+        text=True,
+    )
+    assert bad.returncode == 2 and "no point cloud file" in bad.stderr
