@@ -36,7 +36,15 @@ import numpy as np
 from .io import CloudError
 from .types import Gaussian, Scene
 
-__all__ = ["perceive", "Perception", "fit_plane", "grid_components", "radius_components"]
+__all__ = [
+    "perceive",
+    "Perception",
+    "fit_plane",
+    "grid_components",
+    "grid_components_host",
+    "radius_components",
+    "concave_creases",
+]
 
 MAX_POINTS = 20_000_000
 """Largest cloud ``perceive`` accepts (memory stays bounded: about 100 bytes a point)."""
@@ -271,6 +279,90 @@ def radius_components(points: np.ndarray, tolerance: float) -> np.ndarray:
     return _graph_components(m, pairs[:, 0], pairs[:, 1])
 
 
+def _shift(a: np.ndarray, dy: int, dx: int) -> np.ndarray:
+    """``out[y, x] = a[y + dy, x + dx]``, NaN outside the image."""
+    H, W = a.shape[:2]
+    out = np.full(a.shape, np.nan)
+    out[max(-dy, 0) : H - max(dy, 0), max(-dx, 0) : W - max(dx, 0)] = a[
+        max(dy, 0) : H + min(dy, 0), max(dx, 0) : W + min(dx, 0)
+    ]
+    return out
+
+
+def concave_creases(
+    grid: np.ndarray, valid: np.ndarray, angle_deg: float = 45.0, step: int = 4, smooth: int = 2
+) -> np.ndarray:
+    """Pixels of an organized cloud on a concave crease: where two surfaces meet in a valley, as
+    where touching or stacked objects meet (a box's own edges are convex and stay).
+
+    Points are smoothed by a ``(2 smooth + 1)``-pixel box filter (NaN-aware), normals found from
+    central differences ``step`` pixels apart and turned toward the sensor. A pixel is on a crease
+    when, along one of 4 image directions, the normals ``step`` pixels either side differ by more
+    than ``angle_deg`` and the surface bends away from the sensor between them:
+    ``(n_a - n_b) . (p_a - p_b) < 0`` (the convexity test of LCCP-style segmentation).
+    """
+    from scipy import ndimage
+
+    v = valid.astype(np.float64)
+    p = np.where(valid[..., None], grid, 0.0).astype(np.float64)
+    size = 2 * smooth + 1
+    cnt = ndimage.uniform_filter(v, size)
+    sm = np.stack([ndimage.uniform_filter(p[..., c], size) for c in range(3)], -1)
+    sm = np.where(valid[..., None], sm / np.maximum(cnt, 1e-9)[..., None], np.nan)
+    k = step
+    n = np.cross(_shift(sm, 0, k) - _shift(sm, 0, -k), _shift(sm, k, 0) - _shift(sm, -k, 0))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        n /= np.linalg.norm(n, axis=-1, keepdims=True)
+        n = np.where((np.sum(n * sm, -1) > 0)[..., None], -n, n)  # toward the sensor: n . p < 0
+        crease = np.zeros(valid.shape, bool)
+        cos_t = np.cos(np.radians(angle_deg))
+        for a, b in (((0, k), (0, -k)), ((k, 0), (-k, 0)), ((k, k), (-k, -k)), ((k, -k), (-k, k))):
+            n1, n2, p1, p2 = _shift(n, *a), _shift(n, *b), _shift(sm, *a), _shift(sm, *b)
+            crease |= (np.sum(n1 * n2, -1) < cos_t) & (np.sum((n1 - n2) * (p1 - p2), -1) < 0)
+    return crease & valid
+
+
+def _reattach(
+    grid: np.ndarray, roots: np.ndarray, pixels: np.ndarray, whole: np.ndarray, tolerance: float
+) -> None:
+    """Give each of ``pixels`` (H, W bool) the root of the nearest clustered pixel in the image if
+    that pixel is within ``tolerance`` in 3-D and in the same unsplit cluster ``whole`` (in place
+    on ``roots``, H x W)."""
+    from scipy import ndimage
+
+    clustered = roots >= 0
+    if not clustered.any() or not pixels.any():
+        return
+    _, (iy, ix) = ndimage.distance_transform_edt(~clustered, return_indices=True)
+    ys, xs = np.nonzero(pixels)
+    ny, nx = iy[ys, xs], ix[ys, xs]
+    close = np.sum((grid[ys, xs] - grid[ny, nx]) ** 2, axis=-1) < tolerance * tolerance
+    close &= whole[ys, xs] == whole[ny, nx]
+    roots[ys[close], xs[close]] = roots[ny[close], nx[close]]
+
+
+def _merge_fragments(pieces: np.ndarray, whole: np.ndarray, fraction: float) -> None:
+    """Merge each piece of ``pieces`` (roots after the split) holding less than ``fraction`` of
+    the points of its unsplit cluster in ``whole`` into that cluster's largest piece (in place)."""
+    sel = (pieces >= 0) & (whole >= 0)
+    pairs, counts = np.unique(np.stack([whole[sel], pieces[sel]]), axis=1, return_counts=True)
+    total = {}
+    largest = {}
+    for (w, p), c in zip(pairs.T, counts, strict=True):
+        total[w] = total.get(w, 0) + c
+        if c > largest.get(w, (0, -1))[0]:
+            largest[w] = (c, p)
+    remap = {
+        p: largest[w][1]
+        for (w, p), c in zip(pairs.T, counts, strict=True)
+        if c < fraction * total[w]
+    }
+    if remap:
+        flat = pieces.reshape(-1)
+        uniq, inverse = np.unique(flat, return_inverse=True)
+        flat[:] = np.array([remap.get(u, u) for u in uniq.tolist()], flat.dtype)[inverse]
+
+
 # ---------------------------------------------------------------------------------- driver
 
 
@@ -313,6 +405,9 @@ def perceive(
     seed: int = 0,
     organized: bool | None = None,
     grid_backend: str = "auto",
+    split_touching: bool = False,
+    crease_angle_deg: float = 45.0,
+    min_fragment_fraction: float = 0.1,
 ) -> Perception:
     """Find the support plane and the objects on it; one Gaussian per object.
 
@@ -336,6 +431,12 @@ def perceive(
         grid_backend: the grid clustering: 'jax' (:func:`grid_components`, for device batches),
             'host' (:func:`grid_components_host`, the same graph through SciPy, faster on a CPU),
             or 'auto' ('host' when JAX runs on the CPU, else 'jax').
+        split_touching: (organized clouds) cut clusters along concave creases
+            (:func:`concave_creases`), so that touching or stacked objects separate; the crease
+            pixels then rejoin the nearest piece. Beyond the paper; off by default.
+        crease_angle_deg: the normal change that makes a concave crease.
+        min_fragment_fraction: a piece of a split cluster holding less than this fraction of the
+            cluster's points is a sliver cut by noise, and rejoins the cluster's largest piece.
 
     Returns a :class:`Perception`; with nothing on the plane it has K = 0 objects.
 
@@ -451,30 +552,39 @@ def perceive(
                 else ("host" if jax.default_backend() == "cpu" else "jax")
             )
             grid = clean.reshape(H, W, 3)
+            cand_hw = cand.reshape(H, W)
+            if split_touching:
+                crease = concave_creases(grid, valid.reshape(H, W), crease_angle_deg) & cand_hw
+                cand_hw = cand_hw & ~crease
             if backend == "jax":
                 r = np.asarray(
                     grid_components(
-                        jnp.asarray(grid),
-                        jnp.asarray(cand.reshape(H, W)),
-                        jnp.float32(cluster_tolerance),
+                        jnp.asarray(grid), jnp.asarray(cand_hw), jnp.float32(cluster_tolerance)
                     )
-                )
+                ).astype(np.int64)
             elif backend == "host":
-                r = grid_components_host(grid, cand.reshape(H, W), cluster_tolerance)
+                r = grid_components_host(grid, cand_hw, cluster_tolerance)
             else:
                 raise ValueError(
                     f"grid_backend must be 'auto', 'jax' or 'host'; got {grid_backend!r}"
                 )
+            if split_touching:
+                whole = grid_components_host(grid, cand.reshape(H, W), cluster_tolerance)
+                _reattach(grid, r, crease, whole, cluster_tolerance)
+                _merge_fragments(r, whole, min_fragment_fraction)
             roots[cand] = r.reshape(-1)[cand]
         else:
+            if split_touching:
+                raise CloudError("split_touching needs an organized (H, W, 3) cloud")
             ci = np.nonzero(cand)[0]
             roots[ci] = ci[radius_components(clean[ci], cluster_tolerance)]
     labels = np.where(plane_pts, 0, -1).astype(np.int32)
-    ids, inverse, counts = np.unique(roots[cand], return_inverse=True, return_counts=True)
+    clustered = roots >= 0  # candidates left unassigned by a split keep -1
+    ids, inverse, counts = np.unique(roots[clustered], return_inverse=True, return_counts=True)
     order = np.lexsort((ids, -counts))
     order = order[counts[order] >= min_points][:max_objects]
     means, covs = np.zeros((len(order), 3)), np.zeros((len(order), 3, 3))
-    ci = np.nonzero(cand)[0]
+    ci = np.nonzero(clustered)[0]
     for k, j in enumerate(order):
         members = ci[inverse == j]
         labels[members] = k + 1

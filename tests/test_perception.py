@@ -20,12 +20,13 @@ def angle_deg(a, b):
 
 
 @needs_real_data
+@pytest.mark.parametrize("split", [False, True])
 @pytest.mark.parametrize("name", SEPARATE)
-def test_mosd_plane_and_objects(name):
+def test_mosd_plane_and_objects(name, split):
     stats = mosd_stats()[name]
     pts = load_cloud(REAL / "mosd" / f"{name}.pcd")
     labels = mosd_labels(name)
-    res = perceive(pts)
+    res = perceive(pts, split_touching=split)
     listed = [float(stats[k]) for k in ("plane_nx", "plane_ny", "plane_nz")]
     assert angle_deg(res.plane_normal, listed) <= 2.0
     assert res.plane_normal @ listed > 0  # both toward the sensor
@@ -37,7 +38,9 @@ def test_mosd_plane_and_objects(name):
         mask = labels // 10 == obj
         ours = res.labels[mask]
         k = np.bincount(ours[ours > 0]).argmax()  # the cluster holding most of its points
-        assert np.mean(ours == k) > 0.9
+        assert np.mean(ours == k) > (
+            0.85 if split else 0.9
+        )  # the split leaves some crease pixels out
         found.add(k)
         err = np.linalg.norm(np.asarray(res.objects.mean[k - 1]) - pts[mask].mean(0))
         assert err < 0.01, f"object {obj}: mean off by {100 * err:.2f} cm"
@@ -46,11 +49,32 @@ def test_mosd_plane_and_objects(name):
     assert np.mean(res.labels[(labels >= 1) & (labels <= 9)] == 0) > 0.9
 
 
+def object_recall(labels_true, labels_ours):
+    """Fraction of true objects matched by one of ours with IoU >= 0.5 (pixel sets)."""
+    objs = sorted({int(v) // 10 for v in labels_true[labels_true >= 20].ravel()})
+    found = 0
+    for o in objs:
+        m = labels_true // 10 == o
+        ious = [
+            np.sum(m & (labels_ours == k)) / np.sum(m | (labels_ours == k))
+            for k in np.unique(labels_ours[m])
+            if k > 0
+        ]
+        found += max(ious, default=0.0) >= 0.5
+    return found, len(objs)
+
+
 @needs_real_data
-def test_touching_objects_merge_without_a_split():
-    # test16: three stacked boxes form one Euclidean cluster (scene_stats.tsv)
-    res = perceive(load_cloud(REAL / "mosd" / "test16.pcd"))
-    assert res.num_objects == 1
+@pytest.mark.parametrize(
+    "name, plain, split", [("test16", 0, 2), ("test31", 2, 3), ("test45", 4, 6)]
+)
+def test_touching_objects_separate_with_the_crease_split(name, plain, split):
+    # touching or stacked objects merge into one Euclidean cluster (scene_stats.tsv); cutting
+    # along concave creases separates them. The counts are the measured recall (IoU >= 0.5).
+    pts = load_cloud(REAL / "mosd" / f"{name}.pcd")
+    truth = mosd_labels(name)
+    assert object_recall(truth, perceive(pts).labels)[0] == plain
+    assert object_recall(truth, perceive(pts, split_touching=True).labels)[0] >= split
 
 
 @needs_real_data
