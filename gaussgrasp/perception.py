@@ -44,6 +44,7 @@ __all__ = [
     "grid_components_host",
     "radius_components",
     "concave_creases",
+    "correct_front_view",
 ]
 
 MAX_POINTS = 20_000_000
@@ -363,6 +364,35 @@ def _merge_fragments(pieces: np.ndarray, whole: np.ndarray, fraction: float) -> 
         flat[:] = np.array([remap.get(u, u) for u in uniq.tolist()], flat.dtype)[inverse]
 
 
+def correct_front_view(mean: np.ndarray, cov: np.ndarray, sensor: np.ndarray, up: np.ndarray):
+    """Undo the thinness of a Gaussian fitted to the front face that a single view sees.
+
+    A ToF camera sees only the side of an object that faces it, so the fitted Gaussian is too thin
+    along the (horizontal) view direction and its mean sits on the front face (the paper's Iced
+    Tea box). Assuming the object is as deep as it is wide, the variance along the horizontal view
+    direction ``v`` is raised to the variance along the horizontal direction across it, and the
+    mean moves along ``v`` by half the added depth (a uniform solid of variance s^2 is
+    ``sqrt(12 s^2)`` deep). ``mean (K, 3)``, ``cov (K, 3, 3)``, ``sensor (3,)`` and the plane's
+    ``up (3,)`` in the same frame; returns corrected copies.
+    """
+    mean, cov = np.array(mean, np.float64), np.array(cov, np.float64)
+    up = up / np.linalg.norm(up)
+    for k in range(len(mean)):
+        ray = mean[k] - sensor
+        v = ray - (ray @ up) * up
+        if np.linalg.norm(v) < 1e-9:
+            continue  # seen from straight above: nothing to correct
+        v /= np.linalg.norm(v)
+        u = np.cross(up, v)
+        var_v, var_u = v @ cov[k] @ v, u @ cov[k] @ u
+        if var_v >= var_u:
+            continue
+        add = var_u - var_v
+        cov[k] += add * np.outer(v, v)
+        mean[k] += 0.5 * (np.sqrt(12 * var_u) - np.sqrt(12 * var_v)) * v
+    return mean, cov
+
+
 # ---------------------------------------------------------------------------------- driver
 
 
@@ -408,6 +438,7 @@ def perceive(
     split_touching: bool = False,
     crease_angle_deg: float = 45.0,
     min_fragment_fraction: float = 0.1,
+    view_correction: bool = False,
 ) -> Perception:
     """Find the support plane and the objects on it; one Gaussian per object.
 
@@ -437,6 +468,9 @@ def perceive(
         crease_angle_deg: the normal change that makes a concave crease.
         min_fragment_fraction: a piece of a split cluster holding less than this fraction of the
             cluster's points is a sliver cut by noise, and rejoins the cluster's largest piece.
+        view_correction: deepen each object's Gaussian along the horizontal view direction and
+            move its mean back, as if the object were as deep as wide (:func:`correct_front_view`);
+            the sensor is the origin of the input frame (or camera_to_world's translation).
 
     Returns a :class:`Perception`; with nothing on the plane it has K = 0 objects.
 
@@ -591,6 +625,13 @@ def perceive(
         p = clean[members].astype(np.float64)
         means[k] = p.mean(0)
         covs[k] = np.cov(p.T, bias=True)
+    if view_correction and len(order):
+        sensor = (
+            np.zeros(3)
+            if camera_to_world is None
+            else np.asarray(camera_to_world, np.float64)[:3, 3]
+        )
+        means, covs = correct_front_view(means, covs, sensor, n)
     objects = (
         Gaussian.create(means, covs, name="object")
         if len(order)
