@@ -544,17 +544,19 @@ def perceive(
     pts_pad[: len(clean)] = clean
     val_pad = np.zeros(size, bool)
     val_pad[: len(clean)] = valid
+    f32 = np.float32
     n, d, inliers = jax.device_get(
         fit_plane(
-            jnp.asarray(pts_pad),
-            jnp.asarray(val_pad),
+            pts_pad,
+            val_pad,
             jax.random.PRNGKey(seed),
-            jnp.float32(plane_threshold),
-            jnp.asarray(up_vec, jnp.float32),
-            jnp.asarray(toward_origin),
-            jnp.float32(cos_tilt),
-            jnp.asarray(hr, jnp.float32),
+            f32(plane_threshold),
+            np.asarray(up_vec, f32),
+            np.asarray(toward_origin),
+            f32(cos_tilt),
+            np.asarray(hr, f32),
             num_hypotheses=num_hypotheses,
+            num_samples=4096 if size < 100_000 else 8192,  # scoring samples: enough either way
         )
     )
     if int(inliers) < min(min_plane_points, max(3, n_valid)) or int(inliers) < 3:
