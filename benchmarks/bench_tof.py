@@ -64,7 +64,8 @@ def main(
     noise = ToFNoise()
 
     def frames(Ts, key):
-        dist, gid = jax.vmap(cast_mjx, in_axes=(None, None, 0, None))(m, d, Ts, SR4000)
+        # poses 8 at a time: the mesh ray test of every pixel is memory hungry
+        dist, gid = jax.lax.map(lambda T: cast_mjx(m, d, T, SR4000), Ts, batch_size=8)
         keys = jax.random.split(key, Ts.shape[0])
         return jax.vmap(apply_noise, in_axes=(0, 0, 0, None, None, None))(
             keys, dist, gid, bright, noise, SR4000

@@ -195,9 +195,13 @@ def cast_mjx(mjx_model, mjx_data, T_world_camera, cam: CameraIntrinsics = SR4000
     from mujoco import mjx
 
     T = jnp.asarray(T_world_camera)
-    rays = jnp.asarray(pixel_rays(cam), T.dtype).reshape(-1, 3) @ T[:3, :3].T
-    # MJX relies on implicit dtype and rank promotion
-    with jax.numpy_dtype_promotion("standard"), jax.numpy_rank_promotion("allow"):
+    # MJX relies on implicit dtype and rank promotion; full float32 matmuls (GPUs default to TF32)
+    with (
+        jax.numpy_dtype_promotion("standard"),
+        jax.numpy_rank_promotion("allow"),
+        jax.default_matmul_precision("highest"),
+    ):
+        rays = jnp.asarray(pixel_rays(cam), T.dtype).reshape(-1, 3) @ T[:3, :3].T
         dist, geomid = jax.vmap(lambda v: mjx.ray(mjx_model, mjx_data, T[:3, 3], v))(rays)
     dist = jnp.where(geomid >= 0, dist, jnp.inf)
     return dist.reshape(cam.height, cam.width), geomid.reshape(cam.height, cam.width)
