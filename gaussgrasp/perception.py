@@ -26,14 +26,20 @@ fewer than ``min_points`` points are dropped. (4) Mean and covariance of each cl
 from __future__ import annotations
 
 import dataclasses
-import functools
 from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .clusters import concave_creases as concave_creases
+from .clusters import grid_components as grid_components
+from .clusters import grid_components_host as grid_components_host
+from .clusters import merge_fragments, reattach
+from .clusters import radius_components as radius_components
 from .io import CloudError
+from .plane import fit_plane as fit_plane
+from .plane import table_frame
 from .types import Gaussian, Scene
 
 __all__ = [
@@ -96,274 +102,6 @@ class Perception:
         )
 
 
-# ------------------------------------------------------------------------------------ plane
-
-
-def _orient(n, d, up, toward_origin):
-    """Flip (n, d) so that n points toward the origin (sensor) or along ``up``."""
-    s = jnp.where(toward_origin, jnp.sign(d), jnp.sign(jnp.dot(n, up)))
-    s = jnp.where(s == 0, 1.0, s)
-    return n * s, d * s
-
-
-def _refit(points, valid, n, d, threshold, up, toward_origin):
-    """Least-squares plane through the inliers of (n, d): smallest principal axis of the inliers."""
-    h = points @ n + d
-    w = (valid & (jnp.abs(h) < threshold)).astype(points.dtype)
-    cnt = jnp.maximum(jnp.sum(w), 1.0)
-    p = jnp.where(valid[:, None], points, 0.0)
-    c = jnp.sum(p * w[:, None], axis=0) / cnt
-    q = (p - c[None]) * w[:, None]
-    cov = q.T @ q / cnt
-    _, vec = jnp.linalg.eigh(cov)
-    n2 = vec[:, 0]
-    n2, d2 = _orient(n2, -jnp.dot(n2, c), up, toward_origin)
-    ok = jnp.sum(w) >= 3
-    return jnp.where(ok, n2, n), jnp.where(ok, d2, d)
-
-
-@functools.partial(jax.jit, static_argnames=("num_hypotheses", "num_samples"))
-def fit_plane(
-    points,
-    valid,
-    key,
-    threshold,
-    up,
-    toward_origin,
-    cos_max_tilt,
-    height_range,
-    *,
-    num_hypotheses: int = 256,
-    num_samples: int = 8192,
-):
-    """RANSAC plane fit of ``points (N, 3)`` (rows with ``valid`` False are ignored), in JAX.
-
-    All ``num_hypotheses`` planes (from random triples of valid points) are scored at once by
-    their inliers (|distance| < ``threshold``) among ``num_samples`` random valid points.
-    Hypotheses whose normal is more than ``arccos(cos_max_tilt)`` from ``up``, or whose height
-    ``-d`` along ``up`` lies outside ``height_range``, score -1 (priors; pass ``cos_max_tilt=-1``
-    and an infinite range for none); with a height range, hypotheses and scoring samples are
-    drawn only from points at those heights. The best is refit twice by least squares on all
-    points.
-
-    Returns ``(normal (3,), offset, inlier_count)`` with the normal oriented toward the origin
-    (``toward_origin``) or along ``up``.
-    """
-    n_pts = points.shape[0]
-    # a height prior also restricts which points hypotheses are drawn from (so that a table's
-    # points are sampled even when the floor holds most of the cloud)
-    along_up = points @ up
-    eligible = (
-        valid
-        & (along_up >= height_range[0] - threshold)
-        & (along_up <= height_range[1] + threshold)
-    )
-    count = jnp.sum(eligible)
-    idx = jnp.nonzero(eligible, size=n_pts, fill_value=0)[0]
-    k1, k2 = jax.random.split(key)
-    hi = jnp.maximum(count, 1)
-    sample = points[idx[jax.random.randint(k1, (num_samples,), 0, hi)]]
-    tri = points[idx[jax.random.randint(k2, (num_hypotheses, 3), 0, hi)]]
-    nrm = jnp.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    length = jnp.linalg.norm(nrm, axis=-1)
-    good = length > 1e-9
-    nrm = nrm / jnp.where(good, length, 1.0)[:, None]
-    d = -jnp.sum(nrm * tri[:, 0], axis=-1)
-    nrm, d = jax.vmap(_orient, in_axes=(0, 0, None, None))(nrm, d, up, toward_origin)
-    score = jnp.sum(jnp.abs(sample @ nrm.T + d[None]) < threshold, axis=0)
-    height = -d * jnp.sign(nrm @ up)
-    good &= (nrm @ up >= cos_max_tilt) & (height >= height_range[0]) & (height <= height_range[1])
-    score = jnp.where(good & (count >= 3), score, -1)
-    best = jnp.argmax(score)
-    n, dd = nrm[best], d[best]
-    for _ in range(2):
-        n, dd = _refit(points, valid, n, dd, threshold, up, toward_origin)
-    inliers = jnp.sum(valid & (jnp.abs(points @ n + dd) < threshold))
-    return n, dd, jnp.where(score[best] >= 0, inliers, 0)
-
-
-# ------------------------------------------------------------------------------- clustering
-
-
-def _grid_joins(points, candidate, tolerance, dy, dx):
-    """Whether each pixel joins the pixel (dy, dx) further on: both candidates and closer than
-    ``tolerance``. Shape ``(H - dy, W - dx)``; slicing only, no gathers."""
-    H, W = candidate.shape
-    a, b = points[: H - dy, : W - dx], points[dy:, dx:]
-    close = jnp.sum((a - b) ** 2, axis=-1) < tolerance * tolerance
-    return close & candidate[: H - dy, : W - dx] & candidate[dy:, dx:]
-
-
-@jax.jit
-def grid_components(points, candidate, tolerance):
-    """Connected components of ``candidate`` pixels of an organized cloud ``(H, W, 3)``.
-
-    Neighbouring pixels (4-neighbours, and pixels two apart, which bridges single invalid pixels)
-    join when their 3-D distance is under ``tolerance``. Union by label propagation with pointer
-    jumping (hook each edge's roots to the smaller, then compress) in a bounded ``while_loop``,
-    started from horizontal runs; every component ends labelled by its smallest flat pixel index.
-    Batch frames with ``jax.vmap``. Returns ``(H, W)`` int32 roots, -1 off candidates.
-    """
-    H, W = candidate.shape
-    N = H * W
-    idx = jnp.arange(N, dtype=jnp.int32).reshape(H, W)
-    src, dst = [], []
-    for dy, dx in ((0, 1), (1, 0), (0, 2), (2, 0)):
-        join = _grid_joins(points, candidate, tolerance, dy, dx).reshape(-1)
-        src.append(jnp.where(join, idx[: H - dy, : W - dx].reshape(-1), 0))
-        dst.append(jnp.where(join, idx[dy:, dx:].reshape(-1), 0))
-    src, dst = jnp.concatenate(src), jnp.concatenate(dst)
-    # start from horizontal runs: a pixel joined to its left neighbour takes the run's first index
-    joined_left = jnp.pad(_grid_joins(points, candidate, tolerance, 0, 1), ((0, 0), (1, 0)))
-    parent = jax.lax.cummax(jnp.where(joined_left, 0, idx), axis=1).reshape(N)
-
-    def step(state):
-        parent, _, it = state
-        ps, pd = parent[src], parent[dst]
-        lo = jnp.minimum(ps, pd)
-        new = parent.at[ps].min(lo).at[pd].min(lo)
-        new = new[new]
-        new = new[new]
-        return new, jnp.any(new != parent), it + 1
-
-    parent, _, _ = jax.lax.while_loop(lambda s: s[1] & (s[2] < 10_000), step, (parent, True, 0))
-    return jnp.where(candidate.reshape(N), parent, -1).reshape(H, W)
-
-
-def _graph_components(m: int, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Components of the graph on nodes 0..m-1 with edges (a, b): labels = smallest node index."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
-    graph = coo_matrix((np.ones(len(a), np.int8), (a, b)), shape=(m, m))
-    _, comp = connected_components(graph, directed=False)
-    first = np.full(comp.max() + 1, m, np.int64)
-    np.minimum.at(first, comp, np.arange(m))
-    return first[comp]
-
-
-def grid_components_host(points: np.ndarray, candidate: np.ndarray, tolerance: float) -> np.ndarray:
-    """:func:`grid_components` on the host (NumPy + SciPy's connected components): the same grid
-    graph and the same labels, faster than XLA's scatters on a CPU. ``(H, W)`` int64, -1 off
-    candidates."""
-    H, W = candidate.shape
-    idx = np.arange(H * W).reshape(H, W)
-    a_all, b_all = [], []
-    for dy, dx in ((0, 1), (1, 0), (0, 2), (2, 0)):
-        pa, pb = points[: H - dy, : W - dx], points[dy:, dx:]
-        join = candidate[: H - dy, : W - dx] & candidate[dy:, dx:]
-        join &= np.sum((pa - pb) ** 2, axis=-1) < tolerance * tolerance
-        a_all.append(idx[: H - dy, : W - dx][join])
-        b_all.append(idx[dy:, dx:][join])
-    roots = np.full(H * W, -1, np.int64)
-    nodes = idx[candidate]
-    if len(nodes):
-        local = np.full(H * W, -1, np.int64)
-        local[nodes] = np.arange(len(nodes))
-        comp = _graph_components(
-            len(nodes), local[np.concatenate(a_all)], local[np.concatenate(b_all)]
-        )
-        roots[nodes] = nodes[comp]
-    return roots.reshape(H, W)
-
-
-def radius_components(points: np.ndarray, tolerance: float) -> np.ndarray:
-    """Connected components of the radius graph of ``points (M, 3)`` (host, SciPy KD-tree).
-
-    Returns int labels (M,), each component labelled by its smallest point index."""
-    from scipy.spatial import cKDTree
-
-    m = len(points)
-    if m == 0:
-        return np.zeros(0, np.int64)
-    pairs = cKDTree(points).query_pairs(r=tolerance, output_type="ndarray")
-    return _graph_components(m, pairs[:, 0], pairs[:, 1])
-
-
-def _shift(a: np.ndarray, dy: int, dx: int) -> np.ndarray:
-    """``out[y, x] = a[y + dy, x + dx]``, NaN outside the image."""
-    H, W = a.shape[:2]
-    out = np.full(a.shape, np.nan)
-    out[max(-dy, 0) : H - max(dy, 0), max(-dx, 0) : W - max(dx, 0)] = a[
-        max(dy, 0) : H + min(dy, 0), max(dx, 0) : W + min(dx, 0)
-    ]
-    return out
-
-
-def concave_creases(
-    grid: np.ndarray, valid: np.ndarray, angle_deg: float = 45.0, step: int = 4, smooth: int = 2
-) -> np.ndarray:
-    """Pixels of an organized cloud on a concave crease: where two surfaces meet in a valley, as
-    where touching or stacked objects meet (a box's own edges are convex and stay).
-
-    Points are smoothed by a ``(2 smooth + 1)``-pixel box filter (NaN-aware), normals found from
-    central differences ``step`` pixels apart and turned toward the sensor. A pixel is on a crease
-    when, along one of 4 image directions, the normals ``step`` pixels either side differ by more
-    than ``angle_deg`` and the surface bends away from the sensor between them:
-    ``(n_a - n_b) . (p_a - p_b) < 0`` (the convexity test of LCCP-style segmentation).
-    """
-    from scipy import ndimage
-
-    v = valid.astype(np.float64)
-    p = np.where(valid[..., None], grid, 0.0).astype(np.float64)
-    size = 2 * smooth + 1
-    cnt = ndimage.uniform_filter(v, size)
-    sm = np.stack([ndimage.uniform_filter(p[..., c], size) for c in range(3)], -1)
-    sm = np.where(valid[..., None], sm / np.maximum(cnt, 1e-9)[..., None], np.nan)
-    k = step
-    n = np.cross(_shift(sm, 0, k) - _shift(sm, 0, -k), _shift(sm, k, 0) - _shift(sm, -k, 0))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        n /= np.linalg.norm(n, axis=-1, keepdims=True)
-        n = np.where((np.sum(n * sm, -1) > 0)[..., None], -n, n)  # toward the sensor: n . p < 0
-        crease = np.zeros(valid.shape, bool)
-        cos_t = np.cos(np.radians(angle_deg))
-        for a, b in (((0, k), (0, -k)), ((k, 0), (-k, 0)), ((k, k), (-k, -k)), ((k, -k), (-k, k))):
-            n1, n2, p1, p2 = _shift(n, *a), _shift(n, *b), _shift(sm, *a), _shift(sm, *b)
-            crease |= (np.sum(n1 * n2, -1) < cos_t) & (np.sum((n1 - n2) * (p1 - p2), -1) < 0)
-    return crease & valid
-
-
-def _reattach(
-    grid: np.ndarray, roots: np.ndarray, pixels: np.ndarray, whole: np.ndarray, tolerance: float
-) -> None:
-    """Give each of ``pixels`` (H, W bool) the root of the nearest clustered pixel in the image if
-    that pixel is within ``tolerance`` in 3-D and in the same unsplit cluster ``whole`` (in place
-    on ``roots``, H x W)."""
-    from scipy import ndimage
-
-    clustered = roots >= 0
-    if not clustered.any() or not pixels.any():
-        return
-    _, (iy, ix) = ndimage.distance_transform_edt(~clustered, return_indices=True)
-    ys, xs = np.nonzero(pixels)
-    ny, nx = iy[ys, xs], ix[ys, xs]
-    close = np.sum((grid[ys, xs] - grid[ny, nx]) ** 2, axis=-1) < tolerance * tolerance
-    close &= whole[ys, xs] == whole[ny, nx]
-    roots[ys[close], xs[close]] = roots[ny[close], nx[close]]
-
-
-def _merge_fragments(pieces: np.ndarray, whole: np.ndarray, fraction: float) -> None:
-    """Merge each piece of ``pieces`` (roots after the split) holding less than ``fraction`` of
-    the points of its unsplit cluster in ``whole`` into that cluster's largest piece (in place)."""
-    sel = (pieces >= 0) & (whole >= 0)
-    pairs, counts = np.unique(np.stack([whole[sel], pieces[sel]]), axis=1, return_counts=True)
-    total = {}
-    largest = {}
-    for (w, p), c in zip(pairs.T, counts, strict=True):
-        total[w] = total.get(w, 0) + c
-        if c > largest.get(w, (0, -1))[0]:
-            largest[w] = (c, p)
-    remap = {
-        p: largest[w][1]
-        for (w, p), c in zip(pairs.T, counts, strict=True)
-        if c < fraction * total[w]
-    }
-    if remap:
-        flat = pieces.reshape(-1)
-        uniq, inverse = np.unique(flat, return_inverse=True)
-        flat[:] = np.array([remap.get(u, u) for u in uniq.tolist()], flat.dtype)[inverse]
-
-
 def correct_front_view(mean: np.ndarray, cov: np.ndarray, sensor: np.ndarray, up: np.ndarray):
     """Undo the thinness of a Gaussian fitted to the front face that a single view sees.
 
@@ -394,20 +132,6 @@ def correct_front_view(mean: np.ndarray, cov: np.ndarray, sensor: np.ndarray, up
 
 
 # ---------------------------------------------------------------------------------- driver
-
-
-def _table_frame(n: np.ndarray, d: float) -> np.ndarray:
-    z = n / np.linalg.norm(n)
-    x = np.array([1.0, 0.0, 0.0]) - z[0] * z
-    if np.linalg.norm(x) < 1e-3:
-        x = np.array([0.0, 1.0, 0.0]) - z[1] * z
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    R = np.stack([x, y, z])
-    origin = -d * z  # the input origin projected onto the plane
-    T = np.eye(4)
-    T[:3, :3], T[:3, 3] = R, -R @ origin
-    return T
 
 
 def _bucket(n: int) -> int:
@@ -568,7 +292,7 @@ def perceive(
 
     # object points: above the plane, inside its extent (the plane inliers' bounding rectangle in
     # plane coordinates)
-    T_table = _table_frame(n, d)
+    T_table = table_frame(n, d)
     tab = clean @ T_table[:3, :3].T.astype(np.float32) + T_table[:3, 3].astype(np.float32)
     h = tab[:, 2]
     plane_pts = valid & (np.abs(h) < plane_threshold)
@@ -606,8 +330,8 @@ def perceive(
                 )
             if split_touching:
                 whole = grid_components_host(grid, cand.reshape(H, W), cluster_tolerance)
-                _reattach(grid, r, crease, whole, cluster_tolerance)
-                _merge_fragments(r, whole, min_fragment_fraction)
+                reattach(grid, r, crease, whole, cluster_tolerance)
+                merge_fragments(r, whole, min_fragment_fraction)
             roots[cand] = r.reshape(-1)[cand]
         else:
             if split_touching:

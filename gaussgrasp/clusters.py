@@ -1,0 +1,197 @@
+"""Euclidean clusters of object points (Sec. IV): connected components on the image grid of an
+organized cloud (in JAX, and the same graph on the host through SciPy), a KD-tree radius graph for
+unorganized clouds, and the concave-crease split of touching objects (beyond the paper)."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+__all__ = [
+    "grid_components",
+    "grid_components_host",
+    "radius_components",
+    "concave_creases",
+    "reattach",
+    "merge_fragments",
+]
+
+
+def _grid_joins(points, candidate, tolerance, dy, dx):
+    """Whether each pixel joins the pixel (dy, dx) further on: both candidates and closer than
+    ``tolerance``. Shape ``(H - dy, W - dx)``; slicing only, no gathers."""
+    H, W = candidate.shape
+    a, b = points[: H - dy, : W - dx], points[dy:, dx:]
+    close = jnp.sum((a - b) ** 2, axis=-1) < tolerance * tolerance
+    return close & candidate[: H - dy, : W - dx] & candidate[dy:, dx:]
+
+
+@jax.jit
+def grid_components(points, candidate, tolerance):
+    """Connected components of ``candidate`` pixels of an organized cloud ``(H, W, 3)``.
+
+    Neighbouring pixels (4-neighbours, and pixels two apart, which bridges single invalid pixels)
+    join when their 3-D distance is under ``tolerance``. Union by label propagation with pointer
+    jumping (hook each edge's roots to the smaller, then compress) in a bounded ``while_loop``,
+    started from horizontal runs; every component ends labelled by its smallest flat pixel index.
+    Batch frames with ``jax.vmap``. Returns ``(H, W)`` int32 roots, -1 off candidates.
+    """
+    H, W = candidate.shape
+    N = H * W
+    idx = jnp.arange(N, dtype=jnp.int32).reshape(H, W)
+    src, dst = [], []
+    for dy, dx in ((0, 1), (1, 0), (0, 2), (2, 0)):
+        join = _grid_joins(points, candidate, tolerance, dy, dx).reshape(-1)
+        src.append(jnp.where(join, idx[: H - dy, : W - dx].reshape(-1), 0))
+        dst.append(jnp.where(join, idx[dy:, dx:].reshape(-1), 0))
+    src, dst = jnp.concatenate(src), jnp.concatenate(dst)
+    # start from horizontal runs: a pixel joined to its left neighbour takes the run's first index
+    joined_left = jnp.pad(_grid_joins(points, candidate, tolerance, 0, 1), ((0, 0), (1, 0)))
+    parent = jax.lax.cummax(jnp.where(joined_left, 0, idx), axis=1).reshape(N)
+
+    def step(state):
+        parent, _, it = state
+        ps, pd = parent[src], parent[dst]
+        lo = jnp.minimum(ps, pd)
+        new = parent.at[ps].min(lo).at[pd].min(lo)
+        new = new[new]
+        new = new[new]
+        return new, jnp.any(new != parent), it + 1
+
+    parent, _, _ = jax.lax.while_loop(lambda s: s[1] & (s[2] < 10_000), step, (parent, True, 0))
+    return jnp.where(candidate.reshape(N), parent, -1).reshape(H, W)
+
+
+def _graph_components(m: int, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Components of the graph on nodes 0..m-1 with edges (a, b): labels = smallest node index."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    graph = coo_matrix((np.ones(len(a), np.int8), (a, b)), shape=(m, m))
+    _, comp = connected_components(graph, directed=False)
+    first = np.full(comp.max() + 1, m, np.int64)
+    np.minimum.at(first, comp, np.arange(m))
+    return first[comp]
+
+
+def grid_components_host(points: np.ndarray, candidate: np.ndarray, tolerance: float) -> np.ndarray:
+    """:func:`grid_components` on the host (NumPy + SciPy's connected components): the same grid
+    graph and the same labels, faster than XLA's scatters on a CPU. ``(H, W)`` int64, -1 off
+    candidates."""
+    H, W = candidate.shape
+    idx = np.arange(H * W).reshape(H, W)
+    a_all, b_all = [], []
+    for dy, dx in ((0, 1), (1, 0), (0, 2), (2, 0)):
+        pa, pb = points[: H - dy, : W - dx], points[dy:, dx:]
+        join = candidate[: H - dy, : W - dx] & candidate[dy:, dx:]
+        join &= np.sum((pa - pb) ** 2, axis=-1) < tolerance * tolerance
+        a_all.append(idx[: H - dy, : W - dx][join])
+        b_all.append(idx[dy:, dx:][join])
+    roots = np.full(H * W, -1, np.int64)
+    nodes = idx[candidate]
+    if len(nodes):
+        local = np.full(H * W, -1, np.int64)
+        local[nodes] = np.arange(len(nodes))
+        comp = _graph_components(
+            len(nodes), local[np.concatenate(a_all)], local[np.concatenate(b_all)]
+        )
+        roots[nodes] = nodes[comp]
+    return roots.reshape(H, W)
+
+
+def radius_components(points: np.ndarray, tolerance: float) -> np.ndarray:
+    """Connected components of the radius graph of ``points (M, 3)`` (host, SciPy KD-tree).
+
+    Returns int labels (M,), each component labelled by its smallest point index."""
+    from scipy.spatial import cKDTree
+
+    m = len(points)
+    if m == 0:
+        return np.zeros(0, np.int64)
+    pairs = cKDTree(points).query_pairs(r=tolerance, output_type="ndarray")
+    return _graph_components(m, pairs[:, 0], pairs[:, 1])
+
+
+def _shift(a: np.ndarray, dy: int, dx: int) -> np.ndarray:
+    """``out[y, x] = a[y + dy, x + dx]``, NaN outside the image."""
+    H, W = a.shape[:2]
+    out = np.full(a.shape, np.nan)
+    out[max(-dy, 0) : H - max(dy, 0), max(-dx, 0) : W - max(dx, 0)] = a[
+        max(dy, 0) : H + min(dy, 0), max(dx, 0) : W + min(dx, 0)
+    ]
+    return out
+
+
+def concave_creases(
+    grid: np.ndarray, valid: np.ndarray, angle_deg: float = 45.0, step: int = 4, smooth: int = 2
+) -> np.ndarray:
+    """Pixels of an organized cloud on a concave crease: where two surfaces meet in a valley, as
+    where touching or stacked objects meet (a box's own edges are convex and stay).
+
+    Points are smoothed by a ``(2 smooth + 1)``-pixel box filter (NaN-aware), normals found from
+    central differences ``step`` pixels apart and turned toward the sensor. A pixel is on a crease
+    when, along one of 4 image directions, the normals ``step`` pixels either side differ by more
+    than ``angle_deg`` and the surface bends away from the sensor between them:
+    ``(n_a - n_b) . (p_a - p_b) < 0`` (the convexity test of LCCP-style segmentation).
+    """
+    from scipy import ndimage
+
+    v = valid.astype(np.float64)
+    p = np.where(valid[..., None], grid, 0.0).astype(np.float64)
+    size = 2 * smooth + 1
+    cnt = ndimage.uniform_filter(v, size)
+    sm = np.stack([ndimage.uniform_filter(p[..., c], size) for c in range(3)], -1)
+    sm = np.where(valid[..., None], sm / np.maximum(cnt, 1e-9)[..., None], np.nan)
+    k = step
+    n = np.cross(_shift(sm, 0, k) - _shift(sm, 0, -k), _shift(sm, k, 0) - _shift(sm, -k, 0))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        n /= np.linalg.norm(n, axis=-1, keepdims=True)
+        n = np.where((np.sum(n * sm, -1) > 0)[..., None], -n, n)  # toward the sensor: n . p < 0
+        crease = np.zeros(valid.shape, bool)
+        cos_t = np.cos(np.radians(angle_deg))
+        for a, b in (((0, k), (0, -k)), ((k, 0), (-k, 0)), ((k, k), (-k, -k)), ((k, -k), (-k, k))):
+            n1, n2, p1, p2 = _shift(n, *a), _shift(n, *b), _shift(sm, *a), _shift(sm, *b)
+            crease |= (np.sum(n1 * n2, -1) < cos_t) & (np.sum((n1 - n2) * (p1 - p2), -1) < 0)
+    return crease & valid
+
+
+def reattach(
+    grid: np.ndarray, roots: np.ndarray, pixels: np.ndarray, whole: np.ndarray, tolerance: float
+) -> None:
+    """Give each of ``pixels`` (H, W bool) the root of the nearest clustered pixel in the image if
+    that pixel is within ``tolerance`` in 3-D and in the same unsplit cluster ``whole`` (in place
+    on ``roots``, H x W)."""
+    from scipy import ndimage
+
+    clustered = roots >= 0
+    if not clustered.any() or not pixels.any():
+        return
+    _, (iy, ix) = ndimage.distance_transform_edt(~clustered, return_indices=True)
+    ys, xs = np.nonzero(pixels)
+    ny, nx = iy[ys, xs], ix[ys, xs]
+    close = np.sum((grid[ys, xs] - grid[ny, nx]) ** 2, axis=-1) < tolerance * tolerance
+    close &= whole[ys, xs] == whole[ny, nx]
+    roots[ys[close], xs[close]] = roots[ny[close], nx[close]]
+
+
+def merge_fragments(pieces: np.ndarray, whole: np.ndarray, fraction: float) -> None:
+    """Merge each piece of ``pieces`` (roots after the split) holding less than ``fraction`` of
+    the points of its unsplit cluster in ``whole`` into that cluster's largest piece (in place)."""
+    sel = (pieces >= 0) & (whole >= 0)
+    pairs, counts = np.unique(np.stack([whole[sel], pieces[sel]]), axis=1, return_counts=True)
+    total = {}
+    largest = {}
+    for (w, p), c in zip(pairs.T, counts, strict=True):
+        total[w] = total.get(w, 0) + c
+        if c > largest.get(w, (0, -1))[0]:
+            largest[w] = (c, p)
+    remap = {
+        p: largest[w][1]
+        for (w, p), c in zip(pairs.T, counts, strict=True)
+        if c < fraction * total[w]
+    }
+    if remap:
+        flat = pieces.reshape(-1)
+        uniq, inverse = np.unique(flat, return_inverse=True)
+        flat[:] = np.array([remap.get(u, u) for u in uniq.tolist()], flat.dtype)[inverse]

@@ -1,0 +1,111 @@
+"""The support plane (Sec. IV): RANSAC in JAX with all hypotheses scored at once, and the table
+frame a plane defines."""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+__all__ = ["fit_plane", "table_frame"]
+
+
+def _orient(n, d, up, toward_origin):
+    """Flip (n, d) so that n points toward the origin (sensor) or along ``up``."""
+    s = jnp.where(toward_origin, jnp.sign(d), jnp.sign(jnp.dot(n, up)))
+    s = jnp.where(s == 0, 1.0, s)
+    return n * s, d * s
+
+
+def _refit(points, valid, n, d, threshold, up, toward_origin):
+    """Least-squares plane through the inliers of (n, d): smallest principal axis of the inliers."""
+    h = points @ n + d
+    w = (valid & (jnp.abs(h) < threshold)).astype(points.dtype)
+    cnt = jnp.maximum(jnp.sum(w), 1.0)
+    p = jnp.where(valid[:, None], points, 0.0)
+    c = jnp.sum(p * w[:, None], axis=0) / cnt
+    q = (p - c[None]) * w[:, None]
+    cov = q.T @ q / cnt
+    _, vec = jnp.linalg.eigh(cov)
+    n2 = vec[:, 0]
+    n2, d2 = _orient(n2, -jnp.dot(n2, c), up, toward_origin)
+    ok = jnp.sum(w) >= 3
+    return jnp.where(ok, n2, n), jnp.where(ok, d2, d)
+
+
+@functools.partial(jax.jit, static_argnames=("num_hypotheses", "num_samples"))
+def fit_plane(
+    points,
+    valid,
+    key,
+    threshold,
+    up,
+    toward_origin,
+    cos_max_tilt,
+    height_range,
+    *,
+    num_hypotheses: int = 256,
+    num_samples: int = 8192,
+):
+    """RANSAC plane fit of ``points (N, 3)`` (rows with ``valid`` False are ignored), in JAX.
+
+    All ``num_hypotheses`` planes (from random triples of valid points) are scored at once by
+    their inliers (|distance| < ``threshold``) among ``num_samples`` random valid points.
+    Hypotheses whose normal is more than ``arccos(cos_max_tilt)`` from ``up``, or whose height
+    ``-d`` along ``up`` lies outside ``height_range``, score -1 (priors; pass ``cos_max_tilt=-1``
+    and an infinite range for none); with a height range, hypotheses and scoring samples are
+    drawn only from points at those heights. The best is refit twice by least squares on all
+    points.
+
+    Returns ``(normal (3,), offset, inlier_count)`` with the normal oriented toward the origin
+    (``toward_origin``) or along ``up``.
+    """
+    n_pts = points.shape[0]
+    # a height prior also restricts which points hypotheses are drawn from (so that a table's
+    # points are sampled even when the floor holds most of the cloud)
+    along_up = points @ up
+    eligible = (
+        valid
+        & (along_up >= height_range[0] - threshold)
+        & (along_up <= height_range[1] + threshold)
+    )
+    count = jnp.sum(eligible)
+    idx = jnp.nonzero(eligible, size=n_pts, fill_value=0)[0]
+    k1, k2 = jax.random.split(key)
+    hi = jnp.maximum(count, 1)
+    sample = points[idx[jax.random.randint(k1, (num_samples,), 0, hi)]]
+    tri = points[idx[jax.random.randint(k2, (num_hypotheses, 3), 0, hi)]]
+    nrm = jnp.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    length = jnp.linalg.norm(nrm, axis=-1)
+    good = length > 1e-9
+    nrm = nrm / jnp.where(good, length, 1.0)[:, None]
+    d = -jnp.sum(nrm * tri[:, 0], axis=-1)
+    nrm, d = jax.vmap(_orient, in_axes=(0, 0, None, None))(nrm, d, up, toward_origin)
+    score = jnp.sum(jnp.abs(sample @ nrm.T + d[None]) < threshold, axis=0)
+    height = -d * jnp.sign(nrm @ up)
+    good &= (nrm @ up >= cos_max_tilt) & (height >= height_range[0]) & (height <= height_range[1])
+    score = jnp.where(good & (count >= 3), score, -1)
+    best = jnp.argmax(score)
+    n, dd = nrm[best], d[best]
+    for _ in range(2):
+        n, dd = _refit(points, valid, n, dd, threshold, up, toward_origin)
+    inliers = jnp.sum(valid & (jnp.abs(points @ n + dd) < threshold))
+    return n, dd, jnp.where(score[best] >= 0, inliers, 0)
+
+
+def table_frame(n: np.ndarray, d: float) -> np.ndarray:
+    """``T_table_input`` (4x4): z along the plane normal ``n``, z = 0 on the plane ``n.p + d = 0``,
+    x along the input x axis projected onto the plane (y if x is nearly normal to it)."""
+    z = n / np.linalg.norm(n)
+    x = np.array([1.0, 0.0, 0.0]) - z[0] * z
+    if np.linalg.norm(x) < 1e-3:
+        x = np.array([0.0, 1.0, 0.0]) - z[1] * z
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    R = np.stack([x, y, z])
+    origin = -d * z  # the input origin projected onto the plane
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, -R @ origin
+    return T
