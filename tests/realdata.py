@@ -8,14 +8,10 @@ import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-REAL = next(
-    (
-        p
-        for p in (ROOT / "shared" / "data" / "real", ROOT.parent / "shared" / "data" / "real")
-        if p.is_dir()
-    ),
-    ROOT.parent / "shared" / "data" / "real",
-)
+# ../shared beside the checkout (as laid for sessions and CI); else ./shared inside it (a machine
+# that receives only the checkout)
+_CANDIDATES = (ROOT.parent / "shared" / "data" / "real", ROOT / "shared" / "data" / "real")
+REAL = next((p for p in _CANDIDATES if p.is_dir()), _CANDIDATES[0])
 
 needs_real_data = pytest.mark.skipif(
     not REAL.is_dir(), reason=f"real sensor data not found at {REAL}"
