@@ -1,6 +1,7 @@
 """Benchmark perception: time per frame, and object recall on the real mOSD scenes.
 
-Time per frame of ``gaussgrasp.perceive`` (plane, clusters, Gaussians; compile time apart) on a
+Time per frame of ``gaussgrasp.perceive`` (plane, clusters, Gaussians; compile time apart), and
+of ``gaussgrasp.perceive_frames`` (the same on the JAX device, frames already there) on a
 Kinect frame (640 x 480, the mOSD scene test11) and on an SR4000-sized frame (176 x 144: the same
 frame subsampled on the image grid, since no real SR4000 file is at hand), with
 ``grid_backend`` 'host' and 'jax', and ``split_touching`` on and off. Beside it, in the same run
@@ -128,6 +129,26 @@ def main(
                     f"{k} objects",
                     flush=True,
                 )
+        for batch in (1, 16):
+            stack = jax.device_put(np.stack([pts] * batch))
+
+            def run_dev(stack=stack, min_points=min_points):
+                return jax.block_until_ready(gg.perceive_frames(stack, min_points=min_points))
+
+            first, warm = timeit(run_dev, reps)
+            k = int(run_dev().object_mask[0].sum())
+            rows.append(
+                dict(
+                    frame=name,
+                    method=f"gaussgrasp perceive_frames (device, batch {batch}, per frame)",
+                    first_s=first,
+                    warm_ms=1e3 * warm / batch,
+                    objects=k,
+                )
+            )
+            print(
+                f"{name}: {rows[-1]['method']}: {1e3 * warm / batch:.2f} ms per frame", flush=True
+            )
         try:
             import open3d  # noqa: F401
 

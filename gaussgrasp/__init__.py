@@ -14,6 +14,8 @@ time-of-flight range data and finger torque information* (IROS 2010), in JAX.
 from .cost import CostParams as CostParams
 from .cost import CostTerms as CostTerms
 from .cost import candidate_cost as candidate_cost
+from .frames import FramePerception as FramePerception
+from .frames import perceive_frames as perceive_frames
 from .io import CloudError as CloudError
 from .io import load_cloud as load_cloud
 from .perception import Perception as Perception

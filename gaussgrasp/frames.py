@@ -1,0 +1,211 @@
+"""Perception of organized frames entirely on the JAX device, batched: ``perceive_frames``.
+
+The same pipeline as :func:`gaussgrasp.perceive` (RANSAC plane, object points above it and inside
+its extent, grid connected components, one Gaussian per cluster) written as one jitted function
+of fixed shapes, vmapped over a batch of frames, so that thousands of simulated frames can be
+perceived without returning to Python. Objects are padded to ``max_objects`` slots with a mask,
+largest first, like ``perceive``'s numbering. Not here (host-only in ``perceive``): the
+concave-crease split and the front-view correction.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Bool, Float, Int
+
+from .clusters import grid_components
+from .plane import fit_plane
+from .types import MIN_STD, pytree_dataclass
+
+__all__ = ["FramePerception", "perceive_frames"]
+
+
+@pytree_dataclass
+class FramePerception:
+    """``perceive_frames``' result for ``B`` frames (leading axis)."""
+
+    plane_normal: Float[Array, "*batch 3"]
+    plane_offset: Float[Array, "*batch"]
+    plane_found: Bool[Array, "*batch"]
+    """False where the plane had fewer than ``min_plane_points`` inliers (then nothing else holds)."""
+    mean: Float[Array, "*batch object 3"]
+    cov: Float[Array, "*batch object 3 3"]
+    """Covariances floored to ``MIN_STD`` like :meth:`Gaussian.create`."""
+    num_points: Int[Array, "*batch object"]
+    object_mask: Bool[Array, "*batch object"]
+    """True for found objects (at least ``min_points`` points), False for padding."""
+    labels: Int[Array, "*batch H W"]
+    """-1 invalid or unassigned, 0 plane, k for object slot k - 1."""
+
+
+def _floor_cov(cov):
+    val, vec = jnp.linalg.eigh(cov)
+    val = jnp.maximum(val, MIN_STD**2)
+    return jnp.einsum("...ij,...j,...kj->...ik", vec, val, vec, precision="highest")
+
+
+def _table_axes(n):
+    """In-plane unit axes (x, y) of the table frame of :func:`gaussgrasp.plane.table_frame`."""
+    ex = jnp.array([1.0, 0.0, 0.0], n.dtype) - n[0] * n
+    ey = jnp.array([0.0, 1.0, 0.0], n.dtype) - n[1] * n
+    x = jnp.where(jnp.linalg.norm(ex) < 1e-3, ey, ex)
+    x = x / jnp.linalg.norm(x)
+    return x, jnp.cross(n, x)
+
+
+def _perceive_frame(
+    points,
+    key,
+    threshold,
+    up,
+    toward_origin,
+    cos_tilt,
+    height_range,
+    min_height,
+    max_height,
+    tolerance,
+    min_points,
+    min_plane_points,
+    *,
+    max_objects,
+    num_hypotheses,
+):
+    H, W, _ = points.shape
+    N = H * W
+    flat = points.reshape(N, 3)
+    valid = jnp.all(jnp.isfinite(flat), axis=-1)
+    clean = jnp.where(valid[:, None], flat, 0.0)
+    n, d, inliers = fit_plane(
+        clean,
+        valid,
+        key,
+        threshold,
+        up,
+        toward_origin,
+        cos_tilt,
+        height_range,
+        num_hypotheses=num_hypotheses,
+        num_samples=4096 if N < 100_000 else 8192,
+    )
+    found = inliers >= min_plane_points
+    h = clean @ n + d
+    plane = valid & (jnp.abs(h) < threshold)
+    x, y = _table_axes(n)
+    u, v = clean @ x, clean @ y
+    big = jnp.float32(1e9)
+    lo_u, hi_u = jnp.min(jnp.where(plane, u, big)), jnp.max(jnp.where(plane, u, -big))
+    lo_v, hi_v = jnp.min(jnp.where(plane, v, big)), jnp.max(jnp.where(plane, v, -big))
+    inside = (u >= lo_u) & (u <= hi_u) & (v >= lo_v) & (v <= hi_v)
+    cand = valid & (h > min_height) & (h < max_height) & inside & found
+    roots = grid_components(clean.reshape(H, W, 3), cand.reshape(H, W), tolerance).reshape(N)
+    seg = jnp.where(roots >= 0, roots, N)
+    counts = jax.ops.segment_sum(jnp.ones(N, jnp.int32), seg, num_segments=N + 1)[:N]
+    top_counts, top_roots = jax.lax.top_k(counts, max_objects)  # ties: lower root first
+    ok = top_counts >= min_points
+    slot_of_root = (
+        jnp.full(N + 1, -1, jnp.int32)
+        .at[top_roots]
+        .set(jnp.where(ok, jnp.arange(max_objects, dtype=jnp.int32), -1))
+    )
+    slot = jnp.where(roots >= 0, slot_of_root[seg], -1)
+    labels = jnp.where(slot >= 0, slot + 1, jnp.where(plane & found, 0, -1))
+    # moments about a reference point (the candidates' mean) to keep float32 covariances accurate
+    ref = jnp.sum(jnp.where(cand[:, None], clean, 0.0), 0) / jnp.maximum(jnp.sum(cand), 1).astype(
+        clean.dtype
+    )
+    q = clean - ref[None]
+    seg_obj = jnp.where(slot >= 0, slot, max_objects)
+    cnt = jax.ops.segment_sum(jnp.ones(N, jnp.float32), seg_obj, num_segments=max_objects + 1)[
+        :max_objects
+    ]
+    s1 = jax.ops.segment_sum(q, seg_obj, num_segments=max_objects + 1)[:max_objects]
+    s2 = jax.ops.segment_sum(q[:, :, None] * q[:, None, :], seg_obj, num_segments=max_objects + 1)[
+        :max_objects
+    ]
+    c = jnp.maximum(cnt, 1.0)
+    m = s1 / c[:, None]
+    cov = s2 / c[:, None, None] - m[:, :, None] * m[:, None, :]
+    cov = 0.5 * (cov + jnp.swapaxes(cov, -1, -2))
+    eye = jnp.broadcast_to(jnp.eye(3, dtype=cov.dtype), cov.shape)
+    cov = _floor_cov(jnp.where(ok[:, None, None], cov, eye * MIN_STD**2))
+    return FramePerception(
+        plane_normal=n,
+        plane_offset=d,
+        plane_found=found,
+        mean=jnp.where(ok[:, None], m + ref[None], 0.0),
+        cov=cov,
+        num_points=jnp.where(ok, top_counts, 0),
+        object_mask=ok,
+        labels=labels.reshape(H, W),
+    )
+
+
+@functools.lru_cache(maxsize=16)
+def _batched(max_objects: int, num_hypotheses: int):
+    one = functools.partial(_perceive_frame, max_objects=max_objects, num_hypotheses=num_hypotheses)
+    return jax.jit(jax.vmap(one, in_axes=(0, 0) + (None,) * 10))
+
+
+def perceive_frames(
+    frames: Any,
+    key: Any = None,
+    *,
+    up: Any = None,
+    plane_threshold: float = 0.01,
+    max_plane_tilt_deg: float | None = None,
+    plane_height_range: tuple[float, float] | None = None,
+    min_height: float = 0.01,
+    max_height: float = 0.6,
+    cluster_tolerance: float = 0.015,
+    min_points: int = 200,
+    min_plane_points: int = 500,
+    max_objects: int = 16,
+    num_hypotheses: int = 256,
+) -> FramePerception:
+    """Perceive organized frames ``(B, H, W, 3)`` (or one ``(H, W, 3)``) on the JAX device.
+
+    Frames are in their camera frames (non-finite where invalid); options as in
+    :func:`gaussgrasp.perceive` (with ``up`` the normal points along it, else toward the sensor).
+    ``key``: a PRNG key for RANSAC (default ``PRNGKey(0)``), split per frame. The input may be a
+    device array (a simulated batch); the result stays on the device.
+    """
+    arr = frames if isinstance(frames, jax.Array) else jnp.asarray(np.asarray(frames, np.float32))
+    if arr.ndim not in (3, 4) or arr.shape[-1] != 3:
+        raise ValueError(f"frames must have shape (B, H, W, 3) or (H, W, 3); got {arr.shape}")
+    single = arr.ndim == 3
+    arr = arr[None] if single else arr
+    if up is None:
+        up_vec, toward, cos_tilt = np.array([0.0, 0.0, 1.0]), True, -1.0
+        if max_plane_tilt_deg is not None or plane_height_range is not None:
+            raise ValueError("max_plane_tilt_deg and plane_height_range need an up direction")
+    else:
+        up_vec = np.asarray(up, np.float64)
+        up_vec = up_vec / np.linalg.norm(up_vec)
+        toward = False
+        cos_tilt = math.cos(
+            math.radians(30.0 if max_plane_tilt_deg is None else max_plane_tilt_deg)
+        )
+    hr = (-np.inf, np.inf) if plane_height_range is None else tuple(map(float, plane_height_range))
+    key = jax.random.PRNGKey(0) if key is None else key
+    keys = jax.random.split(key, arr.shape[0])
+    f32 = np.float32
+    scalars = (
+        f32(plane_threshold),
+        np.asarray(up_vec, f32),
+        np.asarray(toward),
+        f32(cos_tilt),
+        np.asarray(hr, f32),
+        f32(min_height),
+        f32(max_height),
+        f32(cluster_tolerance),
+        np.int32(min_points),
+        np.int32(min_plane_points),
+    )
+    out = _batched(max_objects, num_hypotheses)(arr.astype(jnp.float32), keys, *scalars)
+    return jax.tree.map(lambda x: x[0], out) if single else out
