@@ -43,8 +43,11 @@ def grid_components(points, candidate, tolerance):
     src, dst = [], []
     for dy, dx in ((0, 1), (1, 0), (0, 2), (2, 0)):
         join = _grid_joins(points, candidate, tolerance, dy, dx).reshape(-1)
-        src.append(jnp.where(join, idx[: H - dy, : W - dx].reshape(-1), 0))
-        dst.append(jnp.where(join, idx[dy:, dx:].reshape(-1), 0))
+        a = idx[: H - dy, : W - dx].reshape(-1)
+        # an edge that does not join becomes a self-loop of its own pixel (pointing them all at one
+        # pixel would serialize the scatters on that address)
+        src.append(a)
+        dst.append(jnp.where(join, idx[dy:, dx:].reshape(-1), a))
     src, dst = jnp.concatenate(src), jnp.concatenate(dst)
     # start from horizontal runs: a pixel joined to its left neighbour takes the run's first index
     joined_left = jnp.pad(_grid_joins(points, candidate, tolerance, 0, 1), ((0, 0), (1, 0)))

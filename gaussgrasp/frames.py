@@ -120,14 +120,16 @@ def _perceive_frame(
         clean.dtype
     )
     q = clean - ref[None]
-    seg_obj = jnp.where(slot >= 0, slot, max_objects)
-    cnt = jax.ops.segment_sum(jnp.ones(N, jnp.float32), seg_obj, num_segments=max_objects + 1)[
-        :max_objects
-    ]
-    s1 = jax.ops.segment_sum(q, seg_obj, num_segments=max_objects + 1)[:max_objects]
-    s2 = jax.ops.segment_sum(q[:, :, None] * q[:, None, :], seg_obj, num_segments=max_objects + 1)[
-        :max_objects
-    ]
+    # per-object sums as one-hot matrix products (exact float32): scatter-adds of every pixel into
+    # a few object slots would serialize on the GPU's atomics
+    onehot = (slot[:, None] == jnp.arange(max_objects, dtype=jnp.int32)[None]).astype(
+        q.dtype
+    )  # (N, K)
+    feats = jnp.concatenate(
+        [jnp.ones((N, 1), q.dtype), q, (q[:, :, None] * q[:, None, :]).reshape(N, 9)], 1
+    )
+    sums = jnp.matmul(onehot.T, feats, precision="highest")  # (K, 13)
+    cnt, s1, s2 = sums[:, 0], sums[:, 1:4], sums[:, 4:].reshape(max_objects, 3, 3)
     c = jnp.maximum(cnt, 1.0)
     m = s1 / c[:, None]
     cov = s2 / c[:, None, None] - m[:, :, None] * m[:, None, :]
