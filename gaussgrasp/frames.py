@@ -20,7 +20,7 @@ import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
 from .clusters import grid_components
-from .plane import fit_plane
+from .plane import fit_plane_and_candidates, ransac_samples
 from .types import MIN_STD, pytree_dataclass
 
 __all__ = ["FramePerception", "perceive_frames"]
@@ -50,15 +50,6 @@ def _floor_cov(cov):
     return jnp.einsum("...ij,...j,...kj->...ik", vec, val, vec, precision="highest")
 
 
-def _table_axes(n):
-    """In-plane unit axes (x, y) of the table frame of :func:`gaussgrasp.plane.table_frame`."""
-    ex = jnp.array([1.0, 0.0, 0.0], n.dtype) - n[0] * n
-    ey = jnp.array([0.0, 1.0, 0.0], n.dtype) - n[1] * n
-    x = jnp.where(jnp.linalg.norm(ex) < 1e-3, ey, ex)
-    x = x / jnp.linalg.norm(x)
-    return x, jnp.cross(n, x)
-
-
 def _perceive_frame(
     points,
     key,
@@ -81,7 +72,7 @@ def _perceive_frame(
     flat = points.reshape(N, 3)
     valid = jnp.all(jnp.isfinite(flat), axis=-1)
     clean = jnp.where(valid[:, None], flat, 0.0)
-    n, d, inliers = fit_plane(
+    n, d, inliers, plane, cand = fit_plane_and_candidates(
         clean,
         valid,
         key,
@@ -90,19 +81,13 @@ def _perceive_frame(
         toward_origin,
         cos_tilt,
         height_range,
+        min_height,
+        max_height,
         num_hypotheses=num_hypotheses,
-        num_samples=4096 if N < 100_000 else 8192,
+        num_samples=ransac_samples(N),
     )
     found = inliers >= min_plane_points
-    h = clean @ n + d
-    plane = valid & (jnp.abs(h) < threshold)
-    x, y = _table_axes(n)
-    u, v = clean @ x, clean @ y
-    big = jnp.float32(1e9)
-    lo_u, hi_u = jnp.min(jnp.where(plane, u, big)), jnp.max(jnp.where(plane, u, -big))
-    lo_v, hi_v = jnp.min(jnp.where(plane, v, big)), jnp.max(jnp.where(plane, v, -big))
-    inside = (u >= lo_u) & (u <= hi_u) & (v >= lo_v) & (v <= hi_v)
-    cand = valid & (h > min_height) & (h < max_height) & inside & found
+    cand = cand & found
     roots = grid_components(clean.reshape(H, W, 3), cand.reshape(H, W), tolerance).reshape(N)
     seg = jnp.where(roots >= 0, roots, N)
     counts = jax.ops.segment_sum(jnp.ones(N, jnp.int32), seg, num_segments=N + 1)[:N]

@@ -39,7 +39,7 @@ from .clusters import merge_fragments, reattach
 from .clusters import radius_components as radius_components
 from .io import CloudError
 from .plane import fit_plane as fit_plane
-from .plane import table_frame
+from .plane import fit_plane_and_candidates, ransac_samples, table_frame
 from .types import Gaussian, Scene
 
 __all__ = [
@@ -269,8 +269,8 @@ def perceive(
     val_pad = np.zeros(size, bool)
     val_pad[: len(clean)] = valid
     f32 = np.float32
-    n, d, inliers = jax.device_get(
-        fit_plane(
+    n, d, inliers, plane_pts, cand = jax.device_get(
+        fit_plane_and_candidates(
             pts_pad,
             val_pad,
             jax.random.PRNGKey(seed),
@@ -279,8 +279,10 @@ def perceive(
             np.asarray(toward_origin),
             f32(cos_tilt),
             np.asarray(hr, f32),
+            f32(min_height),
+            f32(max_height),
             num_hypotheses=num_hypotheses,
-            num_samples=4096 if size < 100_000 else 8192,  # scoring samples: enough either way
+            num_samples=ransac_samples(size),
         )
     )
     if int(inliers) < min(min_plane_points, max(3, n_valid)) or int(inliers) < 3:
@@ -289,17 +291,8 @@ def perceive(
             f"{plane_threshold} m (min_plane_points={min_plane_points})"
         )
     n, d = np.asarray(n, np.float64), float(d)
-
-    # object points: above the plane, inside its extent (the plane inliers' bounding rectangle in
-    # plane coordinates)
     T_table = table_frame(n, d)
-    tab = clean @ T_table[:3, :3].T.astype(np.float32) + T_table[:3, 3].astype(np.float32)
-    h = tab[:, 2]
-    plane_pts = valid & (np.abs(h) < plane_threshold)
-    uv = tab[:, :2]
-    lo, hi = uv[plane_pts].min(axis=0), uv[plane_pts].max(axis=0)
-    inside = np.all((uv >= lo) & (uv <= hi), axis=1)
-    cand = valid & (h > min_height) & (h < max_height) & inside
+    plane_pts, cand = plane_pts[: len(clean)], cand[: len(clean)]
 
     # clusters
     roots = np.full(len(clean), -1, np.int64)

@@ -9,7 +9,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["fit_plane", "table_frame"]
+__all__ = [
+    "fit_plane",
+    "table_frame",
+    "object_candidates",
+    "fit_plane_and_candidates",
+    "ransac_samples",
+]
 
 
 def _orient(n, d, up, toward_origin):
@@ -109,3 +115,71 @@ def table_frame(n: np.ndarray, d: float) -> np.ndarray:
     T = np.eye(4)
     T[:3, :3], T[:3, 3] = R, -R @ origin
     return T
+
+
+def ransac_samples(num_points: int) -> int:
+    """Random points that score the RANSAC hypotheses: enough to rank planes whose inlier
+    fractions differ by a few percent, fewer for small clouds (an SR4000 frame)."""
+    return 2048 if num_points < 50_000 else 8192
+
+
+def _table_axes(n):
+    """In-plane unit axes (x, y) of :func:`table_frame`, in JAX."""
+    ex = jnp.array([1.0, 0.0, 0.0], n.dtype) - n[0] * n
+    ey = jnp.array([0.0, 1.0, 0.0], n.dtype) - n[1] * n
+    x = jnp.where(jnp.linalg.norm(ex) < 1e-3, ey, ex)
+    x = x / jnp.linalg.norm(x)
+    return x, jnp.cross(n, x)
+
+
+def object_candidates(points, valid, n, d, threshold, min_height, max_height):
+    """Plane inliers and object points of ``points (N, 3)`` for the plane ``(n, d)``, in JAX.
+
+    Object points lie between ``min_height`` and ``max_height`` above the plane and inside its
+    extent: the bounding rectangle of the inliers in the table frame's (x, y). Returns
+    ``(plane (N,), candidate (N,))`` booleans."""
+    h = points @ n + d
+    plane = valid & (jnp.abs(h) < threshold)
+    x, y = _table_axes(n)
+    u, v = points @ x, points @ y
+    big = jnp.asarray(1e9, points.dtype)
+    inside = (
+        (u >= jnp.min(jnp.where(plane, u, big)))
+        & (u <= jnp.max(jnp.where(plane, u, -big)))
+        & (v >= jnp.min(jnp.where(plane, v, big)))
+        & (v <= jnp.max(jnp.where(plane, v, -big)))
+    )
+    return plane, valid & (h > min_height) & (h < max_height) & inside
+
+
+@functools.partial(jax.jit, static_argnames=("num_hypotheses", "num_samples"))
+def fit_plane_and_candidates(
+    points,
+    valid,
+    key,
+    threshold,
+    up,
+    toward_origin,
+    cos_max_tilt,
+    height_range,
+    min_height,
+    max_height,
+    *,
+    num_hypotheses=256,
+    num_samples=8192,
+):
+    """:func:`fit_plane`, then :func:`object_candidates`, in one device call."""
+    n, d, inliers = fit_plane(
+        points,
+        valid,
+        key,
+        threshold,
+        up,
+        toward_origin,
+        cos_max_tilt,
+        height_range,
+        num_hypotheses=num_hypotheses,
+        num_samples=num_samples,
+    )
+    plane, cand = object_candidates(points, valid, n, d, threshold, min_height, max_height)
+    return n, d, inliers, plane, cand
