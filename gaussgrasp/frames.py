@@ -11,7 +11,6 @@ concave-crease split and the front-view correction.
 from __future__ import annotations
 
 import functools
-import math
 from typing import Any
 
 import jax
@@ -20,7 +19,7 @@ import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
 from .clusters import grid_components
-from .plane import fit_plane_and_candidates, ransac_samples
+from .plane import fit_plane_and_candidates, plane_priors, ransac_samples
 from .types import MIN_STD, pytree_dataclass
 
 __all__ = ["FramePerception", "perceive_frames"]
@@ -167,18 +166,7 @@ def perceive_frames(
         raise ValueError(f"frames must have shape (B, H, W, 3) or (H, W, 3); got {arr.shape}")
     single = arr.ndim == 3
     arr = arr[None] if single else arr
-    if up is None:
-        up_vec, toward, cos_tilt = np.array([0.0, 0.0, 1.0]), True, -1.0
-        if max_plane_tilt_deg is not None or plane_height_range is not None:
-            raise ValueError("max_plane_tilt_deg and plane_height_range need an up direction")
-    else:
-        up_vec = np.asarray(up, np.float64)
-        up_vec = up_vec / np.linalg.norm(up_vec)
-        toward = False
-        cos_tilt = math.cos(
-            math.radians(30.0 if max_plane_tilt_deg is None else max_plane_tilt_deg)
-        )
-    hr = (-np.inf, np.inf) if plane_height_range is None else tuple(map(float, plane_height_range))
+    up_vec, toward, cos_tilt, hr = plane_priors(up, max_plane_tilt_deg, plane_height_range)
     key = jax.random.PRNGKey(0) if key is None else key
     keys = jax.random.split(key, arr.shape[0])
     f32 = np.float32

@@ -39,7 +39,7 @@ from .clusters import merge_fragments, reattach
 from .clusters import radius_components as radius_components
 from .io import CloudError
 from .plane import fit_plane as fit_plane
-from .plane import fit_plane_and_candidates, ransac_samples, table_frame
+from .plane import fit_plane_and_candidates, plane_priors, ransac_samples, table_frame
 from .types import Gaussian, Scene
 
 __all__ = [
@@ -231,34 +231,7 @@ def perceive(
             raise CloudError(f"camera_to_world must be a finite 4x4 matrix; got shape {T.shape}")
         flat = (flat.astype(np.float64) @ T[:3, :3].T + T[:3, 3]).astype(np.float32)
         up = np.array([0.0, 0.0, 1.0]) if up is None else up
-    toward_origin = up is None  # orient the normal toward the sensor unless an up is known
-    if up is None:
-        up_vec, cos_tilt = np.array([0.0, 0.0, 1.0]), -1.0
-        if max_plane_tilt_deg is not None:
-            raise CloudError("max_plane_tilt_deg needs an up direction (up= or camera_to_world=)")
-    else:
-        up_vec = np.asarray(up, np.float64)
-        if up_vec.shape != (3,) or not np.all(np.isfinite(up_vec)) or np.linalg.norm(up_vec) == 0:
-            raise CloudError(f"up must be a nonzero finite 3-vector; got {up!r}")
-        up_vec = up_vec / np.linalg.norm(up_vec)
-        cos_tilt = float(
-            np.cos(np.radians(30.0 if max_plane_tilt_deg is None else max_plane_tilt_deg))
-        )
-    if plane_height_range is None:
-        hr = (-np.inf, np.inf)
-    else:
-        if up is None:
-            raise CloudError("plane_height_range needs an up direction (up= or camera_to_world=)")
-        try:
-            hr = tuple(float(v) for v in plane_height_range)
-        except (TypeError, ValueError) as e:
-            raise CloudError(
-                f"plane_height_range must be (lo, hi) metres; got {plane_height_range!r}"
-            ) from e
-        if len(hr) != 2 or not hr[0] < hr[1]:
-            raise CloudError(
-                f"plane_height_range must be (lo, hi) with lo < hi; got {plane_height_range!r}"
-            )
+    up_vec, toward_origin, cos_tilt, hr = plane_priors(up, max_plane_tilt_deg, plane_height_range)
     clean = np.where(valid[:, None], flat, 0.0).astype(np.float32)
 
     # plane (an unorganized cloud is padded to a bucketed size, so that clouds of similar size

@@ -4,6 +4,8 @@ frame a plane defines."""
 from __future__ import annotations
 
 import functools
+import math
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -15,6 +17,7 @@ __all__ = [
     "object_candidates",
     "fit_plane_and_candidates",
     "ransac_samples",
+    "plane_priors",
 ]
 
 
@@ -183,3 +186,34 @@ def fit_plane_and_candidates(
     )
     plane, cand = object_candidates(points, valid, n, d, threshold, min_height, max_height)
     return n, d, inliers, plane, cand
+
+
+def plane_priors(up: Any, max_tilt_deg: float | None, height_range: Any):
+    """Validate the plane priors of ``perceive`` / ``perceive_frames`` (host side).
+
+    Returns ``(up (3,), toward_origin, cos_max_tilt, (lo, hi))``: without ``up`` the normal is
+    turned toward the sensor and no tilt or height prior is possible; with it the normal points
+    along ``up`` and tilts at most ``max_tilt_deg`` (default 30) from it. Raises ``CloudError``.
+    """
+    from .io import CloudError
+
+    if up is None:
+        if max_tilt_deg is not None or height_range is not None:
+            raise CloudError(
+                "max_plane_tilt_deg and plane_height_range need an up direction "
+                "(up= or camera_to_world=)"
+            )
+        return np.array([0.0, 0.0, 1.0]), True, -1.0, (-np.inf, np.inf)
+    up_vec = np.asarray(up, np.float64)
+    if up_vec.shape != (3,) or not np.all(np.isfinite(up_vec)) or np.linalg.norm(up_vec) == 0:
+        raise CloudError(f"up must be a nonzero finite 3-vector; got {up!r}")
+    cos_tilt = math.cos(math.radians(30.0 if max_tilt_deg is None else max_tilt_deg))
+    if height_range is None:
+        return up_vec / np.linalg.norm(up_vec), False, cos_tilt, (-np.inf, np.inf)
+    try:
+        hr = tuple(float(v) for v in height_range)
+    except (TypeError, ValueError) as e:
+        raise CloudError(f"plane_height_range must be (lo, hi) metres; got {height_range!r}") from e
+    if len(hr) != 2 or not hr[0] < hr[1]:
+        raise CloudError(f"plane_height_range must be (lo, hi) with lo < hi; got {height_range!r}")
+    return up_vec / np.linalg.norm(up_vec), False, cos_tilt, hr
