@@ -264,7 +264,7 @@ def test_two_million_points():
 
 def test_bad_priors():
     pts = synthetic_table(np.random.default_rng(6))
-    with pytest.raises(CloudError, match="needs an up direction"):
+    with pytest.raises(CloudError, match="need an up direction"):
         perceive(pts, plane_height_range=(0.5, 1.0))
     with pytest.raises(CloudError, match="lo < hi"):
         perceive(pts, camera_to_world=np.eye(4), plane_height_range=(1.0, 0.5))
