@@ -217,6 +217,8 @@ def perceive(
             f"the point cloud has {flat.shape[0]} points; at most {MAX_POINTS} are accepted "
             "(downsample it first)"
         )
+    if grid_backend not in ("auto", "jax", "host"):
+        raise ValueError(f"grid_backend must be 'auto', 'jax' or 'host'; got {grid_backend!r}")
     if organized is None:
         organized = arr.ndim == 3
     if organized and arr.ndim != 3:
@@ -288,12 +290,8 @@ def perceive(
                         jnp.asarray(grid), jnp.asarray(cand_hw), jnp.float32(cluster_tolerance)
                     )
                 ).astype(np.int64)
-            elif backend == "host":
-                r = grid_components_host(grid, cand_hw, cluster_tolerance)
             else:
-                raise ValueError(
-                    f"grid_backend must be 'auto', 'jax' or 'host'; got {grid_backend!r}"
-                )
+                r = grid_components_host(grid, cand_hw, cluster_tolerance)
             if split_touching:
                 whole = grid_components_host(grid, cand.reshape(H, W), cluster_tolerance)
                 reattach(grid, r, crease, whole, cluster_tolerance)

@@ -272,3 +272,8 @@ def test_bad_priors():
         perceive(pts, camera_to_world=np.eye(3))
     with pytest.raises(CloudError, match="up must be"):
         perceive(pts, up=(0, 0, 0))
+
+
+def test_bad_backend_is_named():
+    with pytest.raises(ValueError, match="grid_backend"):
+        perceive(synthetic_table(np.random.default_rng(7)), grid_backend="gpu")
