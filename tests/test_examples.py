@@ -12,7 +12,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def run(*args):
-    res = subprocess.run([sys.executable, *map(str, args)], capture_output=True, text=True, cwd=ROOT)
+    res = subprocess.run(
+        [sys.executable, *map(str, args)], capture_output=True, text=True, cwd=ROOT
+    )
     assert res.returncode == 0, res.stderr[-2000:]
     return res.stdout
 
@@ -29,7 +31,9 @@ def test_cost_landscape(tmp_path):
 
 @pytest.mark.skipif(not REAL.is_dir(), reason="no real data")
 def test_perceive_and_plan():
-    out = run(ROOT / "examples" / "03_perceive_and_plan.py", "--cloud", REAL / "mosd" / "test11.pcd")
+    out = run(
+        ROOT / "examples" / "03_perceive_and_plan.py", "--cloud", REAL / "mosd" / "test11.pcd"
+    )
     assert "3 objects" in out and "grasp of object 1" in out
 
 

@@ -1,0 +1,206 @@
+"""MJCF models written by this project: a 7-DoF arm with the KUKA LWR-4's link lengths and a
+3-finger pinch hand whose sites are the planner's hand points (one source of truth).
+
+Work in progress for issue 4 (grasp execution): the models and their agreement with the planner's
+:class:`gaussgrasp.HandModel`; control, sensing and the retry loop come next.
+
+Frames. The arm's base stands at ``base_pos`` (world, z up; the robot faces +y, matching the
+planner's default beta range). The hand body's frame is the planner's hand frame: origin at the
+palm centre (site ``P0``), +z the approach (out of the flange), +x the closing axis (thumb on -x,
+the two fingers on +x at y = +-spread/2). With all finger joints at 0 the hand is in its open
+pre-grasp shape and the sites ``P0``...``P9`` sit exactly at ``HandModel.create(...)``'s points.
+Finger joints close for positive angles.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+import gaussgrasp as gg
+
+__all__ = ["HandDims", "LWR4", "arm_hand_xml", "arm_hand_model", "hand_model_from_sites"]
+
+
+@dataclasses.dataclass(frozen=True)
+class HandDims:
+    """The pinch hand's dimensions, metres (the same numbers as ``HandModel.create``)."""
+
+    palm_width: float = 0.08
+    finger_length: float = 0.10
+    finger_spread: float = 0.04
+    tip_opening: float = 0.11
+    phalanx_radius: float = 0.009
+
+    def hand_model(self) -> gg.HandModel:
+        return gg.HandModel.create(
+            palm_width=self.palm_width,
+            finger_length=self.finger_length,
+            finger_spread=self.finger_spread,
+            tip_opening=self.tip_opening,
+        )
+
+
+@dataclasses.dataclass(frozen=True)
+class LWR4:
+    """KUKA LWR-4 link lengths (metres) and joint limits (degrees)."""
+
+    shoulder: float = 0.31  # base to joint 2
+    upper_arm: float = 0.40  # joint 2 to joint 4
+    forearm: float = 0.39  # joint 4 to joint 6
+    flange: float = 0.078  # joint 6 to the flange
+    palm_offset: float = 0.06  # flange to the palm centre
+    limits_deg: tuple[float, ...] = (170, 120, 170, 120, 170, 120, 170)
+    link_radius: float = 0.06
+
+
+def _f(v) -> str:
+    return " ".join(f"{x:.6g}" for x in np.atleast_1d(v))
+
+
+def _finger(name: str, base, mid, tip, axis: str, radius: float) -> str:
+    base, mid, tip = (np.asarray(v, float) for v in (base, mid, tip))
+    return f"""
+      <body name="{name}_proximal" pos="{_f(base)}">
+        <joint name="{name}_base" type="hinge" axis="{axis}" range="-0.3 1.6" damping="0.05" armature="0.001"/>
+        <geom name="{name}_proximal" type="capsule" fromto="0 0 0 {_f(mid - base)}" size="{radius}" class="robot"/>
+        <site name="{name}_base_site" pos="0 0 0" size="0.004"/>
+        <body name="{name}_distal" pos="{_f(mid - base)}">
+          <joint name="{name}_distal" type="hinge" axis="{axis}" range="-0.3 1.6" damping="0.05" armature="0.001"/>
+          <geom name="{name}_distal" type="capsule" fromto="0 0 0 {_f(tip - mid)}" size="{radius}" class="robot"/>
+          <site name="{name}_mid_site" pos="0 0 0" size="0.004"/>
+          <site name="{name}_tip_site" pos="{_f(tip - mid)}" size="0.004"/>
+        </body>
+      </body>"""
+
+
+def arm_hand_xml(
+    hand: HandDims = HandDims(),
+    arm: LWR4 = LWR4(),
+    base_pos=(0.0, -0.55, 0.75),
+    table_height: float = 0.75,
+    extra_worldbody: str = "",
+) -> str:
+    """The MJCF text of a floor, a table (top at ``table_height``), the arm and the hand."""
+    pts = np.asarray(hand.hand_model().points, np.float64)
+    thumb = _finger("thumb", pts[1], pts[4], pts[7], "0 1 0", hand.phalanx_radius)
+    f1 = _finger("finger1", pts[2], pts[5], pts[8], "0 -1 0", hand.phalanx_radius)
+    f2 = _finger("finger2", pts[3], pts[6], pts[9], "0 -1 0", hand.phalanx_radius)
+    lim = [np.radians(v) for v in arm.limits_deg]
+    r = arm.link_radius
+    finger_joints = [
+        "thumb_base",
+        "thumb_distal",
+        "finger1_base",
+        "finger1_distal",
+        "finger2_base",
+        "finger2_distal",
+    ]
+    arm_act = "\n".join(
+        f'<position name="a{i + 1}" joint="j{i + 1}" kp="300" kv="30" ctrlrange="{-lim[i]:.4f} {lim[i]:.4f}"/>'
+        for i in range(7)
+    )
+    hand_act = "\n".join(
+        f'<position name="{j}" joint="{j}" kp="2" kv="0.05" ctrlrange="-0.3 1.6"/>'
+        for j in finger_joints
+    )
+    sensors = "\n".join(f'<jointactuatorfrc name="{j}_torque" joint="{j}"/>' for j in finger_joints)
+    sites = "\n".join(
+        f'<site name="P{i}" pos="{_f(pts[i])}" size="0.003" rgba="1 0 0 0.5"/>' for i in (0,)
+    )
+    return f"""
+<mujoco model="lwr4_pinch_hand">
+  <option timestep="{1 / 240:.8f}" integrator="implicitfast"/>
+  <default>
+    <default class="robot"><geom contype="2" conaffinity="1" rgba="0.7 0.7 0.75 1" density="800"/></default>
+    <default class="env"><geom contype="1" conaffinity="3" friction="0.8 0.01 0.001"/></default>
+  </default>
+  <asset><material name="unused" rgba="1 1 1 1"/></asset>
+  <worldbody>
+    <geom name="floor" type="plane" size="3 3 0.1" class="env" rgba="0.5 0.5 0.5 1"/>
+    <geom name="table" type="box" pos="0 0 {table_height - 0.02:g}" size="0.6 0.4 0.02" class="env"
+          rgba="0.6 0.45 0.3 1"/>
+    <body name="base" pos="{_f(base_pos)}">
+      <geom name="base" type="box" size="0.08 0.08 0.05" pos="0 0 0.05" class="robot"/>
+      <body name="link1" pos="0 0 0.1">
+        <joint name="j1" axis="0 0 1" range="{-lim[0]:.4f} {lim[0]:.4f}" damping="2" armature="0.05"/>
+        <geom type="capsule" fromto="0 0 0 0 0 {arm.shoulder - 0.1:g}" size="{r}" class="robot"/>
+        <body name="link2" pos="0 0 {arm.shoulder - 0.1:g}">
+          <joint name="j2" axis="0 1 0" range="{-lim[1]:.4f} {lim[1]:.4f}" damping="2" armature="0.05"/>
+          <geom type="capsule" fromto="0 0 0 0 0 {arm.upper_arm / 2:g}" size="{r}" class="robot"/>
+          <body name="link3" pos="0 0 {arm.upper_arm / 2:g}">
+            <joint name="j3" axis="0 0 1" range="{-lim[2]:.4f} {lim[2]:.4f}" damping="1" armature="0.03"/>
+            <geom type="capsule" fromto="0 0 0 0 0 {arm.upper_arm / 2:g}" size="{r}" class="robot"/>
+            <body name="link4" pos="0 0 {arm.upper_arm / 2:g}">
+              <joint name="j4" axis="0 -1 0" range="{-lim[3]:.4f} {lim[3]:.4f}" damping="1" armature="0.03"/>
+              <geom type="capsule" fromto="0 0 0 0 0 {arm.forearm / 2:g}" size="{r * 0.9:g}" class="robot"/>
+              <body name="link5" pos="0 0 {arm.forearm / 2:g}">
+                <joint name="j5" axis="0 0 1" range="{-lim[4]:.4f} {lim[4]:.4f}" damping="0.5" armature="0.02"/>
+                <geom type="capsule" fromto="0 0 0 0 0 {arm.forearm / 2:g}" size="{r * 0.9:g}" class="robot"/>
+                <body name="link6" pos="0 0 {arm.forearm / 2:g}">
+                  <joint name="j6" axis="0 1 0" range="{-lim[5]:.4f} {lim[5]:.4f}" damping="0.5" armature="0.02"/>
+                  <geom type="capsule" fromto="0 0 0 0 0 {arm.flange / 2:g}" size="{r * 0.8:g}" class="robot"/>
+                  <body name="link7" pos="0 0 {arm.flange / 2:g}">
+                    <joint name="j7" axis="0 0 1" range="{-lim[6]:.4f} {lim[6]:.4f}" damping="0.3" armature="0.01"/>
+                    <geom type="capsule" fromto="0 0 0 0 0 {arm.flange / 2:g}" size="{r * 0.7:g}" class="robot"/>
+                    <body name="hand" pos="0 0 {arm.flange / 2 + arm.palm_offset:g}">
+                      <geom name="palm" type="box" size="{hand.palm_width / 2 + 0.01:g} {hand.finger_spread / 2 + 0.015:g} 0.02"
+                            pos="0 0 -0.02" class="robot"/>
+                      {sites}
+                      {thumb}{f1}{f2}
+                    </body>
+                  </body>
+                </body>
+              </body>
+            </body>
+          </body>
+        </body>
+      </body>
+    </body>
+    {extra_worldbody}
+  </worldbody>
+  <actuator>
+{arm_act}
+{hand_act}
+  </actuator>
+  <sensor>
+{sensors}
+  </sensor>
+</mujoco>"""
+
+
+def arm_hand_model(**kwargs) -> mujoco.MjModel:
+    """:func:`arm_hand_xml` compiled by MuJoCo."""
+    return mujoco.MjModel.from_xml_string(arm_hand_xml(**kwargs))
+
+
+_SITE_ORDER = (
+    "P0",
+    "thumb_base_site",
+    "finger1_base_site",
+    "finger2_base_site",
+    "thumb_mid_site",
+    "finger1_mid_site",
+    "finger2_mid_site",
+    "thumb_tip_site",
+    "finger1_tip_site",
+    "finger2_tip_site",
+)
+
+
+def hand_model_from_sites(model: mujoco.MjModel, hand: HandDims = HandDims()) -> gg.HandModel:
+    """The planner's HandModel read off the hand's sites in the open pose (finger joints at 0),
+    in the hand body's frame: the points the planner scores are the ones the simulation moves."""
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    hid = model.body("hand").id
+    R, p = data.xmat[hid].reshape(3, 3), data.xpos[hid]
+    pts = np.stack([R.T @ (data.site(name).xpos - p) for name in _SITE_ORDER])
+    return gg.HandModel(
+        points=jnp.asarray(pts, jnp.float32),
+        finger_length=jnp.asarray(hand.finger_length, jnp.float32),
+        palm_width=jnp.asarray(hand.palm_width, jnp.float32),
+    )
