@@ -32,7 +32,7 @@ and ``inf`` if the candidate breaks the table rule (Eq. 9). Choices where the pa
   The default, 600, was chosen on the built-in kitchen objects (4-9 cm wide, 4-25 cm tall): with
   100 the hand backs off until its fingertips stop short of the object (the Gaussian tails beside
   the object cost more than 7 cm of delta); with 600 the fingertips reach past the target's centre
-  for all but the widest objects (8.5 cm cans, nearly the hand's 11 cm opening).
+  (measured with the default hand's 13 cm fingertip opening).
 """
 
 from __future__ import annotations

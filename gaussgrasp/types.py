@@ -140,11 +140,12 @@ class HandModel:
         """A 3-finger pinch hand shaped like the paper's DLR-HIT hand in pre-grasp.
 
         Dimensions (metres): palm width 0.08 (thumb base to finger bases), finger length 0.10,
-        the two opposed fingers 0.04 apart, fingertips opened to 0.11 apart (so objects up to
-        about 9 cm across fit between thumb and fingers).
+        the two opposed fingers 0.04 apart, fingertips opened to 0.13 apart (so objects up to
+        about 11 cm across fit between thumb and fingers; with 0.11 the planner backed the hand
+        off 8-8.5 cm wide cans and mugs until the fingertips stopped short of them).
         """
         return HandModel.create(
-            palm_width=0.08, finger_length=0.10, finger_spread=0.04, tip_opening=0.11
+            palm_width=0.08, finger_length=0.10, finger_spread=0.04, tip_opening=0.13
         )
 
     @staticmethod

@@ -32,7 +32,7 @@ class HandDims:
     palm_width: float = 0.08
     finger_length: float = 0.10
     finger_spread: float = 0.04
-    tip_opening: float = 0.11
+    tip_opening: float = 0.13
     phalanx_radius: float = 0.009
 
     def hand_model(self) -> gg.HandModel:

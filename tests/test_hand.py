@@ -57,7 +57,7 @@ def test_hand_points_match_reference_and_default_dimensions():
     np.testing.assert_allclose(pts[0], 0.0)
     np.testing.assert_allclose(pts[7:, 2], float(hand.finger_length))
     np.testing.assert_allclose(pts[2, 0] - pts[1, 0], float(hand.palm_width), rtol=1e-6)
-    assert pts[8, 0] - pts[7, 0] == pytest.approx(0.11, rel=1e-6)  # tip opening
+    assert pts[8, 0] - pts[7, 0] == pytest.approx(0.13, rel=1e-6)  # tip opening
     mu = np.array([0.3, -0.2, 0.15])
     for alpha, beta in ANGLES:
         ours = hand_points(
