@@ -16,7 +16,6 @@ its pixels) over the 12 mOSD scenes, with and without the concave-crease split.
 from __future__ import annotations
 
 import json
-import os
 import platform
 import sys
 import time
@@ -28,7 +27,8 @@ import tyro
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import gaussgrasp as gg  # noqa: E402
-from tests.realdata import REAL, mosd_labels  # noqa: E402
+from benchmarks.common import device_info, hardware_name  # noqa: E402
+from tests.realdata import REAL, mosd_labels, object_recall  # noqa: E402
 
 ALL = [
     "learn0",
@@ -74,18 +74,6 @@ def open3d_frame(points: np.ndarray):
     labels = np.asarray(above.cluster_dbscan(eps=0.015, min_points=10))
     sizes = np.bincount(labels[labels >= 0]) if (labels >= 0).any() else np.zeros(0, int)
     return int(np.sum(sizes >= 200))
-
-
-def object_recall(truth: np.ndarray, ours: np.ndarray) -> tuple[int, int]:
-    objs = sorted({int(v) // 10 for v in truth[truth >= 20].ravel()})
-    found = 0
-    for o in objs:
-        m = truth // 10 == o
-        ious = [
-            np.sum(m & (ours == k)) / np.sum(m | (ours == k)) for k in np.unique(ours[m]) if k > 0
-        ]
-        found += max(ious, default=0.0) >= 0.5
-    return found, len(objs)
 
 
 def main(
@@ -181,13 +169,7 @@ def main(
                 )
             )
 
-    dev = jax.devices()[0]
-    cpu = platform.processor()
-    try:
-        with open("/proc/cpuinfo") as f:
-            cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
+    info = device_info()
     versions = dict(
         python=platform.python_version(),
         jax=jax.__version__,
@@ -201,7 +183,7 @@ def main(
     except ImportError:
         pass
     result = dict(
-        device=dict(platform=dev.platform, kind=dev.device_kind, cpu=cpu, cpu_count=os.cpu_count()),
+        device=info,
         versions=versions,
         date=time.strftime("%Y-%m-%d %H:%M:%S %Z"),
         frames=rows,
@@ -209,9 +191,9 @@ def main(
     )
     json_path.parent.mkdir(parents=True, exist_ok=True)
     json_path.write_text(json.dumps(result, indent=2))
-    hw = dev.device_kind if dev.platform != "cpu" else f"{cpu} ({os.cpu_count()} cores)"
+    hw = hardware_name(info)
     md = [
-        f"# bench_perception on {dev.platform}: {hw}",
+        f"# bench_perception on {info['platform']}: {hw}",
         "",
         f"{result['date']}; " + ", ".join(f"{k} {v}" for k, v in versions.items()),
         "",

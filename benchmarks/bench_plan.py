@@ -21,7 +21,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
 import platform
 import sys
 import time
@@ -34,6 +33,7 @@ import tyro
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import gaussgrasp as gg  # noqa: E402
+from benchmarks.common import device_info, hardware_name  # noqa: E402
 from gaussgrasp.plan import SearchParams, make_grid, sweep  # noqa: E402
 from tests import reference as ref  # noqa: E402
 
@@ -211,7 +211,6 @@ def main(
     """
     if quick:
         candidates, obstacles = (1_000, 10_000), (0, 4)
-    dev = jax.devices()[0]
     params = SearchParams.create()
     rows: list[Row] = []
 
@@ -291,20 +290,10 @@ def main(
             flush=True,
         )
 
-    cpu_name = platform.processor()
-    try:
-        with open("/proc/cpuinfo") as f:
-            cpu_name = next(
-                line.split(":", 1)[1].strip() for line in f if line.startswith("model name")
-            )
-    except (OSError, StopIteration):
-        pass
     import optax
 
     result = dict(
-        device=dict(
-            platform=dev.platform, kind=dev.device_kind, cpu=cpu_name, cpu_count=os.cpu_count()
-        ),
+        device=device_info(),
         versions=dict(
             python=platform.python_version(),
             jax=jax.__version__,
@@ -325,7 +314,7 @@ def main(
 
 def markdown(result) -> str:
     dev = result["device"]
-    hw = dev["kind"] if dev["platform"] != "cpu" else f"{dev['cpu']} ({dev['cpu_count']} cores)"
+    hw = hardware_name(dev)
     lines = [
         f"# bench_plan on {dev['platform']}: {hw}",
         "",

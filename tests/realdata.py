@@ -34,3 +34,18 @@ def mosd_stats() -> dict[str, dict[str, str]]:
         row = dict(zip(head, line.split("\t"), strict=True))
         out[Path(row["file"]).stem] = row
     return out
+
+
+def object_recall(labels_true: np.ndarray, labels_ours: np.ndarray) -> tuple[int, int]:
+    """(found, total): true mOSD objects matched by one of ours with IoU >= 0.5 (pixel sets)."""
+    objs = sorted({int(v) // 10 for v in labels_true[labels_true >= 20].ravel()})
+    found = 0
+    for o in objs:
+        m = labels_true // 10 == o
+        ious = [
+            np.sum(m & (labels_ours == k)) / np.sum(m | (labels_ours == k))
+            for k in np.unique(labels_ours[m])
+            if k > 0
+        ]
+        found += max(ious, default=0.0) >= 0.5
+    return found, len(objs)

@@ -9,7 +9,7 @@ import gaussgrasp as gg
 from gaussgrasp.io import CloudError, load_cloud
 from gaussgrasp.perception import grid_components, grid_components_host, perceive
 
-from .realdata import REAL, mosd_labels, mosd_stats, needs_real_data
+from .realdata import REAL, mosd_labels, mosd_stats, needs_real_data, object_recall
 
 SEPARATE = ["learn0", "learn13", "test0", "test11", "test36", "test39"]  # objects = clusters
 
@@ -47,21 +47,6 @@ def test_mosd_plane_and_objects(name, split):
     assert len(found) == len(truth)  # each object found once
     # most true table points are labelled plane
     assert np.mean(res.labels[(labels >= 1) & (labels <= 9)] == 0) > 0.9
-
-
-def object_recall(labels_true, labels_ours):
-    """Fraction of true objects matched by one of ours with IoU >= 0.5 (pixel sets)."""
-    objs = sorted({int(v) // 10 for v in labels_true[labels_true >= 20].ravel()})
-    found = 0
-    for o in objs:
-        m = labels_true // 10 == o
-        ious = [
-            np.sum(m & (labels_ours == k)) / np.sum(m | (labels_ours == k))
-            for k in np.unique(labels_ours[m])
-            if k > 0
-        ]
-        found += max(ious, default=0.0) >= 0.5
-    return found, len(objs)
 
 
 @needs_real_data
