@@ -239,10 +239,10 @@ def perceive(
     # plane (an unorganized cloud is padded to a bucketed size, so that clouds of similar size
     # share one compilation; an organized one keeps its sensor's fixed size)
     size = len(clean) if organized else _bucket(len(clean))
-    pts_pad = np.zeros((size, 3), np.float32)
-    pts_pad[: len(clean)] = clean
-    val_pad = np.zeros(size, bool)
-    val_pad[: len(clean)] = valid
+    pts_pad, val_pad = clean, valid
+    if size > len(clean):
+        pts_pad = np.concatenate([clean, np.zeros((size - len(clean), 3), np.float32)])
+        val_pad = np.concatenate([valid, np.zeros(size - len(clean), bool)])
     f32 = np.float32
     n, d, inliers, plane_pts, cand = jax.device_get(
         fit_plane_and_candidates(
