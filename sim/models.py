@@ -77,6 +77,35 @@ def _finger(name: str, base, mid, tip, axis: str, radius: float) -> str:
       </body>"""
 
 
+# per joint: axis, capsule length (to the next joint) from the link lengths, radius factor,
+# damping (N m s/rad), armature (kg m^2); joints alternate about z and y like the LWR-4's
+_JOINTS = (
+    ("0 0 1", lambda a: a.shoulder - 0.1, 1.0, 2.0, 0.05),
+    ("0 1 0", lambda a: a.upper_arm / 2, 1.0, 2.0, 0.05),
+    ("0 0 1", lambda a: a.upper_arm / 2, 1.0, 1.0, 0.03),
+    ("0 -1 0", lambda a: a.forearm / 2, 0.9, 1.0, 0.03),
+    ("0 0 1", lambda a: a.forearm / 2, 0.9, 0.5, 0.02),
+    ("0 1 0", lambda a: a.flange / 2, 0.8, 0.5, 0.02),
+    ("0 0 1", lambda a: a.flange / 2, 0.7, 0.3, 0.01),
+)
+
+
+def _arm_chain(arm: LWR4, tip: str) -> str:
+    """Links 1-7 nested body in body (link 1 starts 0.1 m above the base), ``tip`` inside link 7."""
+    xml = tip
+    for i in reversed(range(7)):
+        axis, length, radius, damping, armature = _JOINTS[i]
+        pos = 0.1 if i == 0 else _JOINTS[i - 1][1](arm)
+        lim = np.radians(arm.limits_deg[i])
+        xml = f"""
+<body name="link{i + 1}" pos="0 0 {pos:g}">
+  <joint name="j{i + 1}" axis="{axis}" range="{-lim:.4f} {lim:.4f}" damping="{damping:g}" armature="{armature:g}"/>
+  <geom type="capsule" fromto="0 0 0 0 0 {length(arm):g}" size="{arm.link_radius * radius:g}" class="robot"/>
+  {xml}
+</body>"""
+    return xml
+
+
 def arm_hand_xml(
     hand: HandDims = HandDims(),
     arm: LWR4 = LWR4(),
@@ -90,7 +119,6 @@ def arm_hand_xml(
     f1 = _finger("finger1", pts[2], pts[5], pts[8], "0 -1 0", hand.phalanx_radius)
     f2 = _finger("finger2", pts[3], pts[6], pts[9], "0 -1 0", hand.phalanx_radius)
     lim = [np.radians(v) for v in arm.limits_deg]
-    r = arm.link_radius
     finger_joints = [
         "thumb_base",
         "thumb_distal",
@@ -108,9 +136,14 @@ def arm_hand_xml(
         for j in finger_joints
     )
     sensors = "\n".join(f'<jointactuatorfrc name="{j}_torque" joint="{j}"/>' for j in finger_joints)
-    sites = "\n".join(
-        f'<site name="P{i}" pos="{_f(pts[i])}" size="0.003" rgba="1 0 0 0.5"/>' for i in (0,)
-    )
+    hand_body = f"""
+<body name="hand" pos="0 0 {arm.flange / 2 + arm.palm_offset:g}">
+  <geom name="palm" type="box" size="{hand.palm_width / 2 + 0.01:g} {hand.finger_spread / 2 + 0.015:g} 0.02"
+        pos="0 0 -0.02" class="robot"/>
+  <site name="P0" pos="{_f(pts[0])}" size="0.003" rgba="1 0 0 0.5"/>
+  {thumb}{f1}{f2}
+</body>"""
+    arm_chain = _arm_chain(arm, hand_body)
     return f"""
 <mujoco model="lwr4_pinch_hand">
   <option timestep="{1 / 240:.8f}" integrator="implicitfast"/>
@@ -125,40 +158,7 @@ def arm_hand_xml(
           rgba="0.6 0.45 0.3 1"/>
     <body name="base" pos="{_f(base_pos)}">
       <geom name="base" type="box" size="0.08 0.08 0.05" pos="0 0 0.05" class="robot"/>
-      <body name="link1" pos="0 0 0.1">
-        <joint name="j1" axis="0 0 1" range="{-lim[0]:.4f} {lim[0]:.4f}" damping="2" armature="0.05"/>
-        <geom type="capsule" fromto="0 0 0 0 0 {arm.shoulder - 0.1:g}" size="{r}" class="robot"/>
-        <body name="link2" pos="0 0 {arm.shoulder - 0.1:g}">
-          <joint name="j2" axis="0 1 0" range="{-lim[1]:.4f} {lim[1]:.4f}" damping="2" armature="0.05"/>
-          <geom type="capsule" fromto="0 0 0 0 0 {arm.upper_arm / 2:g}" size="{r}" class="robot"/>
-          <body name="link3" pos="0 0 {arm.upper_arm / 2:g}">
-            <joint name="j3" axis="0 0 1" range="{-lim[2]:.4f} {lim[2]:.4f}" damping="1" armature="0.03"/>
-            <geom type="capsule" fromto="0 0 0 0 0 {arm.upper_arm / 2:g}" size="{r}" class="robot"/>
-            <body name="link4" pos="0 0 {arm.upper_arm / 2:g}">
-              <joint name="j4" axis="0 -1 0" range="{-lim[3]:.4f} {lim[3]:.4f}" damping="1" armature="0.03"/>
-              <geom type="capsule" fromto="0 0 0 0 0 {arm.forearm / 2:g}" size="{r * 0.9:g}" class="robot"/>
-              <body name="link5" pos="0 0 {arm.forearm / 2:g}">
-                <joint name="j5" axis="0 0 1" range="{-lim[4]:.4f} {lim[4]:.4f}" damping="0.5" armature="0.02"/>
-                <geom type="capsule" fromto="0 0 0 0 0 {arm.forearm / 2:g}" size="{r * 0.9:g}" class="robot"/>
-                <body name="link6" pos="0 0 {arm.forearm / 2:g}">
-                  <joint name="j6" axis="0 1 0" range="{-lim[5]:.4f} {lim[5]:.4f}" damping="0.5" armature="0.02"/>
-                  <geom type="capsule" fromto="0 0 0 0 0 {arm.flange / 2:g}" size="{r * 0.8:g}" class="robot"/>
-                  <body name="link7" pos="0 0 {arm.flange / 2:g}">
-                    <joint name="j7" axis="0 0 1" range="{-lim[6]:.4f} {lim[6]:.4f}" damping="0.3" armature="0.01"/>
-                    <geom type="capsule" fromto="0 0 0 0 0 {arm.flange / 2:g}" size="{r * 0.7:g}" class="robot"/>
-                    <body name="hand" pos="0 0 {arm.flange / 2 + arm.palm_offset:g}">
-                      <geom name="palm" type="box" size="{hand.palm_width / 2 + 0.01:g} {hand.finger_spread / 2 + 0.015:g} 0.02"
-                            pos="0 0 -0.02" class="robot"/>
-                      {sites}
-                      {thumb}{f1}{f2}
-                    </body>
-                  </body>
-                </body>
-              </body>
-            </body>
-          </body>
-        </body>
-      </body>
+      {arm_chain}
     </body>
     {extra_worldbody}
   </worldbody>
