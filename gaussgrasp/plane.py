@@ -108,11 +108,7 @@ def table_frame(n: np.ndarray, d: float) -> np.ndarray:
     """``T_table_input`` (4x4): z along the plane normal ``n``, z = 0 on the plane ``n.p + d = 0``,
     x along the input x axis projected onto the plane (y if x is nearly normal to it)."""
     z = n / np.linalg.norm(n)
-    x = np.array([1.0, 0.0, 0.0]) - z[0] * z
-    if np.linalg.norm(x) < 1e-3:
-        x = np.array([0.0, 1.0, 0.0]) - z[1] * z
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
+    x, y = table_axes(z, np)
     R = np.stack([x, y, z])
     origin = -d * z  # the input origin projected onto the plane
     T = np.eye(4)
@@ -126,13 +122,15 @@ def ransac_samples(num_points: int) -> int:
     return 2048 if num_points < 50_000 else 8192
 
 
-def _table_axes(n):
-    """In-plane unit axes (x, y) of :func:`table_frame`, in JAX."""
-    ex = jnp.array([1.0, 0.0, 0.0], n.dtype) - n[0] * n
-    ey = jnp.array([0.0, 1.0, 0.0], n.dtype) - n[1] * n
-    x = jnp.where(jnp.linalg.norm(ex) < 1e-3, ey, ex)
-    x = x / jnp.linalg.norm(x)
-    return x, jnp.cross(n, x)
+def table_axes(n, xp=jnp):
+    """In-plane unit axes (x, y) of the table frame for a unit normal ``n``: x is the input x axis
+    projected onto the plane (y if x is nearly normal to it), y = n x x. ``xp`` is ``jax.numpy``
+    (traced, for the device path) or ``numpy`` (for :func:`table_frame`)."""
+    ex = xp.asarray([1.0, 0.0, 0.0], n.dtype) - n[0] * n
+    ey = xp.asarray([0.0, 1.0, 0.0], n.dtype) - n[1] * n
+    x = xp.where(xp.linalg.norm(ex) < 1e-3, ey, ex)
+    x = x / xp.linalg.norm(x)
+    return x, xp.cross(n, x)
 
 
 def object_candidates(points, valid, n, d, threshold, min_height, max_height):
@@ -143,7 +141,7 @@ def object_candidates(points, valid, n, d, threshold, min_height, max_height):
     ``(plane (N,), candidate (N,))`` booleans."""
     h = points @ n + d
     plane = valid & (jnp.abs(h) < threshold)
-    x, y = _table_axes(n)
+    x, y = table_axes(n)
     u, v = points @ x, points @ y
     big = jnp.asarray(1e9, points.dtype)
     inside = (
