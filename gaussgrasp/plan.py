@@ -11,7 +11,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-from typing import Any, Literal
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -34,7 +34,6 @@ __all__ = [
     "trace_count",
 ]
 
-AlphaMode = Literal["auto", "paper", "continuous"]
 
 _trace_count = 0
 """Times the planner was traced (compiled); tests read it to prove there is no recompilation."""

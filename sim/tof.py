@@ -34,6 +34,7 @@ __all__ = [
     "cast_cpu",
     "cast_mjx",
     "apply_noise",
+    "geom_brightness",
     "capture",
 ]
 
