@@ -28,6 +28,7 @@ __all__ = [
     "plan_batch",
     "grasp_cost",
     "sweep",
+    "plan_seeds",
     "SearchParams",
     "GridConfig",
     "make_grid",
@@ -181,18 +182,7 @@ def _refine(scene, hand, params: SearchParams, grid: GridConfig, alpha, beta, de
     return best_u * scale, best_v
 
 
-def _plan_one(scene: Scene, hand: HandModel, params: SearchParams, grid: GridConfig) -> Grasp:
-    costs, (alphas, betas, deltas) = sweep(scene, hand, params, grid)
-    flat = costs.reshape(-1)
-    _, idx = jax.lax.top_k(-flat, grid.num_seeds)
-    ia, rem = jnp.divmod(idx, grid.n_beta * grid.n_delta)
-    ib, id_ = jnp.divmod(rem, grid.n_delta)
-    seed_a, seed_b, seed_d = alphas[ia], betas[ib], deltas[id_]
-    x, v = jax.vmap(_refine, in_axes=(None, None, None, None, 0, 0, 0))(
-        scene, hand, params, grid, seed_a, seed_b, seed_d
-    )
-    k = jnp.argmin(v)
-    alpha, beta, delta = seed_a[k], x[k, 0], x[k, 1]
+def _grasp_at(scene, hand, params, alpha, beta, delta) -> Grasp:
     terms = candidate_cost(alpha, beta, delta, scene, hand, params.cost)
     return Grasp(
         alpha=alpha,
@@ -205,6 +195,29 @@ def _plan_one(scene: Scene, hand: HandModel, params: SearchParams, grid: GridCon
         finger_points=hand_points(alpha, beta, delta, scene.target.mean, hand),
         feasible=terms.feasible,
     )
+
+
+def plan_seeds(scene: Scene, hand: HandModel, params: SearchParams, grid: GridConfig) -> Grasp:
+    """All ``grid.num_seeds`` refined candidates of one scene, best first (a Grasp with a leading
+    seed axis); ``plan`` returns the first. Traceable: ``sim`` calls it inside its rollout to
+    fall back on the next candidate when the best one is out of the arm's reach."""
+    costs, (alphas, betas, deltas) = sweep(scene, hand, params, grid)
+    flat = costs.reshape(-1)
+    _, idx = jax.lax.top_k(-flat, grid.num_seeds)
+    ia, rem = jnp.divmod(idx, grid.n_beta * grid.n_delta)
+    ib, id_ = jnp.divmod(rem, grid.n_delta)
+    seed_a, seed_b, seed_d = alphas[ia], betas[ib], deltas[id_]
+    x, v = jax.vmap(_refine, in_axes=(None, None, None, None, 0, 0, 0))(
+        scene, hand, params, grid, seed_a, seed_b, seed_d
+    )
+    order = jnp.argsort(v)
+    return jax.vmap(_grasp_at, in_axes=(None, None, None, 0, 0, 0))(
+        scene, hand, params, seed_a[order], x[order, 0], x[order, 1]
+    )
+
+
+def _plan_one(scene: Scene, hand: HandModel, params: SearchParams, grid: GridConfig) -> Grasp:
+    return jax.tree.map(lambda x: x[0], plan_seeds(scene, hand, params, grid))
 
 
 def _plan_impl(scene, hand, params, grid):

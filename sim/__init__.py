@@ -1,3 +1,14 @@
-"""MuJoCo / MJX side of gaussgrasp: the simulated time-of-flight camera (``sim.tof``) and the arm
-and hand models (``sim.models``, the start of issue 4's grasp execution: control, torque sensing
-and the retry loop are not built yet). ``sim`` imports ``gaussgrasp``, never the other way round."""
+"""MuJoCo / MJX side of gaussgrasp: the simulated time-of-flight camera (``sim.tof``), the arm,
+hand and object models (``sim.models``, ``sim.objects``), the Sec. VI grasp execution with torque
+sensing and re-planning (``sim.control``, ``sim.execute``) and randomized trials
+(:func:`run_trials`). ``sim`` imports ``gaussgrasp``, never the other way round.
+
+    import sim
+    results = sim.run_trials(["Nivea shower gel", "Mug"], trials_per_object=10, seed=0)
+    print(results.to_markdown())
+"""
+
+from .objects import ObjectSpec as ObjectSpec
+from .objects import table_i_objects as table_i_objects
+from .trials import TrialResults as TrialResults
+from .trials import run_trials as run_trials

@@ -22,7 +22,14 @@ import numpy as np
 
 import gaussgrasp as gg
 
-__all__ = ["HandDims", "LWR4", "arm_hand_xml", "arm_hand_model", "hand_model_from_sites"]
+__all__ = [
+    "FINGER_JOINTS",
+    "HandDims",
+    "LWR4",
+    "arm_hand_xml",
+    "arm_hand_model",
+    "hand_model_from_sites",
+]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -57,6 +64,24 @@ class LWR4:
     link_radius: float = 0.06
 
 
+ARM_KP, ARM_KV = 300.0, 30.0
+"""Arm joint impedance: stiffness (N m/rad) and damping (N m s/rad) of the position servos; the
+links are gravity compensated, as the LWR-4 is in its joint impedance mode."""
+FINGER_KP, FINGER_KV = 2.0, 0.05
+"""Finger servos: stiffness (N m/rad) and damping (N m s/rad). The closing torque is limited by the
+controller (it keeps the target within torque / kp of the joint), not by an actuator force range:
+MuJoCo C and MJX treat a clamped servo's implicit damping differently."""
+FINGER_JOINTS = (
+    "thumb_base",
+    "thumb_distal",
+    "finger1_base",
+    "finger1_distal",
+    "finger2_base",
+    "finger2_distal",
+)
+"""The six finger joints, in the order of the actuators and torque sensors after the arm's."""
+
+
 def _f(v) -> str:
     return " ".join(f"{x:.6g}" for x in np.atleast_1d(v))
 
@@ -64,11 +89,11 @@ def _f(v) -> str:
 def _finger(name: str, base, mid, tip, axis: str, radius: float) -> str:
     base, mid, tip = (np.asarray(v, float) for v in (base, mid, tip))
     return f"""
-      <body name="{name}_proximal" pos="{_f(base)}">
+      <body name="{name}_proximal" pos="{_f(base)}" gravcomp="1">
         <joint name="{name}_base" type="hinge" axis="{axis}" range="-0.3 1.6" damping="0.05" armature="0.001"/>
         <geom name="{name}_proximal" type="capsule" fromto="0 0 0 {_f(mid - base)}" size="{radius}" class="robot"/>
         <site name="{name}_base_site" pos="0 0 0" size="0.004"/>
-        <body name="{name}_distal" pos="{_f(mid - base)}">
+        <body name="{name}_distal" pos="{_f(mid - base)}" gravcomp="1">
           <joint name="{name}_distal" type="hinge" axis="{axis}" range="-0.3 1.6" damping="0.05" armature="0.001"/>
           <geom name="{name}_distal" type="capsule" fromto="0 0 0 {_f(tip - mid)}" size="{radius}" class="robot"/>
           <site name="{name}_mid_site" pos="0 0 0" size="0.004"/>
@@ -98,9 +123,9 @@ def _arm_chain(arm: LWR4, tip: str) -> str:
         pos = 0.1 if i == 0 else _JOINTS[i - 1][1](arm)
         lim = np.radians(arm.limits_deg[i])
         xml = f"""
-<body name="link{i + 1}" pos="0 0 {pos:g}">
+<body name="link{i + 1}" pos="0 0 {pos:g}" gravcomp="1">
   <joint name="j{i + 1}" axis="{axis}" range="{-lim:.4f} {lim:.4f}" damping="{damping:g}" armature="{armature:g}"/>
-  <geom type="capsule" fromto="0 0 0 0 0 {length(arm):g}" size="{arm.link_radius * radius:g}" class="robot"/>
+  <geom type="capsule" fromto="0 0 0 0 0 {length(arm):g}" size="{arm.link_radius * radius:g}" class="link"/>
   {xml}
 </body>"""
     return xml
@@ -109,57 +134,104 @@ def _arm_chain(arm: LWR4, tip: str) -> str:
 def arm_hand_xml(
     hand: HandDims = HandDims(),
     arm: LWR4 = LWR4(),
-    base_pos=(0.0, -0.55, 0.75),
+    base_pos=(0.0, -0.65, 0.75),
     table_height: float = 0.75,
+    num_obstacles: int = 3,
+    object_mesh: tuple[np.ndarray, np.ndarray] | None = None,
+    solver_iterations: int = 8,
+    max_geom_pairs: int = 10,
+    max_contact_points: int = 16,
     extra_worldbody: str = "",
 ) -> str:
-    """The MJCF text of a floor, a table (top at ``table_height``), the arm and the hand."""
+    """The MJCF text of the grasping world: a table, the arm, the hand, one free object and
+    ``num_obstacles`` static obstacles.
+
+    * The table top is a plane at ``table_height`` (every contact with it is a cheap plane test).
+    * The arm's links do not collide (only the hand can touch the world: palm and six phalanges).
+    * The target object is the free body ``object`` with two geoms, a box ``object_box`` and a
+      cylinder ``object_cyl``, at the body's origin (the object's centre). A world uses one of
+      them: the other is shrunk to 1 mm inside the first (``sim.world`` sets the sizes, mass and
+      friction per world), so every primitive object shares one compiled model. With
+      ``object_mesh=(vertices, faces)`` (a convex hull, centred) the body has one mesh geom.
+    * Obstacles are mocap bodies ``obstacle{k}`` with one cylinder each (positions and sizes per
+      world; an unused one is parked away from the table). They touch only the hand.
+
+    Collision bits (contype/conaffinity): hand 2/1, table and object 1/3, obstacles 4/2. MJX
+    tests only the ``max_geom_pairs`` geom pairs whose bounding spheres are closest and keeps the
+    ``max_contact_points`` deepest contacts (MuJoCo C ignores both and tests every pair).
+    """
     pts = np.asarray(hand.hand_model().points, np.float64)
     thumb = _finger("thumb", pts[1], pts[4], pts[7], "0 1 0", hand.phalanx_radius)
     f1 = _finger("finger1", pts[2], pts[5], pts[8], "0 -1 0", hand.phalanx_radius)
     f2 = _finger("finger2", pts[3], pts[6], pts[9], "0 -1 0", hand.phalanx_radius)
     lim = [np.radians(v) for v in arm.limits_deg]
-    finger_joints = [
-        "thumb_base",
-        "thumb_distal",
-        "finger1_base",
-        "finger1_distal",
-        "finger2_base",
-        "finger2_distal",
-    ]
     arm_act = "\n".join(
-        f'<position name="a{i + 1}" joint="j{i + 1}" kp="300" kv="30" ctrlrange="{-lim[i]:.4f} {lim[i]:.4f}"/>'
+        f'<position name="a{i + 1}" joint="j{i + 1}" kp="{ARM_KP:g}" kv="{ARM_KV:g}" ctrlrange="{-lim[i]:.4f} {lim[i]:.4f}"/>'
         for i in range(7)
     )
     hand_act = "\n".join(
-        f'<position name="{j}" joint="{j}" kp="2" kv="0.05" ctrlrange="-0.3 1.6"/>'
-        for j in finger_joints
+        f'<position name="{j}" joint="{j}" kp="{FINGER_KP:g}" kv="{FINGER_KV:g}" ctrlrange="-0.3 1.6"/>'
+        for j in FINGER_JOINTS
     )
-    sensors = "\n".join(f'<jointactuatorfrc name="{j}_torque" joint="{j}"/>' for j in finger_joints)
+    sensors = "\n".join(f'<jointactuatorfrc name="{j}_torque" joint="{j}"/>' for j in FINGER_JOINTS)
+    palm_half = hand.palm_width / 2
     hand_body = f"""
-<body name="hand" pos="0 0 {arm.flange / 2 + arm.palm_offset:g}">
-  <geom name="palm" type="box" size="{hand.palm_width / 2 + 0.01:g} {hand.finger_spread / 2 + 0.015:g} 0.02"
-        pos="0 0 -0.02" class="robot"/>
+<body name="hand" pos="0 0 {arm.flange / 2 + arm.palm_offset:g}" gravcomp="1">
+  <geom name="palm" type="capsule" fromto="{-palm_half:g} 0 -0.022 {palm_half:g} 0 -0.022" size="0.022"
+        class="robot"/>
   <site name="P0" pos="{_f(pts[0])}" size="0.003" rgba="1 0 0 0.5"/>
   {thumb}{f1}{f2}
 </body>"""
     arm_chain = _arm_chain(arm, hand_body)
+    if object_mesh is None:
+        object_geoms = """
+      <geom name="object_box" type="box" size="0.03 0.03 0.1" class="env" rgba="0.2 0.5 0.8 1"/>
+      <geom name="object_cyl" type="cylinder" size="0.001 0.001" class="env" rgba="0.2 0.5 0.8 1"/>"""
+        asset = ""
+    else:
+        verts, faces = (np.asarray(a) for a in object_mesh)
+        asset = (
+            f'<mesh name="object_mesh" vertex="{_f(verts.reshape(-1))}" '
+            f'face="{" ".join(str(int(i)) for i in faces.reshape(-1))}"/>'
+        )
+        object_geoms = """
+      <geom name="object_mesh" type="mesh" mesh="object_mesh" class="env" rgba="0.2 0.5 0.8 1"/>"""
+    obstacles = "\n".join(
+        f"""    <body name="obstacle{k}" mocap="true" pos="{5 + k:g} 0 {table_height + 0.1:g}">
+      <geom name="obstacle{k}" type="cylinder" size="0.03 0.1" class="obstacle" rgba="0.8 0.4 0.2 1"/>
+    </body>"""
+        for k in range(num_obstacles)
+    )
     return f"""
 <mujoco model="lwr4_pinch_hand">
-  <option timestep="{1 / 240:.8f}" integrator="implicitfast"/>
+  <compiler autolimits="true" angle="radian"/>
+  <option timestep="{1 / 240:.8f}" integrator="implicitfast" iterations="{solver_iterations}"
+          ls_iterations="{solver_iterations}" impratio="5" cone="elliptic"/>
   <default>
-    <default class="robot"><geom contype="2" conaffinity="1" rgba="0.7 0.7 0.75 1" density="800"/></default>
+    <default class="robot"><geom contype="2" conaffinity="1" rgba="0.7 0.7 0.75 1" density="800"
+      friction="0.5 0.01 0.001"/></default>
+    <default class="link"><geom contype="0" conaffinity="0" rgba="0.9 0.55 0.1 1" density="800"/></default>
     <default class="env"><geom contype="1" conaffinity="3" friction="0.8 0.01 0.001"/></default>
+    <default class="obstacle"><geom contype="4" conaffinity="2" friction="0.8 0.01 0.001"/></default>
   </default>
-  <asset><material name="unused" rgba="1 1 1 1"/></asset>
+  <custom>
+    <numeric name="max_geom_pairs" data="{max_geom_pairs}"/>
+    <numeric name="max_contact_points" data="{max_contact_points}"/>
+  </custom>
+  <asset><material name="unused" rgba="1 1 1 1"/>{asset}</asset>
   <worldbody>
-    <geom name="floor" type="plane" size="3 3 0.1" class="env" rgba="0.5 0.5 0.5 1"/>
-    <geom name="table" type="box" pos="0 0 {table_height - 0.02:g}" size="0.6 0.4 0.02" class="env"
+    <light pos="0 0 3" dir="0 0 -1" directional="true"/>
+    <geom name="table" type="plane" pos="0 0 {table_height:g}" size="0.6 0.45 0.01" class="env"
           rgba="0.6 0.45 0.3 1"/>
     <body name="base" pos="{_f(base_pos)}">
-      <geom name="base" type="box" size="0.08 0.08 0.05" pos="0 0 0.05" class="robot"/>
+      <geom name="base" type="cylinder" size="0.08 0.05" pos="0 0 0.05" class="link"/>
       {arm_chain}
     </body>
+    <body name="object" pos="0 0 {table_height + 0.1:g}">
+      <freejoint name="object"/>
+      <inertial pos="0 0 0" mass="0.3" diaginertia="0.001 0.001 0.0005"/>{object_geoms}
+    </body>
+{obstacles}
     {extra_worldbody}
   </worldbody>
   <actuator>

@@ -1,0 +1,568 @@
+"""Sec. VI grasp execution as one jitted program over a batch of worlds.
+
+For one world (vmapped over the batch in :func:`execute`):
+
+1. plan (``gaussgrasp.plan.plan_seeds`` on the world's estimated scene) and take the best
+   candidate that damped least squares IK reaches (the reachability check);
+2. move to the pre-grasp pose ``pre_distance`` behind the grasp along the approach axis, under the
+   vector field (point attractor, table plane and obstacle spheres as repellers) and DLS IK, at
+   240 Hz; then approach in a straight line at ``approach_speed``;
+3. sense: the six finger joint torques, with noise, low-pass filtered; a finger whose filtered
+   torque exceeds ``torque_threshold`` while the hand moves in reports a collision;
+4. on a collision (with retries on): back off ``retreat_distance``, add the finger tip's position
+   as an obstacle Gaussian (Eq. 13, std ``contact_std``), re-plan, and approach again, at most
+   ``max_attempts`` times in all. Without retries the approach goes on blind;
+5. the 3-finger pinch (each finger joint closes with at most ``grip_torque``), lift by
+   ``lift_height``, hold for ``hold_time``. Success: the object is still lifted at the end.
+
+Every world runs all the steps; a world that is done waits. Nothing returns to Python per step:
+attempts are a ``lax.scan`` whose body is the re-plan and a ``lax.scan`` of simulation steps.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from jaxtyping import Array, Float
+from mujoco import mjx
+
+import gaussgrasp as gg
+from gaussgrasp.plan import SearchParams, make_grid, plan_seeds
+from gaussgrasp.types import pytree_dataclass
+
+from . import control
+from .models import FINGER_JOINTS, FINGER_KP, hand_model_from_sites
+from .world import Worlds
+
+__all__ = ["ExecConfig", "ExecParams", "Outcome", "Executor", "PHASES"]
+
+PRE, APPROACH, RETREAT, READY, WAIT, STUCK, VIA = range(7)
+PHASES = ("pre-grasp", "approach", "retreat", "ready", "wait", "unreachable", "via")
+
+
+@dataclasses.dataclass(frozen=True)
+class ExecConfig:
+    """What changes the program's shape (static: a new value recompiles)."""
+
+    max_attempts: int = 3
+    attempt_time: float = 4.5
+    """Seconds of simulation per attempt (move to pre-grasp, approach, back off)."""
+    close_time: float = 1.0
+    lift_time: float = 1.5
+    hold_time: float = 10.0
+    num_candidates: int = 4096
+    """Planner grid size per re-plan."""
+    ik_iterations: int = 60
+    record: bool = False
+    """Keep per-step traces (raw and filtered finger torques, phase, object height)."""
+    retry: bool = True
+
+    def steps(self, seconds: float, dt: float) -> int:
+        return max(1, int(round(seconds / dt)))
+
+
+@pytree_dataclass
+class ExecParams:
+    """The numbers of execution (array leaves: changing them does not recompile)."""
+
+    control: control.ControlParams
+    search: SearchParams
+    pre_distance: Float[Array, ""]
+    via_height: Float[Array, ""]
+    """Metres: the hand first goes this far above the pre-grasp pose, then down to it."""
+    approach_speed: Float[Array, ""]
+    retreat_distance: Float[Array, ""]
+    torque_threshold: Float[Array, ""]
+    """N m, on the filtered torque of any joint of a finger."""
+    filter_tau: Float[Array, ""]
+    """Seconds, first-order low-pass time constant."""
+    torque_noise: Float[Array, ""]
+    """N m, one sigma, added to every raw torque sample."""
+    contact_std: Float[Array, ""]
+    """Metres: the constant std of a felt contact's obstacle Gaussian (Eq. 13)."""
+    grip_torque: Float[Array, ""]
+    lift_height: Float[Array, ""]
+    reach_tolerance: Float[Array, ""]
+    """Metres: IK must come this close to a grasp pose for it to count as reachable."""
+
+    @staticmethod
+    def create(
+        pre_distance: float = 0.13,
+        via_height: float = 0.0,
+        approach_speed: float = 0.08,
+        retreat_distance: float = 0.06,
+        torque_threshold: float = 0.02,
+        filter_tau: float = 0.02,
+        torque_noise: float = 0.003,
+        contact_std: float = 0.015,
+        grip_torque: float = 0.8,
+        lift_height: float = 0.10,
+        reach_tolerance: float = 0.01,
+        control_params: control.ControlParams | None = None,
+        search: SearchParams | None = None,
+    ) -> ExecParams:
+        vals = dict(
+            pre_distance=pre_distance,
+            via_height=via_height,
+            approach_speed=approach_speed,
+            retreat_distance=retreat_distance,
+            torque_threshold=torque_threshold,
+            filter_tau=filter_tau,
+            torque_noise=torque_noise,
+            contact_std=contact_std,
+            grip_torque=grip_torque,
+            lift_height=lift_height,
+            reach_tolerance=reach_tolerance,
+        )
+        for k, v in vals.items():
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"{k} must be finite and non-negative; got {v}")
+        for k in ("approach_speed", "filter_tau", "torque_threshold"):
+            if vals[k] <= 0:
+                raise ValueError(f"{k} must be positive; got {vals[k]}")
+        return ExecParams(
+            control=control_params or control.ControlParams.create(),
+            search=search or SearchParams.create(),
+            **{k: jnp.asarray(v, jnp.float32) for k, v in vals.items()},
+        )
+
+
+@pytree_dataclass
+class Outcome:
+    """What happened in each world (leading axis: world)."""
+
+    success: Array
+    attempts: Array
+    """Approaches started (1 + re-plans)."""
+    first_attempt_success: Array
+    collisions: Array
+    """Collision events detected (at most one per attempt)."""
+    finger_collisions: Array
+    """``(world, 3)``: events per finger (thumb, finger1, finger2)."""
+    reached: Array
+    """The hand reached a grasp pose before closing."""
+    unreachable: Array
+    """No planned candidate was reachable at some attempt."""
+    object_height: Array
+    """Final height of the object's centre above its start, metres."""
+    lifted: Array
+    finite: Array
+    """No NaN or inf in the state at any attempt boundary and at the end."""
+    grasp_position: Array
+    """``(world, attempt, 3)``: the palm position of each attempt's grasp, metres, world."""
+    grasp_rotation: Array
+    """``(world, attempt, 3, 3)``: ``R_world_hand`` of each attempt's grasp."""
+    contact_points: Array
+    """``(world, attempt, 3)``: where each attempt's collision was felt (NaN: none)."""
+    traces: dict | None
+
+
+@pytree_dataclass
+class _State:
+    d: mjx.Data
+    q_des: Array
+    q_goal: Array
+    phase: Array
+    t_phase: Array
+    s: Array
+    p_grasp: Array
+    R_grasp: Array
+    p_hold: Array
+    filt: Array
+    contact_point: Array
+    collided: Array
+    collisions: Array
+    finger_collisions: Array
+    attempts: Array
+    unreachable: Array
+    scene: gg.Scene
+    key: Array
+
+
+class Executor:
+    """The compiled execution program for one MuJoCo model (built once, reused for every batch of
+    the same shape)."""
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        config: ExecConfig = ExecConfig(),
+        q_home=None,
+        vectorize: str = "auto",
+    ):
+        """``vectorize``: 'vmap' runs the worlds as one batch (the GPU's way), 'map' one after the
+        other inside the same program (on a CPU, XLA runs MJX's vmapped solver some 60x slower
+        per world than a loop of unbatched steps), 'auto' picks by the default backend."""
+        if vectorize == "auto":
+            vectorize = "map" if jax.default_backend() == "cpu" else "vmap"
+        if vectorize not in ("vmap", "map"):
+            raise ValueError(f"vectorize must be 'auto', 'vmap' or 'map'; got {vectorize!r}")
+        self.vectorize = vectorize
+        self.model = model
+        self.config = config
+        self.mx = mjx.put_model(model)
+        self.kin = control.ArmKinematics.from_model(model)
+        self.hand = hand_model_from_sites(model)
+        self.dt = float(model.opt.timestep)
+        self.grid = make_grid(config.num_candidates, continuous=False)
+        self.site_ids = np.array(
+            [
+                model.site(n).id
+                for n in (
+                    "P0",
+                    "thumb_base_site",
+                    "finger1_base_site",
+                    "finger2_base_site",
+                    "thumb_mid_site",
+                    "finger1_mid_site",
+                    "finger2_mid_site",
+                    "thumb_tip_site",
+                    "finger1_tip_site",
+                    "finger2_tip_site",
+                )
+            ]
+        )
+        self.phalanx_radius = float(model.geom_size[model.geom("thumb_distal").id, 0])
+        self.obj_qadr = int(model.jnt_qposadr[model.joint("object").id])
+        self.obj_body = int(model.body("object").id)
+        self.finger_qadr = np.array([model.jnt_qposadr[model.joint(j).id] for j in FINGER_JOINTS])
+        self.q_starts = start_configurations(self.kin)
+        self.q_home = self.q_starts[0] if q_home is None else np.asarray(q_home, np.float32)
+        self._jit = jax.jit(self._run)
+
+    # ---------------------------------------------------------------- one world
+    def _world_model(self, w: Worlds):
+        return self.mx.tree_replace(
+            {
+                "geom_size": w.geom_size,
+                "geom_rbound": w.geom_rbound,
+                "geom_friction": w.geom_friction,
+                "body_mass": w.body_mass,
+                "body_inertia": w.body_inertia,
+            }
+        )
+
+    def _choose(self, p: ExecParams, scene: gg.Scene, q):
+        """Plan, then the best candidate whose grasp and pre-grasp poses IK reaches (from the
+        current joints and from the start configurations). Returns (grasp, reachable, q_goal):
+        q_goal is the IK solution of the grasp, which the controller's null space heads for."""
+        seeds = plan_seeds(scene, self.hand, p.search, self.grid)
+        starts = jnp.concatenate([q[None], jnp.asarray(self.q_starts)])
+
+        def solve(pos, R):
+            return jax.vmap(
+                lambda q0: control.solve_ik(
+                    self.kin, q0, pos, R, p.control, self.config.ik_iterations
+                )
+            )(starts)
+
+        def reach(pos, R):
+            qs, ep, er = solve(pos, R)
+            ok1 = (ep < p.reach_tolerance) & (er < 0.05)
+            _, ep2, er2 = solve(pos - p.pre_distance * R[:, 2], R)
+            ok2 = (ep2 < p.reach_tolerance) & (er2 < 0.05)
+            both = ok1 & ok2
+            j = jnp.argmax(both)
+            return jnp.any(both), qs[j]
+
+        ok, q_goal = jax.vmap(reach)(seeds.position, seeds.rotation)
+        ok = ok & jnp.isfinite(seeds.cost)
+        k = jnp.argmax(ok)  # the first reachable (seeds are sorted by cost)
+        grasp = jax.tree.map(lambda x: x[k], seeds)
+        return grasp, ok[k], q_goal[k]
+
+    def _control(self, st: _State, p: ExecParams, m, active_sensing: bool, close_cmd):
+        """One 240 Hz control step and one physics step."""
+        cp = p.control
+        d = st.d
+        q = d.qpos[:7]
+        pos, R, anchors, axes = control.forward_kinematics(self.kin, q)
+        z = st.R_grasp[:, 2]
+        pre = st.p_grasp - p.pre_distance * z
+        ph = st.phase
+        via = pre + jnp.array([0.0, 0.0, 1.0]) * p.via_height
+        goal = jnp.where(
+            ph == VIA,
+            via,
+            jnp.where(
+                ph == PRE,
+                pre,
+                jnp.where(
+                    ph == APPROACH, pre + st.s * z, jnp.where(ph == READY, st.p_grasp, st.p_hold)
+                ),
+            ),
+        )
+        if close_cmd is not None:  # pinch, lift, hold: the goal is the hold point
+            goal = st.p_hold
+        R_goal = jnp.where(ph == STUCK, R, st.R_grasp)
+        sites = d.site_xpos[self.site_ids]
+        lowest = jnp.min(sites[:, 2]) - self.phalanx_radius
+        transit = ((ph == VIA) | (ph == PRE) | (ph == RETREAT)) & (close_cmd is None)
+        sc = st.scene
+        # repellers: the obstacles and, in transit, the target itself
+        centres = jnp.concatenate([sc.obstacles.mean, sc.target.mean[None]])
+        prec = jnp.linalg.inv(
+            jnp.concatenate([sc.obstacles.cov, sc.target.cov[None]]) + 1e-8 * jnp.eye(3)
+        )
+        near_goal = jnp.clip(jnp.sqrt(jnp.sum((pos - goal) ** 2)) / 0.1, 0.0, 1.0)
+        on = (jnp.concatenate([sc.obstacle_mask, jnp.ones(1, bool)]) & transit).astype(
+            jnp.float32
+        ) * near_goal
+        # spherical repellers act on the palm and on the six finger sites (their pushes add up
+        # on the palm: the hand is moved as a whole)
+        v = control.vector_field(pos, goal, lowest, sc.table_z, centres, prec, on, cp)
+        for j in range(4, 10):
+            v = v + control.repulsion(sites[j], centres, prec, on, cp)
+        w = control._clip_norm(cp.rot_gain * control.orientation_error(R_goal, R), cp.max_turn)
+        J = control.jacobian(pos, anchors, axes)
+        dq = control.dls_from_jacobian(self.kin, q, J, jnp.concatenate([v, w]), cp, st.q_goal)
+        lo, hi = self.kin.limits[:, 0], self.kin.limits[:, 1]
+        q_des = jnp.clip(st.q_des + dq * self.dt, lo, hi)
+        q_des = jnp.clip(q_des, q - 0.3, q + 0.3)
+        qf = d.qpos[self.finger_qadr]
+        if close_cmd is None:
+            fingers = jnp.zeros(6)
+        else:  # close each joint with at most grip_torque (servo target within torque/kp)
+            closed = jnp.array([1.6, 1.0, 1.6, 1.0, 1.6, 1.0]) * close_cmd
+            fingers = jnp.minimum(closed, qf + p.grip_torque / FINGER_KP)
+        d = mjx.step(m, d.replace(ctrl=jnp.concatenate([q_des, fingers])))
+        # sensing
+        key, sub = jax.random.split(st.key)
+        raw = d.sensordata[:6] + p.torque_noise * jax.random.normal(sub, (6,))
+        a = self.dt / (p.filter_tau + self.dt)
+        filt = st.filt + a * (raw - st.filt)
+        per_finger = jnp.max(jnp.abs(filt.reshape(3, 2)), axis=1)
+        hit = (
+            (per_finger > p.torque_threshold)
+            & active_sensing
+            & ((ph == VIA) | (ph == PRE) | (ph == APPROACH))
+        )
+        event = jnp.any(hit) & ~st.collided
+        finger = jnp.argmax(per_finger)
+        tips = d.site_xpos[self.site_ids[7:]]
+        # transitions
+        err = jnp.sqrt(jnp.sum((pos - goal) ** 2))
+        rot_err = jnp.sqrt(jnp.sum(control.orientation_error(R_goal, R) ** 2))
+        s = jnp.where(
+            ph == APPROACH, jnp.minimum(st.s + p.approach_speed * self.dt, p.pre_distance), 0.0
+        )
+        new_phase = ph
+        arrived = (err < 0.01) & (rot_err < 0.05)
+        # the table repeller or a joint limit can hold the hand a little off the pre-grasp pose
+        late = (st.t_phase * self.dt > 2.5) & (err < 0.03) & (rot_err < 0.1)
+        new_phase = jnp.where((ph == PRE) & (arrived | late), APPROACH, new_phase)
+        near = (err < 0.02) & (rot_err < 0.1)
+        new_phase = jnp.where((ph == VIA) & (near | late), PRE, new_phase)
+        new_phase = jnp.where(
+            (ph == APPROACH) & (st.s >= p.pre_distance) & (err < 0.01), READY, new_phase
+        )
+        new_phase = jnp.where(
+            (ph == RETREAT) & ((err < 0.01) | (st.t_phase * self.dt > 1.0)), WAIT, new_phase
+        )
+        retreat = event & self.config.retry
+        new_phase = jnp.where(retreat, RETREAT, new_phase)
+        p_hold = jnp.where(retreat, pos - p.retreat_distance * z, st.p_hold)
+        p_hold = jnp.where((new_phase == READY) & (ph != READY), st.p_grasp, p_hold)
+        t_phase = jnp.where(new_phase == ph, st.t_phase + 1, 0)
+        st = dataclasses.replace(
+            st,
+            d=d,
+            q_des=q_des,
+            phase=new_phase,
+            t_phase=t_phase,
+            s=jnp.where(new_phase == APPROACH, s, 0.0),
+            p_hold=p_hold,
+            filt=filt,
+            contact_point=jnp.where(event, tips[finger], st.contact_point),
+            collided=st.collided | event,
+            collisions=st.collisions + event,
+            finger_collisions=st.finger_collisions + (event & (jnp.arange(3) == finger)),
+            key=key,
+        )
+        obj_z = d.qpos[self.obj_qadr + 2]
+        return st, (raw, filt, new_phase, obj_z)
+
+    def _episode(self, w: Worlds, p: ExecParams, key):
+        cfg = self.config
+        m = self._world_model(w)
+        d = mjx.make_data(self.mx)
+        qpos = d.qpos.at[:7].set(jnp.asarray(self.q_home))
+        qpos = qpos.at[self.obj_qadr : self.obj_qadr + 7].set(w.object_qpos)
+        d = d.replace(
+            qpos=qpos, mocap_pos=w.mocap_pos, ctrl=jnp.concatenate([qpos[:7], jnp.zeros(6)])
+        )
+        d = mjx.forward(m, d)
+        q0 = jnp.asarray(self.q_home)
+        grasp, ok, q_goal = self._choose(p, w.scene, q0)
+        pos0, R0, _, _ = control.forward_kinematics(self.kin, q0)
+        st = _State(
+            d=d,
+            q_des=q0,
+            q_goal=q_goal,
+            phase=jnp.where(ok, VIA, STUCK).astype(jnp.int32),
+            t_phase=jnp.int32(0),
+            s=jnp.float32(0.0),
+            p_grasp=grasp.position,
+            R_grasp=grasp.rotation,
+            p_hold=pos0,
+            filt=jnp.zeros(6),
+            contact_point=jnp.full(3, jnp.nan),
+            collided=jnp.bool_(False),
+            collisions=jnp.int32(0),
+            finger_collisions=jnp.zeros(3, jnp.int32),
+            attempts=jnp.int32(1),
+            unreachable=~ok,
+            scene=w.scene,
+            key=key,
+        )
+        n_att = cfg.steps(cfg.attempt_time, self.dt)
+        attempts = cfg.max_attempts if cfg.retry else 1
+
+        def attempt(st: _State, k):
+            st, tr = jax.lax.scan(
+                lambda s, _: self._control(s, p, m, True, None), st, None, length=n_att
+            )
+            contact = st.contact_point
+            grasp_k = (st.p_grasp, st.R_grasp)
+            # Eq. 13: the felt contact becomes an obstacle; re-plan for the waiting worlds
+            replan = st.collided & (k < attempts - 1)
+            sc = st.scene
+            slot = jnp.argmin(sc.obstacle_mask)  # first free slot
+            cov = p.contact_std**2 * jnp.eye(3)
+            added = gg.Scene(
+                target=sc.target,
+                obstacles=gg.Gaussian(
+                    sc.obstacles.mean.at[slot].set(contact),
+                    sc.obstacles.cov.at[slot].set(cov),
+                ),
+                obstacle_mask=sc.obstacle_mask.at[slot].set(True),
+                table_z=sc.table_z,
+            )
+            q = st.d.qpos[:7]
+            new_grasp, ok, q_goal = self._choose(p, added, q)
+            scene = jax.tree.map(lambda a, b: jnp.where(replan, a, b), added, sc)
+            pick = lambda a, b: jnp.where(replan, a, b)  # noqa: E731
+            st = dataclasses.replace(
+                st,
+                scene=scene,
+                p_grasp=pick(new_grasp.position, st.p_grasp),
+                R_grasp=pick(new_grasp.rotation, st.R_grasp),
+                q_goal=pick(q_goal, st.q_goal),
+                phase=jnp.where(replan, jnp.where(ok, VIA, STUCK), st.phase).astype(jnp.int32),
+                t_phase=jnp.where(replan, 0, st.t_phase),
+                collided=jnp.where(replan, False, st.collided),
+                contact_point=jnp.where(replan, jnp.nan, st.contact_point),
+                attempts=st.attempts + replan,
+                unreachable=st.unreachable | (replan & ~ok),
+            )
+            finite = jnp.all(jnp.isfinite(st.d.qpos))
+            return st, (grasp_k, contact, finite, tr if cfg.record else None)
+
+        st, (grasps_k, contacts, finite_k, traces) = jax.lax.scan(attempt, st, jnp.arange(attempts))
+        reached = st.phase == READY
+        # pinch, lift, hold: the hold point is where the hand is now
+        pos, _, _, _ = control.forward_kinematics(self.kin, st.d.qpos[:7])
+        st = dataclasses.replace(st, p_hold=pos, phase=jnp.where(st.phase == STUCK, STUCK, READY))
+        n_close = cfg.steps(cfg.close_time, self.dt)
+        n_lift = cfg.steps(cfg.lift_time, self.dt)
+        n_hold = cfg.steps(cfg.hold_time, self.dt)
+        up = jnp.array([0.0, 0.0, 1.0])
+        start = pos
+
+        def final(st: _State, t):
+            close = jnp.clip(t / (0.5 * n_close), 0.0, 1.0)
+            lift = jnp.clip((t - n_close) / n_lift, 0.0, 1.0)
+            st = dataclasses.replace(st, p_hold=start + p.lift_height * lift * up)
+            return self._control(st, p, m, False, close)
+
+        z0 = w.object_qpos[2]
+        st, tr_final = jax.lax.scan(
+            final, st, jnp.arange(n_close + n_lift + n_hold, dtype=jnp.float32)
+        )
+        z_end = st.d.qpos[self.obj_qadr + 2]
+        height = z_end - z0
+        finite = jnp.all(finite_k) & jnp.all(jnp.isfinite(st.d.qpos))
+        lifted = height > 0.5 * p.lift_height
+        success = lifted & finite
+        if cfg.record:
+
+            def flat(a):
+                return a.reshape((-1,) + a.shape[2:])
+
+            traces = {
+                "raw_torque": jnp.concatenate([flat(traces[0]), tr_final[0]]),
+                "filtered_torque": jnp.concatenate([flat(traces[1]), tr_final[1]]),
+                "phase": jnp.concatenate([flat(traces[2]), tr_final[2]]),
+                "object_z": jnp.concatenate([flat(traces[3]), tr_final[3]]),
+            }
+        else:
+            traces = None
+        g_pos, g_rot = grasps_k
+        return Outcome(
+            success=success,
+            attempts=st.attempts,
+            first_attempt_success=success & (st.attempts == 1),
+            collisions=st.collisions,
+            finger_collisions=st.finger_collisions,
+            reached=reached,
+            unreachable=st.unreachable,
+            object_height=height,
+            lifted=lifted,
+            finite=finite,
+            grasp_position=g_pos,
+            grasp_rotation=g_rot,
+            contact_points=contacts,
+            traces=traces,
+        )
+
+    def _run(self, worlds: Worlds, p: ExecParams, key):
+        n = worlds.object_qpos.shape[0]
+        keys = jax.random.split(key, n)
+        with jax.numpy_dtype_promotion("standard"), jax.numpy_rank_promotion("allow"):
+            if self.vectorize == "vmap":
+                return jax.vmap(self._episode, in_axes=(0, None, 0))(worlds, p, keys)
+            return jax.lax.map(lambda wk: self._episode(wk[0], p, wk[1]), (worlds, keys))
+
+    def __call__(self, worlds: Worlds, params: ExecParams, key) -> Outcome:
+        with (
+            jax.numpy_dtype_promotion("standard"),
+            jax.numpy_rank_promotion("allow"),
+            jax.default_matmul_precision("highest"),
+        ):
+            return self._jit(worlds, params, key)
+
+
+def start_configurations(kin: control.ArmKinematics) -> np.ndarray:
+    """``(2, 7)``: the arm's home and a second seed for the reachability IK, both found once by
+    IK. The home holds the palm 22 cm left of the table's centre, 20 cm in front (y = -0.2 m), 10 cm
+    above the table, approaching +y (the LWR-4's elbow cannot fold enough to hold it higher or
+    closer to its base): from there the vector field reaches every pre-grasp that
+    IK reaches (from a pose above the table, pointing down, it stalled at the elbow's limit for
+    about 1 in 5). The second seed points down 45 cm above the table."""
+    from gaussgrasp.hand import hand_rotation
+
+    with jax.numpy_dtype_promotion("standard"), jax.numpy_rank_promotion("allow"):
+        base = np.asarray(kin.p_parent_body[0]) - np.array([0.0, 0.0, 0.1])
+        cp = control.ControlParams.create()
+        q0 = jnp.asarray([math.pi / 2, 0.6, 0.0, -1.4, 0.0, 0.9, 0.0], jnp.float32)
+        out = []
+        goals = [
+            (base + np.array([0.0, 0.4, 0.45]), math.pi / 2),
+            (np.array([0.0, -0.14, base[2] + 0.10]), 0.0),
+            (np.array([-0.22, -0.2, base[2] + 0.10]), 0.0),
+        ]
+        for pos, alpha in goals:
+            R = hand_rotation(jnp.float32(alpha), jnp.float32(0.0))
+            q, ep, er = control.solve_ik(kin, q0, jnp.asarray(pos, jnp.float32), R, cp, 100)
+            if float(ep) > 1e-3 or float(er) > 1e-2:
+                raise RuntimeError(
+                    f"start pose not reachable (error {float(ep):.3g} m, {float(er):.3g} rad)"
+                )
+            out.append(np.asarray(q))
+            q0 = q
+    return np.stack([out[2], out[0]]).astype(np.float32)

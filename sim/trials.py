@@ -1,0 +1,257 @@
+"""``sim.run_trials``: randomized grasp trials of named or custom objects, batched on device.
+
+import sim
+res = sim.run_trials(["Nivea shower gel", "mug"], trials_per_object=20, seed=0)
+print(res.to_markdown())
+res.to_json("trials.json")
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import jax
+import numpy as np
+
+from .execute import ExecConfig, ExecParams, Executor
+from .models import arm_hand_model
+from .objects import ObjectSpec, resolve_objects
+from .world import WorldOptions, sample_worlds
+
+__all__ = ["TrialResults", "run_trials", "executor_for"]
+
+_EXECUTORS: dict[Any, Executor] = {}
+_FIELDS_CONFIG = {f.name for f in dataclasses.fields(ExecConfig)}
+_FIELDS_WORLD = {f.name for f in dataclasses.fields(WorldOptions)}
+_FIELDS_PARAMS = {
+    "pre_distance",
+    "approach_speed",
+    "retreat_distance",
+    "torque_threshold",
+    "filter_tau",
+    "torque_noise",
+    "contact_std",
+    "grip_torque",
+    "lift_height",
+    "reach_tolerance",
+}
+
+
+@dataclasses.dataclass
+class TrialResults:
+    """One row per trial, plus the run's facts. ``traces`` (with ``record=True``) holds per-step
+    ``raw_torque`` / ``filtered_torque`` ``(trial, step, 6)``, ``phase`` and ``object_z``."""
+
+    object: list[str]
+    size_m: list[tuple[float, float, float]]
+    success: np.ndarray
+    attempts: np.ndarray
+    first_attempt_success: np.ndarray
+    collisions: np.ndarray
+    finger_collisions: np.ndarray
+    final_height: np.ndarray
+    """Object centre above its start at the end, metres."""
+    reached: np.ndarray
+    unreachable: np.ndarray
+    finite: np.ndarray
+    contact_points: np.ndarray
+    retry: bool
+    seed: int
+    wall_time_s: float
+    device: str
+    traces: dict[str, np.ndarray] | None = None
+    threshold: float = 0.0
+
+    def __len__(self) -> int:
+        return len(self.object)
+
+    def per_object(self) -> list[dict[str, Any]]:
+        rows = []
+        for name in dict.fromkeys(self.object):
+            idx = np.array([o == name for o in self.object])
+            rows.append(
+                dict(
+                    name=name,
+                    size_cm=[round(100 * s, 1) for s in self.size_m[int(np.argmax(idx))]],
+                    trials=int(idx.sum()),
+                    successes=int(self.success[idx].sum()),
+                    first_attempt_successes=int(self.first_attempt_success[idx].sum()),
+                    mean_attempts=float(self.attempts[idx].mean()),
+                    collisions=int(self.collisions[idx].sum()),
+                )
+            )
+        return rows
+
+    def totals(self) -> dict[str, Any]:
+        return dict(
+            trials=len(self),
+            successes=int(self.success.sum()),
+            first_attempt_successes=int(self.first_attempt_success.sum()),
+            mean_attempts=float(self.attempts.mean()) if len(self) else 0.0,
+            collisions=int(self.collisions.sum()),
+            non_finite=int((~self.finite).sum()),
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        trials = [
+            dict(
+                object=self.object[i],
+                success=bool(self.success[i]),
+                attempts=int(self.attempts[i]),
+                first_attempt_success=bool(self.first_attempt_success[i]),
+                collisions=int(self.collisions[i]),
+                finger_collisions=[int(v) for v in self.finger_collisions[i]],
+                final_height_m=float(self.final_height[i]),
+            )
+            for i in range(len(self))
+        ]
+        return dict(
+            retry=self.retry,
+            seed=self.seed,
+            device=self.device,
+            wall_time_s=self.wall_time_s,
+            objects=self.per_object(),
+            total=self.totals(),
+            trials=trials,
+        )
+
+    def to_json(self, path: str | None = None) -> str:
+        text = json.dumps(self.to_dict(), indent=2)
+        if path is not None:
+            with open(path, "w") as f:
+                f.write(text + "\n")
+        return text
+
+    def to_markdown(self) -> str:
+        lines = [
+            "| object | size (cm) | success | first attempt | mean attempts | collisions |",
+            "|---|---|---|---|---|---|",
+        ]
+        for r in self.per_object():
+            size = " x ".join(f"{v:g}" for v in r["size_cm"])
+            lines.append(
+                f"| {r['name']} | {size} | {r['successes']}/{r['trials']} | "
+                f"{r['first_attempt_successes']}/{r['trials']} | {r['mean_attempts']:.2f} | "
+                f"{r['collisions']} |"
+            )
+        t = self.totals()
+        lines.append(
+            f"| **total** | | {t['successes']}/{t['trials']} | "
+            f"{t['first_attempt_successes']}/{t['trials']} | {t['mean_attempts']:.2f} | "
+            f"{t['collisions']} |"
+        )
+        return "\n".join(lines)
+
+
+def _model_key(spec: ObjectSpec):
+    return ("mesh", id(spec.mesh)) if spec.shape == "mesh" else ("primitive",)
+
+
+def executor_for(
+    spec: ObjectSpec, config: ExecConfig, vectorize: str = "auto", num_obstacles: int = 3
+) -> Executor:
+    """The compiled program for this object's model and config (cached: built once a process)."""
+    key = (_model_key(spec), config, vectorize, num_obstacles)
+    if key not in _EXECUTORS:
+        model = arm_hand_model(object_mesh=spec.mesh, num_obstacles=num_obstacles)
+        _EXECUTORS[key] = Executor(model, config, vectorize=vectorize)
+    return _EXECUTORS[key]
+
+
+def run_trials(
+    objects: str | ObjectSpec | Sequence[str | ObjectSpec],
+    trials_per_object: int,
+    *,
+    seed: int,
+    retry: bool = True,
+    batch_size: int | None = None,
+    **options: Any,
+) -> TrialResults:
+    """Run ``trials_per_object`` randomized grasp trials of each object.
+
+    ``objects``: Table I names ('Nivea shower gel' or 'nivea_shower_gel'; 'table1' for all 15)
+    and/or :class:`sim.ObjectSpec`. ``batch_size``: worlds per compiled batch (the last batch is
+    padded; default: all trials of one model at once). Options (keyword): any field of
+    :class:`sim.execute.ExecConfig` (max_attempts, hold_time, record, ...), of
+    :class:`sim.world.WorldOptions` (perception='exact', p_hidden, ...), or of
+    :meth:`sim.execute.ExecParams.create` (torque_threshold, filter_tau, ...); ``vectorize``
+    ('auto', 'vmap', 'map').
+    """
+    if not isinstance(trials_per_object, (int, np.integer)) or trials_per_object < 1:
+        raise ValueError(f"trials_per_object must be a positive integer; got {trials_per_object!r}")
+    if batch_size is not None and (not isinstance(batch_size, (int, np.integer)) or batch_size < 1):
+        raise ValueError(f"batch_size must be a positive integer or None; got {batch_size!r}")
+    unknown = set(options) - _FIELDS_CONFIG - _FIELDS_WORLD - _FIELDS_PARAMS - {"vectorize"}
+    if unknown:
+        raise TypeError(f"unknown option(s) {sorted(unknown)}")
+    specs = resolve_objects(objects)
+    vectorize = options.pop("vectorize", "auto")
+    config = ExecConfig(retry=retry, **{k: v for k, v in options.items() if k in _FIELDS_CONFIG})
+    wopts = WorldOptions(**{k: v for k, v in options.items() if k in _FIELDS_WORLD})
+    params = ExecParams.create(**{k: v for k, v in options.items() if k in _FIELDS_PARAMS})
+    rng = np.random.default_rng(seed)
+    key = jax.random.key(seed)
+    t0 = time.perf_counter()
+
+    groups: dict[Any, list[int]] = {}
+    for i, s in enumerate(specs):
+        groups.setdefault(_model_key(s), []).append(i)
+    collected: dict[str, list] = {}
+    order: list[int] = []
+    for members in groups.values():
+        ex = executor_for(specs[members[0]], config, vectorize, wopts.num_obstacles)
+        index = np.repeat(np.asarray(members), trials_per_object)
+        bs = len(index) if batch_size is None else int(batch_size)
+        for start in range(0, len(index), bs):
+            chunk = index[start : start + bs]
+            padded = np.concatenate([chunk, np.full(bs - len(chunk), chunk[0])])
+            worlds = sample_worlds(ex.model, specs, padded, rng, wopts)
+            key, sub = jax.random.split(key)
+            out = jax.device_get(ex(worlds, params, sub))
+            for name in (
+                "success",
+                "attempts",
+                "first_attempt_success",
+                "collisions",
+                "finger_collisions",
+                "object_height",
+                "reached",
+                "unreachable",
+                "finite",
+                "contact_points",
+            ):
+                collected.setdefault(name, []).append(np.asarray(getattr(out, name))[: len(chunk)])
+            if config.record:
+                for name, arr in out.traces.items():
+                    collected.setdefault("trace_" + name, []).append(np.asarray(arr)[: len(chunk)])
+            order.extend(chunk.tolist())
+    cat = {k: np.concatenate(v) for k, v in collected.items()}
+    traces = (
+        {k[len("trace_") :]: v for k, v in cat.items() if k.startswith("trace_")}
+        if config.record
+        else None
+    )
+    return TrialResults(
+        object=[specs[i].name for i in order],
+        size_m=[specs[i].size_m for i in order],
+        success=cat["success"].astype(bool),
+        attempts=cat["attempts"].astype(int),
+        first_attempt_success=cat["first_attempt_success"].astype(bool),
+        collisions=cat["collisions"].astype(int),
+        finger_collisions=cat["finger_collisions"].astype(int),
+        final_height=cat["object_height"].astype(float),
+        reached=cat["reached"].astype(bool),
+        unreachable=cat["unreachable"].astype(bool),
+        finite=cat["finite"].astype(bool),
+        contact_points=cat["contact_points"],
+        retry=retry,
+        seed=int(seed),
+        wall_time_s=time.perf_counter() - t0,
+        device=str(jax.devices()[0].device_kind),
+        traces=traces,
+        threshold=float(params.torque_threshold),
+    )

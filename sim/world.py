@@ -1,0 +1,265 @@
+"""Randomized worlds, on the host: where the object and the obstacles stand, their sizes, masses
+and friction (as per-world MJX model fields), and what the planner is told about them.
+
+The planner's input, without the simulated camera, is each object's true Gaussian degraded by a
+model of a single front view (:func:`front_view_estimate`):
+
+1. calibration: the whole estimate is rotated about the camera by a random 1-2 degree rotation
+   (the paper's camera-to-arm calibration error);
+2. a ToF camera sees only the faces toward it: the mean moves toward the camera by a random 60-100%
+   of the object's half depth along the horizontal view ray, and the variance along that ray shrinks
+   to a random 10-30% of the true one (with its correlations removed);
+3. range noise: 3 mm (one sigma) on every coordinate of the mean.
+
+Obstacles: up to ``num_obstacles`` static cylinders. With probability ``p_hidden`` one of them
+stands right behind the target, seen from the camera, and is occluded (absent from the planner's
+scene): the fingers meet it unexpectedly, as in the paper's experiments. The others are visible
+and estimated as above. Obstacles are mocap bodies: they do not move when touched.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from jaxtyping import Array, Bool, Float
+
+import gaussgrasp as gg
+from gaussgrasp.types import pytree_dataclass
+
+from .objects import ObjectSpec
+
+__all__ = ["WorldOptions", "Worlds", "sample_worlds", "front_view_estimate", "CAMERA_POS"]
+
+CAMERA_POS = np.array([0.0, -0.95, 1.55])
+"""The ToF camera on the robot's head, world frame, metres (behind and above the arm's base)."""
+TABLE_Z = 0.75
+
+
+@dataclasses.dataclass(frozen=True)
+class WorldOptions:
+    """How trials are randomized (see the module docstring)."""
+
+    num_obstacles: int = 3
+    p_hidden: float = 0.5
+    """Probability of an occluded obstacle right behind the target."""
+    max_visible: int = 1
+    """Visible obstacles: 0..max_visible, uniformly."""
+    perception: str = "front_view"
+    """'front_view' (the degradation model) or 'exact' (the true Gaussians, for ablations)."""
+    calibration_deg: tuple[float, float] = (1.0, 2.0)
+    mean_noise: float = 0.003
+    depth_shift: tuple[float, float] = (0.6, 1.0)
+    depth_variance: tuple[float, float] = (0.1, 0.3)
+    friction_scale: tuple[float, float] = (0.85, 1.15)
+    region_x: tuple[float, float] = (-0.10, 0.10)
+    region_y: tuple[float, float] = (0.02, 0.12)
+
+    def __post_init__(self):
+        if self.perception not in ("front_view", "exact"):
+            raise ValueError(f"perception must be 'front_view' or 'exact'; got {self.perception!r}")
+        if not 0 <= self.p_hidden <= 1:
+            raise ValueError(f"p_hidden must be in [0, 1]; got {self.p_hidden}")
+        if self.num_obstacles < 1 or self.max_visible + 1 > self.num_obstacles:
+            raise ValueError("num_obstacles must be at least max_visible + 1 (one hidden slot)")
+
+
+@pytree_dataclass
+class Worlds:
+    """A batch of randomized worlds (leading axis: world)."""
+
+    geom_size: Float[Array, "world geom 3"]
+    geom_rbound: Float[Array, "world geom"]
+    geom_friction: Float[Array, "world geom 3"]
+    body_mass: Float[Array, "world body"]
+    body_inertia: Float[Array, "world body 3"]
+    object_qpos: Float[Array, "world 7"]
+    """The object's free joint: centre (metres, world) and quaternion (w, x, y, z)."""
+    mocap_pos: Float[Array, "world obstacle 3"]
+    hidden: Bool[Array, "world obstacle"]
+    """Obstacles present in the world but not in the planner's scene."""
+    scene: gg.Scene
+    """What the planner is told (world frame, table at TABLE_Z)."""
+    true_scene: gg.Scene
+    """The exact Gaussians of the target and every present obstacle."""
+    object_index: Array
+    """Index of the world's object in the list given to ``sample_worlds``."""
+
+
+def _unit(v):
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+def _random_rotation(rng, angle_deg: tuple[float, float]) -> np.ndarray:
+    axis = _unit(rng.normal(size=3))
+    ang = math.radians(rng.uniform(*angle_deg))
+    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + math.sin(ang) * K + (1 - math.cos(ang)) * K @ K
+
+
+def front_view_estimate(
+    mean: np.ndarray,
+    cov: np.ndarray,
+    rng: np.random.Generator,
+    opts: WorldOptions,
+    R_cal: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """One object's Gaussian as a single front view with calibration error reports it."""
+    if opts.perception == "exact":
+        return mean, cov
+    m = CAMERA_POS + R_cal @ (mean - CAMERA_POS)
+    c = R_cal @ cov @ R_cal.T
+    u = m - CAMERA_POS
+    u[2] = 0.0
+    u = _unit(u)
+    var_u = float(u @ c @ u)
+    half_depth = math.sqrt(3.0 * var_u)
+    m = m - rng.uniform(*opts.depth_shift) * half_depth * u
+    P = np.eye(3) - np.outer(u, u)
+    c = P @ c @ P + rng.uniform(*opts.depth_variance) * var_u * np.outer(u, u)
+    m = m + rng.normal(scale=opts.mean_noise, size=3)
+    return m, c
+
+
+def _place(rng, centre, r_target, r_obs, direction_range, gap, others):
+    """A position for an obstacle of radius r_obs around the target, clear of ``others``."""
+    for _ in range(50):
+        ang = rng.uniform(*direction_range)
+        dist = r_target + r_obs + rng.uniform(*gap)
+        p = centre[:2] + dist * np.array([math.cos(ang), math.sin(ang)])
+        if all(np.linalg.norm(p - q) > r_obs + rq + 0.01 for q, rq in others):
+            return p
+    return None
+
+
+def sample_worlds(
+    model: mujoco.MjModel,
+    specs: list[ObjectSpec],
+    object_index: np.ndarray,
+    rng: np.random.Generator,
+    opts: WorldOptions = WorldOptions(),
+) -> Worlds:
+    """One randomized world per entry of ``object_index`` (indices into ``specs``)."""
+    n = len(object_index)
+    K = opts.num_obstacles
+    gid = {
+        name: model.geom(name).id
+        for name in ["object_box", "object_cyl", "object_mesh"]
+        if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name) >= 0
+    }
+    obs_gid = [model.geom(f"obstacle{k}").id for k in range(K)]
+    bid = model.body("object").id
+    geom_size = np.repeat(model.geom_size[None], n, 0).astype(np.float64)
+    geom_rbound = np.repeat(model.geom_rbound[None], n, 0).astype(np.float64)
+    geom_friction = np.repeat(model.geom_friction[None], n, 0).astype(np.float64)
+    body_mass = np.repeat(model.body_mass[None], n, 0).astype(np.float64)
+    body_inertia = np.repeat(model.body_inertia[None], n, 0).astype(np.float64)
+    object_qpos = np.zeros((n, 7))
+    mocap_pos = np.zeros((n, K, 3))
+    hidden = np.zeros((n, K), bool)
+    est_t, true_t, est_o, true_o = [], [], [], []
+    for w in range(n):
+        spec = specs[int(object_index[w])]
+        if spec.shape == "mesh" and "object_mesh" not in gid:
+            raise ValueError(f"{spec.name}: a mesh object needs a model built with its mesh")
+        if spec.shape != "mesh" and "object_box" not in gid:
+            raise ValueError(f"{spec.name}: a primitive object needs the primitive model")
+        wd, dp, h = spec.size_m
+        x, y = rng.uniform(*opts.region_x), rng.uniform(*opts.region_y)
+        yaw = rng.uniform(-math.pi, math.pi) if spec.shape != "cylinder" else 0.0
+        centre = np.array([x, y, TABLE_Z + h / 2 + 0.0005])
+        object_qpos[w] = [*centre, math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+        fr = spec.friction * rng.uniform(*opts.friction_scale)
+        if spec.shape == "box":
+            geom_size[w, gid["object_box"]] = [wd / 2, dp / 2, h / 2]
+            geom_size[w, gid["object_cyl"]] = [0.001, 0.001, 0.0]
+            geom_rbound[w, gid["object_box"]] = math.sqrt(wd * wd + dp * dp + h * h) / 2
+            geom_rbound[w, gid["object_cyl"]] = 0.0015
+        elif spec.shape == "cylinder":
+            geom_size[w, gid["object_cyl"]] = [wd / 2, h / 2, 0.0]
+            geom_size[w, gid["object_box"]] = [0.001, 0.001, 0.001]
+            geom_rbound[w, gid["object_cyl"]] = math.sqrt(wd * wd / 4 + h * h / 4)
+            geom_rbound[w, gid["object_box"]] = 0.0018
+        for g in gid.values():
+            geom_friction[w, g, 0] = fr
+        body_mass[w, bid] = spec.mass
+        body_inertia[w, bid] = spec.inertia()
+        true_cov = spec.covariance(yaw)
+        R_cal = _random_rotation(rng, opts.calibration_deg)
+        # obstacles: one hidden behind the target (maybe), then visible ones around it
+        view = centre[:2] - CAMERA_POS[:2]
+        view_ang = math.atan2(view[1], view[0])
+        placed: list[tuple[np.ndarray, float]] = []
+        obs_means, obs_covs, obs_true_m, obs_true_c = [], [], [], []
+        n_vis = int(rng.integers(0, opts.max_visible + 1))
+        want_hidden = rng.uniform() < opts.p_hidden
+        for k in range(K):
+            is_hidden = k == 0 and want_hidden
+            active = is_hidden or (1 <= k <= n_vis)
+            mocap_pos[w, k] = [5.0 + k, 5.0, TABLE_Z + 0.1]
+            if not active:
+                geom_size[w, obs_gid[k]] = [0.01, 0.01, 0.0]
+                geom_rbound[w, obs_gid[k]] = 0.015
+                continue
+            r_o = rng.uniform(0.025, 0.045)
+            h_o = rng.uniform(0.08, 0.22)
+            if is_hidden:
+                rng_dir = (view_ang - 0.9, view_ang + 0.9)
+                gap = (0.005, 0.04)
+            else:
+                rng_dir = (view_ang + 1.0, view_ang + 2 * math.pi - 1.0)
+                gap = (0.02, 0.10)
+            p = _place(rng, centre, spec.radius, r_o, rng_dir, gap, placed)
+            if p is None:
+                geom_size[w, obs_gid[k]] = [0.01, 0.01, 0.0]
+                continue
+            placed.append((p, r_o))
+            mocap_pos[w, k] = [p[0], p[1], TABLE_Z + h_o / 2]
+            geom_size[w, obs_gid[k]] = [r_o, h_o / 2, 0.0]
+            geom_rbound[w, obs_gid[k]] = math.sqrt(r_o * r_o + h_o * h_o / 4)
+            m_true = mocap_pos[w, k].copy()
+            c_true = np.diag([r_o * r_o / 4, r_o * r_o / 4, h_o * h_o / 12])
+            obs_true_m.append(m_true)
+            obs_true_c.append(c_true)
+            if is_hidden:
+                hidden[w, k] = True
+            else:
+                m_est, c_est = front_view_estimate(m_true, c_true, rng, opts, R_cal)
+                obs_means.append(m_est)
+                obs_covs.append(c_est)
+        m_est, c_est = front_view_estimate(centre, true_cov, rng, opts, R_cal)
+        est_t.append((m_est, c_est))
+        true_t.append((centre, true_cov))
+        est_o.append((obs_means, obs_covs))
+        true_o.append((obs_true_m, obs_true_c))
+
+    def scenes(targets, obstacles):
+        return gg.Scene.stack(
+            [
+                gg.Scene.create(
+                    tm, tc, np.reshape(om, (-1, 3)), np.reshape(oc, (-1, 3, 3)), TABLE_Z
+                )
+                for (tm, tc), (om, oc) in zip(targets, obstacles, strict=True)
+            ]
+        )
+
+    true_scene = scenes(true_t, true_o)
+    # 'exact' perception knows every object, the occluded one included
+    scene = true_scene if opts.perception == "exact" else scenes(est_t, est_o)
+    f32 = lambda a: jnp.asarray(a, jnp.float32)  # noqa: E731
+    return Worlds(
+        geom_size=f32(geom_size),
+        geom_rbound=f32(geom_rbound),
+        geom_friction=f32(geom_friction),
+        body_mass=f32(body_mass),
+        body_inertia=f32(body_inertia),
+        object_qpos=f32(object_qpos),
+        mocap_pos=f32(mocap_pos),
+        hidden=jnp.asarray(hidden),
+        scene=scene,
+        true_scene=true_scene,
+        object_index=jnp.asarray(np.asarray(object_index), jnp.int32),
+    )
