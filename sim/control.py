@@ -133,8 +133,9 @@ def jacobian(p_world_point, anchors, axes) -> Float[Array, "6 7"]:
 
 
 def orientation_error(R_world_goal, R_world_hand) -> Float[Array, "3"]:
-    """Rotation vector-like error taking the hand to the goal, world frame: ``2 w v`` of the
-    error quaternion (equal to the rotation vector for small errors, smooth everywhere)."""
+    """Rotation-vector-like error taking the hand to the goal, world frame: ``2 v`` of the error
+    quaternion ``(w, v)`` with ``w >= 0``, i.e. ``axis * 2 sin(angle / 2)`` (the rotation vector to
+    first order; finite and continuous up to half a turn)."""
     E = R_world_goal @ R_world_hand.T
     # quaternion of E without branches (Shepperd's method, the largest-denominator case chosen
     # with where; each candidate is finite)

@@ -37,11 +37,14 @@ from gaussgrasp.types import pytree_dataclass
 
 from . import control
 from .models import FINGER_JOINTS, FINGER_KP, hand_model_from_sites
-from .world import Worlds
+from .world import MODEL_FIELDS, Worlds
 
 __all__ = ["ExecConfig", "ExecParams", "Outcome", "Executor", "PHASES"]
 
 PRE, APPROACH, RETREAT, READY, WAIT, STUCK, VIA = range(7)
+BETA_RANGE = (-1.2, 1.2)
+"""The planner's beta range in the simulation, radians: the arm stands on the -y side, and IK
+reaches side grasps that approach within about 70 degrees of +y (wider ones mostly not)."""
 PHASES = ("pre-grasp", "approach", "retreat", "ready", "wait", "unreachable", "via")
 
 
@@ -127,7 +130,7 @@ class ExecParams:
                 raise ValueError(f"{k} must be positive; got {vals[k]}")
         return ExecParams(
             control=control_params or control.ControlParams.create(),
-            search=search or SearchParams.create(),
+            search=search or SearchParams.create(beta_range=BETA_RANGE),
             **{k: jnp.asarray(v, jnp.float32) for k, v in vals.items()},
         )
 
@@ -237,15 +240,7 @@ class Executor:
 
     # ---------------------------------------------------------------- one world
     def _world_model(self, w: Worlds):
-        return self.mx.tree_replace(
-            {
-                "geom_size": w.geom_size,
-                "geom_rbound": w.geom_rbound,
-                "geom_friction": w.geom_friction,
-                "body_mass": w.body_mass,
-                "body_inertia": w.body_inertia,
-            }
-        )
+        return self.mx.tree_replace({name: getattr(w, name) for name in MODEL_FIELDS})
 
     def _choose(self, p: ExecParams, scene: gg.Scene, q):
         """Plan, then the best candidate whose grasp and pre-grasp poses IK reaches (from the

@@ -19,6 +19,7 @@ and estimated as above. Obstacles are mocap bodies: they do not move when touche
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 
@@ -32,7 +33,14 @@ from gaussgrasp.types import pytree_dataclass
 
 from .objects import ObjectSpec
 
-__all__ = ["WorldOptions", "Worlds", "sample_worlds", "front_view_estimate", "CAMERA_POS"]
+__all__ = [
+    "WorldOptions",
+    "Worlds",
+    "sample_worlds",
+    "front_view_estimate",
+    "apply_to_model",
+    "CAMERA_POS",
+]
 
 CAMERA_POS = np.array([0.0, -0.95, 1.55])
 """The ToF camera on the robot's head, world frame, metres (behind and above the arm's base)."""
@@ -76,6 +84,9 @@ class Worlds:
     geom_friction: Float[Array, "world geom 3"]
     body_mass: Float[Array, "world body"]
     body_inertia: Float[Array, "world body 3"]
+    body_invweight0: Float[Array, "world body 2"]
+    dof_invweight0: Float[Array, "world dof"]
+    """MuJoCo's constraint scaling, recomputed (``mj_setConst``) for each object's mass."""
     object_qpos: Float[Array, "world 7"]
     """The object's free joint: centre (metres, world) and quaternion (w, x, y, z)."""
     mocap_pos: Float[Array, "world obstacle 3"]
@@ -157,6 +168,9 @@ def sample_worlds(
     geom_friction = np.repeat(model.geom_friction[None], n, 0).astype(np.float64)
     body_mass = np.repeat(model.body_mass[None], n, 0).astype(np.float64)
     body_inertia = np.repeat(model.body_inertia[None], n, 0).astype(np.float64)
+    body_invweight0 = np.repeat(model.body_invweight0[None], n, 0).astype(np.float64)
+    dof_invweight0 = np.repeat(model.dof_invweight0[None], n, 0).astype(np.float64)
+    const_cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
     object_qpos = np.zeros((n, 7))
     mocap_pos = np.zeros((n, K, 3))
     hidden = np.zeros((n, K), bool)
@@ -187,6 +201,14 @@ def sample_worlds(
             geom_friction[w, g, 0] = fr
         body_mass[w, bid] = spec.mass
         body_inertia[w, bid] = spec.inertia()
+        si = int(object_index[w])
+        if si not in const_cache:
+            m2 = copy.copy(model)
+            m2.body_mass[bid] = spec.mass
+            m2.body_inertia[bid] = spec.inertia()
+            mujoco.mj_setConst(m2, mujoco.MjData(m2))
+            const_cache[si] = (m2.body_invweight0.copy(), m2.dof_invweight0.copy())
+        body_invweight0[w], dof_invweight0[w] = const_cache[si]
         true_cov = spec.covariance(yaw)
         R_cal = _random_rotation(rng, opts.calibration_deg)
         # obstacles: one hidden behind the target (maybe), then visible ones around it
@@ -256,6 +278,8 @@ def sample_worlds(
         geom_friction=f32(geom_friction),
         body_mass=f32(body_mass),
         body_inertia=f32(body_inertia),
+        body_invweight0=f32(body_invweight0),
+        dof_invweight0=f32(dof_invweight0),
         object_qpos=f32(object_qpos),
         mocap_pos=f32(mocap_pos),
         hidden=jnp.asarray(hidden),
@@ -263,3 +287,36 @@ def sample_worlds(
         true_scene=true_scene,
         object_index=jnp.asarray(np.asarray(object_index), jnp.int32),
     )
+
+
+MODEL_FIELDS = (
+    "geom_size",
+    "geom_rbound",
+    "geom_friction",
+    "body_mass",
+    "body_inertia",
+    "body_invweight0",
+    "dof_invweight0",
+)
+"""The MJX model fields that differ between worlds."""
+
+
+def apply_to_model(model: mujoco.MjModel, worlds: Worlds, w: int) -> mujoco.MjModel:
+    """Write world ``w``'s sizes, masses and friction into a MuJoCo C model (in place), with the
+    geoms' bounding boxes that MuJoCo C's collision midphase reads (MJX reads the sizes only)."""
+    for name in MODEL_FIELDS:
+        getattr(model, name)[:] = np.asarray(getattr(worlds, name)[w])
+    for g in range(model.ngeom):
+        s = model.geom_size[g]
+        t = model.geom_type[g]
+        if t == mujoco.mjtGeom.mjGEOM_BOX:
+            model.geom_aabb[g] = [0, 0, 0, s[0], s[1], s[2]]
+        elif t == mujoco.mjtGeom.mjGEOM_CYLINDER:
+            model.geom_aabb[g] = [0, 0, 0, s[0], s[0], s[1]]
+    # the object body's bounding volume hierarchy (every node: the union of its geoms' boxes)
+    b = model.body("object").id
+    geoms = range(model.body_geomadr[b], model.body_geomadr[b] + model.body_geomnum[b])
+    half = np.max([model.geom_aabb[g, 3:] + np.abs(model.geom_pos[g]) for g in geoms], axis=0)
+    adr, num = model.body_bvhadr[b], model.body_bvhnum[b]
+    model.bvh_aabb[adr : adr + num] = np.concatenate([np.zeros(3), half])
+    return model

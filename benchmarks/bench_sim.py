@@ -1,0 +1,206 @@
+"""Benchmark the grasping world (arm + hand + object + obstacles + table) in MJX: environment
+steps per second of ``mjx.step`` under joint-target controls, batched over worlds on the default
+JAX device, beside ``mujoco.rollout`` (MuJoCo C, one thread per CPU core) on the same model and
+machine in the same run; and the whole trial program (``sim.execute``: planning, control, torque
+sensing, re-planning, pinch, lift, hold) in world-steps per second. Compile time apart."""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import tyro
+from mujoco import mjx
+from mujoco import rollout as mj_rollout
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from benchmarks.common import device_info, hardware_name  # noqa: E402
+from sim.execute import ExecConfig, ExecParams, Executor  # noqa: E402
+from sim.models import arm_hand_model  # noqa: E402
+from sim.objects import table_i_objects  # noqa: E402
+from sim.world import apply_to_model, sample_worlds  # noqa: E402
+
+
+def _world(model, n, seed=0):
+    """n randomized worlds (the 15 Table I objects in turn) and their initial MjData states."""
+    specs = list(table_i_objects())
+    worlds = sample_worlds(model, specs, np.arange(n) % len(specs), np.random.default_rng(seed))
+    return worlds
+
+
+def _controls(model, q_home, n, rng):
+    """Per-world constant joint targets: the home pose plus up to 0.3 rad, fingers half closed."""
+    ctrl = np.zeros((n, model.nu), np.float32)
+    ctrl[:, :7] = q_home + rng.uniform(-0.3, 0.3, (n, 7))
+    ctrl[:, 7:] = rng.uniform(0.0, 1.0, (n, 6))
+    return ctrl
+
+
+def main(
+    batch: tuple[int, ...] = (1024, 4096, 16384, 32768),
+    steps: int = 240,
+    cpu_batch: int = 64,
+    trial_batch: tuple[int, ...] = (1024,),
+    json_path: Path = Path("benchmarks/results/sim_gpu.json"),
+) -> None:
+    """Args:
+    batch: worlds stepped at once by MJX on the default device.
+    steps: steps per rollout (240 = one simulated second).
+    cpu_batch: worlds in the mujoco.rollout baseline.
+    trial_batch: worlds in the whole-trial program run (empty: skip).
+    json_path: JSON output; markdown beside it.
+    """
+    info = device_info()
+    model = arm_hand_model()
+    ex = Executor(model, ExecConfig(hold_time=10.0), vectorize="auto")
+    rng = np.random.default_rng(0)
+    rows = []
+
+    # MuJoCo C baseline: mujoco.rollout, one MjData per core
+    nthread = os.cpu_count() or 1
+    worlds = _world(model, cpu_batch)
+    data = mujoco.MjData(model)
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    # the C baseline steps one model: world 0's sizes and placement, every world its own controls
+    apply_to_model(model, worlds, 0)
+    data.qpos[:7] = ex.q_home
+    adr = model.jnt_qposadr[model.joint("object").id]
+    data.qpos[adr : adr + 7] = np.asarray(worlds.object_qpos[0])
+    data.mocap_pos[:] = np.asarray(worlds.mocap_pos[0])
+    mujoco.mj_forward(model, data)
+    st = np.zeros(mujoco.mj_stateSize(model, spec))
+    mujoco.mj_getState(model, data, st, spec)
+    states = [st] * cpu_batch
+    states = np.array(states)
+    ctrl_c = _controls(model, ex.q_home, cpu_batch, rng).astype(np.float64)
+    ctrl_c = np.repeat(ctrl_c[:, None], steps, axis=1)
+    datas = [mujoco.MjData(model) for _ in range(nthread)]
+    mj_rollout.rollout(model, datas, states, ctrl_c[:, :10], persistent_pool=False)  # warm up
+    t0 = time.perf_counter()
+    mj_rollout.rollout(model, datas, states, ctrl_c)
+    dt = time.perf_counter() - t0
+    rows.append(
+        dict(
+            method=f"mujoco.rollout (C, {nthread} threads)",
+            worlds=cpu_batch,
+            steps_per_s=cpu_batch * steps / dt,
+            compile_s=0.0,
+        )
+    )
+    print(rows[-1], flush=True)
+    c_rate = rows[-1]["steps_per_s"]
+
+    mx = mjx.put_model(model)
+
+    def rollout_one(w, ctrl):
+        m = ex._world_model(w)
+        d = mjx.make_data(mx)
+        qpos = d.qpos.at[:7].set(jnp.asarray(ex.q_home))
+        qpos = qpos.at[ex.obj_qadr : ex.obj_qadr + 7].set(w.object_qpos)
+        d = mjx.forward(m, d.replace(qpos=qpos, mocap_pos=w.mocap_pos))
+
+        def f(d, _):
+            return mjx.step(m, d.replace(ctrl=ctrl)), None
+
+        d, _ = jax.lax.scan(f, d, None, length=steps)
+        return d.qpos
+
+    vectorize = ex.vectorize
+    for n in batch if info["platform"] != "cpu" else (min(batch[0], 8),):
+        worlds = _world(model, n)
+        ctrl = jnp.asarray(_controls(model, ex.q_home, n, rng))
+        if vectorize == "vmap":
+            fn = jax.jit(jax.vmap(rollout_one))
+        else:
+            fn = jax.jit(lambda w, c: jax.lax.map(lambda wc: rollout_one(*wc), (w, c)))
+        with (
+            jax.numpy_dtype_promotion("standard"),
+            jax.numpy_rank_promotion("allow"),
+            jax.default_matmul_precision("highest"),
+        ):
+            t0 = time.perf_counter()
+            out = jax.block_until_ready(fn(worlds, ctrl))
+            comp = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            out = jax.block_until_ready(fn(worlds, ctrl))
+            dt = time.perf_counter() - t0
+        rows.append(
+            dict(
+                method=f"mjx.step ({vectorize}, {info['platform']})",
+                worlds=n,
+                steps_per_s=n * steps / dt,
+                compile_s=comp,
+                finite=bool(np.all(np.isfinite(np.asarray(out)))),
+                vs_c_rollout=n * steps / dt / c_rate,
+            )
+        )
+        print(rows[-1], flush=True)
+
+    # the whole trial program
+    params = ExecParams.create()
+    cfg = ex.config
+    total_steps = cfg.max_attempts * cfg.steps(cfg.attempt_time, ex.dt) + sum(
+        cfg.steps(t, ex.dt) for t in (cfg.close_time, cfg.lift_time, cfg.hold_time)
+    )
+    for n in trial_batch if info["platform"] != "cpu" else (2,):
+        worlds = _world(model, n)
+        t0 = time.perf_counter()
+        out = jax.block_until_ready(ex(worlds, params, jax.random.key(0)))
+        comp = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        out = jax.block_until_ready(ex(worlds, params, jax.random.key(1)))
+        dt = time.perf_counter() - t0
+        rows.append(
+            dict(
+                method=f"whole trial program ({ex.vectorize}, {info['platform']})",
+                worlds=n,
+                steps_per_s=n * total_steps / dt,
+                compile_s=comp,
+                trial_s=dt,
+                steps_per_trial=total_steps,
+                success_rate=float(np.mean(np.asarray(out.success))),
+                vs_c_rollout=n * total_steps / dt / c_rate,
+            )
+        )
+        print(rows[-1], flush=True)
+
+    out = dict(
+        device=info,
+        hardware=hardware_name(info),
+        date=time.strftime("%Y-%m-%d %H:%M:%S %Z"),
+        versions=dict(jax=jax.__version__, mujoco=mujoco.__version__),
+        model=dict(
+            nq=model.nq, nv=model.nv, nu=model.nu, ngeom=model.ngeom, timestep=model.opt.timestep
+        ),
+        steps=steps,
+        rows=rows,
+    )
+    json_path.parent.mkdir(parents=True, exist_ok=True)
+    json_path.write_text(json.dumps(out, indent=2))
+    md = [
+        f"# bench_sim on {hardware_name(info)}: LWR-4 arm + 3-finger hand + object + 3 obstacles + table, 240 Hz",
+        "",
+        f"Date {out['date']}, jax {jax.__version__}, mujoco {mujoco.__version__}. "
+        "Steps/s counts world-steps (worlds x steps / wall time), compile excluded.",
+        "",
+        "| method | worlds | steps/s | x C rollout | compile s |",
+        "|---|---:|---:|---:|---:|",
+    ]
+    for r in rows:
+        md.append(
+            f"| {r['method']} | {r['worlds']} | {r['steps_per_s']:.3g} | "
+            f"{r.get('vs_c_rollout', 1.0):.2f} | {r['compile_s']:.1f} |"
+        )
+    json_path.with_suffix(".md").write_text("\n".join(md) + "\n")
+    print("\n".join(md))
+
+
+if __name__ == "__main__":
+    tyro.cli(main)

@@ -1,0 +1,127 @@
+"""sim.control against MuJoCo C (kinematics, Jacobian), SciPy (rotation vectors) and the
+defining properties of the vector field and damped least squares."""
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from gaussgrasp.hand import hand_rotation
+from sim import control
+from sim.models import arm_hand_model
+
+
+@pytest.fixture(scope="module")
+def model():
+    return arm_hand_model()
+
+
+@pytest.fixture(scope="module")
+def kin(model):
+    return control.ArmKinematics.from_model(model)
+
+
+def test_forward_kinematics_and_jacobian_match_mujoco(model, kin):
+    data = mujoco.MjData(model)
+    rng = np.random.default_rng(0)
+    hid, sid = model.body("hand").id, model.site("P0").id
+    fk = jax.jit(lambda q: control.forward_kinematics(kin, q))
+    for _ in range(5):
+        q = rng.uniform(-2.0, 2.0, 7)
+        data.qpos[:7] = q
+        mujoco.mj_forward(model, data)
+        p, R, anchors, axes = fk(jnp.asarray(q, jnp.float32))
+        np.testing.assert_allclose(p, data.site_xpos[sid], atol=1e-5)
+        np.testing.assert_allclose(R, data.xmat[hid].reshape(3, 3), atol=1e-5)
+        jp, jr = np.zeros((3, model.nv)), np.zeros((3, model.nv))
+        mujoco.mj_jacSite(model, data, jp, jr, sid)
+        J = control.jacobian(p, anchors, axes)
+        np.testing.assert_allclose(J, np.vstack([jp, jr])[:, :7], atol=1e-5)
+
+
+def test_joint_limits_are_radians_from_the_model(kin):
+    np.testing.assert_allclose(
+        kin.limits[:, 1], np.radians([170, 120, 170, 120, 170, 120, 170]), rtol=1e-4
+    )
+
+
+@pytest.mark.parametrize("angle", [0.01, 0.3, 1.0])
+def test_orientation_error_is_the_rotation_vector_for_small_angles(angle):
+    rng = np.random.default_rng(1)
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    R = Rotation.random(random_state=2).as_matrix()
+    Rg = Rotation.from_rotvec(angle * axis).as_matrix() @ R
+    e = np.asarray(
+        control.orientation_error(jnp.asarray(Rg, jnp.float32), jnp.asarray(R, jnp.float32))
+    )
+    # 2 v of the error quaternion (w > 0) = axis * 2 sin(angle / 2) (SciPy's rotation vector's
+    # direction, and its length to first order)
+    np.testing.assert_allclose(e, axis * 2 * np.sin(angle / 2), atol=2e-6)
+    rv = Rotation.from_matrix(Rg @ R.T).as_rotvec()
+    np.testing.assert_allclose(e / np.linalg.norm(e), rv / np.linalg.norm(rv), atol=1e-5)
+    half_turn = jnp.asarray(np.diag([1.0, -1.0, -1.0]), jnp.float32)
+    assert np.all(np.isfinite(np.asarray(control.orientation_error(half_turn, jnp.eye(3)))))
+
+
+def test_dls_without_damping_is_the_least_squares_step(model, kin):
+    q = jnp.asarray([1.2, 0.5, 0.2, -1.5, 0.3, 1.0, -0.4], jnp.float32)
+    twist = jnp.asarray([0.05, -0.02, 0.03, 0.1, 0.0, -0.2], jnp.float32)
+    params = control.ControlParams.create(damping=0.0, limit_gain=0.0)
+    dq = control.dls_velocity(kin, q, twist, params)
+    p, _, a, ax = control.forward_kinematics(kin, q)
+    J = np.asarray(control.jacobian(p, a, ax), np.float64)
+    np.testing.assert_allclose(J @ np.asarray(dq), np.asarray(twist), atol=1e-4)
+    np.testing.assert_allclose(dq, np.linalg.pinv(J) @ np.asarray(twist), atol=1e-3)
+    # the null-space term never changes the hand's twist
+    with_limits = control.dls_velocity(
+        kin, q, twist, control.ControlParams.create(damping=0.0, limit_gain=2.0)
+    )
+    np.testing.assert_allclose(J @ np.asarray(with_limits), np.asarray(twist), atol=1e-3)
+
+
+def test_ik_reaches_poses_of_random_configurations(kin):
+    rng = np.random.default_rng(3)
+    params = control.ControlParams.create()
+    q_start = jnp.asarray([1.3, 0.3, 0.2, -1.6, 0.0, 1.0, 0.0], jnp.float32)
+    ik = jax.jit(lambda p, R: control.solve_ik(kin, q_start, p, R, params, 80))
+    reached = 0
+    for _ in range(10):
+        q_true = q_start + jnp.asarray(rng.uniform(-0.4, 0.4, 7), jnp.float32)
+        p, R, _, _ = control.forward_kinematics(kin, q_true)
+        q, ep, er = ik(p, R)
+        reached += (float(ep) < 1e-3) & (float(er) < 1e-3)
+        assert np.all(np.asarray(q) >= np.asarray(kin.limits[:, 0]) - 1e-6)
+    assert reached == 10
+    # a pose 3 m away is reported unreachable, not solved
+    _, ep, _ = ik(jnp.asarray([3.0, 0.0, 1.0]), hand_rotation(jnp.float32(0.0), jnp.float32(0.0)))
+    assert float(ep) > 1.0
+
+
+def test_vector_field_attracts_and_repels():
+    params = control.ControlParams.create(max_speed=10.0)
+    none = (jnp.zeros((1, 3)), jnp.eye(3)[None], jnp.zeros(1))
+    p, goal = jnp.asarray([0.0, 0.0, 1.0]), jnp.asarray([0.1, 0.0, 1.0])
+    v = control.vector_field(p, goal, jnp.float32(0.5), jnp.float32(0.0), *none, params)
+    np.testing.assert_allclose(v, [params.pos_gain * 0.1, 0.0, 0.0], rtol=1e-5)
+    # table: the lowest hand point 2 mm above the table pushes up
+    v = control.vector_field(p, p, jnp.float32(0.002), jnp.float32(0.0), *none, params)
+    assert float(v[2]) > 0 and abs(float(v[0])) < 1e-6
+    # an obstacle Gaussian (sigma 2 cm) 3 cm to the +x side pushes toward -x; 20 cm away: nothing
+    prec = jnp.eye(3)[None] / 0.02**2
+    on = jnp.ones(1)
+    push = control.repulsion(p, (p + jnp.asarray([0.03, 0, 0]))[None], prec, on, params)
+    assert float(push[0]) < 0 and abs(float(push[1])) < 1e-6
+    far = control.repulsion(p, (p + jnp.asarray([0.2, 0, 0]))[None], prec, on, params)
+    np.testing.assert_array_equal(np.asarray(far), 0.0)
+    off = control.repulsion(p, (p + jnp.asarray([0.03, 0, 0]))[None], prec, jnp.zeros(1), params)
+    np.testing.assert_array_equal(np.asarray(off), 0.0)
+
+
+def test_control_params_reject_bad_values():
+    with pytest.raises(ValueError, match="damping"):
+        control.ControlParams.create(damping=float("nan"))
+    with pytest.raises(ValueError, match="max_speed"):
+        control.ControlParams.create(max_speed=-1.0)

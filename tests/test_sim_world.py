@@ -1,0 +1,114 @@
+"""sim.objects and sim.world: names, specs, meshes, inertia against MuJoCo's own, the front-view
+degradation model, and randomized worlds that stand still on the table."""
+
+import math
+
+import mujoco
+import numpy as np
+import pytest
+import trimesh
+
+from sim import world as sw
+from sim.models import arm_hand_model
+from sim.objects import ObjectSpec, resolve_objects, table_i_objects
+
+
+def test_table_i_names_match_ignoring_case_spaces_and_underscores():
+    a = resolve_objects("nivea_shower_gel")
+    b = resolve_objects(["Nivea Shower gel"])
+    assert a == b and a[0].name == "Nivea shower gel"
+    assert len(resolve_objects("table1")) == 15
+    with pytest.raises(ValueError, match="unknown object"):
+        resolve_objects("teapot")
+    with pytest.raises(TypeError, match="ObjectSpec"):
+        resolve_objects([3.0])
+
+
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        (dict(width=-0.1, depth=0.05, height=0.1, mass=0.2), "size_m"),
+        (dict(width=0.05, depth=0.05, height=0.1, mass=0.0), "mass"),
+        (dict(width=0.05, depth=0.05, height=float("nan"), mass=0.2), "size_m"),
+        (dict(width=0.05, depth=0.05, height=0.1, mass=0.2, friction=-1.0), "friction"),
+    ],
+)
+def test_bad_specs_name_the_field(kwargs, field):
+    with pytest.raises(ValueError, match=field):
+        ObjectSpec.box(**kwargs)
+
+
+@pytest.mark.parametrize(
+    "spec", [ObjectSpec.box(0.06, 0.04, 0.2, 0.3), ObjectSpec.cylinder(0.07, 0.12, 0.35)]
+)
+def test_inertia_matches_mujocos_for_the_same_solid(spec):
+    w, d, h = spec.size_m
+    geom = (
+        f'type="box" size="{w / 2} {d / 2} {h / 2}"'
+        if spec.shape == "box"
+        else f'type="cylinder" size="{w / 2} {h / 2}"'
+    )
+    m = mujoco.MjModel.from_xml_string(
+        f'<mujoco><worldbody><body><freejoint/><geom {geom} mass="{spec.mass}"/></body></worldbody></mujoco>'
+    )
+    np.testing.assert_allclose(np.sort(spec.inertia()), np.sort(m.body_inertia[1]), rtol=1e-6)
+
+
+def test_mesh_objects_load_as_convex_hulls(tmp_path):
+    path = tmp_path / "bottle.stl"
+    trimesh.creation.cylinder(radius=0.03, height=0.18, sections=24).export(path)
+    spec = ObjectSpec.from_mesh(str(path), mass=0.3)
+    np.testing.assert_allclose(spec.size_m, (0.06, 0.06, 0.18), atol=2e-3)
+    model = arm_hand_model(object_mesh=spec.mesh)
+    assert model.geom("object_mesh").type == mujoco.mjtGeom.mjGEOM_MESH
+    bad = tmp_path / "bad.stl"
+    bad.write_text("not a mesh")
+    with pytest.raises(ValueError, match="bad.stl"):
+        ObjectSpec.from_mesh(str(bad), mass=0.3)
+
+
+def test_front_view_estimate_thins_along_the_view_and_moves_toward_the_camera():
+    rng = np.random.default_rng(0)
+    opts = sw.WorldOptions()
+    spec = ObjectSpec.box(0.08, 0.08, 0.2, 0.3)
+    mean = np.array([0.0, 0.05, 0.85])
+    cov = spec.covariance()
+    u = mean - sw.CAMERA_POS
+    u[2] = 0
+    u /= np.linalg.norm(u)
+    for _ in range(20):
+        m, c = sw.front_view_estimate(mean, cov, rng, opts, np.eye(3))
+        assert (m - mean) @ u < -0.6 * 0.04 + 0.01  # toward the camera by >= 60% of the half depth
+        assert u @ c @ u < 0.31 * (u @ cov @ u)
+        assert np.all(np.linalg.eigvalsh(c) > 0)
+    exact = sw.WorldOptions(perception="exact")
+    m, c = sw.front_view_estimate(mean, cov, rng, exact, np.eye(3))
+    np.testing.assert_array_equal(m, mean)
+    with pytest.raises(ValueError, match="perception"):
+        sw.WorldOptions(perception="psychic")
+
+
+def test_sampled_worlds_rest_on_the_table_and_hide_occluded_obstacles():
+    model = arm_hand_model()
+    specs = list(table_i_objects())
+    worlds = sw.sample_worlds(
+        model, specs, np.arange(15), np.random.default_rng(1), sw.WorldOptions(p_hidden=1.0)
+    )
+    hidden = np.asarray(worlds.hidden)
+    assert hidden[:, 0].sum() >= 12  # nearly always placeable behind the target
+    est_n = np.asarray(worlds.scene.obstacle_mask).sum(1)
+    true_n = np.asarray(worlds.true_scene.obstacle_mask).sum(1)
+    np.testing.assert_array_equal(true_n - est_n, hidden.sum(1))
+    data = mujoco.MjData(model)
+    adr = model.jnt_qposadr[model.joint("object").id]
+    for w in (0, 5, 13):  # a box, a cylinder, a flat box: each stands still on the table
+        sw.apply_to_model(model, worlds, w)
+        mujoco.mj_resetData(model, data)
+        data.qpos[:7] = [math.pi / 2, 0, 0, 0, 0, 0, 0]  # arm straight up, out of the way
+        data.qpos[adr : adr + 7] = np.asarray(worlds.object_qpos[w])
+        data.mocap_pos[:] = np.asarray(worlds.mocap_pos[w])
+        data.ctrl[:7] = data.qpos[:7]
+        start = data.qpos[adr : adr + 3].copy()
+        for _ in range(240):
+            mujoco.mj_step(model, data)
+        assert np.linalg.norm(data.qpos[adr : adr + 3] - start) < 3e-3, specs[w].name
