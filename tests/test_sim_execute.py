@@ -42,7 +42,7 @@ def test_exact_knowledge_grasps_every_table_i_object():
     assert len(failed) <= 1, f"not lifted: {failed}"
     # a box's corners are not in its Gaussian: a finger may graze one and re-plan
     assert np.mean(res.attempts == 1) >= 0.8
-    assert np.all(res.final_height > 0.08)  # lifted 10 cm, held
+    assert np.all(res.final_height[res.success] > 0.08)  # lifted 10 cm, held
 
 
 def _planted(object_name: str, plant: bool, seed: int = 0):
