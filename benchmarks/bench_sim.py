@@ -29,10 +29,9 @@ from sim.world import apply_to_model, sample_worlds  # noqa: E402
 
 
 def _world(model, n, seed=0):
-    """n randomized worlds (the 15 Table I objects in turn) and their initial MjData states."""
+    """n randomized worlds (the 15 Table I objects in turn)."""
     specs = list(table_i_objects())
-    worlds = sample_worlds(model, specs, np.arange(n) % len(specs), np.random.default_rng(seed))
-    return worlds
+    return sample_worlds(model, specs, np.arange(n) % len(specs), np.random.default_rng(seed))
 
 
 def _controls(model, q_home, n, rng):
@@ -97,14 +96,9 @@ def main(
     print(rows[-1], flush=True)
     c_rate = rows[-1]["steps_per_s"]
 
-    mx = mjx.put_model(model)
-
     def rollout_one(w, ctrl):
         m = ex._world_model(w)
-        d = mjx.make_data(mx)
-        qpos = d.qpos.at[:7].set(jnp.asarray(ex.q_home))
-        qpos = qpos.at[ex.obj_qadr : ex.obj_qadr + 7].set(w.object_qpos)
-        d = mjx.forward(m, d.replace(qpos=qpos, mocap_pos=w.mocap_pos))
+        d = ex.initial_data(m, w)
 
         def f(d, _):
             return mjx.step(m, d.replace(ctrl=ctrl)), None

@@ -36,7 +36,7 @@ from gaussgrasp.plan import SearchParams, make_grid, plan_seeds
 from gaussgrasp.types import pytree_dataclass
 
 from . import control
-from .models import FINGER_JOINTS, FINGER_KP, hand_model_from_sites
+from .models import FINGER_JOINTS, FINGER_KP, SITE_ORDER, hand_model_from_sites
 from .world import MODEL_FIELDS, Worlds
 
 __all__ = ["ExecConfig", "ExecParams", "Outcome", "Executor", "PHASES"]
@@ -184,7 +184,18 @@ class _State:
     attempts: Array
     unreachable: Array
     scene: gg.Scene
+    repellers: tuple[Array, Array]
+    """``_repellers(scene)``: recomputed only when the scene changes (at a re-plan)."""
     key: Array
+
+
+def _repellers(sc: gg.Scene) -> tuple[Array, Array]:
+    """Centres and precisions of the repellers: the obstacles and, in transit, the target."""
+    centres = jnp.concatenate([sc.obstacles.mean, sc.target.mean[None]])
+    prec = jnp.linalg.inv(
+        jnp.concatenate([sc.obstacles.cov, sc.target.cov[None]]) + 1e-8 * jnp.eye(3)
+    )
+    return centres, prec
 
 
 class Executor:
@@ -213,23 +224,7 @@ class Executor:
         self.hand = hand_model_from_sites(model)
         self.dt = float(model.opt.timestep)
         self.grid = make_grid(config.num_candidates, continuous=False)
-        self.site_ids = np.array(
-            [
-                model.site(n).id
-                for n in (
-                    "P0",
-                    "thumb_base_site",
-                    "finger1_base_site",
-                    "finger2_base_site",
-                    "thumb_mid_site",
-                    "finger1_mid_site",
-                    "finger2_mid_site",
-                    "thumb_tip_site",
-                    "finger1_tip_site",
-                    "finger2_tip_site",
-                )
-            ]
-        )
+        self.site_ids = np.array([model.site(n).id for n in SITE_ORDER])
         self.phalanx_radius = float(model.geom_size[model.geom("thumb_distal").id, 0])
         self.obj_qadr = int(model.jnt_qposadr[model.joint("object").id])
         self.obj_body = int(model.body("object").id)
@@ -299,11 +294,7 @@ class Executor:
         lowest = jnp.min(sites[:, 2]) - self.phalanx_radius
         transit = ((ph == VIA) | (ph == PRE) | (ph == RETREAT)) & (close_cmd is None)
         sc = st.scene
-        # repellers: the obstacles and, in transit, the target itself
-        centres = jnp.concatenate([sc.obstacles.mean, sc.target.mean[None]])
-        prec = jnp.linalg.inv(
-            jnp.concatenate([sc.obstacles.cov, sc.target.cov[None]]) + 1e-8 * jnp.eye(3)
-        )
+        centres, prec = st.repellers
         near_goal = jnp.clip(jnp.sqrt(jnp.sum((pos - goal) ** 2)) / 0.1, 0.0, 1.0)
         on = (jnp.concatenate([sc.obstacle_mask, jnp.ones(1, bool)]) & transit).astype(
             jnp.float32
@@ -382,16 +373,21 @@ class Executor:
         obj_z = d.qpos[self.obj_qadr + 2]
         return st, (raw, filt, new_phase, obj_z)
 
-    def _episode(self, w: Worlds, p: ExecParams, key):
-        cfg = self.config
-        m = self._world_model(w)
+    def initial_data(self, m, w: Worlds) -> mjx.Data:
+        """One world's start: the arm at home holding it, the fingers open, the object and the
+        obstacles placed (``m``: that world's model, :meth:`_world_model`)."""
         d = mjx.make_data(self.mx)
         qpos = d.qpos.at[:7].set(jnp.asarray(self.q_home))
         qpos = qpos.at[self.obj_qadr : self.obj_qadr + 7].set(w.object_qpos)
         d = d.replace(
             qpos=qpos, mocap_pos=w.mocap_pos, ctrl=jnp.concatenate([qpos[:7], jnp.zeros(6)])
         )
-        d = mjx.forward(m, d)
+        return mjx.forward(m, d)
+
+    def _episode(self, w: Worlds, p: ExecParams, key):
+        cfg = self.config
+        m = self._world_model(w)
+        d = self.initial_data(m, w)
         q0 = jnp.asarray(self.q_home)
         grasp, ok, q_goal = self._choose(p, w.scene, q0)
         pos0, R0, _, _ = control.forward_kinematics(self.kin, q0)
@@ -413,6 +409,7 @@ class Executor:
             attempts=jnp.int32(1),
             unreachable=~ok,
             scene=w.scene,
+            repellers=_repellers(w.scene),
             key=key,
         )
         n_att = cfg.steps(cfg.attempt_time, self.dt)
@@ -445,6 +442,9 @@ class Executor:
             st = dataclasses.replace(
                 st,
                 scene=scene,
+                repellers=jax.tree.map(
+                    lambda a, b: jnp.where(replan, a, b), _repellers(added), st.repellers
+                ),
                 p_grasp=pick(new_grasp.position, st.p_grasp),
                 R_grasp=pick(new_grasp.rotation, st.R_grasp),
                 q_goal=pick(q_goal, st.q_goal),

@@ -24,6 +24,7 @@ import gaussgrasp as gg
 
 __all__ = [
     "FINGER_JOINTS",
+    "SITE_ORDER",
     "HandDims",
     "LWR4",
     "arm_hand_xml",
@@ -249,7 +250,7 @@ def arm_hand_model(**kwargs) -> mujoco.MjModel:
     return mujoco.MjModel.from_xml_string(arm_hand_xml(**kwargs))
 
 
-_SITE_ORDER = (
+SITE_ORDER = (  # the planner's hand points P0..P9, by site name
     "P0",
     "thumb_base_site",
     "finger1_base_site",
@@ -270,7 +271,7 @@ def hand_model_from_sites(model: mujoco.MjModel, hand: HandDims = HandDims()) ->
     mujoco.mj_forward(model, data)
     hid = model.body("hand").id
     R, p = data.xmat[hid].reshape(3, 3), data.xpos[hid]
-    pts = np.stack([R.T @ (data.site(name).xpos - p) for name in _SITE_ORDER])
+    pts = np.stack([R.T @ (data.site(name).xpos - p) for name in SITE_ORDER])
     return gg.HandModel(
         points=jnp.asarray(pts, jnp.float32),
         finger_length=jnp.asarray(hand.finger_length, jnp.float32),

@@ -9,6 +9,7 @@ res.to_json("trials.json")
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import json
 import time
 from collections.abc import Sequence
@@ -27,18 +28,7 @@ __all__ = ["TrialResults", "run_trials", "executor_for"]
 _EXECUTORS: dict[Any, Executor] = {}
 _FIELDS_CONFIG = {f.name for f in dataclasses.fields(ExecConfig)}
 _FIELDS_WORLD = {f.name for f in dataclasses.fields(WorldOptions)}
-_FIELDS_PARAMS = {
-    "pre_distance",
-    "approach_speed",
-    "retreat_distance",
-    "torque_threshold",
-    "filter_tau",
-    "torque_noise",
-    "contact_std",
-    "grip_torque",
-    "lift_height",
-    "reach_tolerance",
-}
+_FIELDS_PARAMS = set(inspect.signature(ExecParams.create).parameters)
 
 
 @dataclasses.dataclass
