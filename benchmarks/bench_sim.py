@@ -27,6 +27,15 @@ from sim.models import arm_hand_model  # noqa: E402
 from sim.objects import table_i_objects  # noqa: E402
 from sim.world import apply_to_model, sample_worlds  # noqa: E402
 
+VARIANTS = {  # name: (arm_hand_model keyword arguments, matmul precision)
+    "pyramidal": (dict(cone="pyramidal"), "highest"),
+    "contacts8": (dict(max_contact_points=8), "highest"),
+    "pairs6": (dict(max_geom_pairs=6), "highest"),
+    "iter4": (dict(solver_iterations=4), "highest"),
+    "precision-default": ({}, "default"),
+    "fast": (dict(cone="pyramidal", max_contact_points=8, solver_iterations=4), "default"),
+}
+
 
 def _world(model, n, seed=0):
     """n randomized worlds (the 15 Table I objects in turn)."""
@@ -48,6 +57,8 @@ def main(
     cpu_batch: int = 64,
     trial_batch: tuple[int, ...] = (1024,),
     json_path: Path = Path("benchmarks/results/sim_gpu.json"),
+    variants: tuple[str, ...] = (),
+    variant_batch: int = 4096,
 ) -> None:
     """Args:
     batch: worlds stepped at once by MJX on the default device.
@@ -55,6 +66,9 @@ def main(
     cpu_batch: worlds in the mujoco.rollout baseline.
     trial_batch: worlds in the whole-trial program run (empty: skip).
     json_path: JSON output; markdown beside it.
+    variants: model variants stepped at ``variant_batch`` worlds, beside the default model
+        (names in ``VARIANTS``: pyramidal cones, fewer contacts, fewer solver iterations, ...).
+    variant_batch: worlds for each variant.
     """
     info = device_info()
     model = arm_hand_model()
@@ -94,22 +108,26 @@ def main(
         )
     )
     print(rows[-1], flush=True)
+    _write(json_path, info, model, steps, rows)
     c_rate = rows[-1]["steps_per_s"]
 
-    def rollout_one(w, ctrl):
-        m = ex._world_model(w)
-        d = ex.initial_data(m, w)
-
-        def f(d, _):
-            return mjx.step(m, d.replace(ctrl=ctrl)), None
-
-        d, _ = jax.lax.scan(f, d, None, length=steps)
-        return d.qpos
-
     vectorize = ex.vectorize
-    for n in batch if info["platform"] != "cpu" else (min(batch[0], 8),):
-        worlds = _world(model, n)
-        ctrl = jnp.asarray(_controls(model, ex.q_home, n, rng))
+
+    def measure_mjx(exe, n, label, precision="highest"):
+        """mjx.step under constant joint targets for n worlds of ``exe``'s model."""
+
+        def rollout_one(w, ctrl):
+            m = exe._world_model(w)
+            d = exe.initial_data(m, w)
+
+            def f(d, _):
+                return mjx.step(m, d.replace(ctrl=ctrl)), None
+
+            d, _ = jax.lax.scan(f, d, None, length=steps)
+            return d.qpos
+
+        worlds = _world(exe.model, n)
+        ctrl = jnp.asarray(_controls(exe.model, exe.q_home, n, rng))
         if vectorize == "vmap":
             fn = jax.jit(jax.vmap(rollout_one))
         else:
@@ -117,7 +135,7 @@ def main(
         with (
             jax.numpy_dtype_promotion("standard"),
             jax.numpy_rank_promotion("allow"),
-            jax.default_matmul_precision("highest"),
+            jax.default_matmul_precision(precision),
         ):
             t0 = time.perf_counter()
             out = jax.block_until_ready(fn(worlds, ctrl))
@@ -127,7 +145,7 @@ def main(
             dt = time.perf_counter() - t0
         rows.append(
             dict(
-                method=f"mjx.step ({vectorize}, {info['platform']})",
+                method=f"mjx.step ({vectorize}, {info['platform']}){label}",
                 worlds=n,
                 steps_per_s=n * steps / dt,
                 compile_s=comp,
@@ -136,6 +154,19 @@ def main(
             )
         )
         print(rows[-1], flush=True)
+        _write(json_path, info, model, steps, rows)
+
+    for n in batch if info["platform"] != "cpu" else (min(batch[0], 8),):
+        measure_mjx(ex, n, "")
+
+    # model variants at one batch size: where the step's time goes
+    for name in variants:
+        if name not in VARIANTS:
+            raise SystemExit(f"unknown variant {name!r}; known: {sorted(VARIANTS)}")
+        kwargs, precision = VARIANTS[name]
+        exv = Executor(arm_hand_model(**kwargs), ExecConfig(hold_time=10.0), vectorize=vectorize)
+        n = variant_batch if info["platform"] != "cpu" else 8
+        measure_mjx(exv, n, f" [{name}]", precision)
 
     # the whole trial program
     params = ExecParams.create()
@@ -164,8 +195,15 @@ def main(
             )
         )
         print(rows[-1], flush=True)
+        _write(json_path, info, model, steps, rows)
 
-    out = dict(
+    _write(json_path, info, model, steps, rows, echo=True)
+
+
+def _write(json_path, info, model, steps, rows, echo=False):
+    """The JSON and markdown of the rows so far (written after every row: a run stopped by a
+    time limit keeps what it measured)."""
+    doc = dict(
         device=info,
         hardware=hardware_name(info),
         date=time.strftime("%Y-%m-%d %H:%M:%S %Z"),
@@ -177,23 +215,25 @@ def main(
         rows=rows,
     )
     json_path.parent.mkdir(parents=True, exist_ok=True)
-    json_path.write_text(json.dumps(out, indent=2))
+    json_path.write_text(json.dumps(doc, indent=2))
     md = [
         f"# bench_sim on {hardware_name(info)}: LWR-4 arm + 3-finger hand + object + 3 obstacles + table, 240 Hz",
         "",
-        f"Date {out['date']}, jax {jax.__version__}, mujoco {mujoco.__version__}. "
+        f"Date {doc['date']}, jax {jax.__version__}, mujoco {mujoco.__version__}. "
         "Steps/s counts world-steps (worlds x steps / wall time), compile excluded.",
         "",
-        "| method | worlds | steps/s | x C rollout | compile s |",
-        "|---|---:|---:|---:|---:|",
+        "| method | worlds | steps/s | x C rollout | compile s | finite |",
+        "|---|---:|---:|---:|---:|---|",
     ]
     for r in rows:
         md.append(
             f"| {r['method']} | {r['worlds']} | {r['steps_per_s']:.3g} | "
-            f"{r.get('vs_c_rollout', 1.0):.2f} | {r['compile_s']:.1f} |"
+            f"{r.get('vs_c_rollout', 1.0):.2f} | {r['compile_s']:.1f} | "
+            f"{'' if 'finite' not in r else ('yes' if r['finite'] else 'NO: NaN or inf')} |"
         )
     json_path.with_suffix(".md").write_text("\n".join(md) + "\n")
-    print("\n".join(md))
+    if echo:
+        print("\n".join(md))
 
 
 if __name__ == "__main__":

@@ -142,6 +142,7 @@ def arm_hand_xml(
     solver_iterations: int = 8,
     max_geom_pairs: int = 10,
     max_contact_points: int = 16,
+    cone: str = "elliptic",
     extra_worldbody: str = "",
 ) -> str:
     """The MJCF text of the grasping world: a table, the arm, the hand, one free object and
@@ -160,7 +161,10 @@ def arm_hand_xml(
     Collision bits (contype/conaffinity): hand 2/1, table and object 1/3, obstacles 4/2. MJX
     tests only the ``max_geom_pairs`` geom pairs whose bounding spheres are closest and keeps the
     ``max_contact_points`` deepest contacts (MuJoCo C ignores both and tests every pair).
+    ``cone``: friction cone, 'elliptic' (default) or 'pyramidal'.
     """
+    if cone not in ("elliptic", "pyramidal"):
+        raise ValueError(f"cone must be 'elliptic' or 'pyramidal'; got {cone!r}")
     pts = np.asarray(hand.hand_model().points, np.float64)
     thumb = _finger("thumb", pts[1], pts[4], pts[7], "0 1 0", hand.phalanx_radius)
     f1 = _finger("finger1", pts[2], pts[5], pts[8], "0 -1 0", hand.phalanx_radius)
@@ -207,7 +211,7 @@ def arm_hand_xml(
 <mujoco model="lwr4_pinch_hand">
   <compiler autolimits="true" angle="radian"/>
   <option timestep="{1 / 240:.8f}" integrator="implicitfast" iterations="{solver_iterations}"
-          ls_iterations="{solver_iterations}" impratio="5" cone="elliptic"/>
+          ls_iterations="{solver_iterations}" impratio="5" cone="{cone}"/>
   <default>
     <default class="robot"><geom contype="2" conaffinity="1" rgba="0.7 0.7 0.75 1" density="800"
       friction="0.5 0.01 0.001"/></default>

@@ -156,6 +156,14 @@ def sample_worlds(
     """One randomized world per entry of ``object_index`` (indices into ``specs``)."""
     n = len(object_index)
     K = opts.num_obstacles
+    have = sum(
+        mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"obstacle{k}") >= 0 for k in range(K)
+    )
+    if have < K:
+        raise ValueError(
+            f"WorldOptions.num_obstacles={K} but the model has {have} obstacle geoms: "
+            f"build it with arm_hand_model(num_obstacles={K})"
+        )
     gid = {
         name: model.geom(name).id
         for name in ["object_box", "object_cyl", "object_mesh"]
