@@ -18,6 +18,7 @@ from typing import Any
 import jax
 import numpy as np
 
+from .camera import CameraOptions, perceive_worlds
 from .execute import ExecConfig, ExecParams, Executor
 from .models import arm_hand_model
 from .objects import ObjectSpec, resolve_objects
@@ -55,6 +56,10 @@ class TrialResults:
     device: str
     traces: dict[str, np.ndarray] | None = None
     threshold: float = 0.0
+    perceived: np.ndarray | None = None
+    """With perception='tof': the target was found in the camera's frame (a trial where it was
+    not is a failure). None for the other perception modes."""
+    perception: str = "front_view"
 
     def __len__(self) -> int:
         return len(self.object)
@@ -84,6 +89,7 @@ class TrialResults:
             mean_attempts=float(self.attempts.mean()) if len(self) else 0.0,
             collisions=int(self.collisions.sum()),
             non_finite=int((~self.finite).sum()),
+            not_perceived=0 if self.perceived is None else int((~self.perceived).sum()),
         )
 
     def to_dict(self) -> dict[str, Any]:
@@ -96,11 +102,13 @@ class TrialResults:
                 collisions=int(self.collisions[i]),
                 finger_collisions=[int(v) for v in self.finger_collisions[i]],
                 final_height_m=float(self.final_height[i]),
+                perceived=None if self.perceived is None else bool(self.perceived[i]),
             )
             for i in range(len(self))
         ]
         return dict(
             retry=self.retry,
+            perception=self.perception,
             seed=self.seed,
             device=self.device,
             wall_time_s=self.wall_time_s,
@@ -183,6 +191,7 @@ def run_trials(
     config = ExecConfig(retry=retry, **{k: v for k, v in options.items() if k in _FIELDS_CONFIG})
     wopts = WorldOptions(**{k: v for k, v in options.items() if k in _FIELDS_WORLD})
     params = ExecParams.create(**{k: v for k, v in options.items() if k in _FIELDS_PARAMS})
+    camera_opts = CameraOptions(calibration_deg=wopts.calibration_deg)
     rng = np.random.default_rng(seed)
     key = jax.random.key(seed)
     t0 = time.perf_counter()
@@ -200,8 +209,21 @@ def run_trials(
             chunk = index[start : start + bs]
             padded = np.concatenate([chunk, np.full(bs - len(chunk), chunk[0])])
             worlds = sample_worlds(ex.model, specs, padded, rng, wopts)
-            key, sub = jax.random.split(key)
+            key, sub, k_cam = jax.random.split(key, 3)
+            found = None
+            if wopts.perception == "tof":
+                scene, found, _ = perceive_worlds(ex.model, worlds, k_cam, rng, camera_opts)
+                worlds = dataclasses.replace(worlds, scene=scene)
             out = jax.device_get(ex(worlds, params, sub))
+            if found is not None:
+                found = np.asarray(found)
+                collected.setdefault("perceived", []).append(found[: len(chunk)])
+                # a target the camera did not find cannot be grasped on purpose
+                out = dataclasses.replace(
+                    out,
+                    success=np.asarray(out.success) & found,
+                    first_attempt_success=np.asarray(out.first_attempt_success) & found,
+                )
             for name in (
                 "success",
                 "attempts",
@@ -244,4 +266,6 @@ def run_trials(
         device=str(jax.devices()[0].device_kind),
         traces=traces,
         threshold=float(params.torque_threshold),
+        perceived=cat["perceived"].astype(bool) if "perceived" in cat else None,
+        perception=wopts.perception,
     )

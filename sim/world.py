@@ -57,7 +57,8 @@ class WorldOptions:
     max_visible: int = 1
     """Visible obstacles: 0..max_visible, uniformly."""
     perception: str = "front_view"
-    """'front_view' (the degradation model) or 'exact' (the true Gaussians, for ablations)."""
+    """'tof' (the simulated SR4000 and ``perceive_frames``, :mod:`sim.camera`; the closed loop),
+    'front_view' (the degradation model) or 'exact' (the true Gaussians, for ablations)."""
     calibration_deg: tuple[float, float] = (1.0, 2.0)
     mean_noise: float = 0.003
     depth_shift: tuple[float, float] = (0.6, 1.0)
@@ -67,8 +68,10 @@ class WorldOptions:
     region_y: tuple[float, float] = (0.02, 0.12)
 
     def __post_init__(self):
-        if self.perception not in ("front_view", "exact"):
-            raise ValueError(f"perception must be 'front_view' or 'exact'; got {self.perception!r}")
+        if self.perception not in ("tof", "front_view", "exact"):
+            raise ValueError(
+                f"perception must be 'tof', 'front_view' or 'exact'; got {self.perception!r}"
+            )
         if not 0 <= self.p_hidden <= 1:
             raise ValueError(f"p_hidden must be in [0, 1]; got {self.p_hidden}")
         if self.num_obstacles < 1 or self.max_visible + 1 > self.num_obstacles:

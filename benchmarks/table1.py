@@ -1,0 +1,191 @@
+"""The paper's Table I in simulation: the 15 kitchen objects x N randomized trials of the closed
+loop (simulated SR4000 -> perceive -> plan -> MJX execution with torque-sensed retries), printed
+in the paper's format beside the paper's column, written as JSON, markdown and a bar plot.
+
+    python benchmarks/table1.py --trials 20 --seed 0 --json benchmarks/results/table1_cpu.json
+    python benchmarks/table1.py --trials 100 --ablation --device gpu   # + blind and exact rows
+
+The paper's per-object results were not available to this project except the Nivea shower gel
+(1/8) and the total (48/59 on the real robot); other rows of the paper column read 'n/a'.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Literal
+
+import tyro
+
+PAPER = {"Nivea shower gel": (1, 8)}
+PAPER_TOTAL = (48, 59)
+
+
+def _select_device(device: str | None) -> None:
+    if device == "cpu":
+        os.environ["JAX_PLATFORMS"] = "cpu"
+    elif device == "gpu":
+        os.environ["JAX_PLATFORMS"] = "cuda"
+
+
+def _row_table(runs: dict[str, dict]) -> str:
+    main = next(iter(runs.values()))
+    head = "| object | size (cm) | paper |"
+    sep = "|---|---|---|"
+    for label in runs:
+        head += f" {label}: success | first attempt | mean attempts |"
+        sep += "---|---|---|"
+    lines = [head, sep]
+    by_name = {label: {o["name"]: o for o in r["objects"]} for label, r in runs.items()}
+    for o in main["objects"]:
+        name = o["name"]
+        size = " x ".join(f"{v:g}" for v in o["size_cm"])
+        paper = "{}/{}".format(*PAPER[name]) if name in PAPER else "n/a"
+        line = f"| {name} | {size} | {paper} |"
+        for label in runs:
+            r = by_name[label][name]
+            line += (
+                f" {r['successes']}/{r['trials']} | {r['first_attempt_successes']}/{r['trials']} |"
+                f" {r['mean_attempts']:.2f} |"
+            )
+        lines.append(line)
+    line = "| **total** | | {}/{} |".format(*PAPER_TOTAL)
+    for r in runs.values():
+        t = r["total"]
+        line += (
+            f" {t['successes']}/{t['trials']} ({100 * t['successes'] / t['trials']:.0f}%) |"
+            f" {t['first_attempt_successes']}/{t['trials']}"
+            f" ({100 * t['first_attempt_successes'] / t['trials']:.0f}%) |"
+            f" {t['mean_attempts']:.2f} |"
+        )
+    lines.append(line)
+    return "\n".join(lines)
+
+
+def _plot(runs: dict[str, dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    names = [o["name"] for o in next(iter(runs.values()))["objects"]]
+    x = np.arange(len(names))
+    width = 0.8 / (len(runs) + 1)
+    fig, ax = plt.subplots(figsize=(12, 4.5))
+    paper = [PAPER[n][0] / PAPER[n][1] if n in PAPER else np.nan for n in names]
+    ax.bar(x - 0.4 + width / 2, paper, width, label="paper (real robot)", color="0.6")
+    for i, (label, r) in enumerate(runs.items()):
+        by = {o["name"]: o for o in r["objects"]}
+        rate = [by[n]["successes"] / by[n]["trials"] for n in names]
+        ax.bar(x - 0.4 + width * (i + 1.5), rate, width, label=label)
+    ax.set_xticks(x, names, rotation=40, ha="right", fontsize=8)
+    ax.set_ylabel("success rate")
+    ax.set_ylim(0, 1.05)
+    ax.set_title("Table I in simulation (paper: only the Nivea gel's row and the total known)")
+    ax.legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(
+    trials: int = 20,
+    seed: int = 0,
+    json: Path = Path("benchmarks/results/table1.json"),
+    no_retry: bool = False,
+    device: Literal["cpu", "gpu"] | None = None,
+    perception: Literal["tof", "front_view", "exact"] = "tof",
+    ablation: bool = False,
+    batch_size: int | None = None,
+) -> None:
+    """Args:
+    trials: randomized trials per object.
+    seed: seed of the worlds, noise and camera errors (the same for every run of an ablation).
+    json: JSON output; the markdown and the bar plot (PNG) are written beside it.
+    no_retry: a blind grasp (a felt collision does not trigger a re-plan).
+    device: JAX platform (default: JAX's choice).
+    perception: the planner's input: the simulated ToF camera + perceive_frames (the closed loop),
+        the front-view degradation model, or the exact Gaussians.
+    ablation: also run the same trials blind (no retry) and with exact perception.
+    batch_size: worlds per compiled batch (default: all trials of the run at once).
+    """
+    _select_device(device)
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    import jax
+    import mujoco
+
+    import sim
+    from benchmarks.common import device_info, hardware_name
+
+    cache = Path(__file__).resolve().parents[1] / ".jax_cache"
+    jax.config.update("jax_compilation_cache_dir", str(cache))
+    info = device_info()
+    plan = [
+        (
+            perception + (" blind" if no_retry else ""),
+            dict(retry=not no_retry, perception=perception),
+        )
+    ]
+    if ablation:
+        plan += [
+            (perception + " blind", dict(retry=False, perception=perception)),
+            ("exact", dict(retry=not no_retry, perception="exact")),
+        ]
+        plan = list(dict(plan).items())
+    runs: dict[str, dict] = {}
+    t_all = time.perf_counter()
+    for label, kw in plan:
+        t0 = time.perf_counter()
+        res = sim.run_trials("table1", trials, seed=seed, batch_size=batch_size, **kw)
+        d = res.to_dict()
+        d["wall_time_s"] = time.perf_counter() - t0
+        del d["trials"]
+        runs[label] = d
+        t = d["total"]
+        print(
+            f"{label}: {t['successes']}/{t['trials']} success, "
+            f"{t['first_attempt_successes']}/{t['trials']} first attempt, "
+            f"{d['wall_time_s']:.1f} s (compile included)",
+            flush=True,
+        )
+    table = _row_table(runs)
+    doc = dict(
+        trials_per_object=trials,
+        seed=seed,
+        device=info,
+        hardware=hardware_name(info),
+        versions=dict(jax=jax.__version__, mujoco=mujoco.__version__),
+        date=time.strftime("%Y-%m-%d %H:%M:%S %Z"),
+        wall_time_s=time.perf_counter() - t_all,
+        paper=dict(per_object={k: list(v) for k, v in PAPER.items()}, total=list(PAPER_TOTAL)),
+        runs=runs,
+    )
+    json.parent.mkdir(parents=True, exist_ok=True)
+    json.write_text(_json_dumps(doc))
+    md = [
+        f"# Table I in simulation on {hardware_name(info)}",
+        "",
+        f"{trials} trials per object, seed {seed}, {doc['date']}, jax {jax.__version__}, "
+        f"mujoco {mujoco.__version__}; wall time {doc['wall_time_s']:.0f} s, compile included. "
+        "'tof' = the closed loop (simulated SR4000 -> perceive_frames -> plan -> execution); "
+        "'blind' = no re-plan after a felt collision; 'exact' = the true Gaussians.",
+        "",
+        table,
+        "",
+    ]
+    json.with_suffix(".md").write_text("\n".join(md))
+    _plot(runs, json.with_suffix(".png"))
+    print(table)
+    print(f"wrote {json}, {json.with_suffix('.md')}, {json.with_suffix('.png')}")
+
+
+def _json_dumps(doc) -> str:
+    return json.dumps(doc, indent=2) + "\n"
+
+
+if __name__ == "__main__":
+    tyro.cli(main)

@@ -1,0 +1,320 @@
+"""The closed loop's eyes: the simulated SR4000 on the robot's head sees each world, and
+``gaussgrasp.perceive_frames`` turns the frames into the planner's scenes, all on the device.
+
+Per world (Sec. VI-B, steps 1-3 of the paper's high-level controller):
+
+1. the arm is out of the camera's view (the robot's geoms are not rendered);
+2. the pan-tilt head points the camera at the table region; its pose as the robot believes it
+   (``T_world_camera_nominal``) differs from the true one by a random 1-2 degree rotation about
+   the camera (the calibration error); the frame is cast from the true pose and interpreted
+   with the believed one;
+3. the world's table (its plane geom's extent), object (box or cylinder, at its pose) and
+   obstacle cylinders are ray cast analytically (:func:`cast_worlds`, equal to MuJoCo C's
+   ``mj_multiRay`` on the same model: tested), the SR4000 noise model of :mod:`sim.tof` is
+   applied, and ``perceive_frames`` finds the table and one Gaussian per cluster;
+4. with ``view_correction`` each Gaussian is deepened along the horizontal view ray
+   (:func:`correct_front_view`, the device twin of ``gaussgrasp.perception.correct_front_view``);
+5. the target is the cluster whose mean is nearest (horizontally) to where the task says the
+   target is (the true centre; within ``target_radius``); the other clusters are obstacles; the
+   table height is the fitted plane's height under the target. A world where no cluster lies
+   within ``target_radius`` has ``found = False``: its trial fails as a perception failure.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+import gaussgrasp as gg
+from gaussgrasp.types import MIN_STD, Gaussian
+
+from . import tof
+from .world import CAMERA_POS, TABLE_Z, Worlds
+
+__all__ = [
+    "CameraOptions",
+    "WorldGeometry",
+    "world_geometry",
+    "camera_poses",
+    "cast_worlds",
+    "correct_front_view",
+    "perceive_worlds",
+    "TABLE_AIM",
+]
+
+TABLE_AIM = np.array([0.0, 0.07, TABLE_Z])
+"""Where the pan-tilt head points the camera: the middle of the objects' region on the table."""
+
+
+@dataclasses.dataclass(frozen=True)
+class CameraOptions:
+    """Options of the simulated capture and of the on-device perception."""
+
+    noise: tof.ToFNoise = tof.ToFNoise()
+    calibration_deg: tuple[float, float] = (1.0, 2.0)
+    """Range of the rotation between the true and the believed camera pose, degrees."""
+    view_correction: bool = True
+    target_radius: float = 0.10
+    """The target is the nearest cluster within this horizontal distance of the true centre."""
+    min_points: int = 40
+    """Smallest cluster, pixels (an 8 cm object at 1.3 m covers ~200 SR4000 pixels)."""
+    cluster_tolerance: float = 0.02
+    plane_threshold: float = 0.01
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class WorldGeometry:
+    """What the camera can see in each world (leading axis: world), world frame, metres."""
+
+    table_centre: jax.Array  # (3,) the table plane geom's centre
+    table_half: jax.Array  # (2,) its half extents in x and y
+    box_pos: jax.Array  # (world, 3)
+    box_rot: jax.Array  # (world, 3, 3)
+    box_half: jax.Array  # (world, 3)
+    cyl_half: jax.Array  # (world, 2) radius, half height (same pose as the box)
+    obs_pos: jax.Array  # (world, K, 3) vertical cylinders
+    obs_half: jax.Array  # (world, K, 2)
+    geom_ids: jax.Array  # (3 + K,) MuJoCo geom ids of table, box, cylinder, obstacles
+
+
+def _quat_to_mat(q):
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    return jnp.stack(
+        [
+            jnp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            jnp.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            jnp.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        -2,
+    )
+
+
+def world_geometry(model: mujoco.MjModel, worlds: Worlds) -> WorldGeometry:
+    """The visible geometry of each world of ``worlds`` (built for ``model``)."""
+    gid = lambda name: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name)  # noqa: E731
+    if gid("object_box") < 0:
+        raise ValueError(
+            "ToF perception renders box and cylinder objects; a mesh object needs "
+            "perception='front_view' or 'exact'"
+        )
+    K = worlds.mocap_pos.shape[1]
+    obs = [gid(f"obstacle{k}") for k in range(K)]
+    table = gid("table")
+    size = jnp.asarray(worlds.geom_size)
+    q = jnp.asarray(worlds.object_qpos)
+    q = q[:, 3:] / jnp.linalg.norm(q[:, 3:], axis=-1, keepdims=True)
+    return WorldGeometry(
+        table_centre=jnp.asarray(model.geom_pos[table], jnp.float32),
+        table_half=jnp.asarray(model.geom_size[table, :2], jnp.float32),
+        box_pos=jnp.asarray(worlds.object_qpos)[:, :3],
+        box_rot=_quat_to_mat(q),
+        box_half=size[:, gid("object_box")],
+        cyl_half=size[:, gid("object_cyl"), :2],
+        obs_pos=jnp.asarray(worlds.mocap_pos),
+        obs_half=size[:, np.array(obs, int), :2],
+        geom_ids=jnp.asarray([table, gid("object_box"), gid("object_cyl"), *obs], jnp.int32),
+    )
+
+
+def camera_poses(n: int, rng: np.random.Generator, calibration_deg=(1.0, 2.0)):
+    """``(T_true (n, 4, 4), T_nominal (4, 4))``: the believed pose points the camera from
+    ``CAMERA_POS`` at :data:`TABLE_AIM`; each true pose is it rotated about the camera centre by a
+    random axis and an angle drawn uniformly from ``calibration_deg``."""
+    T_nom = tof.look_at(CAMERA_POS, TABLE_AIM)
+    T_true = np.repeat(T_nom[None], n, 0)
+    for i in range(n):
+        axis = rng.normal(size=3)
+        axis /= np.linalg.norm(axis)
+        ang = math.radians(rng.uniform(*calibration_deg))
+        K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+        R = np.eye(3) + math.sin(ang) * K + (1 - math.cos(ang)) * K @ K
+        T_true[i, :3, :3] = R @ T_nom[:3, :3]
+    return T_true, T_nom
+
+
+_BIG = 1e6
+
+
+def _ray_box(o, d, half):
+    """Entry distance of rays (o, d: (..., 3), box frame) into an axis-aligned box, else BIG."""
+    inv = 1.0 / jnp.where(jnp.abs(d) < 1e-12, 1e-12, d)
+    t1, t2 = (-half - o) * inv, (half - o) * inv
+    tn = jnp.max(jnp.minimum(t1, t2), -1)
+    tf = jnp.min(jnp.maximum(t1, t2), -1)
+    hit = (tf >= jnp.maximum(tn, 0.0)) & (tn > 0)
+    return jnp.where(hit, tn, _BIG)
+
+
+def _ray_cylinder(o, d, r, h):
+    """Entry distance of rays into a z-axis cylinder (radius r, half height h), else BIG."""
+    a = d[..., 0] ** 2 + d[..., 1] ** 2
+    b = 2 * (o[..., 0] * d[..., 0] + o[..., 1] * d[..., 1])
+    c = o[..., 0] ** 2 + o[..., 1] ** 2 - r * r
+    disc = b * b - 4 * a * c
+    ts = (-b - jnp.sqrt(jnp.maximum(disc, 0.0))) / (2 * jnp.where(a > 1e-12, a, 1.0))
+    z_side = o[..., 2] + ts * d[..., 2]
+    side = (disc >= 0) & (a > 1e-12) & (ts > 0) & (jnp.abs(z_side) <= h)
+    t_side = jnp.where(side, ts, _BIG)
+    dz = jnp.where(jnp.abs(d[..., 2]) < 1e-12, 1e-12, d[..., 2])
+    t_cap = jnp.where(o[..., 2] > 0, h - o[..., 2], -h - o[..., 2]) / dz
+    pc = o + t_cap[..., None] * d
+    cap = (t_cap > 0) & (pc[..., 0] ** 2 + pc[..., 1] ** 2 <= r * r) & (jnp.abs(o[..., 2]) > h)
+    return jnp.minimum(t_side, jnp.where(cap, t_cap, _BIG))
+
+
+def _cast_one(g: WorldGeometry, origin, dirs):
+    """Ranges (inf: no hit) and geom ids (-1) of rays ``dirs (N, 3)`` from ``origin``."""
+    # table: the plane's top face, bounded by its extent
+    dz = jnp.where(jnp.abs(dirs[:, 2]) < 1e-12, -1e-12, dirs[:, 2])
+    t_tab = (g.table_centre[2] - origin[2]) / dz
+    p = origin + t_tab[:, None] * dirs
+    on = jnp.all(jnp.abs(p[:, :2] - g.table_centre[:2]) <= g.table_half, -1) & (t_tab > 0)
+    t_tab = jnp.where(on, t_tab, _BIG)
+    # object: box and cylinder share the body's pose
+    o_loc = (origin - g.box_pos) @ g.box_rot
+    d_loc = dirs @ g.box_rot
+    t_box = _ray_box(o_loc, d_loc, g.box_half)
+    t_cyl = _ray_cylinder(o_loc, d_loc, g.cyl_half[0], g.cyl_half[1])
+    # obstacles: vertical cylinders (K of them)
+    t_obs = jax.vmap(lambda pos, hh: _ray_cylinder(origin - pos, dirs, hh[0], hh[1]))(
+        g.obs_pos, g.obs_half
+    )
+    t_all = jnp.concatenate([t_tab[None], t_box[None], t_cyl[None], t_obs], 0)
+    k = jnp.argmin(t_all, 0)
+    t = jnp.min(t_all, 0)
+    hit = t < _BIG
+    return jnp.where(hit, t, jnp.inf), jnp.where(hit, g.geom_ids[k], -1)
+
+
+def cast_worlds(geometry: WorldGeometry, T_world_camera, cam: tof.CameraIntrinsics = tof.SR4000):
+    """Ray cast every world from its camera pose ``T_world_camera (world, 4, 4)``: ranges
+    ``(world, H, W)`` (inf for no hit) and MuJoCo geom ids (-1), like :func:`sim.tof.cast_cpu`."""
+    rays = jnp.asarray(tof.pixel_rays(cam), jnp.float32).reshape(-1, 3)
+    T = jnp.asarray(T_world_camera, jnp.float32)
+
+    def one(g, T):
+        dist, gid = _cast_one(g, T[:3, 3], rays @ T[:3, :3].T)
+        return dist.reshape(cam.height, cam.width), gid.reshape(cam.height, cam.width)
+
+    axes = WorldGeometry(None, None, 0, 0, 0, 0, 0, 0, None)
+    with jax.numpy_rank_promotion("allow"):  # (3,) against (pixels, 3) throughout
+        return jax.vmap(one, in_axes=(axes, 0))(geometry, T)
+
+
+def correct_front_view(mean, cov, sensor, up):
+    """JAX twin of :func:`gaussgrasp.perception.correct_front_view` for ``mean (..., 3)``,
+    ``cov (..., 3, 3)``: the variance along the horizontal view direction is raised to the one
+    across it and the mean moves back by half the added depth."""
+    with jax.numpy_rank_promotion("allow"):
+        return _correct_front_view(jnp.asarray(mean), jnp.asarray(cov), sensor, up)
+
+
+def _correct_front_view(mean, cov, sensor, up):
+    up = up / jnp.linalg.norm(up)
+    ray = mean - sensor
+    v = ray - jnp.sum(ray * up, -1, keepdims=True) * up
+    vn = jnp.linalg.norm(v, axis=-1, keepdims=True)
+    ok = vn[..., 0] > 1e-9
+    v = v / jnp.where(vn > 1e-9, vn, 1.0)
+    u = jnp.cross(jnp.broadcast_to(up, v.shape), v)
+    var_v = jnp.einsum("...i,...ij,...j->...", v, cov, v)
+    var_u = jnp.einsum("...i,...ij,...j->...", u, cov, u)
+    do = ok & (var_v < var_u)
+    add = jnp.where(do, var_u - var_v, 0.0)
+    cov = cov + add[..., None, None] * v[..., :, None] * v[..., None, :]
+    shift = 0.5 * (jnp.sqrt(12 * jnp.maximum(var_u, 0)) - jnp.sqrt(12 * jnp.maximum(var_v, 0)))
+    mean = mean + jnp.where(do, shift, 0.0)[..., None] * v
+    return mean, cov
+
+
+def perceive_worlds(
+    model: mujoco.MjModel,
+    worlds: Worlds,
+    key,
+    rng: np.random.Generator,
+    opts: CameraOptions = CameraOptions(),
+):
+    """Capture and perceive every world; returns ``(scene, found, extra)``: the planner's scenes
+    (world frame, obstacles padded to the worlds' slot count), ``found (world,)`` and a dict with
+    the frames' clouds, labels and camera poses (device arrays)."""
+    n = worlds.object_qpos.shape[0]
+    T_true, T_nom = camera_poses(n, rng, opts.calibration_deg)
+    slots = worlds.scene.obstacle_mask.shape[-1]
+    return _perceive_jit(
+        world_geometry(model, worlds),
+        jnp.asarray(T_true, jnp.float32),
+        jnp.asarray(T_nom, jnp.float32),
+        worlds.object_qpos[:, :3],
+        jnp.asarray(tof.geom_brightness(model), jnp.float32),
+        key,
+        opts,
+        slots,
+        tuple(float(v) for v in T_nom[2, :3]),  # world z in the believed camera frame
+    )
+
+
+@functools.partial(jax.jit, static_argnames=("opts", "slots", "up_cam"))
+def _perceive_jit(geometry, T_true, T_nom, target_true, brightness, key, opts, slots, up_cam):
+    with jax.numpy_rank_promotion("allow"):
+        return _perceive(geometry, T_true, T_nom, target_true, brightness, key, opts, slots, up_cam)
+
+
+def _perceive(geometry, T_true, T_nom, target_true, brightness, key, opts, slots, up_cam):
+    dist, gid = cast_worlds(geometry, T_true)
+    k_noise, k_ransac = jax.random.split(key)
+    keys = jax.random.split(k_noise, dist.shape[0])
+    clouds = jax.vmap(lambda k, d, g: tof.apply_noise(k, d, g, brightness, opts.noise))(
+        keys, dist, gid
+    )
+    per = gg.perceive_frames(
+        clouds,
+        k_ransac,
+        up=up_cam,
+        plane_threshold=opts.plane_threshold,
+        cluster_tolerance=opts.cluster_tolerance,
+        min_points=opts.min_points,
+        max_objects=slots + 1,
+    )
+    R, t = T_nom[:3, :3], T_nom[:3, 3]
+    mean = per.mean @ R.T + t
+    cov = jnp.einsum("ij,...jk,lk->...il", R, per.cov, R)
+    n_w = per.plane_normal @ R.T  # plane n.x + offset = 0 in the camera frame
+    off_w = per.plane_offset - jnp.sum(n_w * t, -1)
+    if opts.view_correction:
+        mean, cov = correct_front_view(mean, cov, t, n_w[:, None, :])
+    d_h = jnp.linalg.norm(mean[..., :2] - target_true[:, None, :2], axis=-1)
+    d_h = jnp.where(per.object_mask, d_h, jnp.inf)
+    ti = jnp.argmin(d_h, -1)
+    found = per.plane_found & (jnp.min(d_h, -1) <= opts.target_radius)
+    t_mean = jnp.take_along_axis(mean, ti[:, None, None], 1)[:, 0]
+    t_cov = jnp.take_along_axis(cov, ti[:, None, None, None], 1)[:, 0]
+    # obstacles: every other found cluster, in order, into the first slots
+    others = per.object_mask & (jnp.arange(mean.shape[1])[None] != ti[:, None])
+    order = jnp.argsort(~others, axis=-1, stable=True)[:, :slots]
+    o_mask = jnp.take_along_axis(others, order, 1)
+    o_mean = jnp.take_along_axis(mean, order[..., None], 1)
+    o_cov = jnp.take_along_axis(cov, order[..., None, None], 1)
+    o_mean = jnp.where(o_mask[..., None], o_mean, 0.0)
+    o_cov = jnp.where(o_mask[..., None, None], o_cov, jnp.eye(3))
+    # table height under the target, from the fitted plane
+    nz = jnp.where(jnp.abs(n_w[:, 2]) > 1e-6, n_w[:, 2], 1.0)
+    table_z = -(off_w + n_w[:, 0] * t_mean[:, 0] + n_w[:, 1] * t_mean[:, 1]) / nz
+    # a world where nothing was found keeps a harmless scene (its trial is failed by the caller)
+    t_mean = jnp.where(found[:, None], t_mean, target_true)
+    t_cov = jnp.where(found[:, None, None], t_cov, (MIN_STD**2) * jnp.eye(3) * 100)
+    table_z = jnp.where(found, table_z, TABLE_Z)
+    scene = gg.Scene(
+        target=Gaussian(t_mean, t_cov),
+        obstacles=Gaussian(o_mean, o_cov),
+        obstacle_mask=o_mask & found[:, None],
+        table_z=table_z,
+    )
+    extra = dict(clouds=clouds, labels=per.labels, T_true=T_true, found_objects=per.object_mask)
+    return scene, found, extra

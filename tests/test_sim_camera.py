@@ -1,0 +1,117 @@
+"""The closed loop's camera: analytic ray casting of the grasping world against MuJoCo C's
+mj_multiRay, the device front-view correction against the host one, and on-device perception
+of simulated SR4000 frames against the worlds' true objects."""
+
+import jax
+import mujoco
+import numpy as np
+import pytest
+
+from gaussgrasp.perception import correct_front_view as correct_np
+from sim import camera, tof
+from sim.models import arm_hand_model
+from sim.objects import table_i_objects
+from sim.world import WorldOptions, apply_to_model, sample_worlds
+
+
+@pytest.fixture(scope="module")
+def setup():
+    model = arm_hand_model()
+    specs = list(table_i_objects())
+    rng = np.random.default_rng(3)
+    n = 8
+    worlds = sample_worlds(model, specs, (np.arange(n) * 2) % 15, rng, WorldOptions())
+    return model, specs, worlds, rng
+
+
+def _reference_cast(model, worlds, w, T):
+    """mj_multiRay on world w's C model, robot geoms left out (the arm is out of view)."""
+    m = apply_to_model(model, worlds, w)
+    obj = model.body("object").id
+    robot = [
+        i
+        for i in range(m.ngeom)
+        if m.geom_bodyid[i] not in (0, obj) and not m.geom(i).name.startswith("obstacle")
+    ]
+    m.geom_group[robot] = 5
+    d = mujoco.MjData(m)
+    adr = m.jnt_qposadr[m.joint("object").id]
+    d.qpos[adr : adr + 7] = np.asarray(worlds.object_qpos[w])
+    d.mocap_pos[:] = np.asarray(worlds.mocap_pos[w])
+    mujoco.mj_forward(m, d)
+    rays = tof.pixel_rays() @ T[:3, :3].T
+    n = rays.shape[0] * rays.shape[1]
+    gid, dist = np.zeros(n, np.int32), np.zeros(n)
+    groups = np.array([1, 1, 1, 0, 0, 0], np.uint8)
+    pnt = np.ascontiguousarray(T[:3, 3], np.float64)
+    vec = np.ascontiguousarray(rays.reshape(-1), np.float64)
+    mujoco.mj_multiRay(m, d, pnt, vec, groups, 1, -1, gid, dist, None, n, 1e6)
+    return np.where(gid >= 0, dist, np.inf).reshape(rays.shape[:2]), gid.reshape(rays.shape[:2])
+
+
+def test_cast_matches_mujoco_c(setup):
+    model, _, worlds, rng = setup
+    T_true, _ = camera.camera_poses(worlds.object_qpos.shape[0], rng)
+    dist, gid = jax.jit(camera.cast_worlds)(camera.world_geometry(model, worlds), T_true)
+    dist, gid = np.asarray(dist), np.asarray(gid)
+    obj_ids = {model.geom("object_box").id, model.geom("object_cyl").id}
+    for w in range(len(T_true)):
+        d_ref, g_ref = _reference_cast(model, worlds, w, T_true[w])
+        assert np.mean(g_ref == gid[w]) > 0.999
+        same = (g_ref == gid[w]) & np.isfinite(d_ref)
+        np.testing.assert_allclose(dist[w][same], d_ref[same], atol=5e-4)
+        assert np.isin(g_ref, list(obj_ids)).sum() > 80  # the object is in view
+
+
+def test_front_view_correction_matches_host():
+    rng = np.random.default_rng(0)
+    mean = rng.uniform(-0.2, 0.2, (5, 3)) + [0, 0.1, 0.8]
+    A = rng.normal(size=(5, 3, 3)) * 0.004
+    # front faces seen from -y: thin along y (the view ray), one of them deep (left alone)
+    cov = A @ np.swapaxes(A, -1, -2) + np.diag([4e-4, 1e-6, 1e-3])
+    cov[4] += np.diag([0.0, 1e-3, 0.0])
+    sensor, up = np.array([0.0, -0.95, 1.55]), np.array([0.01, 0.02, 1.0])
+    m_ref, c_ref = correct_np(mean, cov, sensor, up)
+    m, c = camera.correct_front_view(mean, cov, sensor, up)
+    np.testing.assert_allclose(np.asarray(m), m_ref, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(c), c_ref, atol=1e-8)
+    assert not np.allclose(m_ref[:4], mean[:4])  # the correction did something
+    np.testing.assert_allclose(m_ref[4], mean[4])  # and nothing to a deep enough object
+
+
+def test_perceive_worlds_finds_the_targets(setup):
+    model, specs, worlds, _ = setup
+    rng = np.random.default_rng(11)
+    scene, found, extra = camera.perceive_worlds(model, worlds, jax.random.key(0), rng)
+    found = np.asarray(found)
+    assert found.all()
+    err = np.linalg.norm(np.asarray(scene.target.mean - worlds.true_scene.target.mean), axis=-1)
+    # a 1-2 degree calibration error about a camera 1.3 m away moves everything 2-5 cm
+    assert np.all(err < 0.07), err
+    assert np.all(np.abs(np.asarray(scene.table_z) - 0.75) < 0.05)
+    # obstacles: never more than are present, and every visible one is seen
+    n_obs = np.asarray(scene.obstacle_mask).sum(-1)
+    present = np.asarray(worlds.true_scene.obstacle_mask).sum(-1)
+    visible = present - np.asarray(worlds.hidden).sum(-1)
+    assert np.all(n_obs <= present) and np.all(n_obs >= visible)
+    # with no calibration error and no noise what is left is the single view's bias: the visible
+    # front and top faces put the mean 1-3 cm toward the camera and above the solid's centre
+    exact = camera.CameraOptions(noise=tof.ToFNoise.off(), calibration_deg=(0.0, 0.0))
+    scene0, found0, _ = camera.perceive_worlds(model, worlds, jax.random.key(0), rng, exact)
+    err0 = np.linalg.norm(np.asarray(scene0.target.mean - worlds.true_scene.target.mean), axis=-1)
+    assert np.asarray(found0).all() and np.all(err0 < 0.045), err0
+    assert np.all(err0 < err + 0.01)
+
+
+def test_mesh_objects_are_refused(tmp_path):
+    import trimesh
+
+    from sim.objects import ObjectSpec
+
+    path = tmp_path / "box.stl"
+    trimesh.creation.box((0.05, 0.05, 0.1)).export(path)
+    spec = ObjectSpec.from_mesh(str(path), mass=0.2)
+    model = arm_hand_model(object_mesh=spec.mesh)
+    worlds = sample_worlds(model, [spec], np.zeros(1, int), np.random.default_rng(0))
+    with pytest.raises(ValueError, match="mesh"):
+        camera.world_geometry(model, worlds)
