@@ -175,7 +175,9 @@ def run_trials(
     and/or :class:`sim.ObjectSpec`. ``batch_size``: worlds per compiled batch (the last batch is
     padded; default: all trials of one model at once). Options (keyword): any field of
     :class:`sim.execute.ExecConfig` (max_attempts, hold_time, record, ...), of
-    :class:`sim.world.WorldOptions` (perception='exact', p_hidden, ...), or of
+    :class:`sim.world.WorldOptions` (p_hidden, ...; ``perception`` defaults here to 'tof': the
+    simulated SR4000 and ``perceive_frames`` give the planner its scenes, :mod:`sim.camera`;
+    'front_view' and 'exact' are the ablations), or of
     :meth:`sim.execute.ExecParams.create` (torque_threshold, filter_tau, ...); ``vectorize``
     ('auto', 'vmap', 'map').
     """
@@ -187,6 +189,7 @@ def run_trials(
     if unknown:
         raise TypeError(f"unknown option(s) {sorted(unknown)}")
     specs = resolve_objects(objects)
+    options = {"perception": "tof", **options}  # the closed loop unless told otherwise
     vectorize = options.pop("vectorize", "auto")
     config = ExecConfig(retry=retry, **{k: v for k, v in options.items() if k in _FIELDS_CONFIG})
     wopts = WorldOptions(**{k: v for k, v in options.items() if k in _FIELDS_WORLD})

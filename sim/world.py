@@ -57,8 +57,10 @@ class WorldOptions:
     max_visible: int = 1
     """Visible obstacles: 0..max_visible, uniformly."""
     perception: str = "front_view"
-    """'tof' (the simulated SR4000 and ``perceive_frames``, :mod:`sim.camera`; the closed loop),
-    'front_view' (the degradation model) or 'exact' (the true Gaussians, for ablations)."""
+    """'tof' (the simulated SR4000 and ``perceive_frames``, :mod:`sim.camera`; the closed loop:
+    ``sample_worlds`` then leaves the front-view estimate in ``scene`` until
+    ``sim.camera.perceive_worlds`` replaces it, as ``run_trials`` does), 'front_view' (the
+    degradation model) or 'exact' (the true Gaussians, for ablations)."""
     calibration_deg: tuple[float, float] = (1.0, 2.0)
     mean_noise: float = 0.003
     depth_shift: tuple[float, float] = (0.6, 1.0)
@@ -281,7 +283,7 @@ def sample_worlds(
 
     true_scene = scenes(true_t, true_o)
     # 'exact' perception knows every object, the occluded one included
-    scene = true_scene if opts.perception == "exact" else scenes(est_t, est_o)
+    scene = true_scene if opts.perception == "exact" else scenes(est_t, est_o)  # 'tof': see above
     f32 = lambda a: jnp.asarray(a, jnp.float32)  # noqa: E731
     return Worlds(
         geom_size=f32(geom_size),

@@ -129,3 +129,17 @@ def test_bad_arguments_are_named():
         sim.run_trials("mug", 1, seed=0, batch_size=0)
     with pytest.raises(ValueError, match="torque_threshold"):
         ExecParams.create(torque_threshold=0.0)
+
+
+def test_closed_loop_with_the_simulated_camera():
+    """perception='tof': the scenes come from simulated SR4000 frames through perceive_frames."""
+    res = sim.run_trials(
+        ["Water bottle", "Butter box"], 2, seed=5, perception="tof", batch_size=BATCH, **CFG
+    )
+    assert res.perception == "tof" and res.perceived is not None
+    assert res.perceived.all()  # every target was found in its frame
+    assert np.all(res.finite) and np.all((res.attempts >= 1) & (res.attempts <= 3))
+    assert np.all(res.success <= res.perceived)
+    d = json.loads(res.to_json())
+    assert d["perception"] == "tof" and d["total"]["not_perceived"] == 0
+    assert all(t["perceived"] for t in d["trials"])
