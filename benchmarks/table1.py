@@ -86,7 +86,7 @@ def _plot(runs: dict[str, dict], path: Path) -> None:
     ax.set_ylabel("success rate")
     ax.set_ylim(0, 1.05)
     ax.set_title("Table I in simulation (paper: only the Nivea gel's row and the total known)")
-    ax.legend(fontsize=8, loc="lower right")
+    ax.legend(fontsize=8, loc="upper left")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
