@@ -12,7 +12,9 @@ Per world (Sec. VI-B, steps 1-3 of the paper's high-level controller):
    obstacle cylinders are ray cast analytically (:func:`cast_worlds`, equal to MuJoCo C's
    ``mj_multiRay`` on the same model: tested), the SR4000 noise model of :mod:`sim.tof` is
    applied, and ``perceive_frames`` finds the table and one Gaussian per cluster;
-4. with ``view_correction`` each Gaussian is deepened along the horizontal view ray
+4. with ``support`` each Gaussian's vertical extent runs from the fitted plane to its cluster's
+   highest point (objects stand on the table; a single view's points sit too high); with
+   ``view_correction`` each Gaussian is deepened along the horizontal view ray
    (:func:`correct_front_view`, the device twin of ``gaussgrasp.perception.correct_front_view``);
 5. the target is the cluster whose mean is nearest (horizontally) to where the task says the
    target is (the true centre; within ``target_radius``); the other clusters are obstacles; the
@@ -60,6 +62,11 @@ class CameraOptions:
     calibration_deg: tuple[float, float] = (1.0, 2.0)
     """Range of the rotation between the true and the believed camera pose, degrees."""
     view_correction: bool = True
+    support: bool = False
+    """Objects stand on the table: each Gaussian's vertical extent is from the fitted plane to
+    the cluster's highest point (see ``_standing_extent``). Off by default until its effect on
+    Table I is measured (it cuts the target's height error from 2.3 to 0.7 cm without calibration
+    error, 2.7 to 1.6 cm with it, over 120 simulated worlds)."""
     target_radius: float = 0.10
     """The target is the nearest cluster within this horizontal distance of the true centre."""
     min_points: int = 40
@@ -266,6 +273,28 @@ def _perceive_jit(geometry, T_true, T_nom, target_true, brightness, key, opts, s
         return _perceive(geometry, T_true, T_nom, target_true, brightness, key, opts, slots, up_cam)
 
 
+def _standing_extent(clouds, per, K):
+    """Objects stand on the table: each cluster's extent along the plane normal is from the
+    plane to its highest point ``h``, so its mean's height becomes ``h / 2`` and its variance
+    along the normal ``h^2 / 12`` (a single view sees the top and the upper front, which puts the
+    points' mean too high). Camera frame, per frame."""
+
+    def one(cloud, labels, n, d, mean, cov):
+        p = cloud.reshape(-1, 3)
+        lab = labels.reshape(-1)
+        h = jnp.where(jnp.isfinite(p[:, 0]), p @ n + d, -jnp.inf)
+        onehot = lab[:, None] == (jnp.arange(K) + 1)[None]
+        top = jnp.max(jnp.where(onehot, h[:, None], -jnp.inf), 0)  # (K,)
+        top = jnp.where(jnp.isfinite(top), top, 0.0)
+        h_mean = mean @ n + d
+        new_mean = mean + (0.5 * top - h_mean)[:, None] * n
+        P = jnp.eye(3) - jnp.outer(n, n)
+        new_cov = P @ cov @ P + (top**2 / 12)[:, None, None] * jnp.outer(n, n)
+        return new_mean, new_cov
+
+    return jax.vmap(one)(clouds, per.labels, per.plane_normal, per.plane_offset, per.mean, per.cov)
+
+
 def _perceive(geometry, T_true, T_nom, target_true, brightness, key, opts, slots, up_cam):
     dist, gid = cast_worlds(geometry, T_true)
     k_noise, k_ransac = jax.random.split(key)
@@ -282,9 +311,12 @@ def _perceive(geometry, T_true, T_nom, target_true, brightness, key, opts, slots
         min_points=opts.min_points,
         max_objects=slots + 1,
     )
+    mean_c, cov_c = per.mean, per.cov
+    if opts.support:
+        mean_c, cov_c = _standing_extent(clouds, per, slots + 1)
     R, t = T_nom[:3, :3], T_nom[:3, 3]
-    mean = per.mean @ R.T + t
-    cov = jnp.einsum("ij,...jk,lk->...il", R, per.cov, R)
+    mean = mean_c @ R.T + t
+    cov = jnp.einsum("ij,...jk,lk->...il", R, cov_c, R)
     n_w = per.plane_normal @ R.T  # plane n.x + offset = 0 in the camera frame
     off_w = per.plane_offset - jnp.sum(n_w * t, -1)
     if opts.view_correction:
