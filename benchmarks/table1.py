@@ -101,6 +101,7 @@ def main(
     perception: Literal["tof", "front_view", "exact"] = "tof",
     ablation: bool = False,
     batch_size: int | None = None,
+    support: bool = False,
 ) -> None:
     """Args:
     trials: randomized trials per object.
@@ -112,6 +113,7 @@ def main(
         the front-view degradation model, or the exact Gaussians.
     ablation: also run the same trials blind (no retry) and with exact perception.
     batch_size: worlds per compiled batch (default: all trials of the run at once).
+    support: the perception's standing-object model (``sim.camera.CameraOptions.support``).
     """
     _select_device(device)
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -124,15 +126,16 @@ def main(
     cache = Path(__file__).resolve().parents[1] / ".jax_cache"
     jax.config.update("jax_compilation_cache_dir", str(cache))
     info = device_info()
+    tag = perception + (" support" if support and perception == "tof" else "")
     plan = [
         (
-            perception + (" blind" if no_retry else ""),
+            tag + (" blind" if no_retry else ""),
             dict(retry=not no_retry, perception=perception),
         )
     ]
     if ablation:
         plan += [
-            (perception + " blind", dict(retry=False, perception=perception)),
+            (tag + " blind", dict(retry=False, perception=perception)),
             ("exact", dict(retry=not no_retry, perception="exact")),
         ]
         plan = list(dict(plan).items())
@@ -140,6 +143,8 @@ def main(
     t_all = time.perf_counter()
     for label, kw in plan:
         t0 = time.perf_counter()
+        if kw["perception"] == "tof":
+            kw = dict(kw, support=support)
         res = sim.run_trials("table1", trials, seed=seed, batch_size=batch_size, **kw)
         d = res.to_dict()
         d["wall_time_s"] = time.perf_counter() - t0
@@ -156,6 +161,7 @@ def main(
     doc = dict(
         trials_per_object=trials,
         seed=seed,
+        support=support,
         device=info,
         hardware=hardware_name(info),
         versions=dict(jax=jax.__version__, mujoco=mujoco.__version__),

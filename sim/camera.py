@@ -273,24 +273,60 @@ def _perceive_jit(geometry, T_true, T_nom, target_true, brightness, key, opts, s
         return _perceive(geometry, T_true, T_nom, target_true, brightness, key, opts, slots, up_cam)
 
 
+EDGE_QUANTILE = 0.05
+"""Extents are read as the 5% / 95% quantiles of a cluster's points, not min / max: the SR4000's
+range noise (about 7 mm at 1.3 m) would pull the extremes out by two to three sigma."""
+
+
 def _standing_extent(clouds, per, K):
-    """Objects stand on the table: each cluster's extent along the plane normal is from the
-    plane to its highest point ``h``, so its mean's height becomes ``h / 2`` and its variance
-    along the normal ``h^2 / 12`` (a single view sees the top and the upper front, which puts the
-    points' mean too high). Camera frame, per frame."""
+    """Objects stand on the table and are about as deep as they are wide (the assumption of
+    ``correct_front_view``), but measured with extents instead of variances, which a single
+    view's top face does not fool. Per cluster, in the camera frame:
+
+    * along the plane normal: from the plane to the cluster's highest point ``h``: the mean's
+      height becomes ``h / 2``, the variance ``h^2 / 12``;
+    * along the horizontal view direction ``v``: the nearest visible point is the front face, so
+      the centre lies half the cluster's width (its extent across ``v``) behind it; the variance
+      along ``v`` is raised to the one across it where smaller.
+    """
 
     def one(cloud, labels, n, d, mean, cov):
         p = cloud.reshape(-1, 3)
         lab = labels.reshape(-1)
-        h = jnp.where(jnp.isfinite(p[:, 0]), p @ n + d, -jnp.inf)
-        onehot = lab[:, None] == (jnp.arange(K) + 1)[None]
-        top = jnp.max(jnp.where(onehot, h[:, None], -jnp.inf), 0)  # (K,)
-        top = jnp.where(jnp.isfinite(top), top, 0.0)
+        ok = jnp.isfinite(p[:, 0])
+        pz = jnp.where(ok[:, None], p, 0.0)
+        onehot = (lab[:, None] == (jnp.arange(K) + 1)[None]) & ok[:, None]
+        count = jnp.sum(onehot, 0)
+        found = count > 0
+        big = jnp.float32(1e9)
+
+        def quantile(x, q):  # per cluster, of x (N, K) over its pixels; robust to range noise
+            xs = jnp.sort(jnp.where(onehot, x, big), axis=0)
+            i = jnp.clip(jnp.floor(q * (count - 1)).astype(jnp.int32), 0, x.shape[0] - 1)
+            return jnp.where(found, jnp.take_along_axis(xs, i[None], 0)[0], 0.0)
+
+        h = pz @ n + d
+        top = quantile(jnp.broadcast_to(h[:, None], onehot.shape), 1 - EDGE_QUANTILE)
         h_mean = mean @ n + d
-        new_mean = mean + (0.5 * top - h_mean)[:, None] * n
+        mean = mean + (0.5 * top - h_mean)[:, None] * n
         P = jnp.eye(3) - jnp.outer(n, n)
-        new_cov = P @ cov @ P + (top**2 / 12)[:, None, None] * jnp.outer(n, n)
-        return new_mean, new_cov
+        cov = P @ cov @ P + (top**2 / 12)[:, None, None] * jnp.outer(n, n)
+        # horizontal: front face + half the width
+        v = mean - (mean @ n)[:, None] * n  # the sensor is the camera frame's origin
+        v = v / jnp.maximum(jnp.linalg.norm(v, axis=-1, keepdims=True), 1e-9)
+        u = jnp.cross(jnp.broadcast_to(n, v.shape), v)
+        pv = pz @ v.T  # (N, K)
+        pu = pz @ u.T
+        v_min = quantile(pv, EDGE_QUANTILE)
+        half = 0.5 * (quantile(pu, 1 - EDGE_QUANTILE) - quantile(pu, EDGE_QUANTILE))
+        centre_v = v_min + half
+        shift = jnp.where(found, centre_v - jnp.sum(mean * v, -1), 0.0)
+        mean = mean + shift[:, None] * v
+        var_v = jnp.einsum("ki,kij,kj->k", v, cov, v)
+        var_u = jnp.einsum("ki,kij,kj->k", u, cov, u)
+        add = jnp.where(found, jnp.maximum(var_u - var_v, 0.0), 0.0)
+        cov = cov + add[:, None, None] * v[:, :, None] * v[:, None, :]
+        return mean, cov
 
     return jax.vmap(one)(clouds, per.labels, per.plane_normal, per.plane_offset, per.mean, per.cov)
 
@@ -319,7 +355,7 @@ def _perceive(geometry, T_true, T_nom, target_true, brightness, key, opts, slots
     cov = jnp.einsum("ij,...jk,lk->...il", R, cov_c, R)
     n_w = per.plane_normal @ R.T  # plane n.x + offset = 0 in the camera frame
     off_w = per.plane_offset - jnp.sum(n_w * t, -1)
-    if opts.view_correction:
+    if opts.view_correction and not opts.support:  # support includes its own view model
         mean, cov = correct_front_view(mean, cov, t, n_w[:, None, :])
     d_h = jnp.linalg.norm(mean[..., :2] - target_true[:, None, :2], axis=-1)
     d_h = jnp.where(per.object_mask, d_h, jnp.inf)

@@ -30,6 +30,7 @@ _EXECUTORS: dict[Any, Executor] = {}
 _FIELDS_CONFIG = {f.name for f in dataclasses.fields(ExecConfig)}
 _FIELDS_WORLD = {f.name for f in dataclasses.fields(WorldOptions)}
 _FIELDS_PARAMS = set(inspect.signature(ExecParams.create).parameters)
+_FIELDS_CAMERA = {f.name for f in dataclasses.fields(CameraOptions)} - {"calibration_deg"}
 
 
 @dataclasses.dataclass
@@ -177,7 +178,8 @@ def run_trials(
     :class:`sim.execute.ExecConfig` (max_attempts, hold_time, record, ...), of
     :class:`sim.world.WorldOptions` (p_hidden, ...; ``perception`` defaults here to 'tof': the
     simulated SR4000 and ``perceive_frames`` give the planner its scenes, :mod:`sim.camera`;
-    'front_view' and 'exact' are the ablations), or of
+    'front_view' and 'exact' are the ablations), of :class:`sim.camera.CameraOptions` (support,
+    view_correction, target_radius, ...), or of
     :meth:`sim.execute.ExecParams.create` (torque_threshold, filter_tau, ...); ``vectorize``
     ('auto', 'vmap', 'map').
     """
@@ -185,7 +187,9 @@ def run_trials(
         raise ValueError(f"trials_per_object must be a positive integer; got {trials_per_object!r}")
     if batch_size is not None and (not isinstance(batch_size, (int, np.integer)) or batch_size < 1):
         raise ValueError(f"batch_size must be a positive integer or None; got {batch_size!r}")
-    unknown = set(options) - _FIELDS_CONFIG - _FIELDS_WORLD - _FIELDS_PARAMS - {"vectorize"}
+    unknown = (set(options) - _FIELDS_CONFIG - _FIELDS_WORLD - _FIELDS_PARAMS - _FIELDS_CAMERA) - {
+        "vectorize"
+    }
     if unknown:
         raise TypeError(f"unknown option(s) {sorted(unknown)}")
     specs = resolve_objects(objects)
@@ -194,7 +198,10 @@ def run_trials(
     config = ExecConfig(retry=retry, **{k: v for k, v in options.items() if k in _FIELDS_CONFIG})
     wopts = WorldOptions(**{k: v for k, v in options.items() if k in _FIELDS_WORLD})
     params = ExecParams.create(**{k: v for k, v in options.items() if k in _FIELDS_PARAMS})
-    camera_opts = CameraOptions(calibration_deg=wopts.calibration_deg)
+    camera_opts = CameraOptions(
+        calibration_deg=wopts.calibration_deg,
+        **{k: v for k, v in options.items() if k in _FIELDS_CAMERA},
+    )
     rng = np.random.default_rng(seed)
     key = jax.random.key(seed)
     t0 = time.perf_counter()

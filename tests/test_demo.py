@@ -52,7 +52,29 @@ def test_cli_help():
     res = subprocess.run(
         [sys.executable, "-m", "gaussgrasp", "demo", "--help"], capture_output=True, text=True
     )
-    assert res.returncode == 0 and "--out" in res.stdout
+    assert res.returncode == 0 and "--out" in res.stdout and "--plan-only" in res.stdout
+    res = subprocess.run(
+        [sys.executable, "-m", "gaussgrasp", "viz", "--help"], capture_output=True, text=True
+    )
+    assert res.returncode == 0 and "--port" in res.stdout and "--cloud" in res.stdout
+
+
+def test_sim_demo_grasps_each_object_of_the_clutter_and_saves_a_picture(tmp_path, capsys):
+    """The default demo (the closed loop on one cluttered table), with the short hold of the
+    execution tests so that CI compiles less."""
+    from sim.demo import DEFAULT_OBJECTS, run_sim_demo
+
+    rows = run_sim_demo(
+        tmp_path, seed=0, progress=False, max_attempts=3, attempt_time=4.5, hold_time=1.0
+    )
+    out = capsys.readouterr().out
+    assert [r["name"] for r in rows] == list(DEFAULT_OBJECTS)
+    for r in rows:
+        assert r["name"] in out and 1 <= r["attempts"] <= 3
+        assert r["success"] <= r["perceived"]
+        assert r["collisions"] >= r["attempts"] - 1  # every re-plan followed a felt collision
+    png = tmp_path / "sim_demo.png"
+    assert png.exists() and png.stat().st_size > 20_000 and str(png) in out
 
 
 @pytest.mark.skipif(

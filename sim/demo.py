@@ -1,0 +1,233 @@
+"""``gaussgrasp demo``: the paper's loop on one cluttered table, on whatever JAX device there is.
+
+Four cylindrical kitchen objects stand close together on the table. Each in turn is the target:
+the SR4000 on the head sees the table (the arm out of view, a 1-2 degree calibration error),
+``perceive_frames`` finds the objects, the one at the target's place becomes the target and the
+others obstacles, the planner chooses a grasp, and the arm executes it in MJX with torque-sensed
+collisions, re-plans and retries, the pinch, the lift and the hold. The other objects are
+immovable obstacles of their own size and place (the simulated world has one free object).
+
+Prints each object's outcome and writes ``sim_demo.png`` (the camera's frame, and a top view with
+the perceived Gaussians, every attempt's grasp and every felt contact).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import gaussgrasp as gg
+
+from .camera import CameraOptions, perceive_worlds
+from .execute import ExecConfig, ExecParams
+from .objects import ObjectSpec, resolve_objects
+from .trials import executor_for
+from .world import TABLE_Z, WorldOptions, Worlds, sample_worlds
+
+__all__ = ["DEFAULT_OBJECTS", "DEFAULT_LAYOUT", "clutter_worlds", "run_sim_demo"]
+
+DEFAULT_OBJECTS = ("Pringles can", "Soda can", "Coffee can", "Water bottle")
+DEFAULT_LAYOUT = ((-0.12, 0.06), (0.0, 0.02), (0.12, 0.05), (-0.01, 0.16))
+"""Object centres (x, y), metres, world frame: three in a row, 4-5 cm apart, one behind the
+middle one (its approaches pass the can in front)."""
+
+
+def clutter_worlds(
+    model, specs: Sequence[ObjectSpec], layout, rng: np.random.Generator, opts: WorldOptions
+) -> Worlds:
+    """One world per object of a table layout: that object is the free target at its place, the
+    others are obstacle cylinders of their footprint and height at theirs."""
+    n = len(specs)
+    K = opts.num_obstacles
+    if n - 1 > K:
+        raise ValueError(f"a layout of {n} objects needs a model with {n - 1} obstacles; has {K}")
+    if any(s.shape != "cylinder" for s in specs):
+        raise ValueError("the clutter demo's objects must be cylinders (obstacles are cylinders)")
+    if len(layout) != n:
+        raise ValueError(f"layout has {len(layout)} places for {n} objects")
+    quiet = dataclasses.replace(opts, p_hidden=0.0, max_visible=0)
+    w = sample_worlds(model, list(specs), np.arange(n), rng, quiet)
+    obj_q = np.array(w.object_qpos)
+    size, rbound = np.array(w.geom_size), np.array(w.geom_rbound)
+    mocap = np.array(w.mocap_pos)
+    obs_gid = [model.geom(f"obstacle{k}").id for k in range(K)]
+    true_scenes = []
+    for i, spec in enumerate(specs):
+        obj_q[i, :2] = layout[i]
+        means, covs = [], []
+        for k, j in enumerate(o for o in range(n) if o != i):
+            r, h = specs[j].size_m[0] / 2, specs[j].size_m[2]
+            mocap[i, k] = [layout[j][0], layout[j][1], TABLE_Z + h / 2]
+            size[i, obs_gid[k]] = [r, h / 2, 0.0]
+            rbound[i, obs_gid[k]] = math.sqrt(r * r + h * h / 4)
+            means.append(mocap[i, k])
+            covs.append(np.diag([r * r / 4, r * r / 4, h * h / 12]))
+        true_scenes.append(
+            gg.Scene.create(obj_q[i, :3], spec.covariance(0.0), means, covs, TABLE_Z)
+        )
+    f32 = lambda a: jnp.asarray(a, jnp.float32)  # noqa: E731
+    true_scene = gg.Scene.stack(true_scenes)
+    return dataclasses.replace(
+        w,
+        object_qpos=f32(obj_q),
+        mocap_pos=f32(mocap),
+        geom_size=f32(size),
+        geom_rbound=f32(rbound),
+        true_scene=true_scene,
+        scene=true_scene,  # replaced by the camera's scenes
+    )
+
+
+def _bar(i: int, n: int, label: str, t0: float) -> None:
+    width = 24
+    fill = int(width * i / n)
+    sys.stdout.write(
+        f"\r[{'#' * fill}{'.' * (width - fill)}] {i}/{n} {label:<38} {time.perf_counter() - t0:5.0f} s"
+    )
+    sys.stdout.flush()
+
+
+def run_sim_demo(
+    out: Path = Path("gaussgrasp_out"),
+    seed: int = 0,
+    objects: Sequence[str] = DEFAULT_OBJECTS,
+    layout=DEFAULT_LAYOUT,
+    retry: bool = True,
+    progress: bool = True,
+    **config,
+) -> list[dict]:
+    """Grasp every object of one cluttered table in turn; returns one dict per object (name,
+    success, attempts, collisions, perceived) and writes ``out/sim_demo.png``. ``config``:
+    fields of :class:`sim.execute.ExecConfig` (hold_time, max_attempts, ...)."""
+    t0 = time.perf_counter()
+    specs = resolve_objects(list(objects))
+    cfg = ExecConfig(retry=retry, **config)
+    K = max(3, len(specs) - 1)
+    wopts = WorldOptions(perception="tof", num_obstacles=K)
+    ex = executor_for(specs[0], cfg, "auto", K)
+    rng = np.random.default_rng(seed)
+    worlds = clutter_worlds(ex.model, specs, layout, rng, wopts)
+    n = len(specs)
+    if progress:
+        _bar(0, n, "camera + perception", t0)
+    scene, found, extra = perceive_worlds(
+        ex.model, worlds, jax.random.key(seed), rng, CameraOptions()
+    )
+    worlds = dataclasses.replace(worlds, scene=scene)
+    params = ExecParams.create()
+    key = jax.random.key(seed + 1)
+    rows, outs = [], []
+    for i in range(n):
+        if progress:
+            label = f"grasping {specs[i].name}" + (" (compiling)" if i == 0 else "")
+            _bar(i, n, label, t0)
+        one = jax.tree_util.tree_map(lambda a, i=i: a[i : i + 1], worlds)
+        key, sub = jax.random.split(key)
+        o = jax.device_get(ex(one, params, sub))
+        outs.append(o)
+        ok = bool(o.success[0]) and bool(found[i])
+        rows.append(
+            dict(
+                name=specs[i].name,
+                success=ok,
+                attempts=int(o.attempts[0]),
+                collisions=int(o.collisions[0]),
+                perceived=bool(found[i]),
+                lifted_cm=round(100 * float(o.object_height[0]), 1),
+            )
+        )
+    if progress:
+        _bar(n, n, "done", t0)
+        print()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "sim_demo.png"
+    _plot(worlds, specs, layout, outs, rows, np.asarray(extra["clouds"][0]), path)
+    print(f"{'object':<16} {'result':<8} attempts  felt collisions")
+    for r in rows:
+        res = "lifted" if r["success"] else ("unseen" if not r["perceived"] else "failed")
+        print(f"{r['name']:<16} {res:<8} {r['attempts']:>8}  {r['collisions']:>15}")
+    done = sum(r["success"] for r in rows)
+    print(
+        f"{done}/{n} grasped in {time.perf_counter() - t0:.0f} s ({jax.devices()[0].platform}, compile included)"
+    )
+    print(f"picture: {path}")
+    return rows
+
+
+def _plot(worlds, specs, layout, outs, rows, cloud, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Circle, Ellipse
+
+    fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(13, 5.5))
+    depth = np.linalg.norm(cloud, axis=-1)
+    ax0.imshow(depth, cmap="viridis")
+    ax0.set_title("simulated SR4000 frame (range, m; NaN = no return)")
+    ax0.axis("off")
+    cmap = plt.get_cmap("tab10")
+    for i, spec in enumerate(specs):
+        c = cmap(i)
+        ax1.add_patch(Circle(layout[i], spec.size_m[0] / 2, fc=(*c[:3], 0.15), ec=c, lw=1))
+        m = np.asarray(worlds.scene.target.mean[i])
+        cov = np.asarray(worlds.scene.target.cov[i])[:2, :2]
+        val, vec = np.linalg.eigh(cov)
+        ang = math.degrees(math.atan2(vec[1, 1], vec[0, 1]))
+        ax1.add_patch(
+            Ellipse(
+                m[:2],
+                4 * math.sqrt(val[1]),
+                4 * math.sqrt(val[0]),
+                angle=ang,
+                fc="none",
+                ec=c,
+                ls="--",
+                lw=1.2,
+            )
+        )
+        o = outs[i]
+        att = int(o.attempts[0])
+        gp = np.asarray(o.grasp_position[0])[:att]
+        gr = np.asarray(o.grasp_rotation[0])[:att]
+        for a in range(att):
+            z = gr[a][:, 2]  # approach axis
+            ax1.annotate(
+                "",
+                xy=gp[a, :2],
+                xytext=gp[a, :2] - 0.06 * z[:2],
+                arrowprops=dict(arrowstyle="->", color=c, lw=1.0 + a),
+            )
+        cp = np.asarray(o.contact_points[0])[:att]
+        cp = cp[np.all(np.isfinite(cp), -1)]
+        if len(cp):
+            ax1.scatter(cp[:, 0], cp[:, 1], marker="x", color=c, s=40)
+        r = rows[i]
+        ax1.text(
+            layout[i][0],
+            layout[i][1] + spec.size_m[0] / 2 + 0.01,
+            f"{spec.name}: {'lifted' if r['success'] else 'failed'} ({att} att.)",
+            ha="center",
+            fontsize=8,
+            color=c,
+        )
+    ax1.set_aspect("equal")
+    ax1.set_xlim(-0.25, 0.25)
+    ax1.set_ylim(-0.12, 0.25)
+    ax1.set_xlabel("x (m)")
+    ax1.set_ylabel("y (m), the robot stands at y = -0.65")
+    ax1.set_title(
+        "top view: objects, perceived 2-sigma (dashed), grasps (arrows), felt contacts (x)"
+    )
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

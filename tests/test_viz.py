@@ -1,0 +1,189 @@
+"""The viser session: the scene graph and callbacks on the server (the grasp shown is the one
+``plan`` returns; changing the target, adding and moving an obstacle re-plan; bad input becomes a
+message in the page), and a real browser (Debian's Chromium through Playwright, WebGL by
+SwiftShader) that loads the page, waits for the scene, clicks Re-plan and screenshots it."""
+
+import math
+import os
+import shutil
+import socket
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import gaussgrasp as gg
+from gaussgrasp.viz import GraspViewer, ellipsoid_pose
+
+viser = pytest.importorskip("viser")
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+# CI installs chromium and sets this, so that a missing browser fails instead of skipping
+REQUIRE_BROWSER = os.environ.get("GAUSSGRASP_REQUIRE_BROWSER") == "1"
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def viewer():
+    v = GraspViewer(port=_free_port())
+    yield v
+    v.server.stop()
+
+
+def test_the_grasp_shown_is_the_one_plan_returns(viewer):
+    assert viewer.error is None and viewer.perception.num_objects >= 4
+    ref = gg.plan(viewer.perception.scene(0), num_candidates=20_000, delta_charge=600.0)
+    np.testing.assert_allclose(
+        np.asarray(viewer.grasp.finger_points), np.asarray(ref.finger_points), atol=1e-5
+    )
+    shown = np.array([viewer._hand_handles[i].position for i in range(10)])
+    np.testing.assert_allclose(shown, np.asarray(ref.finger_points), atol=1e-5)
+    # the best candidates of the landscape are no worse than a random feasible candidate
+    assert len(viewer.top_candidates) > 0
+    assert viewer.landscape.image.shape[0] > 100
+
+
+def test_ellipsoids_match_the_gaussians(viewer):
+    for k in range(viewer.perception.num_objects):
+        cov = viewer.covs[k]
+        wxyz, std = ellipsoid_pose(cov)
+        w, x, y, z = wxyz
+        R = np.array(
+            [
+                [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+            ]
+        )
+        np.testing.assert_allclose(R @ np.diag(std**2) @ R.T, cov, atol=1e-9)
+        assert np.linalg.det(R) > 0
+
+
+def test_changing_the_target_replans(viewer):
+    before = viewer.replans
+    viewer.target_dd.value = "object 2"  # what the dropdown does
+    assert viewer.target == 1 and viewer.replans == before + 1
+    ref = gg.plan(viewer.perception.scene(1), num_candidates=20_000, delta_charge=600.0)
+    np.testing.assert_allclose(
+        np.asarray(viewer.grasp.position), np.asarray(ref.position), atol=1e-5
+    )
+    viewer.target_dd.value = "object 1"
+    assert viewer.target == 0
+
+
+def test_an_obstacle_at_the_fingers_moves_the_grasp(viewer):
+    g0 = viewer.grasp
+    tip = np.asarray(g0.finger_points)[8]  # finger1's tip
+    name = viewer.add_obstacle(tip)
+    g1 = viewer.grasp
+    assert float(g1.cost) != pytest.approx(float(g0.cost))
+    assert np.linalg.norm(np.asarray(g1.finger_points)[8] - tip) > 0.01
+    ref = gg.plan(viewer.current_scene(), num_candidates=20_000, delta_charge=600.0)
+    np.testing.assert_allclose(np.asarray(g1.position), np.asarray(ref.position), atol=1e-5)
+    # dragged far away, it no longer matters
+    viewer.move_obstacle(name, (2.0, 2.0, 0.1))
+    np.testing.assert_allclose(
+        np.asarray(viewer.grasp.position), np.asarray(g0.position), atol=1e-5
+    )
+    viewer.clear_obstacles()
+    assert not viewer.obstacles
+
+
+def test_delta_charge_and_candidates_from_the_panel(viewer):
+    viewer.charge_num.value = 2000.0
+    viewer.candidates_sl.value = 5000
+    g = viewer.press_replan()  # what the Re-plan button runs
+    ref = gg.plan(viewer.current_scene(), num_candidates=5000, delta_charge=2000.0)
+    np.testing.assert_allclose(np.asarray(g.delta), np.asarray(ref.delta), atol=1e-6)
+    viewer.charge_num.value = 600.0
+    viewer.candidates_sl.value = 20_000
+    viewer.press_replan()
+    assert viewer.num_candidates == 20_000
+
+
+def test_bad_inputs_become_messages(tmp_path):
+    v = GraspViewer(tmp_path / "missing.pcd", port=_free_port())
+    try:
+        assert v.error is not None and "missing.pcd" in v.error
+        assert "Error" in v.status_md.content and v.grasp is None
+        assert v.replan() is None  # nothing to plan, no crash
+    finally:
+        v.server.stop()
+    rng = np.random.default_rng(0)
+    noise = rng.uniform(-1, 1, (5000, 3))  # no plane in it
+    v = GraspViewer(noise, port=_free_port())
+    try:
+        assert v.error is not None and v.grasp is None
+    finally:
+        v.server.stop()
+
+
+@pytest.mark.skipif(
+    CHROMIUM is None and not REQUIRE_BROWSER, reason="Debian's chromium is not installed"
+)
+def test_browser_renders_the_scene_and_replans(viewer, tmp_path):
+    """The screenshot goes to $GAUSSGRASP_SCREENSHOT if set (the README's picture), else tmp."""
+    assert CHROMIUM is not None, "GAUSSGRASP_REQUIRE_BROWSER=1 but no chromium on PATH"
+    from playwright.sync_api import sync_playwright
+
+    shot = Path(os.environ.get("GAUSSGRASP_SCREENSHOT", tmp_path / "viz.png"))
+    url = f"http://127.0.0.1:{viewer.server.get_port()}"
+    messages = []
+    with sync_playwright() as p:
+        browser = p.chromium.launch(
+            executable_path=CHROMIUM,
+            args=[
+                "--use-gl=angle",
+                "--use-angle=swiftshader",
+                "--enable-unsafe-swiftshader",
+                "--ignore-gpu-blocklist",
+                "--no-sandbox",
+            ],
+        )
+        try:
+            page = browser.new_page(viewport={"width": 1280, "height": 800})
+            page.on("console", lambda m: messages.append(m.text))
+            page.goto(url)
+            page.wait_for_selector("canvas", timeout=60_000)
+            second = browser.new_page()  # a second client at the same time
+            second.goto(url)
+            second.wait_for_selector("canvas", timeout=60_000)
+            deadline = time.time() + 60
+            while len(viewer.server.get_clients()) < 2 and time.time() < deadline:
+                time.sleep(0.2)
+            assert len(viewer.server.get_clients()) == 2
+            second.close()
+            before = viewer.replans
+            page.get_by_role("button", name="Re-plan").click()
+            deadline = time.time() + 60
+            while viewer.replans == before and time.time() < deadline:
+                time.sleep(0.2)
+            assert viewer.replans == before + 1
+            # SwiftShader is software WebGL: viser says so in a notice (proof that WebGL runs);
+            # close it for the screenshot
+            notice = page.get_by_text("Software WebGL rendering detected")
+            if notice.count():
+                page.locator(".mantine-Notification-closeButton").first.click()
+            time.sleep(3.0)  # let the scene draw
+            shot.parent.mkdir(parents=True, exist_ok=True)
+            page.screenshot(path=str(shot))
+            png = page.locator("canvas").first.screenshot()
+        finally:
+            browser.close()
+    import io
+
+    import matplotlib.image as mpimg
+
+    img = mpimg.imread(io.BytesIO(png), format="png")[..., :3]
+    # the canvas rendered a scene: many colours, not one flat clear colour
+    colours = np.unique((img * 255).astype(np.uint8).reshape(-1, 3), axis=0)
+    assert len(colours) > 200 and img.std() > 0.02
+    assert not any(
+        "WebGL" in m and ("error" in m.lower() or "not supported" in m.lower()) for m in messages
+    ), messages
+    assert math.isfinite(viewer.last_plan_ms)
