@@ -15,6 +15,8 @@ def demo(
     crop_depth: float | None = None,
     plan_only: bool = False,
     no_retry: bool = False,
+    viser: bool = False,
+    port: int = 8080,
 ) -> None:
     """The paper's loop on one cluttered table in simulation: the simulated ToF camera sees it,
     the objects are perceived, and each in turn is grasped by the MJX arm and hand with
@@ -30,6 +32,8 @@ def demo(
         crop_depth: with --cloud, ignore points farther than this along the camera z, metres.
         plan_only: only plan (no simulation) for 15 objects on one table.
         no_retry: the blind grasp: a felt collision does not trigger a re-plan.
+        viser: afterwards, open the interactive session (gaussgrasp viz) on the camera's frame.
+        port: the interactive session's port.
     """
     import numpy as np
 
@@ -43,6 +47,8 @@ def demo(
         from sim.demo import run_sim_demo
 
         run_sim_demo(out, seed, retry=not no_retry)
+        if viser:
+            viz(port=port, cloud=Path(out) / "sim_demo_frame.npy")
         return
     try:
         points = load_cloud(cloud)

@@ -8,7 +8,9 @@ collisions, re-plans and retries, the pinch, the lift and the hold. The other ob
 immovable obstacles of their own size and place (the simulated world has one free object).
 
 Prints each object's outcome and writes ``sim_demo.png`` (the camera's frame, and a top view with
-the perceived Gaussians, every attempt's grasp and every felt contact).
+the perceived Gaussians, every attempt's grasp and every felt contact) and the first world's
+camera frame as ``sim_demo_frame.npy`` (organized, camera frame), which ``gaussgrasp viz --cloud``
+opens.
 """
 
 from __future__ import annotations
@@ -150,7 +152,9 @@ def run_sim_demo(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     path = out / "sim_demo.png"
-    _plot(worlds, specs, layout, outs, rows, np.asarray(extra["clouds"][0]), path)
+    frame = np.asarray(extra["clouds"][0])
+    _plot(worlds, specs, layout, outs, rows, frame, path)
+    np.save(out / "sim_demo_frame.npy", frame)  # the camera's frame: gaussgrasp viz --cloud
     print(f"{'object':<16} {'result':<8} attempts  felt collisions")
     for r in rows:
         res = "lifted" if r["success"] else ("unseen" if not r["perceived"] else "failed")
@@ -159,7 +163,7 @@ def run_sim_demo(
     print(
         f"{done}/{n} grasped in {time.perf_counter() - t0:.0f} s ({jax.devices()[0].platform}, compile included)"
     )
-    print(f"picture: {path}")
+    print(f"picture: {path}; the camera frame: {out / 'sim_demo_frame.npy'}")
     return rows
 
 

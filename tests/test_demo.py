@@ -75,6 +75,22 @@ def test_sim_demo_grasps_each_object_of_the_clutter_and_saves_a_picture(tmp_path
         assert r["collisions"] >= r["attempts"] - 1  # every re-plan followed a felt collision
     png = tmp_path / "sim_demo.png"
     assert png.exists() and png.stat().st_size > 20_000 and str(png) in out
+    # the camera's frame, for gaussgrasp viz --cloud: the viewer finds the four objects in it
+    from gaussgrasp.viz import GraspViewer
+
+    v = GraspViewer(tmp_path / "sim_demo_frame.npy", port=_free_port())
+    try:
+        assert v.error is None and v.perception.num_objects == len(DEFAULT_OBJECTS)
+    finally:
+        v.server.stop()
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
 
 
 @pytest.mark.skipif(
