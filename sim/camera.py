@@ -302,7 +302,9 @@ def _standing_extent(clouds, per, K):
 
         def quantile(x, q):  # per cluster, of x (N, K) over its pixels; robust to range noise
             xs = jnp.sort(jnp.where(onehot, x, big), axis=0)
-            i = jnp.clip(jnp.floor(q * (count - 1)).astype(jnp.int32), 0, x.shape[0] - 1)
+            i = jnp.clip(
+                jnp.floor(q * (count - 1).astype(x.dtype)).astype(jnp.int32), 0, x.shape[0] - 1
+            )
             return jnp.where(found, jnp.take_along_axis(xs, i[None], 0)[0], 0.0)
 
         h = pz @ n + d
