@@ -26,7 +26,6 @@ from typing import Any
 
 import numpy as np
 
-from .hand import hand_points
 from .plan import grasp_cost, plan
 from .types import Grasp, Scene
 
@@ -432,14 +431,3 @@ class GraspViewer:
             (float(a * math.pi / 2), float(betas[b]), float(deltas[d]))
             for a, b, d in zip(a_i, b_i, d_i, strict=True)
         ]
-
-
-def hand_points_of(grasp: Grasp, scene: Scene, hand=None) -> np.ndarray:
-    """The 10 hand points of ``grasp`` recomputed from its (alpha, beta, delta) (for tests)."""
-    from .plan import _default_hand
-
-    return np.asarray(
-        hand_points(
-            grasp.alpha, grasp.beta, grasp.delta, scene.target.mean, hand or _default_hand()
-        )
-    )
