@@ -147,6 +147,7 @@ class GraspViewer:
         self.obstacles: dict[str, np.ndarray] = {}
         self.replans = 0
         self.last_plan_ms = float("nan")
+        self._compiled: set[int] = set()  # sweep sizes planned so far (compiled)
         self._build_gui()
         self.server.on_client_connect(self._on_connect)
         self._load(cloud, T_world_camera, seed)
@@ -347,6 +348,18 @@ class GraspViewer:
         if self.perception is None:
             return None
         with self._lock:
+            # a sweep size not planned before compiles (seconds): say so in the page meanwhile
+            notices = []
+            if self.num_candidates not in self._compiled:
+                notices = [
+                    c.add_notification(
+                        "Planning",
+                        f"compiling the sweep of {self.num_candidates} candidates ...",
+                        loading=True,
+                        with_close_button=False,
+                    )
+                    for c in self.server.get_clients().values()
+                ]
             try:
                 scene = self.current_scene()
                 t0 = time.perf_counter()
@@ -359,6 +372,10 @@ class GraspViewer:
             except ValueError as e:
                 self._fail(str(e))
                 return None
+            finally:
+                for n in notices:
+                    n.remove()
+            self._compiled.add(self.num_candidates)
             self.error = None
             self.scene, self.grasp = scene, grasp
             self.replans += 1
