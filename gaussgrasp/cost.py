@@ -45,7 +45,7 @@ from jaxtyping import Array, Bool, Float
 
 from . import gaussian
 from .hand import hand_points, hand_rotation
-from .types import Gaussian, HandModel, Scene, pytree_dataclass
+from .types import Gaussian, HandModel, Scene, check_non_negative, pytree_dataclass
 
 __all__ = [
     "CostParams",
@@ -99,16 +99,13 @@ class CostParams:
             raise ValueError(
                 f"delta_range must satisfy 0 <= min < max (metres); got ({lo}, {hi}), which is empty"
             )
-        checks = dict(
+        check_non_negative(
             delta_charge=delta_charge,
             table_clearance=table_clearance,
             obstacle_weight=obstacle_weight,
             reach_sigmas=reach_sigmas,
             upright_tolerance_deg=upright_tolerance_deg,
         )
-        for key, val in checks.items():
-            if not (isinstance(val, int | float) and jnp.isfinite(val) and val >= 0):
-                raise ValueError(f"{key} must be a finite number >= 0; got {val!r}")
         f32 = jnp.float32
         return CostParams(
             delta_min=jnp.asarray(lo, f32),

@@ -19,6 +19,8 @@ that change shapes or Python control flow are static.
 from __future__ import annotations
 
 import dataclasses
+import math
+import numbers
 from collections.abc import Sequence
 from typing import Any
 
@@ -49,6 +51,14 @@ def pytree_dataclass(cls: type) -> type:
     data = [f.name for f in fields if not f.metadata.get("static", False)]
     meta = [f.name for f in fields if f.metadata.get("static", False)]
     return jax.tree_util.register_dataclass(cls, data_fields=data, meta_fields=meta)
+
+
+def check_non_negative(**values: Any) -> None:
+    """Raise a ValueError naming the first of ``values`` that is not a finite number >= 0 (the
+    check of every parameter set's ``create``)."""
+    for key, val in values.items():
+        if not (isinstance(val, numbers.Real) and math.isfinite(val) and val >= 0):
+            raise ValueError(f"{key} must be a finite number >= 0; got {val!r}")
 
 
 def _as_float_array(name: str, value: Any, shape: tuple[int, ...] | None) -> np.ndarray:

@@ -15,7 +15,7 @@ import mujoco
 import numpy as np
 from jaxtyping import Array, Float
 
-from gaussgrasp.types import pytree_dataclass
+from gaussgrasp.types import check_non_negative, pytree_dataclass
 
 __all__ = [
     "ArmKinematics",
@@ -97,9 +97,7 @@ class ControlParams:
         limit_gain: float = 0.5,
     ) -> ControlParams:
         vals = dict(locals())
-        for k, v in vals.items():
-            if not (np.isfinite(v) and v >= 0):
-                raise ValueError(f"{k} must be finite and non-negative; got {v}")
+        check_non_negative(**vals)
         return ControlParams(**{k: jnp.asarray(v, jnp.float32) for k, v in vals.items()})
 
 

@@ -33,7 +33,7 @@ from mujoco import mjx
 
 import gaussgrasp as gg
 from gaussgrasp.plan import SearchParams, make_grid, plan_seeds
-from gaussgrasp.types import pytree_dataclass
+from gaussgrasp.types import check_non_negative, pytree_dataclass
 
 from . import control
 from .models import FINGER_JOINTS, FINGER_KP, SITE_ORDER, hand_model_from_sites
@@ -122,9 +122,7 @@ class ExecParams:
             lift_height=lift_height,
             reach_tolerance=reach_tolerance,
         )
-        for k, v in vals.items():
-            if not (math.isfinite(v) and v >= 0):
-                raise ValueError(f"{k} must be finite and non-negative; got {v}")
+        check_non_negative(**vals)
         for k in ("approach_speed", "filter_tau", "torque_threshold"):
             if vals[k] <= 0:
                 raise ValueError(f"{k} must be positive; got {vals[k]}")
