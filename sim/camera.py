@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import math
 
 import jax
 import jax.numpy as jnp
@@ -37,7 +36,7 @@ import gaussgrasp as gg
 from gaussgrasp.types import MIN_STD, Gaussian
 
 from . import tof
-from .world import CAMERA_POS, TABLE_Z, Worlds
+from .world import CAMERA_POS, TABLE_Z, Worlds, random_rotation
 
 __all__ = [
     "CameraOptions",
@@ -137,12 +136,7 @@ def camera_poses(n: int, rng: np.random.Generator, calibration_deg=(1.0, 2.0)):
     T_nom = tof.look_at(CAMERA_POS, TABLE_AIM)
     T_true = np.repeat(T_nom[None], n, 0)
     for i in range(n):
-        axis = rng.normal(size=3)
-        axis /= np.linalg.norm(axis)
-        ang = math.radians(rng.uniform(*calibration_deg))
-        K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-        R = np.eye(3) + math.sin(ang) * K + (1 - math.cos(ang)) * K @ K
-        T_true[i, :3, :3] = R @ T_nom[:3, :3]
+        T_true[i, :3, :3] = random_rotation(rng, calibration_deg) @ T_nom[:3, :3]
     return T_true, T_nom
 
 

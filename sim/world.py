@@ -109,7 +109,9 @@ def _unit(v):
     return v / np.linalg.norm(v, axis=-1, keepdims=True)
 
 
-def _random_rotation(rng, angle_deg: tuple[float, float]) -> np.ndarray:
+def random_rotation(rng, angle_deg: tuple[float, float]) -> np.ndarray:
+    """A rotation about a random axis by an angle drawn uniformly from ``angle_deg`` (degrees):
+    the camera calibration error."""
     axis = _unit(rng.normal(size=3))
     ang = math.radians(rng.uniform(*angle_deg))
     K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
@@ -223,7 +225,7 @@ def sample_worlds(
             const_cache[si] = (m2.body_invweight0.copy(), m2.dof_invweight0.copy())
         body_invweight0[w], dof_invweight0[w] = const_cache[si]
         true_cov = spec.covariance(yaw)
-        R_cal = _random_rotation(rng, opts.calibration_deg)
+        R_cal = random_rotation(rng, opts.calibration_deg)
         # obstacles: one hidden behind the target (maybe), then visible ones around it
         view = centre[:2] - CAMERA_POS[:2]
         view_ang = math.atan2(view[1], view[0])
