@@ -24,8 +24,10 @@ import time
 from pathlib import Path
 from typing import Any
 
+import jax.numpy as jnp
 import numpy as np
 
+from .hand import hand_rotation
 from .plan import grasp_cost, plan
 from .types import Grasp, Scene
 
@@ -425,10 +427,6 @@ class GraspViewer:
         order = np.argsort(flat)[:top]
         order = order[np.isfinite(flat[order])]
         a_i, b_i, d_i = np.unravel_index(order, cost.shape)
-        import jax.numpy as jnp
-
-        from .hand import hand_rotation
-
         target = np.asarray(scene.target.mean, np.float64)
         wxyzs, positions = [], []
         for a, b, d in zip(a_i, b_i, d_i, strict=True):
