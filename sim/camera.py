@@ -61,11 +61,13 @@ class CameraOptions:
     calibration_deg: tuple[float, float] = (1.0, 2.0)
     """Range of the rotation between the true and the believed camera pose, degrees."""
     view_correction: bool = True
-    support: bool = False
+    support: bool = True
     """Objects stand on the table: each Gaussian's vertical extent is from the fitted plane to
-    the cluster's highest point (see ``_standing_extent``). Off by default until its effect on
-    Table I is measured (it cuts the target's height error from 2.3 to 0.7 cm without calibration
-    error, 2.7 to 1.6 cm with it, over 120 simulated worlds)."""
+    the cluster's highest point, its centre half its width behind its front face (see
+    ``_standing_extent``). Over 120 simulated worlds it cuts the target's error from 3.5 to 1.8 cm
+    without calibration error (4.3 to 3.1 cm with it); on Table I it adds a few points of success
+    (benchmarks/results/table1_*.md: the 'no support' rows). False: the plain Gaussians, then
+    ``view_correction``."""
     target_radius: float = 0.10
     """The target is the nearest cluster within this horizontal distance of the true centre."""
     min_points: int = 40

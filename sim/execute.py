@@ -8,7 +8,10 @@ For one world (vmapped over the batch in :func:`execute`):
    vector field (point attractor, table plane and obstacle spheres as repellers) and DLS IK, at
    240 Hz; then approach in a straight line at ``approach_speed``;
 3. sense: the six finger joint torques, with noise, low-pass filtered; a finger whose filtered
-   torque exceeds ``torque_threshold`` while the hand moves in reports a collision;
+   torque exceeds ``torque_threshold`` while the hand moves in reports a collision, unless its
+   tip is where the target is believed to be (within ``target_margin`` of the target's 2-sigma
+   footprint and below its top): touching the target on the way in is expected, not a collision
+   (``ExecParams.expected_contacts``; off, every contact is one, as in the paper);
 4. on a collision (with retries on): back off ``retreat_distance``, add the finger tip's position
    as an obstacle Gaussian (Eq. 13, std ``contact_std``), re-plan, and approach again, at most
    ``max_attempts`` times in all. Without retries the approach goes on blind;
@@ -62,7 +65,7 @@ class ExecConfig:
     """Planner grid size per re-plan."""
     ik_iterations: int = 60
     record: bool = False
-    """Keep per-step traces (raw and filtered finger torques, phase, object height)."""
+    """Keep per-step traces (raw and filtered finger torques, phase, object height, qpos)."""
     retry: bool = True
 
     def steps(self, seconds: float, dt: float) -> int:
@@ -92,6 +95,12 @@ class ExecParams:
     lift_height: Float[Array, ""]
     reach_tolerance: Float[Array, ""]
     """Metres: IK must come this close to a grasp pose for it to count as reachable."""
+    target_margin: Float[Array, ""]
+    """Metres: with ``expected_contacts``, a felt contact this close to the believed target's
+    2-sigma footprint (horizontal) and below its 2-sigma top plus this margin is the target."""
+    expected_contacts: Array
+    """A finger that touches the believed target does not count as a collision: the approach goes
+    on. False: every felt contact is an obstacle (the paper's rule)."""
 
     @staticmethod
     def create(
@@ -106,6 +115,8 @@ class ExecParams:
         grip_torque: float = 0.8,
         lift_height: float = 0.10,
         reach_tolerance: float = 0.01,
+        target_margin: float = 0.06,
+        expected_contacts: bool = True,
         control_params: control.ControlParams | None = None,
         search: SearchParams | None = None,
     ) -> ExecParams:
@@ -121,6 +132,7 @@ class ExecParams:
             grip_torque=grip_torque,
             lift_height=lift_height,
             reach_tolerance=reach_tolerance,
+            target_margin=target_margin,
         )
         check_non_negative(**vals)
         for k in ("approach_speed", "filter_tau", "torque_threshold"):
@@ -129,6 +141,7 @@ class ExecParams:
         return ExecParams(
             control=control_params or control.ControlParams.create(),
             search=search or SearchParams.create(beta_range=BETA_RANGE),
+            expected_contacts=jnp.asarray(bool(expected_contacts)),
             **{k: jnp.asarray(v, jnp.float32) for k, v in vals.items()},
         )
 
@@ -151,6 +164,8 @@ class Outcome:
     """No planned candidate was reachable at some attempt."""
     object_height: Array
     """Final height of the object's centre above its start, metres."""
+    object_qpos: Array
+    """``(world, 7)``: the object's free joint at the end (centre, quaternion w x y z)."""
     lifted: Array
     finite: Array
     """No NaN or inf in the state at any attempt boundary and at the end."""
@@ -326,9 +341,10 @@ class Executor:
             & active_sensing
             & ((ph == VIA) | (ph == PRE) | (ph == APPROACH))
         )
-        event = jnp.any(hit) & ~st.collided
-        finger = jnp.argmax(per_finger)
         tips = d.site_xpos[self.site_ids[7:]]
+        hit = hit & ~(p.expected_contacts & self._on_target(tips, sc.target, p.target_margin))
+        event = jnp.any(hit) & ~st.collided
+        finger = jnp.argmax(jnp.where(hit, per_finger, -1.0))
         # transitions
         err = jnp.sqrt(jnp.sum((pos - goal) ** 2))
         rot_err = jnp.sqrt(jnp.sum(control.orientation_error(R_goal, R) ** 2))
@@ -369,7 +385,18 @@ class Executor:
             key=key,
         )
         obj_z = d.qpos[self.obj_qadr + 2]
-        return st, (raw, filt, new_phase, obj_z)
+        return st, (raw, filt, new_phase, obj_z, d.qpos)
+
+    @staticmethod
+    def _on_target(points, target: gg.Gaussian, margin):
+        """``(n,)``: points where a finger touching the believed target may be: within
+        ``margin`` of its 2-sigma footprint (a circle of the horizontal standard deviations'
+        mean) and below its 2-sigma top plus ``margin``."""
+        c = target.cov
+        r = 2.0 * jnp.sqrt(jnp.maximum(0.5 * (c[0, 0] + c[1, 1]), 0.0))
+        top = target.mean[2] + 2.0 * jnp.sqrt(jnp.maximum(c[2, 2], 0.0))
+        d = jnp.sqrt(jnp.sum((points[:, :2] - target.mean[None, :2]) ** 2, axis=-1))
+        return (d < r + margin) & (points[:, 2] < top + margin)
 
     def initial_data(self, m, w: Worlds) -> mjx.Data:
         """One world's start: the arm at home holding it, the fingers open, the object and the
@@ -492,6 +519,7 @@ class Executor:
                 "filtered_torque": jnp.concatenate([flat(traces[1]), tr_final[1]]),
                 "phase": jnp.concatenate([flat(traces[2]), tr_final[2]]),
                 "object_z": jnp.concatenate([flat(traces[3]), tr_final[3]]),
+                "qpos": jnp.concatenate([flat(traces[4]), tr_final[4]]),
             }
         else:
             traces = None
@@ -505,6 +533,7 @@ class Executor:
             reached=reached,
             unreachable=st.unreachable,
             object_height=height,
+            object_qpos=st.d.qpos[self.obj_qadr : self.obj_qadr + 7],
             lifted=lifted,
             finite=finite,
             grasp_position=g_pos,

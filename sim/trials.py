@@ -36,7 +36,8 @@ _FIELDS_CAMERA = {f.name for f in dataclasses.fields(CameraOptions)} - {"calibra
 @dataclasses.dataclass
 class TrialResults:
     """One row per trial, plus the run's facts. ``traces`` (with ``record=True``) holds per-step
-    ``raw_torque`` / ``filtered_torque`` ``(trial, step, 6)``, ``phase`` and ``object_z``."""
+    ``raw_torque`` / ``filtered_torque`` ``(trial, step, 6)``, ``phase``, ``object_z`` and ``qpos``
+    ``(trial, step, nq)``."""
 
     object: list[str]
     size_m: list[tuple[float, float, float]]
@@ -61,6 +62,10 @@ class TrialResults:
     """With perception='tof': the target was found in the camera's frame (a trial where it was
     not is a failure). None for the other perception modes."""
     perception: str = "front_view"
+    rounds: np.ndarray | None = None
+    """Rounds of the whole action (capture, perceive, plan, execute) each trial took: the round
+    that succeeded, or all of them (``max_rounds``) for a failure."""
+    max_rounds: int = 1
 
     def __len__(self) -> int:
         return len(self.object)
@@ -78,9 +83,15 @@ class TrialResults:
                     first_attempt_successes=int(self.first_attempt_success[idx].sum()),
                     mean_attempts=float(self.attempts[idx].mean()),
                     collisions=int(self.collisions[idx].sum()),
+                    first_round_successes=int(self._first_round()[idx].sum()),
                 )
             )
         return rows
+
+    def _first_round(self) -> np.ndarray:
+        if self.rounds is None:
+            return self.success
+        return self.success & (self.rounds == 1)
 
     def totals(self) -> dict[str, Any]:
         return dict(
@@ -91,6 +102,9 @@ class TrialResults:
             collisions=int(self.collisions.sum()),
             non_finite=int((~self.finite).sum()),
             not_perceived=0 if self.perceived is None else int((~self.perceived).sum()),
+            max_rounds=self.max_rounds,
+            first_round_successes=int(self._first_round().sum()),
+            mean_rounds=float(self.rounds.mean()) if self.rounds is not None and len(self) else 1.0,
         )
 
     def to_dict(self) -> dict[str, Any]:
@@ -104,6 +118,7 @@ class TrialResults:
                 finger_collisions=[int(v) for v in self.finger_collisions[i]],
                 final_height_m=float(self.final_height[i]),
                 perceived=None if self.perceived is None else bool(self.perceived[i]),
+                rounds=1 if self.rounds is None else int(self.rounds[i]),
             )
             for i in range(len(self))
         ]
@@ -181,20 +196,28 @@ def run_trials(
     'front_view' and 'exact' are the ablations), of :class:`sim.camera.CameraOptions` (support,
     view_correction, target_radius, ...), or of
     :meth:`sim.execute.ExecParams.create` (torque_threshold, filter_tau, ...); ``vectorize``
-    ('auto', 'vmap', 'map').
+    ('auto', 'vmap', 'map'); ``rounds`` (default 1): a failed trial repeats the whole action, the
+    capture and perception included, from where the object ended up, up to ``rounds`` times in all
+    (the paper's suggestion; perception 'tof' or 'exact').
     """
     if not isinstance(trials_per_object, (int, np.integer)) or trials_per_object < 1:
         raise ValueError(f"trials_per_object must be a positive integer; got {trials_per_object!r}")
     if batch_size is not None and (not isinstance(batch_size, (int, np.integer)) or batch_size < 1):
         raise ValueError(f"batch_size must be a positive integer or None; got {batch_size!r}")
     unknown = (set(options) - _FIELDS_CONFIG - _FIELDS_WORLD - _FIELDS_PARAMS - _FIELDS_CAMERA) - {
-        "vectorize"
+        "vectorize",
+        "rounds",
     }
     if unknown:
         raise TypeError(f"unknown option(s) {sorted(unknown)}")
     specs = resolve_objects(objects)
     options = {"perception": "tof", **options}  # the closed loop unless told otherwise
     vectorize = options.pop("vectorize", "auto")
+    rounds = options.pop("rounds", 1)
+    if not isinstance(rounds, (int, np.integer)) or rounds < 1:
+        raise ValueError(f"rounds must be a positive integer; got {rounds!r}")
+    if rounds > 1 and options["perception"] == "front_view":
+        raise ValueError("rounds > 1 needs perception 'tof' or 'exact' (a new view of the object)")
     config = ExecConfig(retry=retry, **{k: v for k, v in options.items() if k in _FIELDS_CONFIG})
     wopts = WorldOptions(**{k: v for k, v in options.items() if k in _FIELDS_WORLD})
     params = ExecParams.create(**{k: v for k, v in options.items() if k in _FIELDS_PARAMS})
@@ -219,21 +242,35 @@ def run_trials(
             chunk = index[start : start + bs]
             padded = np.concatenate([chunk, np.full(bs - len(chunk), chunk[0])])
             worlds = sample_worlds(ex.model, specs, padded, rng, wopts)
-            key, sub, k_cam = jax.random.split(key, 3)
-            found = None
-            if wopts.perception == "tof":
-                scene, found, _ = perceive_worlds(ex.model, worlds, k_cam, rng, camera_opts)
-                worlds = dataclasses.replace(worlds, scene=scene)
-            out = jax.device_get(ex(worlds, params, sub))
-            if found is not None:
-                found = np.asarray(found)
-                collected.setdefault("perceived", []).append(found[: len(chunk)])
-                # a target the camera did not find cannot be grasped on purpose
-                out = dataclasses.replace(
-                    out,
-                    success=np.asarray(out.success) & found,
-                    first_attempt_success=np.asarray(out.first_attempt_success) & found,
-                )
+            out, used = None, np.ones(bs, int)
+            for r in range(rounds):
+                if r > 0:  # the failed trials start again from where their object ended up
+                    worlds = _next_round(worlds, out, [specs[i] for i in padded], wopts)
+                key, sub, k_cam = jax.random.split(key, 3)
+                found = None
+                if wopts.perception == "tof":
+                    scene, found, _ = perceive_worlds(ex.model, worlds, k_cam, rng, camera_opts)
+                    worlds = dataclasses.replace(worlds, scene=scene)
+                new = jax.device_get(ex(worlds, params, sub))
+                if found is not None:
+                    found = np.asarray(found)
+                    if r == 0:
+                        collected.setdefault("perceived", []).append(found[: len(chunk)])
+                    # a target the camera did not find cannot be grasped on purpose
+                    new = dataclasses.replace(
+                        new,
+                        success=np.asarray(new.success) & found,
+                        first_attempt_success=np.asarray(new.first_attempt_success) & found,
+                    )
+                if r == 0:
+                    out = new
+                else:
+                    pending = ~np.asarray(out.success)
+                    used = used + pending
+                    out = _merge_round(out, new, pending)
+                if np.all(np.asarray(out.success)[: len(chunk)]):
+                    break
+            collected.setdefault("rounds", []).append(used[: len(chunk)])
             for name in (
                 "success",
                 "attempts",
@@ -278,4 +315,63 @@ def run_trials(
         threshold=float(params.torque_threshold),
         perceived=cat["perceived"].astype(bool) if "perceived" in cat else None,
         perception=wopts.perception,
+        rounds=cat["rounds"].astype(int),
+        max_rounds=int(rounds),
+    )
+
+
+def _merge_round(out, new, pending: np.ndarray):
+    """The outcome after another round: the pending (failed so far) worlds take the new round's
+    result, their attempts and collisions add up; the first attempt stays the first round's."""
+    pick = lambda a, b: np.where(pending.reshape((-1,) + (1,) * (np.ndim(a) - 1)), b, a)  # noqa: E731
+    return dataclasses.replace(
+        out,
+        success=pick(np.asarray(out.success), np.asarray(new.success)),
+        attempts=np.asarray(out.attempts) + pending * np.asarray(new.attempts),
+        collisions=np.asarray(out.collisions) + pending * np.asarray(new.collisions),
+        finger_collisions=np.asarray(out.finger_collisions)
+        + pending[:, None] * np.asarray(new.finger_collisions),
+        object_height=pick(np.asarray(out.object_height), np.asarray(new.object_height)),
+        object_qpos=pick(np.asarray(out.object_qpos), np.asarray(new.object_qpos)),
+        reached=pick(np.asarray(out.reached), np.asarray(new.reached)),
+        unreachable=np.asarray(out.unreachable) | (pending & np.asarray(new.unreachable)),
+        finite=np.asarray(out.finite) & (~pending | np.asarray(new.finite)),
+        lifted=pick(np.asarray(out.lifted), np.asarray(new.lifted)),
+    )
+
+
+def _quat_matrix(q: np.ndarray) -> np.ndarray:
+    w, x, y, z = q / np.linalg.norm(q)
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def _next_round(worlds, out, specs: list[ObjectSpec], wopts: WorldOptions):
+    """The worlds of the next round: the object where the last round left it (the arm starts at
+    home again). With 'exact' perception the planner is told the object's new Gaussian."""
+    import jax.numpy as jnp
+
+    import gaussgrasp as gg
+
+    q = np.asarray(out.object_qpos, np.float64)
+    ok = np.all(np.isfinite(q), axis=1)
+    q = np.where(ok[:, None], q, np.asarray(worlds.object_qpos))
+    true_t = worlds.true_scene.target
+    means, covs = np.array(true_t.mean), np.array(true_t.cov)
+    for w, spec in enumerate(specs):
+        R = _quat_matrix(q[w, 3:])
+        means[w], covs[w] = q[w, :3], R @ spec.covariance(0.0) @ R.T
+    target = gg.Gaussian(jnp.asarray(means, jnp.float32), jnp.asarray(covs, jnp.float32))
+    true_scene = dataclasses.replace(worlds.true_scene, target=target)
+    scene = true_scene if wopts.perception == "exact" else worlds.scene
+    return dataclasses.replace(
+        worlds,
+        object_qpos=jnp.asarray(q, jnp.float32),
+        true_scene=true_scene,
+        scene=scene,
     )

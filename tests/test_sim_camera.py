@@ -94,19 +94,24 @@ def test_perceive_worlds_finds_the_targets(setup):
     present = np.asarray(worlds.true_scene.obstacle_mask).sum(-1)
     visible = present - np.asarray(worlds.hidden).sum(-1)
     assert np.all(n_obs <= present) and np.all(n_obs >= visible)
-    # with no calibration error and no noise what is left is the single view's bias: the visible
-    # front and top faces put the mean 1-3 cm toward the camera and above the solid's centre
-    exact = camera.CameraOptions(noise=tof.ToFNoise.off(), calibration_deg=(0.0, 0.0))
+    # with no calibration error and no noise what is left of the plain Gaussians (support off)
+    # is the single view's bias: the visible front and top faces put the mean 1-3 cm toward the
+    # camera and above the solid's centre
+    exact = camera.CameraOptions(
+        noise=tof.ToFNoise.off(), calibration_deg=(0.0, 0.0), support=False
+    )
     scene0, found0, _ = camera.perceive_worlds(model, worlds, jax.random.key(0), rng, exact)
     err0 = np.linalg.norm(np.asarray(scene0.target.mean - worlds.true_scene.target.mean), axis=-1)
     assert np.asarray(found0).all() and np.all(err0 < 0.045), err0
-    assert np.all(err0 < err + 0.01)
     # standing on the table: the height from the plane to the cluster's top fixes the height
     sup = camera.CameraOptions(noise=tof.ToFNoise.off(), calibration_deg=(0.0, 0.0), support=True)
     scene1, _, _ = camera.perceive_worlds(model, worlds, jax.random.key(0), rng, sup)
     dz0 = np.abs(np.asarray(scene0.target.mean - worlds.true_scene.target.mean)[:, 2])
     dz1 = np.abs(np.asarray(scene1.target.mean - worlds.true_scene.target.mean)[:, 2])
     assert np.all(dz1 < 0.012) and dz1.mean() < 0.5 * dz0.mean(), (dz0, dz1)
+    # and the front face + half the width fix the depth: the whole error shrinks
+    err1 = np.linalg.norm(np.asarray(scene1.target.mean - worlds.true_scene.target.mean), axis=-1)
+    assert err1.mean() < 0.7 * err0.mean(), (err0, err1)
 
 
 def test_mesh_objects_are_refused(tmp_path):

@@ -78,7 +78,9 @@ def _planted(object_name: str, plant: bool, seed: int = 0):
 
 @pytest.mark.parametrize("object_name", ["Water bottle"])
 def test_planted_obstacle_is_felt_by_finger1_and_the_retry_succeeds(object_name):
-    params = ExecParams.create()
+    # the paper's rule (every felt contact is an obstacle): the planted obstacle stands where
+    # finger1's tip ends, close enough to the target to pass for it under expected_contacts
+    params = ExecParams.create(expected_contacts=False)
     clear, _, spec = _planted(object_name, plant=False)
     ex = executor_for(spec, ExecConfig(retry=True, **CFG))
     out = jax.device_get(ex(clear, params, jax.random.key(0)))
@@ -145,3 +147,57 @@ def test_closed_loop_with_the_simulated_camera():
     d = json.loads(res.to_json())
     assert d["perception"] == "tof"
     assert d["total"]["not_perceived"] == sum(not t["perceived"] for t in d["trials"])
+
+
+def test_expected_contacts_are_the_targets_footprint():
+    """A contact counts as the target's exactly inside its 2-sigma footprint + margin (a circle
+    of the horizontal stds' mean) and below its 2-sigma top + margin; hand-computed points."""
+    from sim.execute import Executor
+
+    target = gg.Gaussian(
+        jnp.array([0.1, 0.2, 0.85]), jnp.diag(jnp.array([0.02**2, 0.01**2, 0.05**2]))
+    )
+    r = 2 * np.sqrt(0.5 * (0.02**2 + 0.01**2))  # 3.16 cm
+    m = 0.04
+    pts = jnp.array(
+        [
+            [0.1, 0.2, 0.85],  # the centre
+            [0.1 + r + m - 0.002, 0.2, 0.80],  # just inside the footprint's margin
+            [0.1 + r + m + 0.002, 0.2, 0.80],  # just outside
+            [0.1, 0.2 - (r + m - 0.002), 0.85 + 0.10 + m - 0.002],  # inside, just under the top
+            [0.1, 0.2, 0.85 + 0.10 + m + 0.002],  # above the top + margin
+        ]
+    )
+    got = np.asarray(Executor._on_target(pts, target, jnp.float32(m)))
+    np.testing.assert_array_equal(got, [True, True, False, True, False])
+
+
+def test_a_new_round_starts_where_the_object_ended():
+    """rounds > 1: the next round's world holds the object at the last round's final pose, and
+    exact perception is told the Gaussian of the object at that pose (sample_worlds' own
+    covariance for a yaw-only pose is the reference)."""
+    from sim.trials import _next_round
+
+    specs = resolve_objects(["Iced Tea box", "Mug"])
+    ex = executor_for(specs[0], ExecConfig(retry=True, **CFG))
+    opts = WorldOptions(perception="exact")
+    w = sample_worlds(ex.model, specs, np.array([0, 1]), np.random.default_rng(1), opts)
+    q = np.asarray(w.object_qpos).copy()
+    q[0, :2] += [0.03, -0.02]  # moved and turned about the vertical by 0.4 rad
+    yaw0 = 2 * np.arctan2(q[0, 6], q[0, 3])
+    q[0, 3:] = [np.cos((yaw0 + 0.4) / 2), 0, 0, np.sin((yaw0 + 0.4) / 2)]
+    out = dataclasses.make_dataclass("O", ["object_qpos"])(object_qpos=q)
+    nxt = _next_round(w, out, specs, opts)
+    np.testing.assert_allclose(np.asarray(nxt.object_qpos), q, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(nxt.scene.target.mean[0]), q[0, :3], atol=1e-6)
+    ref = specs[0].covariance(yaw0 + 0.4)
+    np.testing.assert_allclose(np.asarray(nxt.scene.target.cov[0]), ref, atol=1e-7)
+    # the mug did not move: its Gaussian is the first round's
+    np.testing.assert_allclose(
+        np.asarray(nxt.scene.target.cov[1]), np.asarray(w.scene.target.cov[1]), atol=1e-7
+    )
+    np.testing.assert_array_equal(np.asarray(nxt.mocap_pos), np.asarray(w.mocap_pos))
+    with pytest.raises(ValueError, match="rounds"):
+        sim.run_trials("mug", 1, seed=0, rounds=2, perception="front_view")
+    with pytest.raises(ValueError, match="rounds"):
+        sim.run_trials("mug", 1, seed=0, rounds=0)
