@@ -6,7 +6,10 @@ the hand at the chosen grasp (its 10 points P0..P9 and the fingers' skeleton), t
 candidates of the sweep as small frames, and in the panel the cost landscape over beta x delta
 for alpha = 0 (side) and alpha = pi/2 (top). The panel chooses the target, the sweep's size and
 the delta charge, re-plans, and adds obstacles as draggable gizmos (each a Gaussian of
-``OBSTACLE_STD``; dragging re-plans).
+``OBSTACLE_STD``; dragging re-plans). "Execute in MJX" runs the grasp's execution
+(:func:`sim.playback.execute_scene`: the world the scene stands for, the arm and hand with torque
+sensing, re-plans, pinch, lift, hold) and plays it back on a timeline: the arm, hand, object and
+obstacle meshes in the scene, the per-finger torques and the collision threshold in a plot.
 
     viewer = GraspViewer(cloud="scene.pcd", port=8080)   # or cloud=None: a simulated clutter
     viewer.grasp                                         # the grasp shown (gaussgrasp.plan's)
@@ -31,8 +34,18 @@ from .hand import hand_rotation
 from .plan import grasp_cost, plan
 from .types import Grasp, Scene
 
-__all__ = ["GraspViewer", "simulated_clutter", "ellipsoid_pose", "cost_landscape", "OBSTACLE_STD"]
+__all__ = [
+    "GraspViewer",
+    "simulated_clutter",
+    "ellipsoid_pose",
+    "cost_landscape",
+    "OBSTACLE_STD",
+    "SIM_TARGET_XY",
+]
 
+SIM_TARGET_XY = (0.0, 0.07)
+"""Where an execution puts the target in the simulation's world (metres, on the table; the
+middle of ``sim.world.WorldOptions``' region)."""
 OBSTACLE_STD = 0.03
 """Standard deviation of an obstacle added with a gizmo, metres (isotropic)."""
 CLUSTER_COLOURS = np.array(
@@ -150,6 +163,14 @@ class GraspViewer:
         self.replans = 0
         self.last_plan_ms = float("nan")
         self._compiled: set[int] = set()  # sweep sizes planned so far (compiled)
+        self.playback = None  # sim.playback.Playback of the last execution
+        self.T_sim_table: np.ndarray | None = None  # table frame -> the simulation's world
+        self._executing = threading.Lock()
+        self._executed_obstacles: set[int] = set()  # obstacle counts executed (compiled)
+        self._rollout_handles: list = []
+        self._torque_plot = None
+        self.exec_config = None  # sim.execute.ExecConfig for executions (None: its defaults)
+        self._camera_input = np.zeros(3)
         self._build_gui()
         self.server.on_client_connect(self._on_connect)
         self._load(cloud, T_world_camera, seed)
@@ -175,6 +196,7 @@ class GraspViewer:
             kwargs: dict[str, Any] = dict(min_points=30)
             if T is not None:
                 kwargs["camera_to_world"] = T
+                self._camera_input = np.asarray(T, np.float64)[:3, 3]
             self.perception = perceive(points, **kwargs)
             if self.perception.num_objects == 0:
                 raise ValueError("perception found no objects on the table")
@@ -251,12 +273,35 @@ class GraspViewer:
             np.zeros((8, 8, 3), np.uint8),
             label="cost over beta (down) x delta (across): side | top",
         )
+        with gui.add_folder("Execution (MJX)"):
+            self.execute_btn = gui.add_button("Execute in MJX")
+            self.progress = gui.add_progress_bar(0.0, visible=False, animated=True)
+            self.time_sl = gui.add_slider(
+                "Time (s)", min=0.0, max=1.0, step=1 / 30, initial_value=0.0, disabled=True
+            )
+            self.play_cb = gui.add_checkbox("Play", initial_value=False, disabled=True)
+            self.exec_md = gui.add_markdown("Not executed yet.")
+
+        @self.execute_btn.on_click
+        def _(_event) -> None:
+            self.execute(wait=False)
+
+        @self.time_sl.on_update
+        def _(_event) -> None:
+            self.show_frame(float(self.time_sl.value))
+
+        @self.play_cb.on_update
+        def _(_event) -> None:
+            if self.play_cb.value:
+                threading.Thread(target=self._play, daemon=True).start()
 
         @self.target_dd.on_update
         def _(_event) -> None:
             if self.perception is None:
                 return
-            self.set_target(int(self.target_dd.value.split()[-1]) - 1)
+            k = int(self.target_dd.value.split()[-1]) - 1
+            if k != self.target or self.grasp is None:
+                self.set_target(k)
 
         @self.replan_btn.on_click
         def _(_event) -> None:
@@ -296,6 +341,9 @@ class GraspViewer:
             self._fail(f"no object {k + 1} to choose")
             return None
         self.target = k
+        label = f"object {k + 1}"
+        if self.target_dd.value != label:
+            self.target_dd.value = label  # its callback comes back here with the same k
         return self.replan()
 
     def add_obstacle(self, position=None) -> str:
@@ -446,3 +494,216 @@ class GraspViewer:
             (float(a * math.pi / 2), float(betas[b]), float(deltas[d]))
             for a, b, d in zip(a_i, b_i, d_i, strict=True)
         ]
+
+    # ---------------------------------------------------------------- MJX execution
+
+    def sim_transform(self) -> np.ndarray:
+        """``T_sim_table`` (4x4): the table frame into the simulation's world, where the arm
+        stands: the target's footprint centre goes to :data:`SIM_TARGET_XY` on the table
+        (``sim.world.TABLE_Z``), turned about the vertical so that the camera looks at it along +y
+        as the robot's head camera does."""
+        from sim.world import TABLE_Z
+
+        per = self.perception
+        cam = per.T_table_input[:3, :3] @ self._camera_input + per.T_table_input[:3, 3]
+        m = self.means[self.target]
+        v = m[:2] - cam[:2]
+        theta = math.pi / 2 - math.atan2(v[1], v[0]) if np.linalg.norm(v) > 1e-6 else 0.0
+        c, s_ = math.cos(theta), math.sin(theta)
+        R = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
+        T = np.eye(4)
+        T[:3, :3] = R
+        T[:3, 3] = np.array([*SIM_TARGET_XY, TABLE_Z]) - R @ np.array([m[0], m[1], 0.0])
+        return T
+
+    def sim_scene(self) -> Scene:
+        """The current scene (target, the other objects, added obstacles) in the simulation's
+        world (:meth:`sim_transform`)."""
+        from sim.world import TABLE_Z
+
+        sc = self.current_scene()
+        T = self.sim_transform()
+        R, t = T[:3, :3], T[:3, 3]
+        mask = np.asarray(sc.obstacle_mask)
+        om = np.asarray(sc.obstacles.mean, np.float64)[mask]
+        oc = np.asarray(sc.obstacles.cov, np.float64)[mask]
+        return Scene.create(
+            R @ np.asarray(sc.target.mean, np.float64) + t,
+            R @ np.asarray(sc.target.cov, np.float64) @ R.T,
+            om @ R.T + t if len(om) else (),
+            np.einsum("ij,njk,lk->nil", R, oc, R) if len(oc) else (),
+            TABLE_Z,
+        )
+
+    def execute(self, wait: bool = True):
+        """The Execute button: run the grasp's execution in MJX for the current scene and load it
+        onto the timeline. ``wait=False`` runs it in a thread (the page shows progress). Returns
+        the :class:`sim.playback.Playback` (None when not waiting, busy, or after an error)."""
+        if self.perception is None:
+            self._fail("nothing to execute: no scene was perceived")
+            return None
+        if not self._executing.acquire(blocking=False):
+            self._notify_all("MJX", "an execution is already running", "yellow")
+            return None
+        if wait:
+            return self._execute_job()
+        threading.Thread(target=self._execute_job, daemon=True).start()
+        return None
+
+    def _notify_all(self, title: str, body: str, color: str) -> None:
+        for client in self.server.get_clients().values():
+            client.add_notification(title, body, color=color, with_close_button=True)
+
+    def _execute_job(self):
+        from sim.playback import execute_scene
+
+        t0 = time.perf_counter()
+        stop = threading.Event()
+        notices: list = []
+        try:
+            with self._lock:
+                scene = self.sim_scene()
+                self.T_sim_table = self.sim_transform()
+            n_obs = int(np.asarray(scene.obstacle_mask).sum())
+            first = max(3, n_obs) not in self._executed_obstacles
+            what = (
+                "compiling the execution program and simulating (the first run compiles: a "
+                "minute or more)"
+                if first
+                else "simulating"
+            )
+            self.execute_btn.disabled = True
+            self.progress.visible = True
+            self.progress.value = 10.0
+            notices = [
+                c.add_notification("MJX", what + " ...", loading=True, with_close_button=False)
+                for c in self.server.get_clients().values()
+            ]
+
+            def tick() -> None:
+                while not stop.wait(1.0):
+                    el = time.perf_counter() - t0
+                    for n in notices:
+                        n.body = f"{what} ... {el:.0f} s"
+                    self.progress.value = min(85.0, 10.0 + el)
+
+            threading.Thread(target=tick, daemon=True).start()
+            self.exec_md.content = f"Executing: {what} ..."
+            pb = execute_scene(scene, config=self.exec_config)
+            self._executed_obstacles.add(max(3, n_obs))
+            self.progress.value = 90.0
+            self._load_playback(pb)
+            self.exec_md.content = (
+                f"**{'Lifted' if pb.success else 'Failed'}** ({pb.attempts} attempt(s), "
+                f"{pb.collisions} felt collision(s), object {100 * pb.lifted_m:+.1f} cm); "
+                f"{pb.duration:.1f} s of simulation"
+                + (f" ({pb.cut_s:.1f} s of waiting cut)" if pb.cut_s > 0 else "")
+                + f", run in {time.perf_counter() - t0:.0f} s."
+            )
+            return pb
+        except Exception as e:  # noqa: BLE001 - the page must say what went wrong
+            self._fail(f"MJX execution failed: {type(e).__name__}: {e}")
+            self.exec_md.content = f"**Execution failed:** {e}"
+            return None
+        finally:
+            stop.set()
+            for n in notices:
+                n.remove()
+            self.progress.visible = False
+            self.execute_btn.disabled = False
+            self._executing.release()
+
+    def _load_playback(self, pb) -> None:
+        """Meshes for the recorded geoms under /rollout (in the table frame), the timeline and
+        the torque plot."""
+        sc = self.server.scene
+        T = np.linalg.inv(self.T_sim_table)
+        sc.add_frame(
+            "/rollout",
+            wxyz=_quat_from_matrix(T[:3, :3]),
+            position=tuple(T[:3, 3]),
+            show_axes=False,
+        )
+        pos, wxyz = pb.geom_pos[0], pb.geom_wxyz[0]
+        handles = []
+        for j, (name, mesh) in enumerate(zip(pb.geom_names, pb.meshes, strict=True)):
+            if mesh is None:
+                handles.append(None)
+                continue
+            handles.append(
+                sc.add_mesh_simple(
+                    f"/rollout/{j}_{name}",
+                    mesh[0],
+                    mesh[1],
+                    color=tuple(int(v) for v in pb.colours[j]),
+                    opacity=0.35 if name == "table" else None,
+                    position=tuple(pos[j]),
+                    wxyz=tuple(wxyz[j]),
+                )
+            )
+        self._rollout_handles = handles
+        self.playback = pb
+        self.time_sl.max = pb.duration
+        self.time_sl.value = 0.0
+        self.time_sl.disabled = False
+        self.play_cb.disabled = False
+        self._show_torques(pb)
+
+    def _show_torques(self, pb) -> None:
+        stride = max(1, len(pb.step_time) // 800)
+        n = len(pb.step_time) // stride * stride
+        t = pb.step_time[:n].reshape(-1, stride)[:, -1]
+        tau = pb.finger_torque[:n].reshape(-1, stride, 3).max(axis=1)  # keep the peaks
+        thr = np.full_like(t, pb.threshold)
+        sensing = pb.step_time < pb.final_start_s
+        top = float(np.max(pb.finger_torque[sensing], initial=0.0))
+        ymax = max(3.0 * pb.threshold, min(1.2 * top, 10.0 * pb.threshold))
+        data = (t, tau[:, 0], tau[:, 1], tau[:, 2], thr)
+        series = (
+            {"label": "time (s)"},
+            {"label": "thumb", "stroke": "#1f77b4", "width": 1.5},
+            {"label": "finger 1", "stroke": "#ff7f0e", "width": 1.5},
+            {"label": "finger 2", "stroke": "#2ca02c", "width": 1.5},
+            {"label": "threshold", "stroke": "#d62728", "width": 1.5, "dash": [6, 4]},
+        )
+        scales = {"x": {"time": False}, "y": {"auto": False, "range": [0.0, ymax]}}
+        title = f"|filtered finger torque| (N m); the pinch starts at {pb.final_start_s:.1f} s"
+        if self._torque_plot is not None:
+            self._torque_plot.remove()
+        self._torque_plot = self.server.gui.add_uplot(
+            data, series, title=title, scales=scales, aspect=1.6
+        )
+        self.torque_data = data
+
+    def show_frame(self, t: float) -> None:
+        """Put the recorded geoms where they were ``t`` seconds into the execution."""
+        pb = self.playback
+        if pb is None:
+            return
+        pos, wxyz = pb.frame(t)
+        with self.server.atomic():
+            for j, h in enumerate(self._rollout_handles):
+                if h is not None:
+                    h.position = tuple(pos[j])
+                    h.wxyz = tuple(wxyz[j])
+        self.shown_time = float(pb.time[pb.frame_index(t)])
+        self.shown_phase = pb.phase_at(t)
+
+    def _play(self) -> None:
+        pb = self.playback
+        if pb is None:
+            return
+        t = float(self.time_sl.value)
+        if t >= pb.duration - 1e-6:
+            t = 0.0
+        last = time.perf_counter()
+        while self.play_cb.value and self.playback is pb:
+            now = time.perf_counter()
+            t += now - last
+            last = now
+            if t >= pb.duration:
+                self.time_sl.value = pb.duration
+                self.play_cb.value = False
+                break
+            self.time_sl.value = round(t * 30) / 30
+            time.sleep(1 / 30)

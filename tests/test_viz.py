@@ -123,6 +123,60 @@ def test_bad_inputs_become_messages(tmp_path):
         v.server.stop()
 
 
+def test_execution_plays_back_on_a_timeline(viewer):
+    """Execute in MJX: the simulated world stands where the perceived objects are, MJX's own
+    report of the lift matches the object's height on the timeline (MuJoCo C kinematics of the
+    recorded joints), the hand reaches the target, the torque plot shows the sensing, and the
+    slider moves the meshes."""
+    from sim.execute import ExecConfig
+
+    # object 2 of the default clutter: its grasp is reached (object 1's way in is blocked by
+    # its neighbours: the hand feels them in transit three times and gives up)
+    viewer.set_target(1)
+    viewer.exec_config = ExecConfig(hold_time=1.0)
+    pb = viewer.execute()
+    assert viewer.error is None and pb is not None, viewer.error
+    assert pb.duration > 3.0 and len(pb.time) == len(pb.geom_pos)
+    T = np.linalg.inv(viewer.T_sim_table)  # the simulation's world -> the table frame
+
+    def table(p):
+        return p @ T[:3, :3].T + T[:3, 3]
+
+    obj = table(pb.geom_pos[:, pb.object_geom])
+    np.testing.assert_allclose(obj[0, :2], viewer.means[1][:2], atol=1e-3)
+    # the other objects stand as cylinders at their Gaussians' footprints
+    obstacles = [j for j, n in enumerate(pb.geom_names) if n.startswith("obstacle")]
+    assert len(obstacles) == viewer.perception.num_objects - 1
+    others = np.delete(viewer.means, 1, axis=0)
+    for j in obstacles:
+        p = table(pb.geom_pos[0, j])
+        assert np.min(np.linalg.norm(others[:, :2] - p[:2], axis=1)) < 1e-3
+    assert abs((obj[-1, 2] - obj[0, 2]) - pb.lifted_m) < 3e-3
+    tips = [j for j, n in enumerate(pb.geom_names) if n.endswith("_distal")]
+    reach = np.linalg.norm(pb.geom_pos[:, tips] - pb.geom_pos[:, [pb.object_geom]], axis=-1)
+    assert reach.min() < 0.08  # the fingers came to the object
+    if pb.collisions:  # a felt collision is a torque above the threshold while sensing
+        sensing = pb.step_time < pb.final_start_s
+        assert (pb.finger_torque[sensing] > pb.threshold).any()
+    t, thumb, f1, f2, thr = viewer.torque_data
+    assert np.all(thr == pb.threshold) and len(t) == len(thumb) == len(f2) > 100
+    assert viewer.time_sl.max == pytest.approx(pb.duration) and not viewer.time_sl.disabled
+    viewer.time_sl.value = 0.5 * pb.duration  # what dragging the slider does
+    pos, _ = pb.frame(0.5 * pb.duration)
+    h = viewer._rollout_handles[pb.object_geom]
+    np.testing.assert_allclose(np.asarray(h.position), pos[pb.object_geom], atol=1e-6)
+    assert viewer.shown_phase in (
+        "pre-grasp",
+        "approach",
+        "retreat",
+        "ready",
+        "wait",
+        "unreachable",
+        "via",
+        "pinch, lift, hold",
+    )
+
+
 @pytest.mark.skipif(
     CHROMIUM is None and not REQUIRE_BROWSER, reason="Debian's chromium is not installed"
 )
@@ -164,6 +218,17 @@ def test_browser_renders_the_scene_and_replans(viewer, tmp_path):
             while viewer.replans == before and time.time() < deadline:
                 time.sleep(0.2)
             assert viewer.replans == before + 1
+            # the execution through the page: the button, the progress, then the timeline
+            pb_before = viewer.playback
+            page.get_by_role("button", name="Execute in MJX").click()
+            deadline = time.time() + 600
+            while viewer.playback is pb_before and time.time() < deadline:
+                time.sleep(0.5)
+            assert viewer.playback is not pb_before, viewer.error
+            pb = viewer.playback
+            # the moment the fingers close, on the timeline
+            viewer.time_sl.value = min(pb.duration, pb.final_start_s + 0.5)
+            page.wait_for_selector(".uplot", timeout=30_000)  # the torque plot
             # SwiftShader is software WebGL: viser says so in a notice (proof that WebGL runs);
             # close it for the screenshot
             notice = page.get_by_text("Software WebGL rendering detected")
