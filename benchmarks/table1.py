@@ -101,19 +101,30 @@ def main(
     perception: Literal["tof", "front_view", "exact"] = "tof",
     ablation: bool = False,
     batch_size: int | None = None,
-    support: bool = False,
+    support: bool = True,
+    expected_contacts: bool = True,
+    rounds: int = 2,
 ) -> None:
-    """Args:
-    trials: randomized trials per object.
-    seed: seed of the worlds, noise and camera errors (the same for every run of an ablation).
-    json: JSON output; the markdown and the bar plot (PNG) are written beside it.
-    no_retry: a blind grasp (a felt collision does not trigger a re-plan).
-    device: JAX platform (default: JAX's choice).
-    perception: the planner's input: the simulated ToF camera + perceive_frames (the closed loop),
-        the front-view degradation model, or the exact Gaussians.
-    ablation: also run the same trials blind (no retry) and with exact perception.
-    batch_size: worlds per compiled batch (default: all trials of the run at once).
-    support: the perception's standing-object model (``sim.camera.CameraOptions.support``).
+    """Run Table I in simulation and write its JSON, markdown and plot.
+
+    Args:
+        trials: randomized trials per object.
+        seed: seed of the worlds, noise and camera errors (the same for every run of an ablation).
+        json: JSON output; the markdown and the bar plot (PNG) are written beside it.
+        no_retry: a blind grasp (a felt collision does not trigger a re-plan).
+        device: JAX platform (default: JAX's choice).
+        perception: the planner's input: the simulated ToF camera + perceive_frames (the closed loop),
+            the front-view degradation model, or the exact Gaussians.
+        ablation: also run the same trials blind (no retry, one round), with exact perception,
+            with the paper's contact rule (every felt contact an obstacle), with one round (or
+            two), and without the standing-object model (or with it).
+        batch_size: worlds per compiled batch (default: all trials of the run at once).
+        support: the perception's standing-object model (``sim.camera.CameraOptions.support``).
+        expected_contacts: a finger touching the believed target is not a collision
+            (``sim.execute.ExecParams.expected_contacts``); off: the paper's rule.
+        rounds: a failed trial repeats the whole action, perception included, up to this many
+            times in all (the paper's suggestion; 1: no repetition).
+
     """
     _select_device(device)
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -126,28 +137,77 @@ def main(
     cache = Path(__file__).resolve().parents[1] / ".jax_cache"
     jax.config.update("jax_compilation_cache_dir", str(cache))
     info = device_info()
-    tag = perception + (" support" if support and perception == "tof" else "")
-    plan = [
-        (
-            tag + (" blind" if no_retry else ""),
-            dict(retry=not no_retry, perception=perception),
-        )
-    ]
+    base = dict(
+        retry=not no_retry,
+        perception=perception,
+        expected_contacts=expected_contacts,
+        rounds=rounds,
+        support=support,
+    )
+    tag = perception + (" blind" if no_retry else "")
+    plan = [(tag, base)]
     if ablation:
-        plan += [
-            (tag + " blind", dict(retry=False, perception=perception)),
-            ("exact", dict(retry=not no_retry, perception="exact")),
+        other_rounds = 1 if rounds > 1 else 2
+        plan += [  # the most telling first: a run cut short by a time limit keeps these
+            ("blind", dict(base, retry=False, rounds=1)),
+            ("exact", dict(base, perception="exact")),
+            ("paper contacts", dict(base, expected_contacts=not expected_contacts)),
+            (f"{other_rounds} round{'s' * (other_rounds > 1)}", dict(base, rounds=other_rounds)),
+            ("no support" if support else "support", dict(base, support=not support)),
         ]
+        if perception != "tof":  # the support model is the camera's
+            plan = [p for p in plan if "support" not in p[0]]
         plan = list(dict(plan).items())
+
+    def write() -> str:
+        """JSON, markdown and plot of the runs so far (after every run: a run cut short by a
+        time limit keeps what it measured)."""
+        table = _row_table(runs)
+        doc = dict(
+            trials_per_object=trials,
+            seed=seed,
+            support=support,
+            expected_contacts=expected_contacts,
+            rounds=rounds,
+            device=info,
+            hardware=hardware_name(info),
+            versions=dict(jax=jax.__version__, mujoco=mujoco.__version__),
+            date=time.strftime("%Y-%m-%d %H:%M:%S %Z"),
+            wall_time_s=time.perf_counter() - t_all,
+            paper=dict(per_object={k: list(v) for k, v in PAPER.items()}, total=list(PAPER_TOTAL)),
+            runs=runs,
+        )
+        json.parent.mkdir(parents=True, exist_ok=True)
+        json.write_text(_json_dumps(doc))
+        md = [
+            f"# Table I in simulation on {hardware_name(info)}",
+            "",
+            f"{trials} trials per object, seed {seed}, {doc['date']}, jax {jax.__version__}, "
+            f"mujoco {mujoco.__version__}; wall time {doc['wall_time_s']:.0f} s, compile included. "
+            "'tof' = the closed loop (simulated SR4000 -> perceive_frames -> plan -> execution); "
+            "'blind' = no re-plan after a felt collision; 'exact' = the true Gaussians; "
+            "'paper contacts' = every felt contact is an obstacle (also a finger touching the "
+            "target); 'support' = the standing-object perception model; 'N rounds' = a failed "
+            "trial repeats the whole action, perception included. Options of each run are in the "
+            "JSON.",
+            "",
+            table,
+            "",
+        ]
+        json.with_suffix(".md").write_text("\n".join(md))
+        _plot(runs, json.with_suffix(".png"))
+        return table
+
     runs: dict[str, dict] = {}
     t_all = time.perf_counter()
     for label, kw in plan:
         t0 = time.perf_counter()
-        if kw["perception"] == "tof":
-            kw = dict(kw, support=support)
+        if kw["perception"] != "tof":
+            kw = {k: v for k, v in kw.items() if k != "support"}
         res = sim.run_trials("table1", trials, seed=seed, batch_size=batch_size, **kw)
         d = res.to_dict()
         d["wall_time_s"] = time.perf_counter() - t0
+        d["options"] = kw
         del d["trials"]
         runs[label] = d
         t = d["total"]
@@ -157,34 +217,7 @@ def main(
             f"{d['wall_time_s']:.1f} s (compile included)",
             flush=True,
         )
-    table = _row_table(runs)
-    doc = dict(
-        trials_per_object=trials,
-        seed=seed,
-        support=support,
-        device=info,
-        hardware=hardware_name(info),
-        versions=dict(jax=jax.__version__, mujoco=mujoco.__version__),
-        date=time.strftime("%Y-%m-%d %H:%M:%S %Z"),
-        wall_time_s=time.perf_counter() - t_all,
-        paper=dict(per_object={k: list(v) for k, v in PAPER.items()}, total=list(PAPER_TOTAL)),
-        runs=runs,
-    )
-    json.parent.mkdir(parents=True, exist_ok=True)
-    json.write_text(_json_dumps(doc))
-    md = [
-        f"# Table I in simulation on {hardware_name(info)}",
-        "",
-        f"{trials} trials per object, seed {seed}, {doc['date']}, jax {jax.__version__}, "
-        f"mujoco {mujoco.__version__}; wall time {doc['wall_time_s']:.0f} s, compile included. "
-        "'tof' = the closed loop (simulated SR4000 -> perceive_frames -> plan -> execution); "
-        "'blind' = no re-plan after a felt collision; 'exact' = the true Gaussians.",
-        "",
-        table,
-        "",
-    ]
-    json.with_suffix(".md").write_text("\n".join(md))
-    _plot(runs, json.with_suffix(".png"))
+        table = write()
     print(table)
     print(f"wrote {json}, {json.with_suffix('.md')}, {json.with_suffix('.png')}")
 
