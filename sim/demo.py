@@ -88,6 +88,11 @@ def clutter_worlds(
     )
 
 
+@dataclasses.dataclass
+class _Final:
+    object_qpos: np.ndarray
+
+
 def _bar(i: int, n: int, label: str, t0: float) -> None:
     width = 24
     fill = int(width * i / n)
@@ -104,11 +109,16 @@ def run_sim_demo(
     layout=DEFAULT_LAYOUT,
     retry: bool = True,
     progress: bool = True,
+    rounds: int = 2,
     **config,
 ) -> list[dict]:
     """Grasp every object of one cluttered table in turn; returns one dict per object (name,
-    success, attempts, collisions, perceived) and writes ``out/sim_demo.png``. ``config``:
-    fields of :class:`sim.execute.ExecConfig` (hold_time, max_attempts, ...)."""
+    success, attempts, collisions, perceived, rounds) and writes ``out/sim_demo.png``. A failed
+    object is tried again, the whole action (capture, perception, plan, execution) from where it
+    ended up, up to ``rounds`` times in all. ``config``: fields of
+    :class:`sim.execute.ExecConfig` (hold_time, max_attempts, ...)."""
+    if not isinstance(rounds, int) or rounds < 1:
+        raise ValueError(f"rounds must be a positive integer; got {rounds!r}")
     t0 = time.perf_counter()
     specs = resolve_objects(list(objects))
     cfg = ExecConfig(retry=retry, **config)
@@ -118,47 +128,66 @@ def run_sim_demo(
     rng = np.random.default_rng(seed)
     worlds = clutter_worlds(ex.model, specs, layout, rng, wopts)
     n = len(specs)
-    if progress:
-        _bar(0, n, "camera + perception", t0)
-    scene, found, extra = perceive_worlds(
-        ex.model, worlds, jax.random.key(seed), rng, CameraOptions()
-    )
-    worlds = dataclasses.replace(worlds, scene=scene)
     params = ExecParams.create()
     key = jax.random.key(seed + 1)
-    rows, outs = [], []
-    for i in range(n):
+    rows: list[dict] = [{} for _ in range(n)]
+    outs: list = [None] * n
+    first = None  # the first round's worlds and frame: the picture shows them
+    steps, done_steps = n * rounds, 0
+    for r in range(rounds):
+        todo = [i for i in range(n) if not rows[i].get("success")]
+        if not todo:
+            break
+        if r > 0:  # from where the failed objects ended up, seen anew
+            from .trials import _next_round
+
+            final = np.stack([np.asarray(outs[i].object_qpos[0]) for i in range(n)])
+            worlds = _next_round(worlds, _Final(final), specs, wopts)
         if progress:
-            label = f"grasping {specs[i].name}" + (" (compiling)" if i == 0 else "")
-            _bar(i, n, label, t0)
-        one = jax.tree_util.tree_map(lambda a, i=i: a[i : i + 1], worlds)
-        key, sub = jax.random.split(key)
-        o = jax.device_get(ex(one, params, sub))
-        outs.append(o)
-        ok = bool(o.success[0]) and bool(found[i])
-        rows.append(
-            dict(
+            _bar(done_steps, steps, f"round {r + 1}: camera + perception", t0)
+        key, k_cam = jax.random.split(key)
+        scene, found, extra = perceive_worlds(ex.model, worlds, k_cam, rng, CameraOptions())
+        worlds = dataclasses.replace(worlds, scene=scene)
+        if first is None:
+            first = (worlds, np.asarray(extra["clouds"][0]))
+        for i in todo:
+            if progress:
+                label = f"round {r + 1}: grasping {specs[i].name}"
+                _bar(done_steps, steps, label + (" (compiling)" if done_steps == 0 else ""), t0)
+            one = jax.tree_util.tree_map(lambda a, i=i: a[i : i + 1], worlds)
+            key, sub = jax.random.split(key)
+            o = jax.device_get(ex(one, params, sub))
+            prev = rows[i]
+            if r == 0:
+                outs[i] = o  # the picture shows the first round's attempts
+            else:
+                outs[i] = dataclasses.replace(outs[i], object_qpos=o.object_qpos)
+            rows[i] = dict(
                 name=specs[i].name,
-                success=ok,
-                attempts=int(o.attempts[0]),
-                collisions=int(o.collisions[0]),
-                perceived=bool(found[i]),
+                success=bool(o.success[0]) and bool(found[i]),
+                attempts=prev.get("attempts", 0) + int(o.attempts[0]),
+                collisions=prev.get("collisions", 0) + int(o.collisions[0]),
+                perceived=prev.get("perceived", False) or bool(found[i]),
                 lifted_cm=round(100 * float(o.object_height[0]), 1),
+                rounds=r + 1,
             )
-        )
+            done_steps += 1
+        done_steps = (r + 1) * n
     if progress:
-        _bar(n, n, "done", t0)
+        _bar(steps, steps, "done", t0)
         print()
+    worlds, frame = first
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     path = out / "sim_demo.png"
-    frame = np.asarray(extra["clouds"][0])
     _plot(worlds, specs, layout, outs, rows, frame, path)
     np.save(out / "sim_demo_frame.npy", frame)  # the camera's frame: gaussgrasp viz --cloud
-    print(f"{'object':<16} {'result':<8} attempts  felt collisions")
+    print(f"{'object':<16} {'result':<8} rounds  attempts  felt collisions")
     for r in rows:
         res = "lifted" if r["success"] else ("unseen" if not r["perceived"] else "failed")
-        print(f"{r['name']:<16} {res:<8} {r['attempts']:>8}  {r['collisions']:>15}")
+        print(
+            f"{r['name']:<16} {res:<8} {r['rounds']:>6}  {r['attempts']:>8}  {r['collisions']:>15}"
+        )
     done = sum(r["success"] for r in rows)
     print(
         f"{done}/{n} grasped in {time.perf_counter() - t0:.0f} s ({jax.devices()[0].platform}, compile included)"
@@ -219,7 +248,8 @@ def _plot(worlds, specs, layout, outs, rows, cloud, path: Path) -> None:
         ax1.text(
             layout[i][0],
             layout[i][1] + spec.size_m[0] / 2 + 0.01,
-            f"{spec.name}: {'lifted' if r['success'] else 'failed'} ({att} att.)",
+            f"{spec.name}: {'lifted' if r['success'] else 'failed'} (round {r['rounds']}; "
+            f"{att} att. in round 1)",
             ha="center",
             fontsize=8,
             color=c,

@@ -70,9 +70,13 @@ def test_sim_demo_grasps_each_object_of_the_clutter_and_saves_a_picture(tmp_path
     out = capsys.readouterr().out
     assert [r["name"] for r in rows] == list(DEFAULT_OBJECTS)
     for r in rows:
-        assert r["name"] in out and 1 <= r["attempts"] <= 3
+        # up to 2 rounds of the whole action (perception included), each of 1-3 attempts
+        assert r["name"] in out and 1 <= r["rounds"] <= 2
+        assert r["rounds"] <= r["attempts"] <= 3 * r["rounds"]
         assert r["success"] <= r["perceived"]
-        assert r["collisions"] >= r["attempts"] - 1  # every re-plan followed a felt collision
+        assert r["rounds"] == 2 or r["success"]  # a failure is tried again
+        # every re-plan within a round followed a felt collision
+        assert r["collisions"] >= r["attempts"] - r["rounds"]
     png = tmp_path / "sim_demo.png"
     assert png.exists() and png.stat().st_size > 20_000 and str(png) in out
     # the camera's frame, for gaussgrasp viz --cloud: the viewer finds the four objects in it
