@@ -1,7 +1,9 @@
 """MuJoCo / MJX side of gaussgrasp: the simulated time-of-flight camera (``sim.tof``), the arm,
 hand and object models (``sim.models``, ``sim.objects``), the Sec. VI grasp execution with torque
-sensing and re-planning (``sim.control``, ``sim.execute``) and randomized trials
-(:func:`run_trials`). ``sim`` imports ``gaussgrasp``, never the other way round.
+sensing and re-planning (``sim.control``, ``sim.execute``), randomized trials
+(:func:`run_trials`), the closed loop's camera (``sim.camera``), one execution kept for playback
+(``sim.playback``, what ``gaussgrasp viz`` shows) and the demo (``sim.demo``). ``sim`` imports
+``gaussgrasp``; ``gaussgrasp`` imports ``sim`` only inside the viewer's and demo's functions.
 
     import sim
     results = sim.run_trials(["Nivea shower gel", "Mug"], trials_per_object=10, seed=0)

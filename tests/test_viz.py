@@ -112,6 +112,8 @@ def test_bad_inputs_become_messages(tmp_path):
         assert v.error is not None and "missing.pcd" in v.error
         assert "Error" in v.status_md.content and v.grasp is None
         assert v.replan() is None  # nothing to plan, no crash
+        assert v.execute() is None and "nothing to execute" in v.error  # nor to execute
+        assert v.playback is None and v.time_sl.disabled
     finally:
         v.server.stop()
     rng = np.random.default_rng(0)
