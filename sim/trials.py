@@ -341,14 +341,12 @@ def _merge_round(out, new, pending: np.ndarray):
 
 
 def _quat_matrix(q: np.ndarray) -> np.ndarray:
-    w, x, y, z = q / np.linalg.norm(q)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
+    """A unit quaternion (w, x, y, z) as a rotation matrix (MuJoCo's ``mju_quat2Mat``)."""
+    import mujoco
+
+    mat = np.zeros(9)
+    mujoco.mju_quat2Mat(mat, np.asarray(q, np.float64) / np.linalg.norm(q))
+    return mat.reshape(3, 3)
 
 
 def _next_round(worlds, out, specs: list[ObjectSpec], wopts: WorldOptions):
