@@ -260,7 +260,8 @@ def _plot(worlds, specs, layout, outs, rows, cloud, path: Path) -> None:
     ax1.set_xlabel("x (m)")
     ax1.set_ylabel("y (m), the robot stands at y = -0.65")
     ax1.set_title(
-        "top view: objects, perceived 2-sigma (dashed), grasps (arrows), felt contacts (x)"
+        "top view: objects, perceived 2-sigma (dashed), grasps (arrows), felt contacts (x)",
+        fontsize=9,
     )
     fig.tight_layout()
     fig.savefig(path, dpi=110)

@@ -59,7 +59,9 @@ def test_cli_help():
     assert res.returncode == 0 and "--port" in res.stdout and "--cloud" in res.stdout
 
 
-def test_sim_demo_grasps_each_object_of_the_clutter_and_saves_a_picture(tmp_path, capsys):
+def test_sim_demo_grasps_each_object_of_the_clutter_and_saves_a_picture(
+    tmp_path, capsys, free_port
+):
     """The default demo (the closed loop on one cluttered table), with the short hold of the
     execution tests so that CI compiles less."""
     from sim.demo import DEFAULT_OBJECTS, run_sim_demo
@@ -82,19 +84,11 @@ def test_sim_demo_grasps_each_object_of_the_clutter_and_saves_a_picture(tmp_path
     # the camera's frame, for gaussgrasp viz --cloud: the viewer finds the four objects in it
     from gaussgrasp.viz import GraspViewer
 
-    v = GraspViewer(tmp_path / "sim_demo_frame.npy", port=_free_port())
+    v = GraspViewer(tmp_path / "sim_demo_frame.npy", port=free_port())
     try:
         assert v.error is None and v.perception.num_objects == len(DEFAULT_OBJECTS)
     finally:
         v.server.stop()
-
-
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @pytest.mark.skipif(

@@ -6,7 +6,6 @@ SwiftShader) that loads the page, waits for the scene, clicks Re-plan and screen
 import math
 import os
 import shutil
-import socket
 import time
 from pathlib import Path
 
@@ -22,15 +21,9 @@ CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 REQUIRE_BROWSER = os.environ.get("GAUSSGRASP_REQUIRE_BROWSER") == "1"
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture(scope="module")
-def viewer():
-    v = GraspViewer(port=_free_port())
+def viewer(free_port):
+    v = GraspViewer(port=free_port())
     yield v
     v.server.stop()
 
@@ -106,8 +99,8 @@ def test_delta_charge_and_candidates_from_the_panel(viewer):
     assert viewer.num_candidates == 20_000
 
 
-def test_bad_inputs_become_messages(tmp_path):
-    v = GraspViewer(tmp_path / "missing.pcd", port=_free_port())
+def test_bad_inputs_become_messages(tmp_path, free_port):
+    v = GraspViewer(tmp_path / "missing.pcd", port=free_port())
     try:
         assert v.error is not None and "missing.pcd" in v.error
         assert "Error" in v.status_md.content and v.grasp is None
@@ -118,7 +111,7 @@ def test_bad_inputs_become_messages(tmp_path):
         v.server.stop()
     rng = np.random.default_rng(0)
     noise = rng.uniform(-1, 1, (5000, 3))  # no plane in it
-    v = GraspViewer(noise, port=_free_port())
+    v = GraspViewer(noise, port=free_port())
     try:
         assert v.error is not None and v.grasp is None
     finally:
