@@ -93,12 +93,12 @@ def ellipsoid_pose(cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _quat_from_matrix(R: np.ndarray) -> np.ndarray:
-    w = math.sqrt(max(0.0, 1.0 + R[0, 0] + R[1, 1] + R[2, 2])) / 2
-    x = math.copysign(math.sqrt(max(0.0, 1.0 + R[0, 0] - R[1, 1] - R[2, 2])) / 2, R[2, 1] - R[1, 2])
-    y = math.copysign(math.sqrt(max(0.0, 1.0 - R[0, 0] + R[1, 1] - R[2, 2])) / 2, R[0, 2] - R[2, 0])
-    z = math.copysign(math.sqrt(max(0.0, 1.0 - R[0, 0] - R[1, 1] + R[2, 2])) / 2, R[1, 0] - R[0, 1])
-    q = np.array([w, x, y, z])
-    return q / np.linalg.norm(q)
+    """``wxyz`` of a rotation matrix (MuJoCo's ``mju_mat2Quat``)."""
+    import mujoco
+
+    q = np.zeros(4)
+    mujoco.mju_mat2Quat(q, np.asarray(R, np.float64).reshape(9))
+    return q
 
 
 def cost_landscape(scene: Scene, num_beta: int = 90, num_delta: int = 60, **cost_options):
@@ -555,7 +555,7 @@ class GraspViewer:
             client.add_notification(title, body, color=color, with_close_button=True)
 
     def _execute_job(self):
-        from sim.playback import execute_scene
+        from sim.playback import execute_scene, obstacle_slots
 
         t0 = time.perf_counter()
         stop = threading.Event()
@@ -564,8 +564,8 @@ class GraspViewer:
             with self._lock:
                 scene = self.sim_scene()
                 self.T_sim_table = self.sim_transform()
-            n_obs = int(np.asarray(scene.obstacle_mask).sum())
-            first = max(3, n_obs) not in self._executed_obstacles
+            slots = obstacle_slots(scene)
+            first = slots not in self._executed_obstacles
             what = (
                 "compiling the execution program and simulating (the first run compiles: a "
                 "minute or more)"
@@ -590,7 +590,7 @@ class GraspViewer:
             threading.Thread(target=tick, daemon=True).start()
             self.exec_md.content = f"Executing: {what} ..."
             pb = execute_scene(scene, config=self.exec_config)
-            self._executed_obstacles.add(max(3, n_obs))
+            self._executed_obstacles.add(slots)
             self.progress.value = 90.0
             self._load_playback(pb)
             self.exec_md.content = (

@@ -31,8 +31,8 @@ import gaussgrasp as gg
 from .camera import CameraOptions, perceive_worlds
 from .execute import ExecConfig, ExecParams
 from .objects import ObjectSpec, resolve_objects
-from .trials import executor_for
-from .world import TABLE_Z, WorldOptions, Worlds, sample_worlds
+from .trials import _next_round, executor_for
+from .world import TABLE_Z, WorldOptions, Worlds, place_obstacle, sample_worlds
 
 __all__ = ["DEFAULT_OBJECTS", "DEFAULT_LAYOUT", "clutter_worlds", "run_sim_demo"]
 
@@ -67,9 +67,7 @@ def clutter_worlds(
         means, covs = [], []
         for k, j in enumerate(o for o in range(n) if o != i):
             r, h = specs[j].size_m[0] / 2, specs[j].size_m[2]
-            mocap[i, k] = [layout[j][0], layout[j][1], TABLE_Z + h / 2]
-            size[i, obs_gid[k]] = [r, h / 2, 0.0]
-            rbound[i, obs_gid[k]] = math.sqrt(r * r + h * h / 4)
+            place_obstacle(mocap[i], size[i], rbound[i], obs_gid[k], k, layout[j], r, h)
             means.append(mocap[i, k])
             covs.append(np.diag([r * r / 4, r * r / 4, h * h / 12]))
         true_scenes.append(
@@ -86,11 +84,6 @@ def clutter_worlds(
         true_scene=true_scene,
         scene=true_scene,  # replaced by the camera's scenes
     )
-
-
-@dataclasses.dataclass
-class _Final:
-    object_qpos: np.ndarray
 
 
 def _bar(i: int, n: int, label: str, t0: float) -> None:
@@ -139,10 +132,8 @@ def run_sim_demo(
         if not todo:
             break
         if r > 0:  # from where the failed objects ended up, seen anew
-            from .trials import _next_round
-
             final = np.stack([np.asarray(outs[i].object_qpos[0]) for i in range(n)])
-            worlds = _next_round(worlds, _Final(final), specs, wopts)
+            worlds = _next_round(worlds, final, specs, wopts)
         if progress:
             _bar(done_steps, steps, f"round {r + 1}: camera + perception", t0)
         key, k_cam = jax.random.split(key)

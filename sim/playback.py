@@ -29,14 +29,20 @@ import gaussgrasp as gg
 from .execute import PHASES, ExecConfig, ExecParams
 from .objects import ObjectSpec
 from .trials import executor_for
-from .world import TABLE_Z, WorldOptions, Worlds, apply_to_model, sample_worlds
+from .world import (
+    PARKED_X,
+    TABLE_Z,
+    WorldOptions,
+    Worlds,
+    apply_to_model,
+    place_obstacle,
+    sample_worlds,
+)
 
-__all__ = ["Playback", "world_from_scene", "execute_scene", "DENSITY"]
+__all__ = ["Playback", "world_from_scene", "execute_scene", "obstacle_slots", "DENSITY"]
 
 DENSITY = 400.0
 """kg/m^3 of the solid that stands for a perceived target (its mass is clipped to 0.05-1 kg)."""
-_HIDE = 4.0
-"""Unused obstacles are parked this far away (metres, x); they are not drawn."""
 
 
 def _target_spec(target: gg.Gaussian, table_z: float) -> tuple[ObjectSpec, float]:
@@ -58,26 +64,41 @@ def _target_spec(target: gg.Gaussian, table_z: float) -> tuple[ObjectSpec, float
     return dataclasses.replace(spec, name="perceived target"), yaw
 
 
+def obstacle_slots(scene: gg.Scene) -> int:
+    """Obstacle geoms of the model an execution of ``scene`` uses: its obstacles, at least 3
+    (each count is its own compiled program)."""
+    return max(3, int(np.asarray(scene.obstacle_mask).sum()))
+
+
+def _check_scene(scene: gg.Scene) -> None:
+    if abs(float(scene.table_z) - TABLE_Z) > 1e-6:
+        raise ValueError(f"the scene's table must be at z = {TABLE_Z} (sim.world.TABLE_Z)")
+    for name, arr in (("target mean", scene.target.mean), ("target cov", scene.target.cov)):
+        if not np.all(np.isfinite(np.asarray(arr))):
+            raise ValueError(f"the scene's {name} is not finite")
+
+
 def world_from_scene(model: mujoco.MjModel, scene: gg.Scene, seed: int = 0) -> Worlds:
     """A batch of one world that stands for ``scene`` (world frame, the table at ``TABLE_Z``):
     the target as a free solid of its Gaussian's size (:func:`_target_spec`), each of the scene's
     obstacles as an immovable cylinder (radius 2 std, from the table up to its 2-sigma top). The
     planner is told ``scene`` itself. ``model`` must have at least as many obstacle geoms as the
     scene has obstacles (``sim.models.arm_hand_model(num_obstacles=...)``)."""
-    if abs(float(scene.table_z) - TABLE_Z) > 1e-6:
-        raise ValueError(f"the scene's table must be at z = {TABLE_Z} (sim.world.TABLE_Z)")
-    for name, arr in (("target mean", scene.target.mean), ("target cov", scene.target.cov)):
-        if not np.all(np.isfinite(np.asarray(arr))):
-            raise ValueError(f"the scene's {name} is not finite")
-    mask = np.asarray(scene.obstacle_mask)
-    means = np.asarray(scene.obstacles.mean, np.float64)[mask]
-    covs = np.asarray(scene.obstacles.cov, np.float64)[mask]
+    _check_scene(scene)
     K = 0
     while mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"obstacle{K}") >= 0:
         K += 1
+    return _world(model, scene, K, *_target_spec(scene.target, TABLE_Z), seed)
+
+
+def _world(model, scene: gg.Scene, K: int, spec: ObjectSpec, yaw: float, seed: int) -> Worlds:
+    """:func:`world_from_scene` for a checked scene, the model's obstacle count ``K`` and the
+    target's solid."""
+    mask = np.asarray(scene.obstacle_mask)
+    means = np.asarray(scene.obstacles.mean, np.float64)[mask]
+    covs = np.asarray(scene.obstacles.cov, np.float64)[mask]
     if len(means) > K:
         raise ValueError(f"the scene has {len(means)} obstacles; the model has {K} obstacle geoms")
-    spec, yaw = _target_spec(scene.target, TABLE_Z)
     opts = WorldOptions(num_obstacles=K, p_hidden=0.0, max_visible=0, perception="exact")
     w = sample_worlds(model, [spec], np.zeros(1, int), np.random.default_rng(seed), opts)
     m = np.asarray(scene.target.mean, np.float64)
@@ -87,17 +108,12 @@ def world_from_scene(model: mujoco.MjModel, scene: gg.Scene, seed: int = 0) -> W
     size = np.array(w.geom_size, np.float64)
     rbound = np.array(w.geom_rbound, np.float64)
     mocap = np.array(w.mocap_pos, np.float64)
-    for k in range(K):
+    for k in range(len(means)):  # the others stay parked (sample_worlds)
+        r = float(np.clip(2.0 * math.sqrt(0.5 * (covs[k, 0, 0] + covs[k, 1, 1])), 0.01, 0.1))
+        top = means[k, 2] + 2.0 * math.sqrt(max(covs[k, 2, 2], 0.0))
+        h = float(np.clip(top - TABLE_Z, 0.02, 0.4))
         gid = model.geom(f"obstacle{k}").id
-        if k < len(means):
-            r = float(np.clip(2.0 * math.sqrt(0.5 * (covs[k, 0, 0] + covs[k, 1, 1])), 0.01, 0.1))
-            top = means[k, 2] + 2.0 * math.sqrt(max(covs[k, 2, 2], 0.0))
-            h = float(np.clip(top - TABLE_Z, 0.02, 0.4))
-            mocap[0, k] = [means[k, 0], means[k, 1], TABLE_Z + h / 2]
-            size[0, gid] = [r, h / 2, 0.0]
-            rbound[0, gid] = math.sqrt(r * r + h * h / 4)
-        else:
-            mocap[0, k] = [_HIDE + k, 5.0, TABLE_Z + 0.1]
+        place_obstacle(mocap[0], size[0], rbound[0], gid, k, means[k], r, h)
     f32 = lambda a: jnp.asarray(a, jnp.float32)  # noqa: E731
     one = jax.tree.map(lambda a: a[None], scene)
     return dataclasses.replace(
@@ -212,11 +228,11 @@ def execute_scene(
         raise ValueError(f"fps must be positive; got {fps}")
     cfg = dataclasses.replace(config or ExecConfig(), record=True)
     params = params or ExecParams.create()
-    n_obs = int(np.asarray(scene.obstacle_mask).sum())
-    K = max(3, n_obs)
-    spec, _ = _target_spec(scene.target, TABLE_Z)
+    _check_scene(scene)
+    spec, yaw = _target_spec(scene.target, TABLE_Z)
+    K = obstacle_slots(scene)
     ex = executor_for(spec, cfg, "auto", K)
-    worlds = world_from_scene(ex.model, scene, seed)
+    worlds = _world(ex.model, scene, K, spec, yaw, seed)
     out = jax.device_get(ex(worlds, params, jax.random.key(seed)))
     tr = out.traces
     dt = ex.dt
@@ -244,7 +260,7 @@ def execute_scene(
         if g in obj_geoms and g != target_geom:
             continue  # the shrunken twin inside the target
         b = mc.geom_bodyid[g]
-        if mc.body_mocapid[b] >= 0 and d.mocap_pos[mc.body_mocapid[b], 0] >= _HIDE:
+        if mc.body_mocapid[b] >= 0 and d.mocap_pos[mc.body_mocapid[b], 0] >= PARKED_X:
             continue  # an unused obstacle
         drawn.append(g)
     pos = np.zeros((len(idx), len(drawn), 3), np.float32)

@@ -142,6 +142,25 @@ def front_view_estimate(
     return m, c
 
 
+PARKED_X = 5.0
+"""Unused obstacles are parked at x >= this (metres): out of reach, out of view, not drawn."""
+
+
+def place_obstacle(mocap_pos, geom_size, geom_rbound, gid: int, k: int, xy, radius, height):
+    """Obstacle ``k`` (its geom ``gid``) as a cylinder of ``radius`` and ``height`` standing on
+    the table at ``xy``; writes one world's ``mocap_pos (K, 3)``, ``geom_size``, ``geom_rbound``."""
+    mocap_pos[k] = [xy[0], xy[1], TABLE_Z + height / 2]
+    geom_size[gid] = [radius, height / 2, 0.0]
+    geom_rbound[gid] = math.sqrt(radius * radius + height * height / 4)
+
+
+def park_obstacle(mocap_pos, geom_size, geom_rbound, gid: int, k: int) -> None:
+    """Obstacle ``k`` unused: shrunk and parked at ``x = PARKED_X + k`` (one world's arrays)."""
+    mocap_pos[k] = [PARKED_X + k, 5.0, TABLE_Z + 0.1]
+    geom_size[gid] = [0.01, 0.01, 0.0]
+    geom_rbound[gid] = 0.015
+
+
 def _place(rng, centre, r_target, r_obs, direction_range, gap, others):
     """A position for an obstacle of radius r_obs around the target, clear of ``others``."""
     for _ in range(50):
@@ -236,10 +255,8 @@ def sample_worlds(
         for k in range(K):
             is_hidden = k == 0 and want_hidden
             active = is_hidden or (1 <= k <= n_vis)
-            mocap_pos[w, k] = [5.0 + k, 5.0, TABLE_Z + 0.1]
+            park_obstacle(mocap_pos[w], geom_size[w], geom_rbound[w], obs_gid[k], k)
             if not active:
-                geom_size[w, obs_gid[k]] = [0.01, 0.01, 0.0]
-                geom_rbound[w, obs_gid[k]] = 0.015
                 continue
             r_o = rng.uniform(0.025, 0.045)
             h_o = rng.uniform(0.08, 0.22)
@@ -251,12 +268,9 @@ def sample_worlds(
                 gap = (0.02, 0.10)
             p = _place(rng, centre, spec.radius, r_o, rng_dir, gap, placed)
             if p is None:
-                geom_size[w, obs_gid[k]] = [0.01, 0.01, 0.0]
-                continue
+                continue  # stays parked
             placed.append((p, r_o))
-            mocap_pos[w, k] = [p[0], p[1], TABLE_Z + h_o / 2]
-            geom_size[w, obs_gid[k]] = [r_o, h_o / 2, 0.0]
-            geom_rbound[w, obs_gid[k]] = math.sqrt(r_o * r_o + h_o * h_o / 4)
+            place_obstacle(mocap_pos[w], geom_size[w], geom_rbound[w], obs_gid[k], k, p, r_o, h_o)
             m_true = mocap_pos[w, k].copy()
             c_true = np.diag([r_o * r_o / 4, r_o * r_o / 4, h_o * h_o / 12])
             obs_true_m.append(m_true)
