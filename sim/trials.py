@@ -16,7 +16,11 @@ from collections.abc import Sequence
 from typing import Any
 
 import jax
+import jax.numpy as jnp
+import mujoco
 import numpy as np
+
+import gaussgrasp as gg
 
 from .camera import CameraOptions, perceive_worlds
 from .execute import ExecConfig, ExecParams, Executor
@@ -245,7 +249,7 @@ def run_trials(
             out, used = None, np.ones(bs, int)
             for r in range(rounds):
                 if r > 0:  # the failed trials start again from where their object ended up
-                    worlds = _next_round(worlds, out, [specs[i] for i in padded], wopts)
+                    worlds = _next_round(worlds, out.object_qpos, [specs[i] for i in padded], wopts)
                 key, sub, k_cam = jax.random.split(key, 3)
                 found = None
                 if wopts.perception == "tof":
@@ -342,21 +346,16 @@ def _merge_round(out, new, pending: np.ndarray):
 
 def _quat_matrix(q: np.ndarray) -> np.ndarray:
     """A unit quaternion (w, x, y, z) as a rotation matrix (MuJoCo's ``mju_quat2Mat``)."""
-    import mujoco
-
     mat = np.zeros(9)
     mujoco.mju_quat2Mat(mat, np.asarray(q, np.float64) / np.linalg.norm(q))
     return mat.reshape(3, 3)
 
 
-def _next_round(worlds, out, specs: list[ObjectSpec], wopts: WorldOptions):
-    """The worlds of the next round: the object where the last round left it (the arm starts at
-    home again). With 'exact' perception the planner is told the object's new Gaussian."""
-    import jax.numpy as jnp
-
-    import gaussgrasp as gg
-
-    q = np.asarray(out.object_qpos, np.float64)
+def _next_round(worlds, object_qpos, specs: list[ObjectSpec], wopts: WorldOptions):
+    """The worlds of the next round: the object at ``object_qpos`` ``(world, 7)``, where the last
+    round left it (the arm starts at home again; a non-finite pose keeps the old one). With
+    'exact' perception the planner is told the object's new Gaussian."""
+    q = np.asarray(object_qpos, np.float64)
     ok = np.all(np.isfinite(q), axis=1)
     q = np.where(ok[:, None], q, np.asarray(worlds.object_qpos))
     true_t = worlds.true_scene.target

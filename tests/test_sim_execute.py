@@ -186,8 +186,7 @@ def test_a_new_round_starts_where_the_object_ended():
     q[0, :2] += [0.03, -0.02]  # moved and turned about the vertical by 0.4 rad
     yaw0 = 2 * np.arctan2(q[0, 6], q[0, 3])
     q[0, 3:] = [np.cos((yaw0 + 0.4) / 2), 0, 0, np.sin((yaw0 + 0.4) / 2)]
-    out = dataclasses.make_dataclass("O", ["object_qpos"])(object_qpos=q)
-    nxt = _next_round(w, out, specs, opts)
+    nxt = _next_round(w, q, specs, opts)
     np.testing.assert_allclose(np.asarray(nxt.object_qpos), q, atol=1e-6)
     np.testing.assert_allclose(np.asarray(nxt.scene.target.mean[0]), q[0, :3], atol=1e-6)
     ref = specs[0].covariance(yaw0 + 0.4)
