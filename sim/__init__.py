@@ -1,8 +1,10 @@
 """MuJoCo / MJX side of gaussgrasp: the simulated time-of-flight camera (``sim.tof``), the arm,
 hand and object models (``sim.models``, ``sim.objects``), the Sec. VI grasp execution with torque
 sensing and re-planning (``sim.control``, ``sim.execute``), randomized trials
-(:func:`run_trials`), the closed loop's camera (``sim.camera``), one execution kept for playback
-(``sim.playback``, what ``gaussgrasp viz`` shows) and the demo (``sim.demo``). ``sim`` imports
+(:func:`run_trials`; ``task='transport'`` carries the object to a place past obstacles), the
+closed loop's camera (``sim.camera``), clearing a cluttered table (``sim.tasks.clear_tables``),
+one execution kept for playback (``sim.playback``, what ``gaussgrasp viz`` shows) and the demo
+(``sim.demo``). ``sim`` imports
 ``gaussgrasp``; ``gaussgrasp`` imports ``sim`` only inside the viewer's and demo's functions.
 
     import sim

@@ -68,6 +68,13 @@ class CameraOptions:
     without calibration error (4.3 to 3.1 cm with it); on Table I it adds a few points of success
     (benchmarks/results/table1_*.md: the 'no support' rows). False: the plain Gaussians, then
     ``view_correction``."""
+    front_strip: bool = True
+    """With ``support``: the front face is the median depth of the cluster's middle 30% (False:
+    the 5% depth quantile of all its points, which range noise pulls ~1 cm toward the camera)."""
+    level: bool = False
+    """The table is level: rotate the perceived scene about the (believed) camera so that the
+    fitted plane's normal is vertical. Removes the tilt part of the calibration error (its part
+    about the vertical axis stays)."""
     target_radius: float = 0.10
     """The target is the nearest cluster within this horizontal distance of the true centre."""
     min_points: int = 40
@@ -274,7 +281,7 @@ EDGE_QUANTILE = 0.05
 range noise (about 7 mm at 1.3 m) would pull the extremes out by two to three sigma."""
 
 
-def _standing_extent(clouds, per, K):
+def _standing_extent(clouds, per, K, front_strip: bool = True):
     """Objects stand on the table and are about as deep as they are wide (the assumption of
     ``correct_front_view``), but measured with extents instead of variances, which a single
     view's top face does not fool. Per cluster, in the camera frame:
@@ -296,12 +303,13 @@ def _standing_extent(clouds, per, K):
         found = count > 0
         big = jnp.float32(1e9)
 
-        def quantile(x, q):  # per cluster, of x (N, K) over its pixels; robust to range noise
-            xs = jnp.sort(jnp.where(onehot, x, big), axis=0)
+        def quantile(x, q, mask=onehot):  # per cluster, of x (N, K) over its pixels in mask
+            xs = jnp.sort(jnp.where(mask, x, big), axis=0)
+            cnt = jnp.sum(mask, 0)
             i = jnp.clip(
-                jnp.floor(q * (count - 1).astype(x.dtype)).astype(jnp.int32), 0, x.shape[0] - 1
+                jnp.floor(q * (cnt - 1).astype(x.dtype)).astype(jnp.int32), 0, x.shape[0] - 1
             )
-            return jnp.where(found, jnp.take_along_axis(xs, i[None], 0)[0], 0.0)
+            return jnp.where(found & (cnt > 0), jnp.take_along_axis(xs, i[None], 0)[0], 0.0)
 
         h = pz @ n + d
         top = quantile(jnp.broadcast_to(h[:, None], onehot.shape), 1 - EDGE_QUANTILE)
@@ -315,8 +323,17 @@ def _standing_extent(clouds, per, K):
         u = jnp.cross(jnp.broadcast_to(n, v.shape), v)
         pv = pz @ v.T  # (N, K)
         pu = pz @ u.T
-        v_min = quantile(pv, EDGE_QUANTILE)
-        half = 0.5 * (quantile(pu, 1 - EDGE_QUANTILE) - quantile(pu, EDGE_QUANTILE))
+        u_lo, u_hi = quantile(pu, EDGE_QUANTILE), quantile(pu, 1 - EDGE_QUANTILE)
+        half = 0.5 * (u_hi - u_lo)
+        if front_strip:
+            # the front face: the median depth of the middle 30% of the width (a low quantile of
+            # all points sits some 1.6 range-noise sigmas in front of it)
+            strip = onehot & (jnp.abs(pu - 0.5 * (u_lo + u_hi)) < 0.3 * half)
+            v_min = jnp.where(
+                jnp.sum(strip, 0) >= 5, quantile(pv, 0.5, strip), quantile(pv, EDGE_QUANTILE)
+            )
+        else:
+            v_min = quantile(pv, EDGE_QUANTILE)
         centre_v = v_min + half
         shift = jnp.where(found, centre_v - jnp.sum(mean * v, -1), 0.0)
         mean = mean + shift[:, None] * v
@@ -327,6 +344,26 @@ def _standing_extent(clouds, per, K):
         return mean, cov
 
     return jax.vmap(one)(clouds, per.labels, per.plane_normal, per.plane_offset, per.mean, per.cov)
+
+
+def _level(mean, cov, n_w, off_w, t):
+    """Per world: the rotation about the camera position ``t`` that turns the fitted plane's
+    normal ``n_w`` (world, 3) to +z, applied to the means (world, K, 3), covariances and plane."""
+    n = n_w / jnp.maximum(jnp.linalg.norm(n_w, axis=-1, keepdims=True), 1e-9)
+    n = jnp.where(n[:, 2:3] < 0, -n, n)
+    z = jnp.array([0.0, 0.0, 1.0])
+    v = jnp.cross(n, z)
+    c = n[:, 2]
+    V = jnp.zeros(n.shape[:1] + (3, 3))
+    V = V.at[:, 0, 1].set(-v[:, 2]).at[:, 0, 2].set(v[:, 1]).at[:, 1, 0].set(v[:, 2])
+    V = V.at[:, 1, 2].set(-v[:, 0]).at[:, 2, 0].set(-v[:, 1]).at[:, 2, 1].set(v[:, 0])
+    Rl = jnp.eye(3) + V + V @ V / (1.0 + jnp.maximum(c, 1e-3))[:, None, None]
+    mean = t + jnp.einsum("wij,wkj->wki", Rl, mean - t)
+    cov = jnp.einsum("wij,wkjl,wml->wkim", Rl, cov, Rl)
+    p0 = -off_w[:, None] * n_w  # the plane's point nearest the origin (n_w unit)
+    p0 = t + jnp.einsum("wij,wj->wi", Rl, p0 - t)
+    n_new = jnp.einsum("wij,wj->wi", Rl, n_w)
+    return mean, cov, n_new, -jnp.sum(n_new * p0, -1)
 
 
 def _perceive(geometry, T_true, T_nom, target_true, brightness, key, opts, slots, up_cam):
@@ -347,12 +384,14 @@ def _perceive(geometry, T_true, T_nom, target_true, brightness, key, opts, slots
     )
     mean_c, cov_c = per.mean, per.cov
     if opts.support:
-        mean_c, cov_c = _standing_extent(clouds, per, slots + 1)
+        mean_c, cov_c = _standing_extent(clouds, per, slots + 1, opts.front_strip)
     R, t = T_nom[:3, :3], T_nom[:3, 3]
     mean = mean_c @ R.T + t
     cov = jnp.einsum("ij,...jk,lk->...il", R, cov_c, R)
     n_w = per.plane_normal @ R.T  # plane n.x + offset = 0 in the camera frame
     off_w = per.plane_offset - jnp.sum(n_w * t, -1)
+    if opts.level:
+        mean, cov, n_w, off_w = _level(mean, cov, n_w, off_w, t)
     if opts.view_correction and not opts.support:  # support includes its own view model
         mean, cov = correct_front_view(mean, cov, t, n_w[:, None, :])
     d_h = jnp.linalg.norm(mean[..., :2] - target_true[:, None, :2], axis=-1)

@@ -24,6 +24,7 @@ __all__ = [
     "orientation_error",
     "vector_field",
     "repulsion",
+    "detour",
     "dls_velocity",
     "solve_ik",
 ]
@@ -213,6 +214,17 @@ def repulsion(
     boundary = 2.0 * dist / m  # distance to the 2-sigma surface along this ray
     push = jnp.maximum(boundary + params.repel_margin - dist, 0.0) * repeller_on
     return params.repel_gain * jnp.sum((push / dist)[:, None] * off, axis=0)
+
+
+def detour(
+    v_world_push: Float[Array, "3"], v_world_to_goal: Float[Array, "3"]
+) -> Float[Array, "3"]:
+    """The horizontal part of a repellers' push turned 90 degrees toward the goal's side. Added
+    to the push, it slides a point around an obstacle that stands on the straight way to the goal
+    instead of holding it in front (where the attractor and the push cancel)."""
+    t = jnp.array([-v_world_push[1], v_world_push[0], 0.0])
+    side = jnp.where(jnp.dot(t, v_world_to_goal) < 0.0, -1.0, 1.0)
+    return side * t
 
 
 def dls_velocity(

@@ -32,7 +32,7 @@ from .camera import CameraOptions, perceive_worlds
 from .execute import ExecConfig, ExecParams
 from .objects import ObjectSpec, resolve_objects
 from .trials import _next_round, executor_for
-from .world import TABLE_Z, WorldOptions, Worlds, place_obstacle, sample_worlds
+from .world import TABLE_Z, WorldOptions, Worlds, obstacle_geoms, place_obstacle, sample_worlds
 
 __all__ = ["DEFAULT_OBJECTS", "DEFAULT_LAYOUT", "clutter_worlds", "run_sim_demo"]
 
@@ -60,7 +60,7 @@ def clutter_worlds(
     obj_q = np.array(w.object_qpos)
     size, rbound = np.array(w.geom_size), np.array(w.geom_rbound)
     mocap = np.array(w.mocap_pos)
-    obs_gid = [model.geom(f"obstacle{k}").id for k in range(K)]
+    obs_gid = [obstacle_geoms(model, k) for k in range(K)]
     true_scenes = []
     for i, spec in enumerate(specs):
         obj_q[i, :2] = layout[i]

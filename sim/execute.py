@@ -16,7 +16,13 @@ For one world (vmapped over the batch in :func:`execute`):
    as an obstacle Gaussian (Eq. 13, std ``contact_std``), re-plan, and approach again, at most
    ``max_attempts`` times in all. Without retries the approach goes on blind;
 5. the 3-finger pinch (each finger joint closes with at most ``grip_torque``), lift by
-   ``lift_height``, hold for ``hold_time``. Success: the object is still lifted at the end.
+   ``lift_height``, hold for ``hold_time``. Success: the object is still lifted at the end;
+6. with ``ExecConfig.transport_time > 0``: carry the object to the predefined place
+   ``ExecParams.drop_position`` under the vector field (the perceived obstacles repel the palm, the
+   fingers and the carried object's believed centre, and the push slides around them), lower it,
+   open the hand and withdraw (``release_time``). ``Outcome.placed``: the object stands at the
+   place; ``Outcome.transport_contact_steps``: steps in which the hand or the object touched an
+   obstacle on the way (the model must let them collide: ``executor_for`` builds it so).
 
 Every world runs all the steps; a world that is done waits. Nothing returns to Python per step:
 attempts are a ``lax.scan`` whose body is the re-plan and a ``lax.scan`` of simulation steps.
@@ -44,11 +50,21 @@ from .world import MODEL_FIELDS, Worlds
 
 __all__ = ["ExecConfig", "ExecParams", "Outcome", "Executor", "PHASES"]
 
-PRE, APPROACH, RETREAT, READY, WAIT, STUCK, VIA = range(7)
+PRE, APPROACH, RETREAT, READY, WAIT, STUCK, VIA, CARRY, RELEASE = range(9)
 BETA_RANGE = (-1.2, 1.2)
 """The planner's beta range in the simulation, radians: the arm stands on the -y side, and IK
 reaches side grasps that approach within about 70 degrees of +y (wider ones mostly not)."""
-PHASES = ("pre-grasp", "approach", "retreat", "ready", "wait", "unreachable", "via")
+PHASES = (
+    "pre-grasp",
+    "approach",
+    "retreat",
+    "ready",
+    "wait",
+    "unreachable",
+    "via",
+    "carry",
+    "release",
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -67,6 +83,11 @@ class ExecConfig:
     record: bool = False
     """Keep per-step traces (raw and filtered finger torques, phase, object height, qpos)."""
     retry: bool = True
+    transport_time: float = 0.0
+    """Seconds to carry the held object to ``ExecParams.drop_position`` after the hold (then
+    ``release_time`` to lower it, open the hand and withdraw). 0: no transport, the object stays
+    held (Table I's grasp trials)."""
+    release_time: float = 2.5
 
     def steps(self, seconds: float, dt: float) -> int:
         return max(1, int(round(seconds / dt)))
@@ -101,6 +122,18 @@ class ExecParams:
     expected_contacts: Array
     """A finger that touches the believed target does not count as a collision: the approach goes
     on. False: every felt contact is an obstacle (the paper's rule)."""
+    drop_position: Float[Array, "3"]
+    """Metres, world: where a transported object is put down (x, y of its centre; z is ignored,
+    the object is lowered by ``lift_height`` from where it is carried)."""
+    carry_speed: Float[Array, ""]
+    """m/s: the attractor's speed limit while carrying (slower than in transit: the repellers must
+    be able to hold the carried object off an obstacle)."""
+    carry_repel_gain: Float[Array, ""]
+    carry_margin: Float[Array, ""]
+    """Metres: the repellers' margin while carrying (the perceived obstacles are some 3 cm off)."""
+    drop_tolerance: Float[Array, ""]
+    """Metres: a put-down object counts as placed when its centre is this close to the place
+    (horizontally), it stands upright (within 20 degrees) on the table and the hand let it go."""
 
     @staticmethod
     def create(
@@ -117,6 +150,11 @@ class ExecParams:
         reach_tolerance: float = 0.01,
         target_margin: float = 0.06,
         expected_contacts: bool = True,
+        drop_position=(-0.25, -0.05, 0.75),
+        drop_tolerance: float = 0.05,
+        carry_speed: float = 0.12,
+        carry_repel_gain: float = 10.0,
+        carry_margin: float = 0.05,
         control_params: control.ControlParams | None = None,
         search: SearchParams | None = None,
     ) -> ExecParams:
@@ -133,8 +171,15 @@ class ExecParams:
             lift_height=lift_height,
             reach_tolerance=reach_tolerance,
             target_margin=target_margin,
+            drop_tolerance=drop_tolerance,
+            carry_speed=carry_speed,
+            carry_repel_gain=carry_repel_gain,
+            carry_margin=carry_margin,
         )
         check_non_negative(**vals)
+        drop = np.asarray(drop_position, np.float64)
+        if drop.shape != (3,) or not np.all(np.isfinite(drop)):
+            raise ValueError(f"drop_position must be 3 finite numbers; got {drop_position!r}")
         for k in ("approach_speed", "filter_tau", "torque_threshold"):
             if vals[k] <= 0:
                 raise ValueError(f"{k} must be positive; got {vals[k]}")
@@ -142,6 +187,7 @@ class ExecParams:
             control=control_params or control.ControlParams.create(),
             search=search or SearchParams.create(beta_range=BETA_RANGE),
             expected_contacts=jnp.asarray(bool(expected_contacts)),
+            drop_position=jnp.asarray(drop, jnp.float32),
             **{k: jnp.asarray(v, jnp.float32) for k, v in vals.items()},
         )
 
@@ -175,6 +221,12 @@ class Outcome:
     """``(world, attempt, 3, 3)``: ``R_world_hand`` of each attempt's grasp."""
     contact_points: Array
     """``(world, attempt, 3)``: where each attempt's collision was felt (NaN: none)."""
+    placed: Array
+    """With transport: the object was lifted, carried and now stands at ``drop_position``
+    (False without transport)."""
+    transport_contact_steps: Array
+    """With transport: 240 Hz steps in which the hand or the object touched an obstacle while
+    carrying, lowering and withdrawing (0 without transport)."""
     traces: dict | None
 
 
@@ -242,6 +294,15 @@ class Executor:
         self.obj_qadr = int(model.jnt_qposadr[model.joint("object").id])
         self.obj_body = int(model.body("object").id)
         self.finger_qadr = np.array([model.jnt_qposadr[model.joint(j).id] for j in FINGER_JOINTS])
+        # the geoms whose contacts the transport counts: an obstacle against the hand or object
+        names = [model.geom(g).name for g in range(model.ngeom)]
+        self.obstacle_geom = np.array([n.startswith("obstacle") for n in names])
+        self.carried_geom = np.array(
+            [
+                model.geom_contype[g] == 2 or model.geom_bodyid[g] == self.obj_body
+                for g in range(model.ngeom)
+            ]
+        )
         self.q_starts = start_configurations(self.kin)
         self.q_home = self.q_starts[0] if q_home is None else np.asarray(q_home, np.float32)
         self._jit = jax.jit(self._run)
@@ -279,8 +340,11 @@ class Executor:
         grasp = jax.tree.map(lambda x: x[k], seeds)
         return grasp, ok[k], q_goal[k]
 
-    def _control(self, st: _State, p: ExecParams, m, active_sensing: bool, close_cmd):
-        """One 240 Hz control step and one physics step."""
+    def _control(self, st: _State, p: ExecParams, m, active_sensing: bool, close_cmd, carry=None):
+        """One 240 Hz control step and one physics step. ``carry`` (transport): ``(weight,
+        p_hand_object, centres, precisions)``: with weight 1 the perceived obstacles repel the palm,
+        the fingers and the carried object's believed centre (``p_hand_object``, hand frame; its
+        repellers are the obstacles grown by the object: precisions of the summed covariances)."""
         cp = p.control
         d = st.d
         q = d.qpos[:7]
@@ -314,9 +378,23 @@ class Executor:
         ) * near_goal
         # spherical repellers act on the palm and on the six finger sites (their pushes add up
         # on the palm: the hand is moved as a whole)
+        if carry is not None:
+            weight, p_hand_obj, c_obj, prec_obj = carry
+            cp = dataclasses.replace(
+                cp,
+                max_speed=p.carry_speed,
+                repel_gain=p.carry_repel_gain,
+                repel_margin=p.carry_margin,
+            )
+            on_obs = sc.obstacle_mask.astype(jnp.float32) * weight * near_goal
+            on = jnp.concatenate([on_obs, jnp.zeros(1)])
         v = control.vector_field(pos, goal, lowest, sc.table_z, centres, prec, on, cp)
         for j in range(4, 10):
             v = v + control.repulsion(sites[j], centres, prec, on, cp)
+        if carry is not None:
+            v_obj = control.repulsion(pos + R @ p_hand_obj, c_obj, prec_obj, on_obs, cp)
+            push = v_obj + control.repulsion(pos, centres, prec, on, cp)
+            v = v + v_obj + control.detour(push, goal - pos)
         w = control._clip_norm(cp.rot_gain * control.orientation_error(R_goal, R), cp.max_turn)
         J = control.jacobian(pos, anchors, axes)
         dq = control.dls_from_jacobian(self.kin, q, J, jnp.concatenate([v, w]), cp, st.q_goal)
@@ -509,18 +587,25 @@ class Executor:
         finite = jnp.all(finite_k) & jnp.all(jnp.isfinite(st.d.qpos))
         lifted = height > 0.5 * p.lift_height
         success = lifted & finite
+        placed, contact_steps = jnp.bool_(False), jnp.int32(0)
+        parts = [traces, tr_final]
+        if cfg.transport_time > 0:
+            st, placed, touch, tr_carry = self._transport(st, p, m, z_end)
+            placed = placed & success & jnp.all(jnp.isfinite(st.d.qpos))
+            contact_steps = jnp.sum(touch).astype(jnp.int32)
+            parts.append(tr_carry)
         if cfg.record:
 
             def flat(a):
                 return a.reshape((-1,) + a.shape[2:])
 
+            names = ("raw_torque", "filtered_torque", "phase", "object_z", "qpos")
             traces = {
-                "raw_torque": jnp.concatenate([flat(traces[0]), tr_final[0]]),
-                "filtered_torque": jnp.concatenate([flat(traces[1]), tr_final[1]]),
-                "phase": jnp.concatenate([flat(traces[2]), tr_final[2]]),
-                "object_z": jnp.concatenate([flat(traces[3]), tr_final[3]]),
-                "qpos": jnp.concatenate([flat(traces[4]), tr_final[4]]),
+                name: jnp.concatenate([flat(parts[0][i])] + [x[i] for x in parts[1:]])
+                for i, name in enumerate(names)
             }
+            if cfg.transport_time > 0:  # per step of the carry and release
+                traces["obstacle_contact"] = touch
         else:
             traces = None
         g_pos, g_rot = grasps_k
@@ -539,8 +624,71 @@ class Executor:
             grasp_position=g_pos,
             grasp_rotation=g_rot,
             contact_points=contacts,
+            placed=placed,
+            transport_contact_steps=contact_steps,
             traces=traces,
         )
+
+    def _transport(self, st: _State, p: ExecParams, m, z_hold):
+        """Carry the held object to ``p.drop_position``, lower it, open the hand, withdraw.
+        Returns ``(state, placed, touch (step,), traces)``: ``touch``, per step: the hand or the
+        object touched an obstacle."""
+        cfg = self.config
+        sc = st.scene
+        up = jnp.array([0.0, 0.0, 1.0])
+        pos, _, _, _ = control.forward_kinematics(self.kin, st.d.qpos[:7])
+        R_g = st.R_grasp
+        p_hand_obj = R_g.T @ (sc.target.mean - st.p_grasp)  # the believed object, hand frame
+        prec_obj = jnp.linalg.inv(sc.obstacles.cov + sc.target.cov[None] + 1e-8 * jnp.eye(3))
+        carry = (jnp.float32(1.0), p_hand_obj, sc.obstacles.mean, prec_obj)
+        # the palm where the believed object is over the place, at the carrying height: the
+        # lift, or higher so that the object's believed bottom passes 3 cm over the obstacles'
+        # 2-sigma tops
+        obj_now = pos + R_g @ p_hand_obj
+        sd_z = lambda c: jnp.sqrt(jnp.maximum(c[..., 2, 2], 0.0))  # noqa: E731
+        tops = jnp.where(
+            sc.obstacle_mask, sc.obstacles.mean[:, 2] + 2.0 * sd_z(sc.obstacles.cov), -jnp.inf
+        )
+        z_carry = jnp.maximum(obj_now[2], jnp.max(tops) + 2.0 * sd_z(sc.target.cov) + 0.03)
+        carry_goal = jnp.concatenate([p.drop_position[:2], z_carry[None]]) - R_g @ p_hand_obj
+        # set down: the object a little below where it was grasped (it slips in the pinch)
+        lowered = carry_goal - (z_carry - obj_now[2] + p.lift_height + 0.01) * up
+        back = lowered - p.pre_distance * R_g[:, 2]  # out along the approach axis, then up
+        withdraw = back + 0.05 * up
+        n_carry = cfg.steps(cfg.transport_time, self.dt)
+        n_rel = cfg.steps(cfg.release_time, self.dt)
+        n_lower, n_open = max(1, int(0.3 * n_rel)), max(1, int(0.3 * n_rel))
+        n_out = max(1, n_rel - n_lower - n_open)
+        stuck = st.phase == STUCK
+        obs = jnp.asarray(self.obstacle_geom)
+        held = jnp.asarray(self.carried_geom)
+
+        def body(st: _State, t):
+            lower = jnp.clip((t - n_carry) / n_lower, 0.0, 1.0)
+            opening = jnp.clip((t - n_carry - n_lower) / n_open, 0.0, 1.0)
+            out = jnp.clip((t - n_carry - n_lower - n_open) / n_out, 0.0, 1.0)
+            goal = jnp.where(
+                t < n_carry + n_lower + n_open,
+                carry_goal + lower * (lowered - carry_goal),
+                lowered
+                + jnp.clip(2 * out, 0, 1) * (back - lowered)
+                + jnp.clip(2 * out - 1, 0, 1) * (withdraw - back),
+            )
+            phase = jnp.where(stuck, STUCK, jnp.where(t < n_carry, CARRY, RELEASE))
+            st = dataclasses.replace(st, p_hold=goal, phase=phase.astype(jnp.int32))
+            st, tr = self._control(st, p, m, False, 1.0 - opening, carry)
+            c = st.d._impl.contact if hasattr(st.d, "_impl") else st.d.contact
+            g1, g2 = c.geom[:, 0], c.geom[:, 1]
+            touch = ((obs[g1] & held[g2]) | (obs[g2] & held[g1])) & (c.dist < 0.0)
+            return st, (tr, jnp.any(touch))
+
+        ts = jnp.arange(n_carry + n_rel, dtype=jnp.float32)
+        st, (tr, touch) = jax.lax.scan(body, st, ts)
+        q = st.d.qpos[self.obj_qadr : self.obj_qadr + 7]
+        near = jnp.sqrt(jnp.sum((q[:2] - p.drop_position[:2]) ** 2)) < p.drop_tolerance
+        upright = 1.0 - 2.0 * (q[4] ** 2 + q[5] ** 2) > math.cos(math.radians(20.0))
+        down = q[2] < z_hold - 0.5 * p.lift_height  # put down, not still held up
+        return st, near & upright & down, touch, tr
 
     def _run(self, worlds: Worlds, p: ExecParams, key):
         n = worlds.object_qpos.shape[0]

@@ -144,6 +144,7 @@ def arm_hand_xml(
     max_contact_points: int = 16,
     cone: str = "elliptic",
     extra_worldbody: str = "",
+    object_hits_obstacles: bool = False,
 ) -> str:
     """The MJCF text of the grasping world: a table, the arm, the hand, one free object and
     ``num_obstacles`` static obstacles.
@@ -158,11 +159,16 @@ def arm_hand_xml(
     * Obstacles are mocap bodies ``obstacle{k}`` with one cylinder each (positions and sizes per
       world; an unused one is parked away from the table). They touch only the hand.
 
-    Collision bits (contype/conaffinity): hand 2/1, table and object 1/3, obstacles 4/2. MJX
+    Collision bits (contype/conaffinity): hand 2/1, table and object 1/3, obstacles 4/2: the
+    obstacles touch the hand only. ``object_hits_obstacles`` (the transport task: the carried
+    object must not pass through them): each obstacle body gets a second geom
+    ``obstacle{k}_solid``, a vertical capsule inside its cylinder's height (bits 0/8; MJX has no
+    box-cylinder collision), and the object's geoms 9/3, so object and obstacles collide. MJX
     tests only the ``max_geom_pairs`` geom pairs whose bounding spheres are closest and keeps the
     ``max_contact_points`` deepest contacts (MuJoCo C ignores both and tests every pair).
     ``cone``: friction cone, 'elliptic' (default) or 'pyramidal'.
     """
+    obj_bits = ' contype="9"' if object_hits_obstacles else ""
     if cone not in ("elliptic", "pyramidal"):
         raise ValueError(f"cone must be 'elliptic' or 'pyramidal'; got {cone!r}")
     pts = np.asarray(hand.hand_model().points, np.float64)
@@ -189,9 +195,9 @@ def arm_hand_xml(
 </body>"""
     arm_chain = _arm_chain(arm, hand_body)
     if object_mesh is None:
-        object_geoms = """
-      <geom name="object_box" type="box" size="0.03 0.03 0.1" class="env" rgba="0.2 0.5 0.8 1"/>
-      <geom name="object_cyl" type="cylinder" size="0.001 0.001" class="env" rgba="0.2 0.5 0.8 1"/>"""
+        object_geoms = f"""
+      <geom name="object_box" type="box" size="0.03 0.03 0.1" class="env"{obj_bits} rgba="0.2 0.5 0.8 1"/>
+      <geom name="object_cyl" type="cylinder" size="0.001 0.001" class="env"{obj_bits} rgba="0.2 0.5 0.8 1"/>"""
         asset = ""
     else:
         verts, faces = (np.asarray(a) for a in object_mesh)
@@ -199,11 +205,19 @@ def arm_hand_xml(
             f'<mesh name="object_mesh" vertex="{_f(verts.reshape(-1))}" '
             f'face="{" ".join(str(int(i)) for i in faces.reshape(-1))}"/>'
         )
-        object_geoms = """
-      <geom name="object_mesh" type="mesh" mesh="object_mesh" class="env" rgba="0.2 0.5 0.8 1"/>"""
+        object_geoms = f"""
+      <geom name="object_mesh" type="mesh" mesh="object_mesh" class="env"{obj_bits} rgba="0.2 0.5 0.8 1"/>"""
+
+    def solid(k: int) -> str:
+        if not object_hits_obstacles:
+            return ""
+        return f"""
+      <geom name="obstacle{k}_solid" type="capsule" size="0.03 0.07" contype="0" conaffinity="8"
+            group="3" rgba="0.8 0.4 0.2 0"/>"""
+
     obstacles = "\n".join(
         f"""    <body name="obstacle{k}" mocap="true" pos="{5 + k:g} 0 {table_height + 0.1:g}">
-      <geom name="obstacle{k}" type="cylinder" size="0.03 0.1" class="obstacle" rgba="0.8 0.4 0.2 1"/>
+      <geom name="obstacle{k}" type="cylinder" size="0.03 0.1" class="obstacle" rgba="0.8 0.4 0.2 1"/>{solid(k)}
     </body>"""
         for k in range(num_obstacles)
     )

@@ -26,6 +26,7 @@ from .camera import CameraOptions, perceive_worlds
 from .execute import ExecConfig, ExecParams, Executor
 from .models import arm_hand_model
 from .objects import ObjectSpec, resolve_objects
+from .tasks import DROP_POSITION, transport_worlds
 from .world import WorldOptions, sample_worlds
 
 __all__ = ["TrialResults", "run_trials", "executor_for"]
@@ -70,6 +71,13 @@ class TrialResults:
     """Rounds of the whole action (capture, perceive, plan, execute) each trial took: the round
     that succeeded, or all of them (``max_rounds``) for a failure."""
     max_rounds: int = 1
+    task: str = "grasp"
+    """'grasp' (Table I) or 'transport' (carry the object to a place past obstacles)."""
+    placed: np.ndarray | None = None
+    """Transport: the object was put down standing at the place."""
+    transport_contact_steps: np.ndarray | None = None
+    """Transport: 240 Hz steps of the carry and release with the hand or the object touching an
+    obstacle (``> 0``: a collision on the way)."""
 
     def __len__(self) -> int:
         return len(self.object)
@@ -88,9 +96,17 @@ class TrialResults:
                     mean_attempts=float(self.attempts[idx].mean()),
                     collisions=int(self.collisions[idx].sum()),
                     first_round_successes=int(self._first_round()[idx].sum()),
+                    **self._transport_counts(idx),
                 )
             )
         return rows
+
+    def _transport_counts(self, idx) -> dict[str, int]:
+        """Transport: put down at the place, and carried trials that touched an obstacle."""
+        if self.placed is None:
+            return {}
+        hit = self.success & (self.transport_contact_steps > 0)
+        return dict(placed=int(self.placed[idx].sum()), carried_with_contact=int(hit[idx].sum()))
 
     def _first_round(self) -> np.ndarray:
         if self.rounds is None:
@@ -109,6 +125,7 @@ class TrialResults:
             max_rounds=self.max_rounds,
             first_round_successes=int(self._first_round().sum()),
             mean_rounds=float(self.rounds.mean()) if self.rounds is not None and len(self) else 1.0,
+            **self._transport_counts(slice(None)),
         )
 
     def to_dict(self) -> dict[str, Any]:
@@ -123,10 +140,19 @@ class TrialResults:
                 final_height_m=float(self.final_height[i]),
                 perceived=None if self.perceived is None else bool(self.perceived[i]),
                 rounds=1 if self.rounds is None else int(self.rounds[i]),
+                **(
+                    {}
+                    if self.placed is None
+                    else dict(
+                        placed=bool(self.placed[i]),
+                        transport_contact_steps=int(self.transport_contact_steps[i]),
+                    )
+                ),
             )
             for i in range(len(self))
         ]
         return dict(
+            task=self.task,
             retry=self.retry,
             perception=self.perception,
             seed=self.seed,
@@ -175,7 +201,11 @@ def executor_for(
     """The compiled program for this object's model and config (cached: built once a process)."""
     key = (_model_key(spec), config, vectorize, num_obstacles)
     if key not in _EXECUTORS:
-        model = arm_hand_model(object_mesh=spec.mesh, num_obstacles=num_obstacles)
+        model = arm_hand_model(
+            object_mesh=spec.mesh,
+            num_obstacles=num_obstacles,
+            object_hits_obstacles=config.transport_time > 0,  # the carried object must not pass
+        )
         _EXECUTORS[key] = Executor(model, config, vectorize=vectorize)
     return _EXECUTORS[key]
 
@@ -202,7 +232,11 @@ def run_trials(
     :meth:`sim.execute.ExecParams.create` (torque_threshold, filter_tau, ...); ``vectorize``
     ('auto', 'vmap', 'map'); ``rounds`` (default 1): a failed trial repeats the whole action, the
     capture and perception included, from where the object ended up, up to ``rounds`` times in all
-    (the paper's suggestion; perception 'tof' or 'exact').
+    (the paper's suggestion; perception 'tof' or 'exact'); ``task``: 'grasp' (default, Table I)
+    or 'transport' (Sec. VII: one or two obstacles on the way to ``drop_position``,
+    :func:`sim.tasks.transport_worlds`; the grasped object is carried there, put down and let go,
+    ``transport_time`` 5 s unless given; ``TrialResults.placed`` and
+    ``transport_contact_steps``).
     """
     if not isinstance(trials_per_object, (int, np.integer)) or trials_per_object < 1:
         raise ValueError(f"trials_per_object must be a positive integer; got {trials_per_object!r}")
@@ -211,6 +245,7 @@ def run_trials(
     unknown = (set(options) - _FIELDS_CONFIG - _FIELDS_WORLD - _FIELDS_PARAMS - _FIELDS_CAMERA) - {
         "vectorize",
         "rounds",
+        "task",
     }
     if unknown:
         raise TypeError(f"unknown option(s) {sorted(unknown)}")
@@ -218,6 +253,13 @@ def run_trials(
     options = {"perception": "tof", **options}  # the closed loop unless told otherwise
     vectorize = options.pop("vectorize", "auto")
     rounds = options.pop("rounds", 1)
+    task = options.pop("task", "grasp")
+    if task not in ("grasp", "transport"):
+        raise ValueError(f"task must be 'grasp' or 'transport'; got {task!r}")
+    if task == "transport":
+        options = {"transport_time": 5.0, "drop_position": DROP_POSITION, **options}
+        if options["transport_time"] <= 0:
+            raise ValueError("the transport task needs transport_time > 0")
     if not isinstance(rounds, (int, np.integer)) or rounds < 1:
         raise ValueError(f"rounds must be a positive integer; got {rounds!r}")
     if rounds > 1 and options["perception"] == "front_view":
@@ -245,7 +287,8 @@ def run_trials(
         for start in range(0, len(index), bs):
             chunk = index[start : start + bs]
             padded = np.concatenate([chunk, np.full(bs - len(chunk), chunk[0])])
-            worlds = sample_worlds(ex.model, specs, padded, rng, wopts)
+            make = transport_worlds if task == "transport" else sample_worlds
+            worlds = make(ex.model, specs, padded, rng, wopts)
             out, used = None, np.ones(bs, int)
             for r in range(rounds):
                 if r > 0:  # the failed trials start again from where their object ended up
@@ -286,6 +329,8 @@ def run_trials(
                 "unreachable",
                 "finite",
                 "contact_points",
+                "placed",
+                "transport_contact_steps",
             ):
                 collected.setdefault(name, []).append(np.asarray(getattr(out, name))[: len(chunk)])
             if config.record:
@@ -321,6 +366,11 @@ def run_trials(
         perception=wopts.perception,
         rounds=cat["rounds"].astype(int),
         max_rounds=int(rounds),
+        task=task,
+        placed=cat["placed"].astype(bool) if task == "transport" else None,
+        transport_contact_steps=(
+            cat["transport_contact_steps"].astype(int) if task == "transport" else None
+        ),
     )
 
 
@@ -341,6 +391,9 @@ def _merge_round(out, new, pending: np.ndarray):
         unreachable=np.asarray(out.unreachable) | (pending & np.asarray(new.unreachable)),
         finite=np.asarray(out.finite) & (~pending | np.asarray(new.finite)),
         lifted=pick(np.asarray(out.lifted), np.asarray(new.lifted)),
+        placed=pick(np.asarray(out.placed), np.asarray(new.placed)),
+        transport_contact_steps=np.asarray(out.transport_contact_steps)
+        + pending * np.asarray(new.transport_contact_steps),
     )
 
 

@@ -146,19 +146,37 @@ PARKED_X = 5.0
 """Unused obstacles are parked at x >= this (metres): out of reach, out of view, not drawn."""
 
 
-def place_obstacle(mocap_pos, geom_size, geom_rbound, gid: int, k: int, xy, radius, height):
-    """Obstacle ``k`` (its geom ``gid``) as a cylinder of ``radius`` and ``height`` standing on
-    the table at ``xy``; writes one world's ``mocap_pos (K, 3)``, ``geom_size``, ``geom_rbound``."""
+def obstacle_geoms(model: mujoco.MjModel, k: int) -> tuple[int, int]:
+    """Obstacle ``k``'s geom ids: its cylinder and its solid capsule (-1 when the model has none:
+    ``arm_hand_model(object_hits_obstacles=True)`` adds them)."""
+    solid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"obstacle{k}_solid")
+    return model.geom(f"obstacle{k}").id, int(solid)
+
+
+def place_obstacle(mocap_pos, geom_size, geom_rbound, gid, k: int, xy, radius, height):
+    """Obstacle ``k`` (its geoms ``gid``: :func:`obstacle_geoms`, or the cylinder's id) as a
+    cylinder of ``radius`` and ``height`` standing on the table at ``xy``; writes one world's
+    ``mocap_pos (K, 3)``, ``geom_size``, ``geom_rbound``. Its solid capsule (if any) fills the
+    cylinder's height (its half-length ``height / 2 - radius``, at least 1 mm)."""
+    cyl, solid = (gid, -1) if np.ndim(gid) == 0 else gid
     mocap_pos[k] = [xy[0], xy[1], TABLE_Z + height / 2]
-    geom_size[gid] = [radius, height / 2, 0.0]
-    geom_rbound[gid] = math.sqrt(radius * radius + height * height / 4)
+    geom_size[cyl] = [radius, height / 2, 0.0]
+    geom_rbound[cyl] = math.sqrt(radius * radius + height * height / 4)
+    if solid >= 0:
+        half = max(height / 2 - radius, 0.001)
+        geom_size[solid] = [radius, half, 0.0]
+        geom_rbound[solid] = radius + half
 
 
-def park_obstacle(mocap_pos, geom_size, geom_rbound, gid: int, k: int) -> None:
+def park_obstacle(mocap_pos, geom_size, geom_rbound, gid, k: int) -> None:
     """Obstacle ``k`` unused: shrunk and parked at ``x = PARKED_X + k`` (one world's arrays)."""
+    cyl, solid = (gid, -1) if np.ndim(gid) == 0 else gid
     mocap_pos[k] = [PARKED_X + k, 5.0, TABLE_Z + 0.1]
-    geom_size[gid] = [0.01, 0.01, 0.0]
-    geom_rbound[gid] = 0.015
+    geom_size[cyl] = [0.01, 0.01, 0.0]
+    geom_rbound[cyl] = 0.015
+    if solid >= 0:
+        geom_size[solid] = [0.005, 0.001, 0.0]
+        geom_rbound[solid] = 0.006
 
 
 def _place(rng, centre, r_target, r_obs, direction_range, gap, others):
@@ -195,7 +213,7 @@ def sample_worlds(
         for name in ["object_box", "object_cyl", "object_mesh"]
         if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name) >= 0
     }
-    obs_gid = [model.geom(f"obstacle{k}").id for k in range(K)]
+    obs_gid = [obstacle_geoms(model, k) for k in range(K)]
     bid = model.body("object").id
     geom_size = np.repeat(model.geom_size[None], n, 0).astype(np.float64)
     geom_rbound = np.repeat(model.geom_rbound[None], n, 0).astype(np.float64)
@@ -342,6 +360,8 @@ def apply_to_model(model: mujoco.MjModel, worlds: Worlds, w: int) -> mujoco.MjMo
             model.geom_aabb[g] = [0, 0, 0, s[0], s[1], s[2]]
         elif t == mujoco.mjtGeom.mjGEOM_CYLINDER:
             model.geom_aabb[g] = [0, 0, 0, s[0], s[0], s[1]]
+        elif t == mujoco.mjtGeom.mjGEOM_CAPSULE:
+            model.geom_aabb[g] = [0, 0, 0, s[0], s[0], s[1] + s[0]]
     # the object body's bounding volume hierarchy (every node: the union of its geoms' boxes)
     b = model.body("object").id
     geoms = range(model.body_geomadr[b], model.body_geomadr[b] + model.body_geomnum[b])

@@ -11,7 +11,7 @@ from gaussgrasp.perception import correct_front_view as correct_np
 from sim import camera, tof
 from sim.models import arm_hand_model
 from sim.objects import table_i_objects
-from sim.world import WorldOptions, apply_to_model, sample_worlds
+from sim.world import CAMERA_POS, WorldOptions, apply_to_model, sample_worlds
 
 
 @pytest.fixture(scope="module")
@@ -126,3 +126,56 @@ def test_mesh_objects_are_refused(tmp_path):
     worlds = sample_worlds(model, [spec], np.zeros(1, int), np.random.default_rng(0))
     with pytest.raises(ValueError, match="mesh"):
         camera.world_geometry(model, worlds)
+
+
+def test_levelling_undoes_a_tilt_about_the_camera():
+    """A scene and its table plane turned about the camera by a tilt (a rotation about a
+    horizontal axis): levelling the plane's normal turns means, covariances and plane back."""
+    rng = np.random.default_rng(4)
+    t = np.array([0.0, -0.95, 1.55])
+    for _ in range(5):
+        axis = np.array([*rng.normal(size=2), 0.0])
+        axis /= np.linalg.norm(axis)
+        ang = np.radians(rng.uniform(1, 3))
+        K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+        R = np.eye(3) + np.sin(ang) * K + (1 - np.cos(ang)) * K @ K
+        mean = rng.normal(size=(1, 4, 3)) * 0.1 + [0, 0.1, 0.85]
+        A = rng.normal(size=(1, 4, 3, 3)) * 0.03
+        cov = A @ np.swapaxes(A, -1, -2)
+        n0, off0 = np.array([0.0, 0.0, 1.0]), -0.75  # the table z = 0.75
+        mean_t = t + (mean - t) @ R.T
+        cov_t = R @ cov @ R.T
+        n_t = R @ n0
+        p0 = t + R @ (np.array([0, 0, 0.75]) - t)
+        off_t = -n_t @ p0
+        f32 = lambda a: jax.numpy.asarray(a, jax.numpy.float32)  # noqa: E731
+        with jax.numpy_rank_promotion("allow"):
+            m2, c2, n2, o2 = camera._level(
+                f32(mean_t), f32(cov_t), f32(n_t[None]), f32([off_t]), f32(t)
+            )
+        np.testing.assert_allclose(np.asarray(m2), mean, atol=2e-5)
+        np.testing.assert_allclose(np.asarray(c2), cov, atol=1e-6)
+        np.testing.assert_allclose(np.asarray(n2[0]), n0, atol=1e-5)
+        np.testing.assert_allclose(float(o2[0]), off0, atol=2e-5)
+
+
+def test_front_strip_removes_the_range_noise_bias(setup):
+    """With the SR4000's range noise and no calibration error, the 5% depth quantile puts the
+    targets' centres about 1 cm toward the camera; the front strip's median does not."""
+    model, specs, _, _ = setup
+    rng = np.random.default_rng(8)
+    opts = WorldOptions(p_hidden=0.0)  # no occluded obstacle merging with the target
+    worlds = sample_worlds(model, specs, np.arange(30) % 15, rng, opts)
+    true = np.asarray(worlds.true_scene.target.mean)
+    bias = {}
+    for strip in (False, True):
+        o = camera.CameraOptions(calibration_deg=(0.0, 0.0), front_strip=strip)
+        scene, found, _ = camera.perceive_worlds(model, worlds, jax.random.key(2), rng, o)
+        f = np.asarray(found)
+        assert f.mean() > 0.9
+        # the depth error along the horizontal view ray from the camera
+        v = true[:, :2] - CAMERA_POS[:2]
+        v /= np.linalg.norm(v, axis=1, keepdims=True)
+        depth = np.sum((np.asarray(scene.target.mean)[:, :2] - true[:, :2]) * v, 1)
+        bias[strip] = float(np.mean(depth[f]))
+    assert bias[False] < -0.005 and abs(bias[True]) < 0.004, bias

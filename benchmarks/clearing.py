@@ -1,0 +1,88 @@
+"""Sec. VII's cluttered table in simulation: pick every object of a random clutter one after the
+other, capturing and perceiving the table anew before each pick (``sim.tasks.clear_tables``);
+report the objects cleared per scene over many random clutters.
+
+    python benchmarks/clearing.py --scenes 20 --objects 4 --seed 0 --json benchmarks/results/clearing_cpu.json
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Literal
+
+import tyro
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from benchmarks.table1 import _select_device  # noqa: E402
+
+
+def main(
+    scenes: int = 20,
+    objects: int = 4,
+    seed: int = 0,
+    passes: int = 2,
+    json: Path = Path("benchmarks/results/clearing.json"),
+    device: Literal["cpu", "gpu"] | None = None,
+    hold_time: float = 10.0,
+) -> None:
+    """Clear random cluttered tables and write the JSON and markdown.
+
+    Args:
+        scenes: random clutters, all run at once.
+        objects: objects per clutter (drawn from Table I's cylinders).
+        seed: seed of the layouts, worlds, noise and camera errors.
+        passes: tries per object (a failed object is tried again after the others).
+        json: JSON output; the markdown is written beside it.
+        device: JAX platform (default: JAX's choice).
+        hold_time: seconds each picked object is held up (success: still held at the end).
+    """
+    _select_device(device)
+    import jax
+    import mujoco
+
+    from benchmarks.common import device_info, hardware_name
+    from sim.tasks import clear_tables
+
+    jax.config.update(
+        "jax_compilation_cache_dir", str(Path(__file__).resolve().parents[1] / ".jax_cache")
+    )
+    info = device_info()
+    res = clear_tables(
+        scenes, objects, seed=seed, passes=passes, hold_time=hold_time, progress=True
+    )
+    d = res.to_dict()
+    d.update(
+        hardware=hardware_name(info),
+        device=info,
+        versions=dict(jax=jax.__version__, mujoco=mujoco.__version__),
+        date=time.strftime("%Y-%m-%d %H:%M:%S %Z"),
+    )
+    json.parent.mkdir(parents=True, exist_ok=True)
+    json.write_text(_dumps(d))
+    table = res.to_markdown()
+    md = [
+        f"# Clearing a cluttered table in simulation on {d['hardware']}",
+        "",
+        f"{scenes} random clutters of {objects} of Table I's cylinders, seed {seed}, "
+        f"{passes} pass(es), {d['date']}, jax {jax.__version__}, mujoco {mujoco.__version__}; "
+        f"wall time {res.wall_time_s:.0f} s, compile included. Each pick: head camera capture, "
+        "perceive_frames, plan, MJX execution with felt-contact re-plans; front objects first; "
+        "a picked object leaves the table.",
+        "",
+        table,
+        "",
+    ]
+    json.with_suffix(".md").write_text("\n".join(md))
+    print(table)
+    print(f"wrote {json}, {json.with_suffix('.md')}")
+
+
+def _dumps(doc) -> str:
+    return json.dumps(doc, indent=2) + "\n"
+
+
+if __name__ == "__main__":
+    tyro.cli(main)

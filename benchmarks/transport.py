@@ -1,0 +1,134 @@
+"""Sec. VII's transport task in simulation: grasp each object (the closed loop of Table I), carry
+it to a predefined place past one or two obstacles standing on the way, put it down, withdraw.
+
+    python benchmarks/transport.py --trials 10 --seed 0 --json benchmarks/results/transport_cpu.json
+
+Reports per object: grasped (held after the hold), placed (standing within ``drop_tolerance`` of
+the place at the end), and carried trials in which the hand or the object touched an obstacle
+(MuJoCo contacts with the obstacles during the carry and release), beside the grasp-only counts.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Literal
+
+import tyro
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from benchmarks.table1 import _select_device  # noqa: E402
+
+
+def _table(d: dict) -> str:
+    lines = [
+        "| object | size (cm) | grasped | placed | carried with contact |",
+        "|---|---|---|---|---|",
+    ]
+    for o in d["objects"]:
+        size = " x ".join(f"{v:g}" for v in o["size_cm"])
+        n = o["trials"]
+        lines.append(
+            f"| {o['name']} | {size} | {o['successes']}/{n} | {o['placed']}/{n} | "
+            f"{o['carried_with_contact']}/{o['successes']} |"
+        )
+    t = d["total"]
+    n = t["trials"]
+    lines.append(
+        f"| **total** | | {t['successes']}/{n} ({100 * t['successes'] / n:.0f}%) | "
+        f"{t['placed']}/{n} ({100 * t['placed'] / n:.0f}%) | "
+        f"{t['carried_with_contact']}/{t['successes']} |"
+    )
+    return "\n".join(lines)
+
+
+def main(
+    trials: int = 10,
+    seed: int = 0,
+    json: Path = Path("benchmarks/results/transport.json"),
+    device: Literal["cpu", "gpu"] | None = None,
+    objects: str = "table1",
+    rounds: int = 2,
+    hold_time: float = 10.0,
+    transport_time: float = 5.0,
+    batch_size: int | None = None,
+) -> None:
+    """Run the transport task and write its JSON and markdown.
+
+    Args:
+        trials: randomized trials per object.
+        seed: seed of the worlds, noise and camera errors.
+        json: JSON output; the markdown is written beside it.
+        device: JAX platform (default: JAX's choice).
+        objects: 'table1' (all 15) or comma-separated Table I names.
+        rounds: a failed grasp repeats the whole action, perception included, up to this often.
+        hold_time: seconds the object is held up before it is carried.
+        transport_time: seconds of carrying (then 2.5 s to put it down and withdraw).
+        batch_size: worlds per compiled batch (default: all trials at once).
+    """
+    _select_device(device)
+    import jax
+    import mujoco
+
+    import sim
+    from benchmarks.common import device_info, hardware_name
+    from sim.tasks import DROP_POSITION
+
+    jax.config.update(
+        "jax_compilation_cache_dir", str(Path(__file__).resolve().parents[1] / ".jax_cache")
+    )
+    info = device_info()
+    names = "table1" if objects == "table1" else [s.strip() for s in objects.split(",")]
+    t0 = time.perf_counter()
+    res = sim.run_trials(
+        names,
+        trials,
+        seed=seed,
+        task="transport",
+        rounds=rounds,
+        hold_time=hold_time,
+        transport_time=transport_time,
+        batch_size=batch_size,
+    )
+    d = res.to_dict()
+    del d["trials"]
+    d.update(
+        trials_per_object=trials,
+        drop_position=list(DROP_POSITION),
+        hold_time=hold_time,
+        transport_time=transport_time,
+        hardware=hardware_name(info),
+        device=info,
+        versions=dict(jax=jax.__version__, mujoco=mujoco.__version__),
+        date=time.strftime("%Y-%m-%d %H:%M:%S %Z"),
+        wall_time_s=time.perf_counter() - t0,
+    )
+    table = _table(d)
+    json.parent.mkdir(parents=True, exist_ok=True)
+    json.write_text(_dumps(d))
+    md = [
+        f"# Transport task in simulation on {d['hardware']}",
+        "",
+        f"{trials} trials per object, seed {seed}, {d['date']}, jax {jax.__version__}, mujoco "
+        f"{mujoco.__version__}; {rounds} round(s); wall time {d['wall_time_s']:.0f} s, compile "
+        f"included. Place {DROP_POSITION[:2]} (m, world); one or two obstacle cylinders on the "
+        "way (sim.tasks.transport_worlds). 'placed' = standing within 5 cm of the place at the "
+        "end; 'carried with contact' = grasped trials in which the hand or the object touched "
+        "an obstacle during the carry and release.",
+        "",
+        table,
+        "",
+    ]
+    json.with_suffix(".md").write_text("\n".join(md))
+    print(table)
+    print(f"wrote {json}, {json.with_suffix('.md')}")
+
+
+def _dumps(doc) -> str:
+    return json.dumps(doc, indent=2) + "\n"
+
+
+if __name__ == "__main__":
+    tyro.cli(main)

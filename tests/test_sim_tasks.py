@@ -1,0 +1,212 @@
+"""Sec. VII's other scenes (sim.tasks): the transport task's worlds and execution, checked
+against MuJoCo C's contacts and the geometry of the way; clearing a cluttered table's worlds and
+bookkeeping."""
+
+import dataclasses
+
+import jax
+import mujoco
+import numpy as np
+import pytest
+
+import sim
+from sim.execute import CARRY, ExecConfig, ExecParams
+from sim.models import arm_hand_model
+from sim.objects import resolve_objects
+from sim.tasks import (
+    DROP_POSITION,
+    _clearing_worlds,
+    clear_tables,
+    random_layouts,
+    transport_worlds,
+)
+from sim.trials import executor_for
+from sim.world import TABLE_Z, WorldOptions, apply_to_model
+
+
+def test_object_hits_obstacles_only_in_the_transport_model():
+    """MuJoCo C: an obstacle overlapping the object makes a contact with the transport model's
+    solid capsule, none with the grasp model; obstacles never touch the table."""
+    for hits in (False, True):
+        m = arm_hand_model(object_hits_obstacles=hits)
+        d = mujoco.MjData(m)
+        q = m.jnt_qposadr[m.joint("object").id]
+        d.qpos[q : q + 3] = [0.0, 0.0, TABLE_Z + 0.1]
+        m.geom_size[m.geom("object_box").id] = [0.03, 0.03, 0.1]
+        d.mocap_pos[0] = [0.05, 0.0, TABLE_Z + 0.1]  # 2 cm into the box
+        m.geom_size[m.geom("obstacle0").id] = [0.03, 0.1, 0]
+        if hits:
+            s = m.geom("obstacle0_solid").id
+            m.geom_size[s] = [0.03, 0.07, 0]
+            m.geom_rbound[s] = 0.1
+            m.geom_aabb[s] = [0, 0, 0, 0.03, 0.03, 0.1]
+        mujoco.mj_forward(m, d)
+        names = {
+            frozenset((m.geom(int(c.geom1)).name, m.geom(int(c.geom2)).name))
+            for c in d.contact[: d.ncon]
+        }
+        touching = any(
+            "object_box" in n and any(x.startswith("obstacle0") for x in n) for n in names
+        )
+        assert touching == hits
+        assert not any("table" in n and any(x.startswith("obstacle") for x in n) for n in names)
+
+
+def test_transport_worlds_put_the_obstacles_on_the_way():
+    specs = resolve_objects(["Soda can", "Milk carton", "Sponge"])
+    m = arm_hand_model(object_hits_obstacles=True)
+    opts = WorldOptions(perception="exact")
+    w = transport_worlds(m, specs, np.arange(3).repeat(10), np.random.default_rng(0), opts)
+    drop = np.asarray(DROP_POSITION[:2])
+    counts = []
+    for i in range(30):
+        start = np.asarray(w.object_qpos[i, :2])
+        way = drop - start
+        mask = np.asarray(w.scene.obstacle_mask[i])
+        counts.append(mask.sum())
+        for c in np.asarray(w.scene.obstacles.mean[i])[mask]:
+            u = np.dot(c[:2] - start, way) / np.dot(way, way)
+            off = c[:2] - start
+            side = abs(way[0] * off[1] - way[1] * off[0]) / np.linalg.norm(way)
+            assert 0.35 - 1e-6 <= u <= 0.7 + 1e-6 and side <= 0.03 + 1e-6
+        # the obstacles the planner is told are the ones the simulation holds
+        on_table = np.asarray(w.mocap_pos[i])[:, 0] < 4.0
+        np.testing.assert_allclose(
+            np.sort(np.asarray(w.mocap_pos[i])[on_table, 0]),
+            np.sort(np.asarray(w.scene.obstacles.mean[i])[mask, 0]),
+            atol=1e-6,
+        )
+    assert set(counts) <= {0, 1, 2} and 2 in counts and np.mean(np.array(counts) > 0) >= 0.9
+    with pytest.raises(ValueError, match="perception"):
+        transport_worlds(m, specs, np.arange(3), np.random.default_rng(0), WorldOptions())
+
+
+def test_transport_places_the_object_and_its_contacts_match_mujoco_c():
+    """Two worlds: a free way (the Soda can is put down standing within the tolerance of the
+    place: checked from its final pose) and one with an obstacle on the way and the carry's
+    repellers switched off (the carried can runs into it). MJX's per-step obstacle contact flag
+    agrees with MuJoCo C's contacts on the recorded states."""
+    spec = resolve_objects(["Soda can"])
+    cfg = ExecConfig(max_attempts=1, hold_time=0.5, transport_time=4.0, record=True)
+    ex = executor_for(spec[0], cfg)
+    rng = np.random.default_rng(3)
+    opts = WorldOptions(perception="exact")
+    w = transport_worlds(ex.model, spec, np.zeros(2, int), rng, opts, num_in_way=(1, 1))
+    # world 0: no obstacle at all; world 1: its obstacle straight on the way, halfway
+    mocap = np.array(w.mocap_pos)
+    mocap[0, 0] = [5.0, 5.0, 0.85]
+    start = np.asarray(w.object_qpos[1, :2])
+    mocap[1, 0, :2] = start + 0.5 * (np.asarray(DROP_POSITION[:2]) - start)
+    mask = np.array(w.scene.obstacle_mask)
+    mask[0] = False
+    means = np.array(w.scene.obstacles.mean)
+    means[1, 0, :2] = mocap[1, 0, :2]
+    scene = dataclasses.replace(
+        w.scene,
+        obstacle_mask=jax.numpy.asarray(mask),
+        obstacles=dataclasses.replace(w.scene.obstacles, mean=jax.numpy.asarray(means)),
+    )
+    w = dataclasses.replace(w, mocap_pos=jax.numpy.asarray(mocap), scene=scene, true_scene=scene)
+    params = ExecParams.create(carry_repel_gain=0.0, drop_position=DROP_POSITION)
+    out = jax.device_get(ex(w, params, jax.random.key(0)))
+    assert np.all(np.asarray(out.success))
+    q = np.asarray(out.object_qpos)
+    # world 0: placed, by the definition (near, upright, down), recomputed from the final pose
+    near = np.linalg.norm(q[0, :2] - np.asarray(DROP_POSITION[:2])) < 0.05
+    upright = 1 - 2 * (q[0, 4] ** 2 + q[0, 5] ** 2) > np.cos(np.radians(20))
+    standing = abs(q[0, 2] - (TABLE_Z + spec[0].height / 2)) < 0.01
+    assert near and upright and standing and bool(out.placed[0])
+    assert int(out.transport_contact_steps[0]) == 0
+    assert int(out.transport_contact_steps[1]) > 0
+    # MuJoCo C on the recorded states of world 1's carry and release
+    touch = np.asarray(out.traces["obstacle_contact"][1])
+    phase = np.asarray(out.traces["phase"][1])
+    qpos = np.asarray(out.traces["qpos"][1])
+    first = int(np.argmax(phase >= CARRY))
+    assert touch.shape[0] == len(phase) - first
+    model = apply_to_model(ex.model, w, 1)
+    d = mujoco.MjData(model)
+    d.mocap_pos[:] = mocap[1]
+    obstacle = {model.geom(f"obstacle{k}").id for k in range(3)}
+    obstacle |= {model.geom(f"obstacle{k}_solid").id for k in range(3)}
+    obj = model.body("object").id
+    c_touch = []
+    for s in range(0, len(touch), 4):
+        d.qpos[:] = qpos[first + s]
+        mujoco.mj_forward(model, d)
+        hit = False
+        for c in d.contact[: d.ncon]:
+            g = (int(c.geom1), int(c.geom2))
+            carried = [model.geom_contype[x] == 2 or model.geom_bodyid[x] == obj for x in g]
+            if c.dist < 0 and (
+                (g[0] in obstacle and carried[1]) or (g[1] in obstacle and carried[0])
+            ):
+                hit = True
+        c_touch.append(hit)
+    agree = np.mean(np.asarray(c_touch) == touch[::4])
+    assert np.sum(c_touch) > 0 and agree > 0.95, (np.sum(c_touch), touch.sum(), agree)
+
+
+def test_random_layouts_keep_the_gaps():
+    rng = np.random.default_rng(0)
+    radii = np.array([0.04, 0.03, 0.035, 0.02])
+    for _ in range(20):
+        xy = random_layouts(rng, radii, gap=(0.015, 0.05))
+        d = np.linalg.norm(xy[:, None] - xy[None], axis=-1)
+        need = radii[:, None] + radii[None] + 0.015
+        assert np.all(d[~np.eye(4, dtype=bool)] >= need[~np.eye(4, dtype=bool)])
+        assert np.all((xy[:, 0] >= -0.15) & (xy[:, 0] <= 0.15))
+    with pytest.raises(ValueError, match="lay out"):
+        random_layouts(rng, np.full(12, 0.06))
+
+
+def test_clearing_worlds_hold_the_other_objects_where_they_stand():
+    """A picked object is gone from the next world; the others are obstacle cylinders of their
+    own footprint and height at their place, in the simulation and in what the planner is told."""
+    specs = [resolve_objects(["Mug", "Soda can", "Pringles can"])]
+    m = arm_hand_model()
+    poses = np.zeros((1, 3, 7))
+    for j, (x, y) in enumerate([(-0.1, 0.05), (0.0, 0.0), (0.1, 0.08)]):
+        poses[0, j] = [x, y, TABLE_Z + specs[0][j].height / 2, 1, 0, 0, 0]
+    present = np.array([[True, True, False]])  # the Pringles can was picked
+    opts = WorldOptions(perception="tof", num_obstacles=3)
+    w = _clearing_worlds(m, specs, np.array([1]), poses, present, np.random.default_rng(0), opts)
+    np.testing.assert_allclose(np.asarray(w.object_qpos[0]), poses[0, 1], atol=1e-6)
+    on_table = np.asarray(w.mocap_pos[0])[:, 0] < 4.0
+    assert on_table.sum() == 1  # only the mug stands beside the target
+    k = int(np.argmax(on_table))
+    np.testing.assert_allclose(np.asarray(w.mocap_pos[0, k, :2]), [-0.1, 0.05], atol=1e-6)
+    size = np.asarray(w.geom_size[0, m.geom(f"obstacle{k}").id])
+    np.testing.assert_allclose(size[:2], [0.04, 0.0475], atol=1e-6)  # the mug: 8 x 9.5 cm
+    assert int(np.asarray(w.true_scene.obstacle_mask[0]).sum()) == 1
+
+
+def test_clearing_a_small_table_keeps_its_books():
+    """One table of two objects, one pass: every object is picked at most once, a cleared object
+    is never picked again, and the counts add up. The execution config is the demo test's (the
+    compiled program is shared)."""
+    res = clear_tables(1, 2, seed=2, passes=1, max_attempts=3, attempt_time=4.5, hold_time=1.0)
+    assert res.cleared.shape == (1, 2) and np.all(res.picks <= 1)
+    assert np.all(res.cleared <= (res.picks == 1)) and not np.any(res.cleared & res.lost)
+    order = res.pick_order[0]
+    picked = order[order >= 0]
+    assert sorted(picked.tolist()) == sorted(set(picked.tolist()))
+    t = res.totals()
+    assert t["cleared"] == int(res.cleared.sum()) and t["objects"] == 2
+    assert sum(t["cleared_histogram"]) == 1
+    assert "cleared" in res.to_markdown()
+    with pytest.raises(ValueError, match="cylindrical"):
+        clear_tables(1, 2, seed=0, objects=["Sponge", "Mug"])
+    with pytest.raises(ValueError, match="objects_per_scene"):
+        clear_tables(1, 1, seed=0)
+    with pytest.raises(TypeError, match="unknown"):
+        clear_tables(1, 2, seed=0, not_an_option=1)
+
+
+def test_transport_task_options_are_checked():
+    with pytest.raises(ValueError, match="task"):
+        sim.run_trials("mug", 1, seed=0, task="juggle")
+    with pytest.raises(ValueError, match="transport_time"):
+        sim.run_trials("mug", 1, seed=0, task="transport", transport_time=0.0)
+    with pytest.raises(ValueError, match="drop_position"):
+        ExecParams.create(drop_position=(0.0, float("nan"), 0.75))
