@@ -104,6 +104,9 @@ def main(
     support: bool = True,
     expected_contacts: bool = True,
     rounds: int = 2,
+    front_strip: bool = True,
+    level: bool = False,
+    variants: bool = False,
 ) -> None:
     """Run Table I in simulation and write its JSON, markdown and plot.
 
@@ -124,6 +127,10 @@ def main(
             (``sim.execute.ExecParams.expected_contacts``); off: the paper's rule.
         rounds: a failed trial repeats the whole action, perception included, up to this many
             times in all (the paper's suggestion; 1: no repetition).
+        front_strip: the support model's front face from the median depth of the cluster's
+            middle (``sim.camera.CameraOptions.front_strip``); off: its 5% depth quantile.
+        level: level the perceived scene by the fitted table plane (``CameraOptions.level``).
+        variants: also run the same trials with the other front_strip and level settings.
 
     """
     _select_device(device)
@@ -143,6 +150,8 @@ def main(
         expected_contacts=expected_contacts,
         rounds=rounds,
         support=support,
+        front_strip=front_strip,
+        level=level,
     )
     tag = perception + (" blind" if no_retry else "")
     plan = [(tag, base)]
@@ -158,6 +167,14 @@ def main(
         if perception != "tof":  # the support model is the camera's
             plan = [p for p in plan if "support" not in p[0]]
         plan = list(dict(plan).items())
+    if variants:
+        plan += [
+            (
+                "no front strip" if front_strip else "front strip",
+                dict(base, front_strip=not front_strip),
+            ),
+            ("no level" if level else "level", dict(base, level=not level)),
+        ]
 
     def write() -> str:
         """JSON, markdown and plot of the runs so far (after every run: a run cut short by a
@@ -169,6 +186,8 @@ def main(
             support=support,
             expected_contacts=expected_contacts,
             rounds=rounds,
+            front_strip=front_strip,
+            level=level,
             device=info,
             hardware=hardware_name(info),
             versions=dict(jax=jax.__version__, mujoco=mujoco.__version__),
@@ -187,7 +206,9 @@ def main(
             "'tof' = the closed loop (simulated SR4000 -> perceive_frames -> plan -> execution); "
             "'blind' = no re-plan after a felt collision; 'exact' = the true Gaussians; "
             "'paper contacts' = every felt contact is an obstacle (also a finger touching the "
-            "target); 'support' = the standing-object perception model; 'N rounds' = a failed "
+            "target); 'support' = the standing-object perception model; 'front strip' = its "
+            "front face from the median depth of the cluster's middle; 'level' = the scene "
+            "levelled by the fitted table plane; 'N rounds' = a failed "
             "trial repeats the whole action, perception included. Options of each run are in the "
             "JSON.",
             "",
@@ -202,8 +223,8 @@ def main(
     t_all = time.perf_counter()
     for label, kw in plan:
         t0 = time.perf_counter()
-        if kw["perception"] != "tof":
-            kw = {k: v for k, v in kw.items() if k != "support"}
+        if kw["perception"] != "tof":  # the camera's options
+            kw = {k: v for k, v in kw.items() if k not in ("support", "front_strip", "level")}
         res = sim.run_trials("table1", trials, seed=seed, batch_size=batch_size, **kw)
         d = res.to_dict()
         d["wall_time_s"] = time.perf_counter() - t0
