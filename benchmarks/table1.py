@@ -105,7 +105,7 @@ def main(
     expected_contacts: bool = True,
     rounds: int = 2,
     front_strip: bool = True,
-    level: bool = False,
+    level: bool = True,
     variants: bool = False,
 ) -> None:
     """Run Table I in simulation and write its JSON, markdown and plot.

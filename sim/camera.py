@@ -13,9 +13,12 @@ Per world (Sec. VI-B, steps 1-3 of the paper's high-level controller):
    ``mj_multiRay`` on the same model: tested), the SR4000 noise model of :mod:`sim.tof` is
    applied, and ``perceive_frames`` finds the table and one Gaussian per cluster;
 4. with ``support`` each Gaussian's vertical extent runs from the fitted plane to its cluster's
-   highest point (objects stand on the table; a single view's points sit too high); with
-   ``view_correction`` each Gaussian is deepened along the horizontal view ray
-   (:func:`correct_front_view`, the device twin of ``gaussgrasp.perception.correct_front_view``);
+   highest point (objects stand on the table; a single view's points sit too high) and its
+   centre lies half its width behind its front face (``front_strip``: the median depth of the
+   cluster's middle); without it, ``view_correction`` deepens each Gaussian along the horizontal
+   view ray (:func:`correct_front_view`, the device twin of
+   ``gaussgrasp.perception.correct_front_view``); with ``level`` the scene is turned about the
+   camera so that the fitted table plane is level (the tilt part of the calibration error);
 5. the target is the cluster whose mean is nearest (horizontally) to where the task says the
    target is (the true centre; within ``target_radius``); the other clusters are obstacles; the
    table height is the fitted plane's height under the target. A world where no cluster lies
@@ -71,10 +74,12 @@ class CameraOptions:
     front_strip: bool = True
     """With ``support``: the front face is the median depth of the cluster's middle 30% (False:
     the 5% depth quantile of all its points, which range noise pulls ~1 cm toward the camera)."""
-    level: bool = False
+    level: bool = True
     """The table is level: rotate the perceived scene about the (believed) camera so that the
     fitted plane's normal is vertical. Removes the tilt part of the calibration error (its part
-    about the vertical axis stays)."""
+    about the vertical axis stays). Over 120 Table I worlds (1-2 degree calibration error, noise
+    on) the target's horizontal error falls from 2.4 to 1.7 cm (with ``front_strip``), its height
+    error from 1.4 to 0.3 cm; Table I on the 2-core CPU (15 x 3, seed 5): 35/45 vs 32/45."""
     target_radius: float = 0.10
     """The target is the nearest cluster within this horizontal distance of the true centre."""
     min_points: int = 40
