@@ -225,15 +225,23 @@ def random_layouts(
     region_y=(0.0, 0.16),
     gap=(0.015, 0.05),
 ) -> np.ndarray:
-    """``(object, 2)`` centres on the table for footprints of ``radii``: inside the region, every
-    two footprints ``gap`` apart (a random minimum per pair within the range); by rejection."""
-    for _ in range(2000):
-        xy = np.stack([rng.uniform(*region_x, len(radii)), rng.uniform(*region_y, len(radii))], 1)
-        d = np.linalg.norm(xy[:, None] - xy[None], axis=-1)
-        need = radii[:, None] + radii[None] + rng.uniform(*gap, (len(radii), len(radii)))
-        np.fill_diagonal(need, 0.0)
-        if np.all(d >= need):
-            return xy
+    """``(object, 2)`` centres on the table for footprints of ``radii``: inside the region, each
+    footprint at least a random ``gap`` (drawn per object) from those placed before it. Objects
+    are placed one by one (200 draws each); a layout that gets stuck starts again."""
+    radii = np.asarray(radii, np.float64)
+    for _ in range(200):
+        xy: list[np.ndarray] = []
+        for r in radii:
+            g = rng.uniform(*gap)
+            for _ in range(200):
+                p = np.array([rng.uniform(*region_x), rng.uniform(*region_y)])
+                if all(np.linalg.norm(p - q) >= r + radii[k] + g for k, q in enumerate(xy)):
+                    xy.append(p)
+                    break
+            else:
+                break
+        if len(xy) == len(radii):
+            return np.stack(xy)
     raise ValueError(f"could not lay out {len(radii)} objects in the region; use fewer")
 
 
