@@ -65,7 +65,7 @@ def main(
         objects: 'table1' (all 15) or comma-separated Table I names.
         rounds: a failed grasp repeats the whole action, perception included, up to this often.
         hold_time: seconds the object is held up before it is carried.
-        transport_time: seconds of carrying (then 2.5 s to put it down and withdraw).
+        transport_time: seconds of carrying (then up to 4 s to put it down and withdraw).
         batch_size: worlds per compiled batch (default: all trials at once).
     """
     _select_device(device)

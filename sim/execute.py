@@ -87,7 +87,9 @@ class ExecConfig:
     """Seconds to carry the held object to ``ExecParams.drop_position`` after the hold (then
     ``release_time`` to lower it, open the hand and withdraw). 0: no transport, the object stays
     held (Table I's grasp trials)."""
-    release_time: float = 2.5
+    release_time: float = 4.0
+    """Seconds to lower the carried object (at most 50%: the hand opens once the palm is down),
+    open the hand (20%) and back out and up (30%)."""
 
     def steps(self, seconds: float, dt: float) -> int:
         return max(1, int(round(seconds / dt)))
@@ -655,24 +657,37 @@ class Executor:
         lowered = carry_goal - (z_carry - obj_now[2] + p.lift_height + 0.01) * up
         back = lowered - p.pre_distance * R_g[:, 2]  # out along the approach axis, then up
         withdraw = back + 0.05 * up
+        rise = jnp.concatenate([pos[:2], carry_goal[2:]])  # the palm straight up first
         n_carry = cfg.steps(cfg.transport_time, self.dt)
         n_rel = cfg.steps(cfg.release_time, self.dt)
-        n_lower, n_open = max(1, int(0.3 * n_rel)), max(1, int(0.3 * n_rel))
-        n_out = max(1, n_rel - n_lower - n_open)
+        n_open = max(1, int(0.2 * n_rel))
+        n_out = max(1, int(0.3 * n_rel))
+        n_lower = max(1, n_rel - n_open - n_out)  # at most; the hand opens once it is down
         stuck = st.phase == STUCK
         obs = jnp.asarray(self.obstacle_geom)
         held = jnp.asarray(self.carried_geom)
 
-        def body(st: _State, t):
-            lower = jnp.clip((t - n_carry) / n_lower, 0.0, 1.0)
-            opening = jnp.clip((t - n_carry - n_lower) / n_open, 0.0, 1.0)
-            out = jnp.clip((t - n_carry - n_lower - n_open) / n_out, 0.0, 1.0)
+        def body(carry_state, t):
+            # first straight up to the carrying height, then over to the place (the attractor
+            # and the repellers), then down; the hand opens once the palm is down (or the
+            # lowering time is up), then backs out and up
+            st, risen, t_open = carry_state
+            p_now, _, _, _ = control.forward_kinematics(self.kin, st.d.qpos[:7])
+            risen = risen | (p_now[2] > rise[2] - 0.02) | (t > 0.5 * n_carry)
+            down = (t >= n_carry) & (jnp.sqrt(jnp.sum((p_now - lowered) ** 2)) < 0.015)
+            t_open = jnp.where((t_open > t) & (down | (t >= n_carry + n_lower)), t, t_open)
+            opening = jnp.clip((t - t_open) / n_open, 0.0, 1.0)
+            out = jnp.clip((t - t_open - n_open) / n_out, 0.0, 1.0)
             goal = jnp.where(
-                t < n_carry + n_lower + n_open,
-                carry_goal + lower * (lowered - carry_goal),
-                lowered
-                + jnp.clip(2 * out, 0, 1) * (back - lowered)
-                + jnp.clip(2 * out - 1, 0, 1) * (withdraw - back),
+                t < n_carry,
+                jnp.where(risen, carry_goal, rise),
+                jnp.where(
+                    t < t_open + n_open,
+                    lowered,
+                    lowered
+                    + jnp.clip(2 * out, 0, 1) * (back - lowered)
+                    + jnp.clip(2 * out - 1, 0, 1) * (withdraw - back),
+                ),
             )
             phase = jnp.where(stuck, STUCK, jnp.where(t < n_carry, CARRY, RELEASE))
             st = dataclasses.replace(st, p_hold=goal, phase=phase.astype(jnp.int32))
@@ -680,10 +695,11 @@ class Executor:
             c = st.d._impl.contact if hasattr(st.d, "_impl") else st.d.contact
             g1, g2 = c.geom[:, 0], c.geom[:, 1]
             touch = ((obs[g1] & held[g2]) | (obs[g2] & held[g1])) & (c.dist < 0.0)
-            return st, (tr, jnp.any(touch))
+            return (st, risen, t_open), (tr, jnp.any(touch))
 
         ts = jnp.arange(n_carry + n_rel, dtype=jnp.float32)
-        st, (tr, touch) = jax.lax.scan(body, st, ts)
+        init = (st, jnp.bool_(False), jnp.float32(n_carry + n_rel + 1))
+        (st, _, _), (tr, touch) = jax.lax.scan(body, init, ts)
         q = st.d.qpos[self.obj_qadr : self.obj_qadr + 7]
         near = jnp.sqrt(jnp.sum((q[:2] - p.drop_position[:2]) ** 2)) < p.drop_tolerance
         upright = 1.0 - 2.0 * (q[4] ** 2 + q[5] ** 2) > math.cos(math.radians(20.0))

@@ -21,7 +21,14 @@ from sim.tasks import (
     transport_worlds,
 )
 from sim.trials import executor_for
-from sim.world import TABLE_Z, WorldOptions, apply_to_model
+from sim.world import (
+    TABLE_Z,
+    WorldOptions,
+    apply_to_model,
+    obstacle_geoms,
+    park_obstacle,
+    place_obstacle,
+)
 
 
 def test_object_hits_obstacles_only_in_the_transport_model():
@@ -83,31 +90,28 @@ def test_transport_worlds_put_the_obstacles_on_the_way():
 
 def test_transport_places_the_object_and_its_contacts_match_mujoco_c():
     """Two worlds: a free way (the Soda can is put down standing within the tolerance of the
-    place: checked from its final pose) and one with an obstacle on the way and the carry's
-    repellers switched off (the carried can runs into it). MJX's per-step obstacle contact flag
-    agrees with MuJoCo C's contacts on the recorded states."""
+    place: checked from its final pose) and one with a tall obstacle halfway that the planner is
+    not told of (no repeller, no higher carry: the carried can runs into it). MJX's per-step
+    obstacle contact flag agrees with MuJoCo C's contacts on the recorded states."""
     spec = resolve_objects(["Soda can"])
     cfg = ExecConfig(max_attempts=1, hold_time=0.5, transport_time=4.0, record=True)
     ex = executor_for(spec[0], cfg)
     rng = np.random.default_rng(3)
     opts = WorldOptions(perception="exact")
     w = transport_worlds(ex.model, spec, np.zeros(2, int), rng, opts, num_in_way=(1, 1))
-    # world 0: no obstacle at all; world 1: its obstacle straight on the way, halfway
-    mocap = np.array(w.mocap_pos)
-    mocap[0, 0] = [5.0, 5.0, 0.85]
+    # world 0: no obstacle at all; world 1: a 20 cm tall one straight on the way, halfway
+    mocap, size, rbound = np.array(w.mocap_pos), np.array(w.geom_size), np.array(w.geom_rbound)
+    gid = obstacle_geoms(ex.model, 0)
+    park_obstacle(mocap[0], size[0], rbound[0], gid, 0)
     start = np.asarray(w.object_qpos[1, :2])
-    mocap[1, 0, :2] = start + 0.5 * (np.asarray(DROP_POSITION[:2]) - start)
-    mask = np.array(w.scene.obstacle_mask)
-    mask[0] = False
-    means = np.array(w.scene.obstacles.mean)
-    means[1, 0, :2] = mocap[1, 0, :2]
-    scene = dataclasses.replace(
-        w.scene,
-        obstacle_mask=jax.numpy.asarray(mask),
-        obstacles=dataclasses.replace(w.scene.obstacles, mean=jax.numpy.asarray(means)),
+    xy = start + 0.5 * (np.asarray(DROP_POSITION[:2]) - start)
+    place_obstacle(mocap[1], size[1], rbound[1], gid, 0, xy, 0.03, 0.20)
+    scene = dataclasses.replace(w.scene, obstacle_mask=jax.numpy.zeros_like(w.scene.obstacle_mask))
+    f32 = lambda a: jax.numpy.asarray(a, jax.numpy.float32)  # noqa: E731
+    w = dataclasses.replace(
+        w, mocap_pos=f32(mocap), geom_size=f32(size), geom_rbound=f32(rbound), scene=scene
     )
-    w = dataclasses.replace(w, mocap_pos=jax.numpy.asarray(mocap), scene=scene, true_scene=scene)
-    params = ExecParams.create(carry_repel_gain=0.0, drop_position=DROP_POSITION)
+    params = ExecParams.create(drop_position=DROP_POSITION)
     out = jax.device_get(ex(w, params, jax.random.key(0)))
     assert np.all(np.asarray(out.success))
     q = np.asarray(out.object_qpos)
