@@ -7,9 +7,7 @@ report the objects cleared per scene over many random clutters.
 
 from __future__ import annotations
 
-import json
 import sys
-import time
 from pathlib import Path
 from typing import Literal
 
@@ -43,7 +41,7 @@ def main(
     import jax
     import mujoco
 
-    from benchmarks.common import device_info, hardware_name
+    from benchmarks.common import device_info, run_facts, write_results
     from sim.tasks import clear_tables
 
     jax.config.update(
@@ -54,14 +52,7 @@ def main(
         scenes, objects, seed=seed, passes=passes, hold_time=hold_time, progress=True
     )
     d = res.to_dict()
-    d.update(
-        hardware=hardware_name(info),
-        device=info,
-        versions=dict(jax=jax.__version__, mujoco=mujoco.__version__),
-        date=time.strftime("%Y-%m-%d %H:%M:%S %Z"),
-    )
-    json.parent.mkdir(parents=True, exist_ok=True)
-    json.write_text(_dumps(d))
+    d.update(run_facts(info))
     table = res.to_markdown()
     md = [
         f"# Clearing a cluttered table in simulation on {d['hardware']}",
@@ -75,13 +66,8 @@ def main(
         table,
         "",
     ]
-    json.with_suffix(".md").write_text("\n".join(md))
     print(table)
-    print(f"wrote {json}, {json.with_suffix('.md')}")
-
-
-def _dumps(doc) -> str:
-    return json.dumps(doc, indent=2) + "\n"
+    write_results(json, d, md)
 
 
 if __name__ == "__main__":

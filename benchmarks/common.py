@@ -25,3 +25,29 @@ def hardware_name(info: dict) -> str:
     return (
         info["kind"] if info["platform"] != "cpu" else f"{info['cpu']} ({info['cpu_count']} cores)"
     )
+
+
+def run_facts(info: dict) -> dict:
+    """Where and when a benchmark ran: hardware, device, versions, date."""
+    import time
+
+    import mujoco
+
+    return dict(
+        hardware=hardware_name(info),
+        device=info,
+        versions=dict(jax=jax.__version__, mujoco=mujoco.__version__),
+        date=time.strftime("%Y-%m-%d %H:%M:%S %Z"),
+    )
+
+
+def write_results(json_path, doc: dict, markdown: list[str]) -> None:
+    """``doc`` as JSON at ``json_path`` and the markdown lines beside it (``.md``)."""
+    import json
+    from pathlib import Path
+
+    path = Path(json_path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(doc, indent=2) + "\n")
+    path.with_suffix(".md").write_text("\n".join(markdown))
+    print(f"wrote {path}, {path.with_suffix('.md')}")

@@ -10,7 +10,6 @@ the place at the end), and carried trials in which the hand or the object touche
 
 from __future__ import annotations
 
-import json
 import sys
 import time
 from pathlib import Path
@@ -73,7 +72,7 @@ def main(
     import mujoco
 
     import sim
-    from benchmarks.common import device_info, hardware_name
+    from benchmarks.common import device_info, run_facts, write_results
     from sim.tasks import DROP_POSITION
 
     jax.config.update(
@@ -99,15 +98,10 @@ def main(
         drop_position=list(DROP_POSITION),
         hold_time=hold_time,
         transport_time=transport_time,
-        hardware=hardware_name(info),
-        device=info,
-        versions=dict(jax=jax.__version__, mujoco=mujoco.__version__),
-        date=time.strftime("%Y-%m-%d %H:%M:%S %Z"),
         wall_time_s=time.perf_counter() - t0,
+        **run_facts(info),
     )
     table = _table(d)
-    json.parent.mkdir(parents=True, exist_ok=True)
-    json.write_text(_dumps(d))
     md = [
         f"# Transport task in simulation on {d['hardware']}",
         "",
@@ -121,13 +115,8 @@ def main(
         table,
         "",
     ]
-    json.with_suffix(".md").write_text("\n".join(md))
     print(table)
-    print(f"wrote {json}, {json.with_suffix('.md')}")
-
-
-def _dumps(doc) -> str:
-    return json.dumps(doc, indent=2) + "\n"
+    write_results(json, d, md)
 
 
 if __name__ == "__main__":

@@ -23,7 +23,6 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 import gaussgrasp as gg
@@ -32,7 +31,15 @@ from .camera import CameraOptions, perceive_worlds
 from .execute import ExecConfig, ExecParams
 from .objects import ObjectSpec, resolve_objects
 from .trials import _next_round, executor_for
-from .world import TABLE_Z, WorldOptions, Worlds, obstacle_geoms, place_obstacle, sample_worlds
+from .world import (
+    TABLE_Z,
+    WorldOptions,
+    Worlds,
+    obstacle_geoms,
+    place_obstacle,
+    sample_worlds,
+    with_layout,
+)
 
 __all__ = ["DEFAULT_OBJECTS", "DEFAULT_LAYOUT", "clutter_worlds", "run_sim_demo"]
 
@@ -73,17 +80,7 @@ def clutter_worlds(
         true_scenes.append(
             gg.Scene.create(obj_q[i, :3], spec.covariance(0.0), means, covs, TABLE_Z)
         )
-    f32 = lambda a: jnp.asarray(a, jnp.float32)  # noqa: E731
-    true_scene = gg.Scene.stack(true_scenes)
-    return dataclasses.replace(
-        w,
-        object_qpos=f32(obj_q),
-        mocap_pos=f32(mocap),
-        geom_size=f32(size),
-        geom_rbound=f32(rbound),
-        true_scene=true_scene,
-        scene=true_scene,  # replaced by the camera's scenes
-    )
+    return with_layout(w, obj_q, mocap, size, rbound, gg.Scene.stack(true_scenes))
 
 
 def _bar(i: int, n: int, label: str, t0: float) -> None:

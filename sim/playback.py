@@ -20,7 +20,6 @@ import dataclasses
 import math
 
 import jax
-import jax.numpy as jnp
 import mujoco
 import numpy as np
 
@@ -37,6 +36,7 @@ from .world import (
     apply_to_model,
     place_obstacle,
     sample_worlds,
+    with_layout,
 )
 
 __all__ = ["Playback", "world_from_scene", "execute_scene", "obstacle_slots", "DENSITY"]
@@ -114,17 +114,7 @@ def _world(model, scene: gg.Scene, K: int, spec: ObjectSpec, yaw: float, seed: i
         h = float(np.clip(top - TABLE_Z, 0.02, 0.4))
         gid = model.geom(f"obstacle{k}").id
         place_obstacle(mocap[0], size[0], rbound[0], gid, k, means[k], r, h)
-    f32 = lambda a: jnp.asarray(a, jnp.float32)  # noqa: E731
-    one = jax.tree.map(lambda a: a[None], scene)
-    return dataclasses.replace(
-        w,
-        object_qpos=f32(obj_q),
-        mocap_pos=f32(mocap),
-        geom_size=f32(size),
-        geom_rbound=f32(rbound),
-        scene=one,
-        true_scene=one,
-    )
+    return with_layout(w, obj_q, mocap, size, rbound, jax.tree.map(lambda a: a[None], scene))
 
 
 def _geom_mesh(model: mujoco.MjModel, g: int):

@@ -22,7 +22,6 @@ from collections.abc import Sequence
 from typing import Any
 
 import jax
-import jax.numpy as jnp
 import mujoco
 import numpy as np
 
@@ -37,6 +36,7 @@ from .world import (
     park_obstacle,
     place_obstacle,
     sample_worlds,
+    with_layout,
 )
 
 __all__ = [
@@ -120,16 +120,7 @@ def transport_worlds(
                 TABLE_Z,
             )
         )
-    true_scene = gg.Scene.stack(true_scenes)
-    f32 = lambda a: jnp.asarray(a, jnp.float32)  # noqa: E731
-    return dataclasses.replace(
-        w,
-        mocap_pos=f32(mocap),
-        geom_size=f32(size),
-        geom_rbound=f32(rbound),
-        true_scene=true_scene,
-        scene=true_scene,  # 'tof': replaced by the camera's scenes
-    )
+    return with_layout(w, obj_q, mocap, size, rbound, gg.Scene.stack(true_scenes))
 
 
 CLEARING_OBJECTS = (
@@ -279,17 +270,7 @@ def _clearing_worlds(model, specs, target, poses, present, rng, opts) -> Worlds:
                 q[s, :3], t_cov, np.reshape(means, (-1, 3)), np.reshape(covs, (-1, 3, 3)), TABLE_Z
             )
         )
-    true_scene = gg.Scene.stack(scenes)
-    f32 = lambda a: jnp.asarray(a, jnp.float32)  # noqa: E731
-    return dataclasses.replace(
-        w,
-        object_qpos=f32(q),
-        mocap_pos=f32(mocap),
-        geom_size=f32(size),
-        geom_rbound=f32(rbound),
-        true_scene=true_scene,
-        scene=true_scene,  # replaced by the camera's scenes
-    )
+    return with_layout(w, q, mocap, size, rbound, gg.Scene.stack(scenes))
 
 
 def clear_tables(

@@ -179,6 +179,24 @@ def park_obstacle(mocap_pos, geom_size, geom_rbound, gid, k: int) -> None:
         geom_rbound[solid] = 0.006
 
 
+def with_layout(
+    worlds: Worlds, object_qpos, mocap_pos, geom_size, geom_rbound, true_scene: gg.Scene
+) -> Worlds:
+    """``worlds`` with the objects and obstacles moved (host arrays, one row per world) and
+    ``true_scene`` as both what is true and what the planner is told (the camera's perception
+    replaces ``scene`` where the loop is closed)."""
+    f32 = lambda a: jnp.asarray(a, jnp.float32)  # noqa: E731
+    return dataclasses.replace(
+        worlds,
+        object_qpos=f32(object_qpos),
+        mocap_pos=f32(mocap_pos),
+        geom_size=f32(geom_size),
+        geom_rbound=f32(geom_rbound),
+        true_scene=true_scene,
+        scene=true_scene,
+    )
+
+
 def _place(rng, centre, r_target, r_obs, direction_range, gap, others):
     """A position for an obstacle of radius r_obs around the target, clear of ``others``."""
     for _ in range(50):

@@ -160,16 +160,9 @@ def test_execution_plays_back_on_a_timeline(viewer):
     pos, _ = pb.frame(0.5 * pb.duration)
     h = viewer._rollout_handles[pb.object_geom]
     np.testing.assert_allclose(np.asarray(h.position), pos[pb.object_geom], atol=1e-6)
-    assert viewer.shown_phase in (
-        "pre-grasp",
-        "approach",
-        "retreat",
-        "ready",
-        "wait",
-        "unreachable",
-        "via",
-        "pinch, lift, hold",
-    )
+    from sim.execute import PHASES
+
+    assert viewer.shown_phase in (*PHASES, "pinch, lift, hold")
 
 
 @pytest.mark.skipif(
