@@ -343,10 +343,10 @@ class Executor:
         return grasp, ok[k], q_goal[k]
 
     def _control(self, st: _State, p: ExecParams, m, active_sensing: bool, close_cmd, carry=None):
-        """One 240 Hz control step and one physics step. ``carry`` (transport): ``(weight,
-        p_hand_object, centres, precisions)``: with weight 1 the perceived obstacles repel the palm,
-        the fingers and the carried object's believed centre (``p_hand_object``, hand frame; its
-        repellers are the obstacles grown by the object: precisions of the summed covariances)."""
+        """One 240 Hz control step and one physics step. ``carry`` (transport): ``(p_hand_object,
+        centres, precisions)``: the perceived obstacles repel the palm, the fingers and the carried
+        object's believed centre (``p_hand_object``, hand frame; its repellers are the obstacles
+        grown by the object: precisions of the summed covariances)."""
         cp = p.control
         d = st.d
         q = d.qpos[:7]
@@ -381,14 +381,14 @@ class Executor:
         # spherical repellers act on the palm and on the six finger sites (their pushes add up
         # on the palm: the hand is moved as a whole)
         if carry is not None:
-            weight, p_hand_obj, c_obj, prec_obj = carry
+            p_hand_obj, c_obj, prec_obj = carry
             cp = dataclasses.replace(
                 cp,
                 max_speed=p.carry_speed,
                 repel_gain=p.carry_repel_gain,
                 repel_margin=p.carry_margin,
             )
-            on_obs = sc.obstacle_mask.astype(jnp.float32) * weight * near_goal
+            on_obs = sc.obstacle_mask.astype(jnp.float32) * near_goal
             on = jnp.concatenate([on_obs, jnp.zeros(1)])
         v = control.vector_field(pos, goal, lowest, sc.table_z, centres, prec, on, cp)
         for j in range(4, 10):
@@ -642,7 +642,7 @@ class Executor:
         R_g = st.R_grasp
         p_hand_obj = R_g.T @ (sc.target.mean - st.p_grasp)  # the believed object, hand frame
         prec_obj = jnp.linalg.inv(sc.obstacles.cov + sc.target.cov[None] + 1e-8 * jnp.eye(3))
-        carry = (jnp.float32(1.0), p_hand_obj, sc.obstacles.mean, prec_obj)
+        carry = (p_hand_obj, sc.obstacles.mean, prec_obj)
         # the palm where the believed object is over the place, at the carrying height: the
         # lift, or higher so that the object's believed bottom passes 3 cm over the obstacles'
         # 2-sigma tops
