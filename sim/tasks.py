@@ -35,6 +35,7 @@ from .world import (
     obstacle_geoms,
     park_obstacle,
     place_obstacle,
+    posed_covariance,
     sample_worlds,
     with_layout,
 )
@@ -252,10 +253,7 @@ def _clearing_worlds(model, specs, target, poses, present, rng, opts) -> Worlds:
     for s in range(n_scenes):
         i = int(target[s])
         q[s] = poses[s, i]
-        R = np.zeros(9)
-        mujoco.mju_quat2Mat(R, q[s, 3:] / np.linalg.norm(q[s, 3:]))
-        R = R.reshape(3, 3)
-        t_cov = R @ specs[s][i].covariance(0.0) @ R.T
+        t_cov = posed_covariance(specs[s][i], q[s, 3:])
         means, covs = [], []
         others = [j for j in range(n_obj) if j != i and present[s, j]]
         for k in range(K):
@@ -295,10 +293,15 @@ def clear_tables(
     scene has an object left to try. ``options``: fields of :class:`sim.execute.ExecConfig`,
     :meth:`sim.execute.ExecParams.create` and :class:`sim.camera.CameraOptions` (as
     ``run_trials`` takes them)."""
-    from .camera import CameraOptions, perceive_worlds
-    from .execute import ExecConfig, ExecParams
+    from .camera import perceive_worlds
     from .objects import resolve_objects
-    from .trials import _FIELDS_CAMERA, _FIELDS_CONFIG, _FIELDS_PARAMS, executor_for
+    from .trials import (
+        _FIELDS_CAMERA,
+        _FIELDS_CONFIG,
+        _FIELDS_PARAMS,
+        _execution_options,
+        executor_for,
+    )
 
     if not isinstance(num_scenes, (int, np.integer)) or num_scenes < 1:
         raise ValueError(f"num_scenes must be a positive integer; got {num_scenes!r}")
@@ -321,14 +324,9 @@ def clear_tables(
     rng = np.random.default_rng(seed)
     key = jax.random.key(seed)
     vectorize = options.pop("vectorize", "auto")
-    config = ExecConfig(**{k: v for k, v in options.items() if k in _FIELDS_CONFIG})
-    params = ExecParams.create(**{k: v for k, v in options.items() if k in _FIELDS_PARAMS})
     K = max(3, objects_per_scene - 1)
     wopts = WorldOptions(perception="tof", num_obstacles=K)
-    camera_opts = CameraOptions(
-        calibration_deg=wopts.calibration_deg,
-        **{k: v for k, v in options.items() if k in _FIELDS_CAMERA},
-    )
+    config, params, camera_opts = _execution_options(options, wopts)
     ex = executor_for(pool[0], config, vectorize, K)
     n, m = int(num_scenes), int(objects_per_scene)
     specs = [[pool[j] for j in rng.choice(len(pool), m, replace=False)] for _ in range(n)]

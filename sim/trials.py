@@ -17,7 +17,6 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
-import mujoco
 import numpy as np
 
 import gaussgrasp as gg
@@ -27,7 +26,7 @@ from .execute import ExecConfig, ExecParams, Executor
 from .models import arm_hand_model
 from .objects import ObjectSpec, resolve_objects
 from .tasks import DROP_POSITION, transport_worlds
-from .world import WorldOptions, sample_worlds
+from .world import WorldOptions, posed_covariance, sample_worlds
 
 __all__ = ["TrialResults", "run_trials", "executor_for"]
 
@@ -264,13 +263,8 @@ def run_trials(
         raise ValueError(f"rounds must be a positive integer; got {rounds!r}")
     if rounds > 1 and options["perception"] == "front_view":
         raise ValueError("rounds > 1 needs perception 'tof' or 'exact' (a new view of the object)")
-    config = ExecConfig(retry=retry, **{k: v for k, v in options.items() if k in _FIELDS_CONFIG})
     wopts = WorldOptions(**{k: v for k, v in options.items() if k in _FIELDS_WORLD})
-    params = ExecParams.create(**{k: v for k, v in options.items() if k in _FIELDS_PARAMS})
-    camera_opts = CameraOptions(
-        calibration_deg=wopts.calibration_deg,
-        **{k: v for k, v in options.items() if k in _FIELDS_CAMERA},
-    )
+    config, params, camera_opts = _execution_options(options, wopts, retry=retry)
     rng = np.random.default_rng(seed)
     key = jax.random.key(seed)
     t0 = time.perf_counter()
@@ -374,6 +368,18 @@ def run_trials(
     )
 
 
+def _execution_options(options: dict, wopts: WorldOptions, **config):
+    """``(ExecConfig, ExecParams, CameraOptions)`` from the keyword options that name their fields
+    (``config``: further ExecConfig fields; the camera's calibration error is ``wopts``')."""
+    config = ExecConfig(**config, **{k: v for k, v in options.items() if k in _FIELDS_CONFIG})
+    params = ExecParams.create(**{k: v for k, v in options.items() if k in _FIELDS_PARAMS})
+    camera = CameraOptions(
+        calibration_deg=wopts.calibration_deg,
+        **{k: v for k, v in options.items() if k in _FIELDS_CAMERA},
+    )
+    return config, params, camera
+
+
 def _merge_round(out, new, pending: np.ndarray):
     """The outcome after another round: the pending (failed so far) worlds take the new round's
     result, their attempts and collisions add up; the first attempt stays the first round's."""
@@ -397,13 +403,6 @@ def _merge_round(out, new, pending: np.ndarray):
     )
 
 
-def _quat_matrix(q: np.ndarray) -> np.ndarray:
-    """A unit quaternion (w, x, y, z) as a rotation matrix (MuJoCo's ``mju_quat2Mat``)."""
-    mat = np.zeros(9)
-    mujoco.mju_quat2Mat(mat, np.asarray(q, np.float64) / np.linalg.norm(q))
-    return mat.reshape(3, 3)
-
-
 def _next_round(worlds, object_qpos, specs: list[ObjectSpec], wopts: WorldOptions):
     """The worlds of the next round: the object at ``object_qpos`` ``(world, 7)``, where the last
     round left it (the arm starts at home again; a non-finite pose keeps the old one). With
@@ -414,8 +413,7 @@ def _next_round(worlds, object_qpos, specs: list[ObjectSpec], wopts: WorldOption
     true_t = worlds.true_scene.target
     means, covs = np.array(true_t.mean), np.array(true_t.cov)
     for w, spec in enumerate(specs):
-        R = _quat_matrix(q[w, 3:])
-        means[w], covs[w] = q[w, :3], R @ spec.covariance(0.0) @ R.T
+        means[w], covs[w] = q[w, :3], posed_covariance(spec, q[w, 3:])
     target = gg.Gaussian(jnp.asarray(means, jnp.float32), jnp.asarray(covs, jnp.float32))
     true_scene = dataclasses.replace(worlds.true_scene, target=target)
     scene = true_scene if wopts.perception == "exact" else worlds.scene

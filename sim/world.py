@@ -142,6 +142,15 @@ def front_view_estimate(
     return m, c
 
 
+def posed_covariance(spec: ObjectSpec, quat) -> np.ndarray:
+    """The covariance of ``spec``'s solid turned by the unit quaternion ``quat`` (w, x, y, z; the
+    rotation matrix from MuJoCo's ``mju_quat2Mat``)."""
+    R = np.zeros(9)
+    mujoco.mju_quat2Mat(R, np.asarray(quat, np.float64) / np.linalg.norm(quat))
+    R = R.reshape(3, 3)
+    return R @ spec.covariance(0.0) @ R.T
+
+
 PARKED_X = 5.0
 """Unused obstacles are parked at x >= this (metres): out of reach, out of view, not drawn."""
 
