@@ -79,6 +79,10 @@ class ControlParams:
     repel_margin: Float[Array, ""]
     """A spherical repeller acts within its radius plus this margin, metres."""
     repel_gain: Float[Array, ""]
+    """Push per metre of depth inside the margin, 1/s. The defaults (12, 4 cm; were 4, 2 cm) were
+    chosen on Table I's closed loop (2-core CPU, 15 x 3, seed 5, 1 round): the fingers brushed
+    an obstacle on the way to the pre-grasp pose in 10 of 45 trials instead of 13, first-attempt
+    successes 30 vs 27, successes 34 either way (with the 2 rounds: 35 and 35)."""
     damping: Float[Array, ""]
     """Damped least squares lambda (metres / radians)."""
     limit_gain: Float[Array, ""]
@@ -92,8 +96,8 @@ class ControlParams:
         max_turn: float = 1.2,
         table_margin: float = 0.008,
         table_gain: float = 6.0,
-        repel_margin: float = 0.02,
-        repel_gain: float = 4.0,
+        repel_margin: float = 0.04,
+        repel_gain: float = 12.0,
         damping: float = 0.05,
         limit_gain: float = 0.5,
     ) -> ControlParams:
