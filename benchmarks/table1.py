@@ -92,6 +92,9 @@ def _plot(runs: dict[str, dict], path: Path) -> None:
     plt.close(fig)
 
 
+_CAMERA_FLAGS = ("support", "front_strip", "level", "table_edge")
+
+
 def main(
     trials: int = 20,
     seed: int = 0,
@@ -106,6 +109,7 @@ def main(
     rounds: int = 2,
     front_strip: bool = True,
     level: bool = True,
+    table_edge: bool = True,
     variants: bool = False,
 ) -> None:
     """Run Table I in simulation and write its JSON, markdown and plot.
@@ -130,7 +134,10 @@ def main(
         front_strip: the support model's front face from the median depth of the cluster's
             middle (``sim.camera.CameraOptions.front_strip``); off: its 5% depth quantile.
         level: level the perceived scene by the fitted table plane (``CameraOptions.level``).
-        variants: also run the same trials with the other front_strip and level settings.
+        table_edge: with level, also undo the yaw of the table's far edge
+            (``CameraOptions.table_edge``: the table's pose is known).
+        variants: also run the same trials with the other front_strip, level and table_edge
+            settings.
 
     """
     _select_device(device)
@@ -152,6 +159,7 @@ def main(
         support=support,
         front_strip=front_strip,
         level=level,
+        table_edge=table_edge,
     )
     tag = perception + (" blind" if no_retry else "")
     plan = [(tag, base)]
@@ -174,6 +182,10 @@ def main(
                 dict(base, front_strip=not front_strip),
             ),
             ("no level" if level else "level", dict(base, level=not level)),
+            (
+                "no table edge" if table_edge else "table edge",
+                dict(base, table_edge=not table_edge, level=True),
+            ),
         ]
 
     def write() -> str:
@@ -188,6 +200,7 @@ def main(
             rounds=rounds,
             front_strip=front_strip,
             level=level,
+            table_edge=table_edge,
             device=info,
             hardware=hardware_name(info),
             versions=dict(jax=jax.__version__, mujoco=mujoco.__version__),
@@ -208,7 +221,8 @@ def main(
             "'paper contacts' = every felt contact is an obstacle (also a finger touching the "
             "target); 'support' = the standing-object perception model; 'front strip' = its "
             "front face from the median depth of the cluster's middle; 'level' = the scene "
-            "levelled by the fitted table plane; 'N rounds' = a failed "
+            "levelled by the fitted table plane; 'table edge' = also turned so that the table's "
+            "far edge runs along x (its pose known); 'N rounds' = a failed "
             "trial repeats the whole action, perception included. Options of each run are in the "
             "JSON.",
             "",
@@ -224,7 +238,7 @@ def main(
     for label, kw in plan:
         t0 = time.perf_counter()
         if kw["perception"] != "tof":  # the camera's options
-            kw = {k: v for k, v in kw.items() if k not in ("support", "front_strip", "level")}
+            kw = {k: v for k, v in kw.items() if k not in _CAMERA_FLAGS}
         res = sim.run_trials("table1", trials, seed=seed, batch_size=batch_size, **kw)
         d = res.to_dict()
         d["wall_time_s"] = time.perf_counter() - t0

@@ -80,6 +80,16 @@ class CameraOptions:
     about the vertical axis stays). Over 120 Table I worlds (1-2 degree calibration error, noise
     on) the target's horizontal error falls from 2.4 to 1.7 cm (with ``front_strip``), its height
     error from 1.4 to 0.3 cm; Table I on the 2-core CPU (15 x 3, seed 5): 35/45 vs 32/45."""
+    table_edge: bool = True
+    """With ``level``: the table's far edge runs along the world x axis (the table's pose is
+    known, as from the robot's map): its yaw in the levelled frame, fitted to the farthest table
+    point of each image column (:func:`_edge_yaw`), is undone by a turn about the camera's
+    vertical. This removes the part of the calibration error that levelling cannot see. A world
+    whose edge is not measured (too few columns, too short, or more than 0.1 rad) is not turned
+    (``extra['edge_found']``). Over 120 Table I worlds (1-2 degree calibration error, noise on)
+    the target's horizontal error falls from 1.97 to 1.41 cm (median 1.47 to 0.85 cm; 1.33 cm
+    with no calibration error at all), the edge measured in all 120; Table I on the 2-core CPU
+    (15 x 3, seed 5): 36/45, first attempt 34/45, vs 35/45 and 30/45."""
     target_radius: float = 0.10
     """The target is the nearest cluster within this horizontal distance of the true centre."""
     min_points: int = 40
@@ -351,9 +361,8 @@ def _standing_extent(clouds, per, K, front_strip: bool = True):
     return jax.vmap(one)(clouds, per.labels, per.plane_normal, per.plane_offset, per.mean, per.cov)
 
 
-def _level(mean, cov, n_w, off_w, t):
-    """Per world: the rotation about the camera position ``t`` that turns the fitted plane's
-    normal ``n_w`` (world, 3) to +z, applied to the means (world, K, 3), covariances and plane."""
+def _level_rotation(n_w):
+    """``(world, 3, 3)``: the rotation that turns the plane normals ``n_w`` (world, 3) to +z."""
     n = n_w / jnp.maximum(jnp.linalg.norm(n_w, axis=-1, keepdims=True), 1e-9)
     n = jnp.where(n[:, 2:3] < 0, -n, n)
     z = jnp.array([0.0, 0.0, 1.0])
@@ -362,13 +371,73 @@ def _level(mean, cov, n_w, off_w, t):
     V = jnp.zeros(n.shape[:1] + (3, 3))
     V = V.at[:, 0, 1].set(-v[:, 2]).at[:, 0, 2].set(v[:, 1]).at[:, 1, 0].set(v[:, 2])
     V = V.at[:, 1, 2].set(-v[:, 0]).at[:, 2, 0].set(-v[:, 1]).at[:, 2, 1].set(v[:, 0])
-    Rl = jnp.eye(3) + V + V @ V / (1.0 + jnp.maximum(c, 1e-3))[:, None, None]
+    return jnp.eye(3) + V + V @ V / (1.0 + jnp.maximum(c, 1e-3))[:, None, None]
+
+
+def _level(mean, cov, n_w, off_w, t):
+    """Per world: the rotation about the camera position ``t`` that turns the fitted plane's
+    normal ``n_w`` (world, 3) to +z, applied to the means (world, K, 3), covariances and plane."""
+    Rl = _level_rotation(n_w)
     mean = t + jnp.einsum("wij,wkj->wki", Rl, mean - t)
     cov = jnp.einsum("wij,wkjl,wml->wkim", Rl, cov, Rl)
     p0 = -off_w[:, None] * n_w  # the plane's point nearest the origin (n_w unit)
     p0 = t + jnp.einsum("wij,wj->wi", Rl, p0 - t)
     n_new = jnp.einsum("wij,wj->wi", Rl, n_w)
     return mean, cov, n_new, -jnp.sum(n_new * p0, -1)
+
+
+def _edge_yaw(points, mask, min_span: float = 0.3, max_yaw: float = 0.1):
+    """The yaw of the table's far edge in one levelled world frame, and whether it was measured.
+
+    ``points (H, W, 3)``: the frame's points in that frame; ``mask (H, W)``: the table's inliers.
+    Per image column the table point farthest along +y is an edge point (columns whose table ends
+    at a side edge or behind an object give outliers); a Theil-Sen line through every 4th column
+    (median of pairwise slopes), then a least-squares refit through the points within 1 cm of it.
+    Measured when at least 30 columns fit, they span ``min_span`` metres and the yaw is below
+    ``max_yaw`` radians."""
+    y = jnp.where(mask, points[..., 1], -jnp.inf)
+    j = jnp.argmax(y, axis=0)  # (W,) the farthest table pixel of each column
+    cols = jnp.arange(points.shape[1])
+    ex, ey = points[j, cols, 0], points[j, cols, 1]
+    ok = jnp.any(mask, axis=0) & jnp.isfinite(ex) & jnp.isfinite(ey)
+    ex, ey = jnp.where(ok, ex, 0.0), jnp.where(ok, ey, 0.0)
+    sx, sy, sok = ex[::4], ey[::4], ok[::4]
+    dx = sx[None] - sx[:, None]
+    pair = sok[None] & sok[:, None] & (dx > 0.05)
+    slope = jnp.where(pair, (sy[None] - sy[:, None]) / jnp.where(pair, dx, 1.0), jnp.inf)
+    flat = jnp.sort(slope.reshape(-1))
+    npair = jnp.sum(pair)
+    s0 = flat[jnp.maximum(npair // 2, 0)]
+    s0 = jnp.where(npair > 0, s0, 0.0)
+    b0 = jnp.sort(jnp.where(ok, ey - s0 * ex, jnp.inf))[jnp.maximum(jnp.sum(ok) // 2, 0)]
+    inl = ok & (jnp.abs(ey - s0 * ex - b0) < 0.01)
+    w = inl.astype(ex.dtype)
+    cnt = jnp.maximum(jnp.sum(w), 1.0)
+    mx, my = jnp.sum(w * ex) / cnt, jnp.sum(w * ey) / cnt
+    vx = jnp.sum(w * (ex - mx) ** 2)
+    s = jnp.sum(w * (ex - mx) * (ey - my)) / jnp.maximum(vx, 1e-12)
+    span = jnp.max(jnp.where(inl, ex, -jnp.inf)) - jnp.min(jnp.where(inl, ex, jnp.inf))
+    yaw = jnp.arctan(s)
+    good = (jnp.sum(inl) >= 30) & (span >= min_span) & (jnp.abs(yaw) < max_yaw) & (npair > 0)
+    return jnp.where(good, yaw, 0.0), good
+
+
+def _rotate_about_vertical(mean, cov, angle, t):
+    """Means (world, K, 3) and covariances turned by ``angle`` (world,) about the vertical line
+    through ``t``."""
+    c, s = jnp.cos(angle), jnp.sin(angle)
+    zero, one = jnp.zeros_like(c), jnp.ones_like(c)
+    Rz = jnp.stack(
+        [
+            jnp.stack([c, -s, zero], -1),
+            jnp.stack([s, c, zero], -1),
+            jnp.stack([zero, zero, one], -1),
+        ],
+        -2,
+    )
+    mean = t + jnp.einsum("wij,wkj->wki", Rz, mean - t)
+    cov = jnp.einsum("wij,wkjl,wml->wkim", Rz, cov, Rz)
+    return mean, cov
 
 
 def _perceive(geometry, T_true, T_nom, target_true, brightness, key, opts, slots, up_cam):
@@ -395,8 +464,15 @@ def _perceive(geometry, T_true, T_nom, target_true, brightness, key, opts, slots
     cov = jnp.einsum("ij,...jk,lk->...il", R, cov_c, R)
     n_w = per.plane_normal @ R.T  # plane n.x + offset = 0 in the camera frame
     off_w = per.plane_offset - jnp.sum(n_w * t, -1)
+    yaw_found = jnp.zeros(mean.shape[:1], bool)
     if opts.level:
+        if opts.table_edge:  # the far edge's yaw in the levelled frame (before mean is turned)
+            Rl = _level_rotation(n_w)
+            pts = t + jnp.einsum("wij,whvj->whvi", Rl @ R, clouds)
+            yaw, yaw_found = jax.vmap(_edge_yaw)(pts, per.labels == 0)
         mean, cov, n_w, off_w = _level(mean, cov, n_w, off_w, t)
+        if opts.table_edge:  # the edge runs along world x: undo its yaw about the camera
+            mean, cov = _rotate_about_vertical(mean, cov, -yaw, t)
     if opts.view_correction and not opts.support:  # support includes its own view model
         mean, cov = correct_front_view(mean, cov, t, n_w[:, None, :])
     d_h = jnp.linalg.norm(mean[..., :2] - target_true[:, None, :2], axis=-1)
@@ -426,5 +502,11 @@ def _perceive(geometry, T_true, T_nom, target_true, brightness, key, opts, slots
         obstacle_mask=o_mask & found[:, None],
         table_z=table_z,
     )
-    extra = dict(clouds=clouds, labels=per.labels, T_true=T_true, found_objects=per.object_mask)
+    extra = dict(
+        clouds=clouds,
+        labels=per.labels,
+        T_true=T_true,
+        found_objects=per.object_mask,
+        edge_found=yaw_found,
+    )
     return scene, found, extra

@@ -179,3 +179,56 @@ def test_front_strip_removes_the_range_noise_bias(setup):
         depth = np.sum((np.asarray(scene.target.mean)[:, :2] - true[:, :2]) * v, 1)
         bias[strip] = float(np.mean(depth[f]))
     assert bias[False] < -0.005 and abs(bias[True]) < 0.004, bias
+
+
+def test_edge_yaw_recovers_a_turned_table_edge():
+    """A grid of table points whose far edge (y = 0.45) is turned about a vertical axis by a known
+    yaw, with range-like noise, a hole where an object hides the edge and a side edge in view:
+    the fitted yaw matches the turn; a frame whose table points span too little is not measured."""
+    rng = np.random.default_rng(6)
+    H, W = 60, 176
+    xs = np.linspace(-0.5, 0.62, W)  # the right-most columns see past the side edge x = 0.6
+    ys = np.linspace(-0.2, 0.6, H)
+    X, Y = np.meshgrid(xs, ys)
+    on = (np.abs(X) <= 0.6) & (Y <= 0.45)
+    on &= ~((X > -0.1) & (X < 0.0) & (Y > 0.3))  # an object in front of the edge
+    P = np.stack([X, Y, np.full_like(X, 0.75)], -1)
+    P = P + rng.normal(scale=0.003, size=P.shape) * [1, 1, 0]
+    c = np.array([0.0, -0.95, 0.75])
+    for yaw in (-0.03, 0.0, 0.02, 0.035):
+        Rz = np.array([[np.cos(yaw), -np.sin(yaw), 0], [np.sin(yaw), np.cos(yaw), 0], [0, 0, 1]])
+        Q = c + (P - c) @ Rz.T
+        got, ok = camera._edge_yaw(jax.numpy.asarray(Q, jax.numpy.float32), jax.numpy.asarray(on))
+        assert bool(ok)
+        assert abs(float(got) - yaw) < np.radians(0.25), (yaw, float(got))
+    narrow = on & (np.abs(X) < 0.1)
+    _, ok = camera._edge_yaw(jax.numpy.asarray(P, jax.numpy.float32), jax.numpy.asarray(narrow))
+    assert not bool(ok)
+
+
+def test_table_edge_removes_the_calibration_yaw(setup):
+    """With a 1-2 degree calibration error, turning the levelled scene by the table edge's yaw
+    brings the targets' perceived centres closer to the true ones (on average, and the far ones
+    most), and to about what they are without any calibration error."""
+    model, specs, _, _ = setup
+    rng = np.random.default_rng(12)
+    worlds = sample_worlds(model, specs, np.arange(30) % 15, rng, WorldOptions())
+    true = np.asarray(worlds.true_scene.target.mean)
+    err = {}
+    for name, edge, cal in (
+        ("off", False, (1.0, 2.0)),
+        ("on", True, (1.0, 2.0)),
+        ("none", False, (0.0, 0.0)),
+    ):
+        o = camera.CameraOptions(table_edge=edge, calibration_deg=cal)
+        r = np.random.default_rng(3)  # the same camera errors for "off" and "on"
+        scene, found, extra = camera.perceive_worlds(model, worlds, jax.random.key(2), r, o)
+        f = np.asarray(found)
+        assert f.mean() > 0.9
+        if edge:
+            assert np.asarray(extra["edge_found"]).mean() > 0.9
+        e = np.linalg.norm(np.asarray(scene.target.mean)[:, :2] - true[:, :2], axis=1)
+        err[name] = (float(np.mean(e[f])), float(np.quantile(e[f], 0.9)))
+    assert err["on"][0] < 0.85 * err["off"][0], err
+    assert err["on"][1] < err["off"][1], err
+    assert err["on"][0] < err["none"][0] + 0.004, err
