@@ -374,10 +374,12 @@ def _level_rotation(n_w):
     return jnp.eye(3) + V + V @ V / (1.0 + jnp.maximum(c, 1e-3))[:, None, None]
 
 
-def _level(mean, cov, n_w, off_w, t):
+def _level(mean, cov, n_w, off_w, t, Rl=None):
     """Per world: the rotation about the camera position ``t`` that turns the fitted plane's
-    normal ``n_w`` (world, 3) to +z, applied to the means (world, K, 3), covariances and plane."""
-    Rl = _level_rotation(n_w)
+    normal ``n_w`` (world, 3) to +z, applied to the means (world, K, 3), covariances and plane.
+    ``Rl`` (world, 3, 3): that rotation, if already known (default: :func:`_level_rotation`), or
+    it followed by a turn about the vertical."""
+    Rl = _level_rotation(n_w) if Rl is None else Rl
     mean = t + jnp.einsum("wij,wkj->wki", Rl, mean - t)
     cov = jnp.einsum("wij,wkjl,wml->wkim", Rl, cov, Rl)
     p0 = -off_w[:, None] * n_w  # the plane's point nearest the origin (n_w unit)
@@ -407,9 +409,8 @@ def _edge_yaw(points, mask, min_span: float = 0.3, max_yaw: float = 0.1):
     slope = jnp.where(pair, (sy[None] - sy[:, None]) / jnp.where(pair, dx, 1.0), jnp.inf)
     flat = jnp.sort(slope.reshape(-1))
     npair = jnp.sum(pair)
-    s0 = flat[jnp.maximum(npair // 2, 0)]
-    s0 = jnp.where(npair > 0, s0, 0.0)
-    b0 = jnp.sort(jnp.where(ok, ey - s0 * ex, jnp.inf))[jnp.maximum(jnp.sum(ok) // 2, 0)]
+    s0 = jnp.where(npair > 0, flat[npair // 2], 0.0)
+    b0 = jnp.sort(jnp.where(ok, ey - s0 * ex, jnp.inf))[jnp.sum(ok) // 2]
     inl = ok & (jnp.abs(ey - s0 * ex - b0) < 0.01)
     w = inl.astype(ex.dtype)
     cnt = jnp.maximum(jnp.sum(w), 1.0)
@@ -422,12 +423,11 @@ def _edge_yaw(points, mask, min_span: float = 0.3, max_yaw: float = 0.1):
     return jnp.where(good, yaw, 0.0), good
 
 
-def _rotate_about_vertical(mean, cov, angle, t):
-    """Means (world, K, 3) and covariances turned by ``angle`` (world,) about the vertical line
-    through ``t``."""
+def _yaw_rotation(angle):
+    """``(world, 3, 3)``: rotations by ``angle`` (world,) about the vertical axis."""
     c, s = jnp.cos(angle), jnp.sin(angle)
     zero, one = jnp.zeros_like(c), jnp.ones_like(c)
-    Rz = jnp.stack(
+    return jnp.stack(
         [
             jnp.stack([c, -s, zero], -1),
             jnp.stack([s, c, zero], -1),
@@ -435,9 +435,6 @@ def _rotate_about_vertical(mean, cov, angle, t):
         ],
         -2,
     )
-    mean = t + jnp.einsum("wij,wkj->wki", Rz, mean - t)
-    cov = jnp.einsum("wij,wkjl,wml->wkim", Rz, cov, Rz)
-    return mean, cov
 
 
 def _perceive(geometry, T_true, T_nom, target_true, brightness, key, opts, slots, up_cam):
@@ -466,13 +463,12 @@ def _perceive(geometry, T_true, T_nom, target_true, brightness, key, opts, slots
     off_w = per.plane_offset - jnp.sum(n_w * t, -1)
     yaw_found = jnp.zeros(mean.shape[:1], bool)
     if opts.level:
-        if opts.table_edge:  # the far edge's yaw in the levelled frame (before mean is turned)
-            Rl = _level_rotation(n_w)
+        Rl = _level_rotation(n_w)
+        if opts.table_edge:  # the edge runs along world x: undo its yaw in the levelled frame
             pts = t + jnp.einsum("wij,whvj->whvi", Rl @ R, clouds)
             yaw, yaw_found = jax.vmap(_edge_yaw)(pts, per.labels == 0)
-        mean, cov, n_w, off_w = _level(mean, cov, n_w, off_w, t)
-        if opts.table_edge:  # the edge runs along world x: undo its yaw about the camera
-            mean, cov = _rotate_about_vertical(mean, cov, -yaw, t)
+            Rl = _yaw_rotation(-yaw) @ Rl  # a turn about the camera's vertical keeps the plane
+        mean, cov, n_w, off_w = _level(mean, cov, n_w, off_w, t, Rl)
     if opts.view_correction and not opts.support:  # support includes its own view model
         mean, cov = correct_front_view(mean, cov, t, n_w[:, None, :])
     d_h = jnp.linalg.norm(mean[..., :2] - target_true[:, None, :2], axis=-1)
