@@ -32,7 +32,12 @@ and ``inf`` if the candidate breaks the table rule (Eq. 9). Choices where the pa
   The default, 600, was chosen on the built-in kitchen objects (4-9 cm wide, 4-25 cm tall): with
   100 the hand backs off until its fingertips stop short of the object (the Gaussian tails beside
   the object cost more than 7 cm of delta); with 600 the fingertips reach past the target's centre
-  (measured with the default hand's 13 cm fingertip opening).
+  (measured with the default hand's 13 cm fingertip opening). The density beside a small or
+  flat target is higher (it scales with the target's peak density, ``1 / ((2 pi)^1.5 |Sigma|^0.5)``),
+  so with a fixed charge the hand hovers: a top grasp of the 4.5 cm Butter box kept its fingertips
+  above the box in 4 of 6 simulated trials. ``charge_density`` (default 4000 / m^3, about the
+  peak of an 8 cm coffee can) raises the slope in proportion to the peak above it
+  (:func:`charge_slope`): taller objects keep 600; the Butter box (peak 10 900) gets 1 630.
 """
 
 from __future__ import annotations
@@ -55,6 +60,7 @@ __all__ = [
     "is_inclined",
     "vertical_tilt",
     "row_costs",
+    "charge_slope",
 ]
 
 
@@ -68,6 +74,11 @@ class CostParams:
     """Largest palm-to-target distance swept, metres (also sets the obstacle reach, Eq. 11)."""
     delta_charge: Float[Array, ""]
     """``a_delta`` slope, density units (1/m^3) per metre of delta per hand point."""
+    charge_density: Float[Array, ""]
+    """1/m^3. A target whose peak density exceeds this (a small or flat object: the density
+    beside it is that much higher) has its ``delta_charge`` raised in proportion, so that the
+    charge keeps its weight against the density sum. 0: the charge is ``delta_charge`` for every
+    target."""
     table_clearance: Float[Array, ""]
     """Eq. 9: how far above the table every hand point must stay, metres."""
     obstacle_weight: Float[Array, ""]
@@ -83,6 +94,7 @@ class CostParams:
         *,
         delta_range: tuple[float, float] = (0.02, 0.25),
         delta_charge: float = 600.0,
+        charge_density: float = 4000.0,
         table_clearance: float = 0.02,
         obstacle_weight: float = 1.0,
         reach_sigmas: float = 3.0,
@@ -101,6 +113,7 @@ class CostParams:
             )
         check_non_negative(
             delta_charge=delta_charge,
+            charge_density=charge_density,
             table_clearance=table_clearance,
             obstacle_weight=obstacle_weight,
             reach_sigmas=reach_sigmas,
@@ -111,6 +124,7 @@ class CostParams:
             delta_min=jnp.asarray(lo, f32),
             delta_max=jnp.asarray(hi, f32),
             delta_charge=jnp.asarray(delta_charge, f32),
+            charge_density=jnp.asarray(charge_density, f32),
             table_clearance=jnp.asarray(table_clearance, f32),
             obstacle_weight=jnp.asarray(obstacle_weight, f32),
             reach_sigmas=jnp.asarray(reach_sigmas, f32),
@@ -166,6 +180,15 @@ def _obstacle_weights(
     return jnp.where(rel, params.obstacle_weight, jnp.zeros_like(params.obstacle_weight))
 
 
+def charge_slope(target: Gaussian, params: CostParams) -> Float[Array, ""]:
+    """``a_delta``'s slope per hand point for this target: ``delta_charge``, times the target's
+    peak density over ``charge_density`` where that is above 1 (and ``charge_density > 0``)."""
+    peak = jnp.exp(-gaussian.log_normalizer(target))
+    cd = params.charge_density
+    ratio = jnp.where(cd > 0, peak / jnp.where(cd > 0, cd, 1.0), 1.0)
+    return params.delta_charge * jnp.maximum(ratio, 1.0)
+
+
 def candidate_cost(
     alpha: Float[Array, ""],
     beta: Float[Array, ""],
@@ -184,7 +207,7 @@ def candidate_cost(
         return own + jnp.sum(weights * obs)
 
     collision = jnp.sum(jax.vmap(point_density)(p_world))
-    charge = params.delta_charge * float(hand.points.shape[0]) * delta
+    charge = charge_slope(scene.target, params) * float(hand.points.shape[0]) * delta
     feasible = jnp.min(p_world[:, 2]) >= scene.table_z + params.table_clearance
     total = jnp.where(feasible, collision + charge, jnp.inf)
     return CostTerms(total=total, collision=collision, feasible=feasible)
@@ -229,7 +252,7 @@ def row_costs(
 
     d = deltas[:, None]
     collision = jnp.sum(jnp.exp(A[None] + d * (B[None] + d * C[None])), axis=-1)
-    charge = params.delta_charge * float(hand.points.shape[0]) * deltas
+    charge = charge_slope(scene.target, params) * float(hand.points.shape[0]) * deltas
     lowest = jnp.min(q_world[:, 2]) - deltas * z_hand[2]
     feasible = lowest >= scene.table_z + params.table_clearance
     return jnp.where(feasible, collision + charge, jnp.inf)

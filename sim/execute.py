@@ -118,6 +118,11 @@ class ExecParams:
     lift_height: Float[Array, ""]
     reach_tolerance: Float[Array, ""]
     """Metres: IK must come this close to a grasp pose for it to count as reachable."""
+    stall_time: Float[Array, ""]
+    """Seconds: a transit to the pre-grasp pose that has not come 5 mm closer in this long (the
+    vector field held by a joint limit, e.g. the wrist's roll on the way to a top-down grasp, or
+    by its repellers) goes on in joint space, straight to the IK solution of the pre-grasp pose
+    (the repellers still act). Large: never."""
     target_margin: Float[Array, ""]
     """Metres: with ``expected_contacts``, a felt contact this close to the believed target's
     2-sigma footprint (horizontal) and below its 2-sigma top plus this margin is the target."""
@@ -150,6 +155,7 @@ class ExecParams:
         grip_torque: float = 0.8,
         lift_height: float = 0.10,
         reach_tolerance: float = 0.01,
+        stall_time: float = 0.75,
         target_margin: float = 0.06,
         expected_contacts: bool = True,
         drop_position=(-0.25, -0.05, 0.75),
@@ -172,6 +178,7 @@ class ExecParams:
             grip_torque=grip_torque,
             lift_height=lift_height,
             reach_tolerance=reach_tolerance,
+            stall_time=stall_time,
             target_margin=target_margin,
             drop_tolerance=drop_tolerance,
             carry_speed=carry_speed,
@@ -237,6 +244,8 @@ class _State:
     d: mjx.Data
     q_des: Array
     q_goal: Array
+    q_pre: Array
+    """The IK solution of the pre-grasp pose (the joint-space transit's goal after a stall)."""
     phase: Array
     t_phase: Array
     s: Array
@@ -253,6 +262,12 @@ class _State:
     scene: gg.Scene
     repellers: tuple[Array, Array]
     """``_repellers(scene)``: recomputed only when the scene changes (at a re-plan)."""
+    best_err: Array
+    """The smallest distance to the goal in this phase so far, metres."""
+    t_stall: Array
+    """Steps since the distance last fell 5 mm below ``best_err``."""
+    joint_mode: Array
+    """This phase's transit has stalled and goes on in joint space (:attr:`ExecParams.stall_time`)."""
     key: Array
 
 
@@ -315,8 +330,9 @@ class Executor:
 
     def _choose(self, p: ExecParams, scene: gg.Scene, q):
         """Plan, then the best candidate whose grasp and pre-grasp poses IK reaches (from the
-        current joints and from the start configurations). Returns (grasp, reachable, q_goal):
-        q_goal is the IK solution of the grasp, which the controller's null space heads for."""
+        current joints and from the start configurations). Returns (grasp, reachable, q_goal,
+        q_pre): q_goal is the IK solution of the grasp, which the controller's null space heads
+        for; q_pre the pre-grasp pose's (from the same start), the goal of a stalled transit."""
         seeds = plan_seeds(scene, self.hand, p.search, self.grid)
         starts = jnp.concatenate([q[None], jnp.asarray(self.q_starts)])
 
@@ -330,17 +346,20 @@ class Executor:
         def reach(pos, R):
             qs, ep, er = solve(pos, R)
             ok1 = (ep < p.reach_tolerance) & (er < 0.05)
-            _, ep2, er2 = solve(pos - p.pre_distance * R[:, 2], R)
+            qs2, ep2, er2 = solve(pos - p.pre_distance * R[:, 2], R)
             ok2 = (ep2 < p.reach_tolerance) & (er2 < 0.05)
             both = ok1 & ok2
             j = jnp.argmax(both)
-            return jnp.any(both), qs[j]
+            return jnp.any(both), both[0], qs[j], qs2[j]
 
-        ok, q_goal = jax.vmap(reach)(seeds.position, seeds.rotation)
+        ok, ok_here, q_goal, q_pre = jax.vmap(reach)(seeds.position, seeds.rotation)
         ok = ok & jnp.isfinite(seeds.cost)
-        k = jnp.argmax(ok)  # the first reachable (seeds are sorted by cost)
+        # the first reachable (seeds are sorted by cost), one that IK reaches from the current
+        # joints first: the controller starts from there (from another start configuration it
+        # can stall at a joint limit on the way, e.g. the wrist's roll for a top-down grasp)
+        k = jnp.argmax(ok.astype(jnp.int32) * (1 + (ok_here & ok)))
         grasp = jax.tree.map(lambda x: x[k], seeds)
-        return grasp, ok[k], q_goal[k]
+        return grasp, ok[k], q_goal[k], q_pre[k]
 
     def _control(self, st: _State, p: ExecParams, m, active_sensing: bool, close_cmd, carry=None):
         """One 240 Hz control step and one physics step. ``carry`` (transport): ``(p_hand_object,
@@ -400,6 +419,15 @@ class Executor:
         w = control._clip_norm(cp.rot_gain * control.orientation_error(R_goal, R), cp.max_turn)
         J = control.jacobian(pos, anchors, axes)
         dq = control.dls_from_jacobian(self.kin, q, J, jnp.concatenate([v, w]), cp, st.q_goal)
+        if carry is None and close_cmd is None:
+            # a stalled transit: straight to the pre-grasp's IK solution in joint space, the
+            # repellers (the vector field less its attractor) still pushing
+            v_att = control._clip_norm(cp.pos_gain * (goal - pos), cp.max_speed)
+            push = control.dls_from_jacobian(
+                self.kin, q, J, jnp.concatenate([v - v_att, jnp.zeros(3)]), cp
+            )
+            dq_joint = control._clip_norm(cp.pos_gain * (st.q_pre - q), cp.max_turn) + push
+            dq = jnp.where(st.joint_mode & ((ph == VIA) | (ph == PRE)), dq_joint, dq)
         lo, hi = self.kin.limits[:, 0], self.kin.limits[:, 1]
         q_des = jnp.clip(st.q_des + dq * self.dt, lo, hi)
         q_des = jnp.clip(q_des, q - 0.3, q + 0.3)
@@ -449,12 +477,21 @@ class Executor:
         p_hold = jnp.where(retreat, pos - p.retreat_distance * z, st.p_hold)
         p_hold = jnp.where((new_phase == READY) & (ph != READY), st.p_grasp, p_hold)
         t_phase = jnp.where(new_phase == ph, st.t_phase + 1, 0)
+        changed = new_phase != ph
+        improved = err < st.best_err - 0.005
+        best_err = jnp.where(changed, jnp.inf, jnp.where(improved, err, st.best_err))
+        t_stall = jnp.where(changed | improved, 0, st.t_stall + 1)
+        stalled = ((ph == VIA) | (ph == PRE)) & (t_stall * self.dt > p.stall_time)
+        joint_mode = ~changed & (st.joint_mode | stalled)
         st = dataclasses.replace(
             st,
             d=d,
             q_des=q_des,
             phase=new_phase,
             t_phase=t_phase,
+            best_err=best_err,
+            t_stall=t_stall,
+            joint_mode=joint_mode,
             s=jnp.where(new_phase == APPROACH, s, 0.0),
             p_hold=p_hold,
             filt=filt,
@@ -494,12 +531,13 @@ class Executor:
         m = self._world_model(w)
         d = self.initial_data(m, w)
         q0 = jnp.asarray(self.q_home)
-        grasp, ok, q_goal = self._choose(p, w.scene, q0)
+        grasp, ok, q_goal, q_pre = self._choose(p, w.scene, q0)
         pos0, R0, _, _ = control.forward_kinematics(self.kin, q0)
         st = _State(
             d=d,
             q_des=q0,
             q_goal=q_goal,
+            q_pre=q_pre,
             phase=jnp.where(ok, VIA, STUCK).astype(jnp.int32),
             t_phase=jnp.int32(0),
             s=jnp.float32(0.0),
@@ -515,6 +553,9 @@ class Executor:
             unreachable=~ok,
             scene=w.scene,
             repellers=_repellers(w.scene),
+            best_err=jnp.float32(jnp.inf),
+            t_stall=jnp.int32(0),
+            joint_mode=jnp.bool_(False),
             key=key,
         )
         n_att = cfg.steps(cfg.attempt_time, self.dt)
@@ -541,7 +582,7 @@ class Executor:
                 table_z=sc.table_z,
             )
             q = st.d.qpos[:7]
-            new_grasp, ok, q_goal = self._choose(p, added, q)
+            new_grasp, ok, q_goal, q_pre = self._choose(p, added, q)
             scene = jax.tree.map(lambda a, b: jnp.where(replan, a, b), added, sc)
             pick = lambda a, b: jnp.where(replan, a, b)  # noqa: E731
             st = dataclasses.replace(
@@ -553,6 +594,10 @@ class Executor:
                 p_grasp=pick(new_grasp.position, st.p_grasp),
                 R_grasp=pick(new_grasp.rotation, st.R_grasp),
                 q_goal=pick(q_goal, st.q_goal),
+                q_pre=pick(q_pre, st.q_pre),
+                best_err=jnp.where(replan, jnp.inf, st.best_err),
+                t_stall=jnp.where(replan, 0, st.t_stall),
+                joint_mode=st.joint_mode & ~replan,
                 phase=jnp.where(replan, jnp.where(ok, VIA, STUCK), st.phase).astype(jnp.int32),
                 t_phase=jnp.where(replan, 0, st.t_phase),
                 collided=jnp.where(replan, False, st.collided),

@@ -68,8 +68,10 @@ def cost(
     table_clearance,
     obstacle_weight=1.0,
     reach_sigmas=3.0,
+    charge_density=0.0,
 ):
-    """Returns (total, collision, feasible) for one candidate."""
+    """Returns (total, collision, feasible) for one candidate. With ``charge_density > 0`` the
+    charge's slope grows by the target's peak density over it, where that exceeds 1."""
     points = hand_points(alpha, beta, delta, target_mean, pts)
     rel = relevant(target_mean, obs_means, obs_covs, pts, delta_max, reach_sigmas)
     collision = 0.0
@@ -79,7 +81,11 @@ def cost(
             if r:
                 collision += obstacle_weight * density(p, m, c)
     feasible = all(p[2] >= table_z + table_clearance for p in points)
-    total = collision + delta_charge * len(points) * delta if feasible else math.inf
+    slope = delta_charge
+    if charge_density > 0:
+        peak = 1.0 / math.sqrt((2 * math.pi) ** 3 * np.linalg.det(np.asarray(target_cov, float)))
+        slope = delta_charge * max(1.0, peak / charge_density)
+    total = collision + slope * len(points) * delta if feasible else math.inf
     return total, collision, feasible
 
 

@@ -42,6 +42,7 @@ def ref_cost(raw, alpha, beta, delta, params):
         delta_max=float(params.delta_max),
         delta_charge=float(params.delta_charge),
         table_clearance=float(params.table_clearance),
+        charge_density=float(params.charge_density),
     )
 
 
@@ -49,7 +50,9 @@ def ref_cost(raw, alpha, beta, delta, params):
 def test_candidate_cost_matches_numpy_reference(seed):
     rng = np.random.default_rng(seed)
     scene, raw = random_scene(rng, n_obs=seed % 6)
-    params = gg.CostParams.create()
+    # odd seeds: the charge scaled by the target's peak density (their targets' peaks, 160 to
+    # 1700 / m^3, lie on both sides of 500)
+    params = gg.CostParams.create(charge_density=500.0 * (seed % 2))
     cands = np.stack(
         [
             rng.uniform(0, math.pi / 2, 16),

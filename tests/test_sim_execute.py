@@ -103,6 +103,28 @@ def test_planted_obstacle_is_felt_by_finger1_and_the_retry_succeeds(object_name)
     assert np.mean(out_blind.success) < np.mean(out.success)
 
 
+def test_a_stalled_transit_goes_on_in_joint_space():
+    """Top-down grasps of the flat Butter box: on the way from the side-approach home the vector
+    field can turn the wrist's roll into its limit and hold the hand 1-2 cm off the pre-grasp
+    pose for good (IK, free of the path, reaches it). With ``stall_time`` the transit goes on in
+    joint space to the pre-grasp's IK solution; without it (never) those worlds never close."""
+    spec = resolve_objects("Butter box")[0]
+    ex = executor_for(spec, ExecConfig(retry=True, **CFG))
+    opts = WorldOptions(perception="exact", p_hidden=0.0, max_visible=0)
+    reached = {}
+    for stall in (1000.0, 0.75):
+        n = 0
+        for seed in (0, 2):
+            w = sample_worlds(
+                ex.model, [spec], np.zeros(BATCH, int), np.random.default_rng(seed), opts
+            )
+            out = jax.device_get(ex(w, ExecParams.create(stall_time=stall), jax.random.key(0)))
+            assert np.all(out.finite)
+            n += int(np.sum(out.reached))
+        reached[stall] = n
+    assert reached[0.75] >= 7 and reached[0.75] >= reached[1000.0] + 2, reached
+
+
 def test_random_batch_stays_finite_and_consistent():
     res = sim.run_trials(
         ["Sponge", "pringles_can", "Mug", "Iced Tea box"], 2, seed=3, batch_size=BATCH, **CFG
