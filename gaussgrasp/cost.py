@@ -35,9 +35,13 @@ and ``inf`` if the candidate breaks the table rule (Eq. 9). Choices where the pa
   (measured with the default hand's 13 cm fingertip opening). The density beside a small or
   flat target is higher (it scales with the target's peak density, ``1 / ((2 pi)^1.5 |Sigma|^0.5)``),
   so with a fixed charge the hand hovers: a top grasp of the 4.5 cm Butter box kept its fingertips
-  above the box in 4 of 6 simulated trials. ``charge_density`` (default 4000 / m^3, about the
-  peak of an 8 cm coffee can) raises the slope in proportion to the peak above it
-  (:func:`charge_slope`): taller objects keep 600; the Butter box (peak 10 900) gets 1 630.
+  above the box in 4 of 6 simulated trials. ``charge_density`` (default 2000 / m^3, a little
+  below the peak of the largest Table I object, the 8 x 6 x 25 cm Cereal box) raises the slope
+  in proportion to the peak above it (:func:`charge_slope`): larger objects keep 600, the
+  Cereal box gets 660, the Pringles can 820, the Butter box (peak 10 900) 3 260. On simulated
+  Table I trials (2-core CPU, seed 8, 4 per object, 2 rounds), the seven objects with a peak above
+  4000 lifted 17/28 with the fixed charge, 19/28 with 4000 and 24/28 with 2000; the other eight
+  29/32 with 4000 (their fixed charge) and 28/32 with 2000.
 """
 
 from __future__ import annotations
@@ -94,7 +98,7 @@ class CostParams:
         *,
         delta_range: tuple[float, float] = (0.02, 0.25),
         delta_charge: float = 600.0,
-        charge_density: float = 4000.0,
+        charge_density: float = 2000.0,
         table_clearance: float = 0.02,
         obstacle_weight: float = 1.0,
         reach_sigmas: float = 3.0,

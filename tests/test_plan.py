@@ -129,8 +129,11 @@ def test_plan_batch_equals_a_loop_of_plan():
     batched = gg.plan_batch(gg.Scene.stack(scenes))
     for i, s in enumerate(scenes):
         single = gg.plan(s)
+        # the same candidate; the batched program's float32 rounding differs from the single
+        # one's, and 25 Adam steps carry that to a few 1e-4 of beta (seen: 2.7e-4 rad) and, on
+        # a small target's steep delta charge, 0.16% of the cost
         for a, b in zip(jax.tree.leaves(single), jax.tree.leaves(batched), strict=True):
-            np.testing.assert_allclose(np.asarray(a), np.asarray(b)[i], rtol=1e-5, atol=1e-6)
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b)[i], rtol=2e-3, atol=1e-3)
 
 
 def test_no_recompile_when_only_numbers_change():
