@@ -1,6 +1,6 @@
 """Grasp execution in MJX (sim.execute, sim.run_trials): exact knowledge grasps every Table I
-object, a planted obstacle is felt by the finger that hits it and only then, the retry succeeds
-where the blind grasp fails, and long random batches stay finite.
+object, a planted obstacle is felt by the finger that hits it and only then and the retry
+succeeds, a stalled transit goes on in joint space, and long random batches stay finite.
 
 CPU-sized: every test uses the same two compiled programs (retry on / off) and batches of 4."""
 
@@ -53,9 +53,11 @@ def _planted(object_name: str, plant: bool, seed: int = 0):
     opts = WorldOptions(perception="exact", p_hidden=0.0, max_visible=0)
     w = sample_worlds(ex.model, [spec], np.zeros(1, int), np.random.default_rng(seed), opts)
     w = jax.tree.map(lambda x: jnp.repeat(x, BATCH, axis=0), w)  # one world, 4 noise draws
-    scene = jax.tree.map(lambda x: x[0], w.scene)
-    grasp = gg.plan(scene, num_candidates=4096)
-    tip = np.asarray(grasp.finger_points[8])  # finger1's tip at the grasp
+    # finger1's tip at the grasp the executor chooses (its beta range and reach check) in the
+    # clear world
+    clear = jax.device_get(ex(w, ExecParams.create(expected_contacts=False), jax.random.key(0)))
+    pos, R = np.asarray(clear.grasp_position)[0, 0], np.asarray(clear.grasp_rotation)[0, 0]
+    tip = pos + R @ np.asarray(ex.hand.points[8])
     mocap = np.asarray(w.mocap_pos).copy()
     size = np.asarray(w.geom_size).copy()
     rb = np.asarray(w.geom_rbound).copy()
@@ -100,29 +102,36 @@ def test_planted_obstacle_is_felt_by_finger1_and_the_retry_succeeds(object_name)
     out_blind = jax.device_get(blind(planted, params, jax.random.key(0)))
     assert np.all(out_blind.attempts == 1)
     assert np.all(out_blind.collisions >= 1)  # felt, but ignored
-    assert np.mean(out_blind.success) < np.mean(out.success)
+    # NOT asserted any more: that the blind grasp fails here. Since the delta charge scales with
+    # the target's density (CostParams.charge_density) the bottle is grasped deeper and the blind
+    # grasp lifts it past the blocked finger (also with a 6 cm tall obstacle): 4/4, like the retry
 
 
 def test_a_stalled_transit_goes_on_in_joint_space():
     """Top-down grasps of the flat Butter box: on the way from the side-approach home the vector
     field can turn the wrist's roll into its limit and hold the hand 1-2 cm off the pre-grasp
     pose for good (IK, free of the path, reaches it). With ``stall_time`` the transit goes on in
-    joint space to the pre-grasp's IK solution; without it (never) those worlds never close."""
+    joint space to the pre-grasp's IK solution; without it (never) those worlds never close.
+    The batch: four worlds (of seeds 0, 0, 1, 2) whose transit stalled without it."""
     spec = resolve_objects("Butter box")[0]
     ex = executor_for(spec, ExecConfig(retry=True, **CFG))
     opts = WorldOptions(perception="exact", p_hidden=0.0, max_visible=0)
+    pool = {
+        seed: sample_worlds(
+            ex.model, [spec], np.zeros(BATCH, int), np.random.default_rng(seed), opts
+        )
+        for seed in (0, 1, 2)
+    }
+    picks = [(0, 0), (0, 2), (1, 1), (2, 3)]
+    w = jax.tree.map(
+        lambda *xs: jnp.stack(xs), *[jax.tree.map(lambda x, i=i: x[i], pool[s]) for s, i in picks]
+    )
     reached = {}
     for stall in (1000.0, 0.75):
-        n = 0
-        for seed in (0, 2):
-            w = sample_worlds(
-                ex.model, [spec], np.zeros(BATCH, int), np.random.default_rng(seed), opts
-            )
-            out = jax.device_get(ex(w, ExecParams.create(stall_time=stall), jax.random.key(0)))
-            assert np.all(out.finite)
-            n += int(np.sum(out.reached))
-        reached[stall] = n
-    assert reached[0.75] >= 7 and reached[0.75] >= reached[1000.0] + 2, reached
+        out = jax.device_get(ex(w, ExecParams.create(stall_time=stall), jax.random.key(0)))
+        assert np.all(out.finite)
+        reached[stall] = int(np.sum(out.reached))
+    assert reached[1000.0] <= 1 and reached[0.75] >= 3, reached
 
 
 def test_random_batch_stays_finite_and_consistent():
