@@ -243,14 +243,26 @@ def dls_velocity(
     return dls_from_jacobian(kin, q, jacobian(p, anchors, axes), twist, params)
 
 
+def damped_pinv(J: Float[Array, "6 7"], damping) -> Float[Array, "7 6"]:
+    """The damped least squares inverse ``J^T (J J^T + damping^2 I)^-1``."""
+    A = J @ J.T + damping**2 * jnp.eye(6)
+    return J.T @ jnp.linalg.solve(A, jnp.eye(6))
+
+
 def dls_from_jacobian(
-    kin: ArmKinematics, q, J: Float[Array, "6 7"], twist, params: ControlParams, q_rest=None
+    kin: ArmKinematics,
+    q,
+    J: Float[Array, "6 7"],
+    twist,
+    params: ControlParams,
+    q_rest=None,
+    J_pinv=None,
 ):
     """:func:`dls_velocity` for a Jacobian already at hand. ``q_rest`` (e.g. the IK solution of
     the goal) adds a null-space pull toward it, so the redundancy heads for a configuration known
-    to reach the goal."""
-    A = J @ J.T + params.damping**2 * jnp.eye(6)
-    J_pinv = J.T @ jnp.linalg.solve(A, jnp.eye(6))
+    to reach the goal. ``J_pinv``: :func:`damped_pinv` of ``J``, if already computed."""
+    if J_pinv is None:
+        J_pinv = damped_pinv(J, params.damping)
     dq = J_pinv @ twist
     lo, hi = kin.limits[:, 0], kin.limits[:, 1]
     mid, half = (lo + hi) / 2, (hi - lo) / 2

@@ -418,13 +418,15 @@ class Executor:
             v = v + v_obj + control.detour(push, goal - pos)
         w = control._clip_norm(cp.rot_gain * control.orientation_error(R_goal, R), cp.max_turn)
         J = control.jacobian(pos, anchors, axes)
-        dq = control.dls_from_jacobian(self.kin, q, J, jnp.concatenate([v, w]), cp, st.q_goal)
+        J_pinv = control.damped_pinv(J, cp.damping)
+        twist = jnp.concatenate([v, w])
+        dq = control.dls_from_jacobian(self.kin, q, J, twist, cp, st.q_goal, J_pinv)
         if carry is None and close_cmd is None:
             # a stalled transit: straight to the pre-grasp's IK solution in joint space, the
             # repellers (the vector field less its attractor) still pushing
             v_att = control._clip_norm(cp.pos_gain * (goal - pos), cp.max_speed)
             push = control.dls_from_jacobian(
-                self.kin, q, J, jnp.concatenate([v - v_att, jnp.zeros(3)]), cp
+                self.kin, q, J, jnp.concatenate([v - v_att, jnp.zeros(3)]), cp, J_pinv=J_pinv
             )
             dq_joint = control._clip_norm(cp.pos_gain * (st.q_pre - q), cp.max_turn) + push
             dq = jnp.where(st.joint_mode & ((ph == VIA) | (ph == PRE)), dq_joint, dq)
