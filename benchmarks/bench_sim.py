@@ -171,7 +171,7 @@ def main(
     # the whole trial program
     params = ExecParams.create()
     cfg = ex.config
-    total_steps = cfg.max_attempts * cfg.steps(cfg.attempt_time, ex.dt) + sum(
+    total_steps = ex.attempt_steps() + sum(
         cfg.steps(t, ex.dt) for t in (cfg.close_time, cfg.lift_time, cfg.hold_time)
     )
     for n in trial_batch if info["platform"] != "cpu" else (2,):

@@ -6,6 +6,7 @@ it (through the algebraically identical :func:`row_costs`) and refines with its 
 The cost of a candidate with hand points ``p_i`` (Eq. 3) is
 
     C = sum_i [ N(p_i; target) + w_obs * sum_{o relevant} N(p_i; o) ]      (Eq. 12-13)
+        + w_app * mean_f sum_i w_obs * sum_{o relevant} N(p_i - f d_app z; o)  (the approach)
         + a_delta(delta)                                                     (delta charge)
 
 and ``inf`` if the candidate breaks the table rule (Eq. 9). Choices where the paper is ambiguous:
@@ -26,6 +27,16 @@ and ``inf`` if the candidate breaks the table rule (Eq. 9). Choices where the pa
   ``delta_max + max_i |P_i|`` about the target's mean, so an obstacle counts when its
   ``reach_sigmas``-sigma region (radius ``reach_sigmas * sqrt(trace Sigma_o)``, a bound on its
   largest axis) enters that ball. Other obstacles contribute exactly nothing.
+- **The approach (not in the paper).** The hand reaches the grasp along its approach axis ``z``
+  from the pre-grasp pose ``approach_distance`` (``d_app``, 13 cm) behind it. The paper's cost
+  scores the grasp pose alone, so a grasp whose pre-grasp pose puts a finger into a neighbour
+  costs what a clear one does, and a contact felt there (Eq. 13 adds it as an obstacle) leaves
+  the cost of that grasp unchanged: the re-plan chose the same grasp and hit the same neighbour
+  again (simulated Table I, 2-core CPU, seed 6: 5 of 15 failures). The obstacles' density at the
+  hand points moved back by ``f d_app`` for ``f`` in :data:`APPROACH_FRACTIONS` (half way and the
+  pre-grasp) is charged, averaged over the two poses and weighted by ``approach_weight``; the
+  target's own density there is not (the fingers pass beside it). ``approach_distance = 0``:
+  the paper's cost. Eq. 11's reach grows by ``approach_distance``.
 - **a_delta.** "Charges for a further delta": ``a_delta = delta_charge * n_points * delta``, linear
   in delta and in the number of hand points (so it keeps its weight against the density sum, which
   also grows with the number of points). ``delta_charge`` is in density units per metre per point.
@@ -68,6 +79,11 @@ __all__ = [
 ]
 
 
+APPROACH_FRACTIONS = (0.5, 1.0)
+"""Where on the approach (fractions of ``CostParams.approach_distance`` behind the grasp) the
+obstacles' density at the hand points is charged."""
+
+
 @pytree_dataclass
 class CostParams:
     """The tunable numbers of the cost; all array leaves, so changing them never recompiles."""
@@ -92,6 +108,12 @@ class CostParams:
     upright_tolerance: Float[Array, ""]
     """Tilt (radians) of the target's vertical principal axis above which alpha is swept
     continuously (see :func:`is_inclined`)."""
+    approach_distance: Float[Array, ""]
+    """Metres: the hand comes in along its approach axis from this far behind the grasp (the
+    pre-grasp pose). The obstacles' density at the hand points on that way (half way and at the
+    pre-grasp) is charged too (``approach_weight``). 0: the paper's cost, the grasp pose alone."""
+    approach_weight: Float[Array, ""]
+    """Weight of the mean obstacle density sum over the approach's two poses."""
 
     @staticmethod
     def create(
@@ -103,6 +125,8 @@ class CostParams:
         obstacle_weight: float = 1.0,
         reach_sigmas: float = 3.0,
         upright_tolerance_deg: float = 10.0,
+        approach_distance: float = 0.13,
+        approach_weight: float = 1.0,
     ) -> CostParams:
         """Validated parameters; ``ValueError`` names the field that is out of range."""
         try:
@@ -122,6 +146,8 @@ class CostParams:
             obstacle_weight=obstacle_weight,
             reach_sigmas=reach_sigmas,
             upright_tolerance_deg=upright_tolerance_deg,
+            approach_distance=approach_distance,
+            approach_weight=approach_weight,
         )
         f32 = jnp.float32
         return CostParams(
@@ -133,6 +159,8 @@ class CostParams:
             obstacle_weight=jnp.asarray(obstacle_weight, f32),
             reach_sigmas=jnp.asarray(reach_sigmas, f32),
             upright_tolerance=jnp.deg2rad(jnp.asarray(upright_tolerance_deg, f32)),
+            approach_distance=jnp.asarray(approach_distance, f32),
+            approach_weight=jnp.asarray(approach_weight, f32),
         )
 
 
@@ -143,7 +171,10 @@ class CostTerms:
     total: Float[Array, "*batch"]
     """``collision + a_delta``, or inf where infeasible; what the planner minimizes."""
     collision: Float[Array, "*batch"]
-    """The density sum (Eq. 12-13) alone."""
+    """The density sum (Eq. 12-13) alone, at the grasp pose."""
+    approach: Float[Array, "*batch"]
+    """The approach's charge: ``approach_weight`` times the mean obstacle density sum at the
+    approach's poses (0 with ``approach_distance = 0``)."""
     feasible: Bool[Array, "*batch"]
     """Whether the candidate passes the table rule (Eq. 9)."""
 
@@ -153,7 +184,7 @@ def relevant_obstacles(
 ) -> Bool[Array, " obstacle"]:
     """Eq. 10-11: which obstacles the hand can touch (see the module docstring), unbatched."""
     hand_radius = jnp.max(jnp.linalg.norm(hand.points, axis=-1))
-    reach = params.delta_max + hand_radius
+    reach = params.delta_max + params.approach_distance + hand_radius
     d = scene.obstacles.mean - scene.target.mean[None]
     dist = jnp.sqrt(jnp.sum(d * d, axis=-1))
     extent = params.reach_sigmas * jnp.sqrt(jnp.trace(scene.obstacles.cov, axis1=-2, axis2=-1))
@@ -184,6 +215,11 @@ def _obstacle_weights(
     return jnp.where(rel, params.obstacle_weight, jnp.zeros_like(params.obstacle_weight))
 
 
+def _approach_weight(params: CostParams) -> Float[Array, ""]:
+    """``approach_weight``, or 0 without an approach (``approach_distance = 0``)."""
+    return jnp.where(params.approach_distance > 0, params.approach_weight, 0.0)
+
+
 def charge_slope(target: Gaussian, params: CostParams) -> Float[Array, ""]:
     """``a_delta``'s slope per hand point for this target: ``delta_charge``, times the target's
     peak density over ``charge_density`` where that is above 1 (and ``charge_density > 0``)."""
@@ -205,16 +241,22 @@ def candidate_cost(
     p_world = hand_points(alpha, beta, delta, scene.target.mean, hand)
     weights = _obstacle_weights(scene, hand, params)
 
-    def point_density(p):
-        own = gaussian.density(p, scene.target)
+    def obstacle_density(p):
         obs = jax.vmap(gaussian.density, in_axes=(None, 0))(p, scene.obstacles)
-        return own + jnp.sum(weights * obs)
+        return jnp.sum(weights * obs)
 
-    collision = jnp.sum(jax.vmap(point_density)(p_world))
+    own = jax.vmap(gaussian.density, in_axes=(0, None))(p_world, scene.target)
+    collision = jnp.sum(own) + jnp.sum(jax.vmap(obstacle_density)(p_world))
+    z_hand = hand_rotation(alpha, beta)[:, 2]
+    approach = jnp.zeros_like(collision)
+    for frac in APPROACH_FRACTIONS:  # the hand points further back along the approach axis
+        back = p_world - (frac * params.approach_distance) * z_hand[None]
+        approach = approach + jnp.sum(jax.vmap(obstacle_density)(back))
+    approach = _approach_weight(params) * approach / len(APPROACH_FRACTIONS)
     charge = charge_slope(scene.target, params) * float(hand.points.shape[0]) * delta
     feasible = jnp.min(p_world[:, 2]) >= scene.table_z + params.table_clearance
-    total = jnp.where(feasible, collision + charge, jnp.inf)
-    return CostTerms(total=total, collision=collision, feasible=feasible)
+    total = jnp.where(feasible, collision + approach + charge, jnp.inf)
+    return CostTerms(total=total, collision=collision, approach=approach, feasible=feasible)
 
 
 def row_costs(
@@ -256,6 +298,14 @@ def row_costs(
 
     d = deltas[:, None]
     collision = jnp.sum(jnp.exp(A[None] + d * (B[None] + d * C[None])), axis=-1)
+    # the approach: the obstacles' rows (not the target's) at delta + frac * approach_distance
+    P = q_world.shape[0]
+    Ao, Bo, Co = A[P:][None], B[P:][None], C[P:][None]
+    approach = jnp.zeros_like(collision)
+    for frac in APPROACH_FRACTIONS:
+        e = d + frac * params.approach_distance
+        approach = approach + jnp.sum(jnp.exp(Ao + e * (Bo + e * Co)), axis=-1)
+    collision = collision + _approach_weight(params) * approach / len(APPROACH_FRACTIONS)
     charge = charge_slope(scene.target, params) * float(hand.points.shape[0]) * deltas
     lowest = jnp.min(q_world[:, 2]) - deltas * z_hand[2]
     feasible = lowest >= scene.table_z + params.table_clearance

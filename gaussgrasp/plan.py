@@ -327,7 +327,8 @@ def plan(scene: Scene, hand: HandModel | None = None, **options: Any) -> Grasp:
         beta_range ((-pi/2, pi/2)): radians, end excluded.
         delta_range ((0.02, 0.25)): metres.
         num_seeds (8), refine_steps (25): the refinement.
-        delta_charge, table_clearance, obstacle_weight, reach_sigmas, upright_tolerance_deg:
+        delta_charge, charge_density, table_clearance, obstacle_weight, reach_sigmas,
+            upright_tolerance_deg, approach_distance (0.13; 0: the paper's cost), approach_weight:
             see :class:`gaussgrasp.cost.CostParams`.
 
     Returns a :class:`Grasp` whose ``cost`` equals ``grasp_cost`` at its own (alpha, beta, delta).

@@ -11,7 +11,8 @@ For one world (vmapped over the batch in :func:`execute`):
    torque exceeds ``torque_threshold`` while the hand moves in reports a collision, unless its
    tip is where the target is believed to be (within ``target_margin`` of the target's 2-sigma
    footprint and below its top): touching the target on the way in is expected, not a collision
-   (``ExecParams.expected_contacts``; off, every contact is one, as in the paper);
+   (``ExecParams.expected_contacts``; off, every contact is one, as in the paper); nor is a
+   fingertip at the believed table plane (``table_margin``);
 4. on a collision (with retries on): back off ``retreat_distance``, add the finger tip's position
    as an obstacle Gaussian (Eq. 13, std ``contact_std``), re-plan, and approach again, at most
    ``max_attempts`` times in all. Without retries the approach goes on blind;
@@ -25,7 +26,8 @@ For one world (vmapped over the batch in :func:`execute`):
    obstacle on the way (the model must let them collide: ``executor_for`` builds it so).
 
 Every world runs all the steps; a world that is done waits. Nothing returns to Python per step:
-attempts are a ``lax.scan`` whose body is the re-plan and a ``lax.scan`` of simulation steps.
+the attempts' time is a ``lax.scan`` over ``replan_interval`` slots whose body is a ``lax.scan`` of
+simulation steps and the re-plan of the worlds whose back-off is done.
 """
 
 from __future__ import annotations
@@ -73,7 +75,13 @@ class ExecConfig:
 
     max_attempts: int = 3
     attempt_time: float = 4.5
-    """Seconds of simulation per attempt (move to pre-grasp, approach, back off)."""
+    """Seconds of simulation per attempt (move to pre-grasp, approach, back off): the attempts
+    take ``max_attempts * attempt_time`` in all (``attempt_time`` without retries), however they
+    share it: a slow transit goes on, a quick back-off re-plans early."""
+    replan_interval: float = 0.5
+    """Seconds: a world whose back-off after a felt collision is done re-plans at the next
+    multiple of this (the attempts' time is one ``lax.scan`` of this many seconds' steps each;
+    ``attempt_time``: a re-plan only at the end of an attempt's time)."""
     close_time: float = 1.0
     lift_time: float = 1.5
     hold_time: float = 10.0
@@ -91,6 +99,14 @@ class ExecConfig:
     """Seconds to lower the carried object (at most 50%: the hand opens once the palm is down),
     open the hand (20%) and back out and up (30%)."""
 
+    def __post_init__(self):
+        if not (isinstance(self.max_attempts, int) and self.max_attempts >= 1):
+            raise ValueError(f"max_attempts must be an integer >= 1; got {self.max_attempts!r}")
+        for name in ("attempt_time", "replan_interval"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be a positive number of seconds; got {v!r}")
+
     def steps(self, seconds: float, dt: float) -> int:
         return max(1, int(round(seconds / dt)))
 
@@ -101,6 +117,8 @@ class ExecParams:
 
     control: control.ControlParams
     search: SearchParams
+    """The planner's (default: beta in :data:`BETA_RANGE`, the cost's approach from
+    ``pre_distance``)."""
     pre_distance: Float[Array, ""]
     via_height: Float[Array, ""]
     """Metres: the hand first goes this far above the pre-grasp pose, then down to it."""
@@ -126,6 +144,11 @@ class ExecParams:
     target_margin: Float[Array, ""]
     """Metres: with ``expected_contacts``, a felt contact this close to the believed target's
     2-sigma footprint (horizontal) and below its 2-sigma top plus this margin is the target."""
+    table_margin: Float[Array, ""]
+    """Metres: a felt contact whose fingertip is this close above the believed table plane (past
+    the phalanx's radius) is the table, not an obstacle: not a collision, the approach goes on
+    (the table is known; the vector field's planar repeller lifts the hand). Negative: off, the
+    paper's rule."""
     expected_contacts: Array
     """A finger that touches the believed target does not count as a collision: the approach goes
     on. False: every felt contact is an obstacle (the paper's rule)."""
@@ -157,6 +180,7 @@ class ExecParams:
         reach_tolerance: float = 0.01,
         stall_time: float = 0.75,
         target_margin: float = 0.06,
+        table_margin: float = 0.008,
         expected_contacts: bool = True,
         drop_position=(-0.25, -0.05, 0.75),
         drop_tolerance: float = 0.05,
@@ -186,6 +210,9 @@ class ExecParams:
             carry_margin=carry_margin,
         )
         check_non_negative(**vals)
+        if not math.isfinite(table_margin):
+            raise ValueError(f"table_margin must be finite; got {table_margin!r}")
+        vals["table_margin"] = table_margin
         drop = np.asarray(drop_position, np.float64)
         if drop.shape != (3,) or not np.all(np.isfinite(drop)):
             raise ValueError(f"drop_position must be 3 finite numbers; got {drop_position!r}")
@@ -194,7 +221,8 @@ class ExecParams:
                 raise ValueError(f"{k} must be positive; got {vals[k]}")
         return ExecParams(
             control=control_params or control.ControlParams.create(),
-            search=search or SearchParams.create(beta_range=BETA_RANGE),
+            search=search
+            or SearchParams.create(beta_range=BETA_RANGE, approach_distance=pre_distance),
             expected_contacts=jnp.asarray(bool(expected_contacts)),
             drop_position=jnp.asarray(drop, jnp.float32),
             **{k: jnp.asarray(v, jnp.float32) for k, v in vals.items()},
@@ -254,6 +282,11 @@ class _State:
     p_hold: Array
     filt: Array
     contact_point: Array
+    grasps_p: Array
+    """``(max_attempts, 3)``: each attempt's grasp position (zeros: not started)."""
+    grasps_R: Array
+    contacts: Array
+    """``(max_attempts, 3)``: where each attempt's collision was felt (NaN: none)."""
     collided: Array
     collisions: Array
     finger_collisions: Array
@@ -323,6 +356,19 @@ class Executor:
         self.q_starts = start_configurations(self.kin)
         self.q_home = self.q_starts[0] if q_home is None else np.asarray(q_home, np.float32)
         self._jit = jax.jit(self._run)
+
+    def _slots(self) -> tuple[int, int]:
+        """``(steps, slots)``: the attempts' time as ``slots`` scans of ``steps`` steps."""
+        cfg = self.config
+        attempts = cfg.max_attempts if cfg.retry else 1
+        total = attempts * cfg.steps(cfg.attempt_time, self.dt)
+        n = min(cfg.steps(cfg.replan_interval, self.dt), total)
+        return n, -(-total // n)
+
+    def attempt_steps(self) -> int:
+        """Simulation steps of the attempts (before the pinch, lift and hold)."""
+        n, slots = self._slots()
+        return n * slots
 
     # ---------------------------------------------------------------- one world
     def _world_model(self, w: Worlds):
@@ -453,6 +499,7 @@ class Executor:
         )
         tips = d.site_xpos[self.site_ids[7:]]
         hit = hit & ~(p.expected_contacts & self._on_target(tips, sc.target, p.target_margin))
+        hit = hit & ~self._on_table(tips, sc.table_z, self.phalanx_radius + p.table_margin)
         event = jnp.any(hit) & ~st.collided
         finger = jnp.argmax(jnp.where(hit, per_finger, -1.0))
         # transitions
@@ -498,6 +545,9 @@ class Executor:
             p_hold=p_hold,
             filt=filt,
             contact_point=jnp.where(event, tips[finger], st.contact_point),
+            contacts=jnp.where(
+                event, st.contacts.at[st.attempts - 1].set(tips[finger]), st.contacts
+            ),
             collided=st.collided | event,
             collisions=st.collisions + event,
             finger_collisions=st.finger_collisions + (event & (jnp.arange(3) == finger)),
@@ -505,6 +555,12 @@ class Executor:
         )
         obj_z = d.qpos[self.obj_qadr + 2]
         return st, (raw, filt, new_phase, obj_z, d.qpos)
+
+    @staticmethod
+    def _on_table(points, table_z, margin):
+        """``(n,)``: finger sites less than ``margin`` above the table plane (a contact there is
+        the table's)."""
+        return points[:, 2] - table_z < margin
 
     @staticmethod
     def _on_target(points, target: gg.Gaussian, margin):
@@ -534,6 +590,7 @@ class Executor:
         d = self.initial_data(m, w)
         q0 = jnp.asarray(self.q_home)
         grasp, ok, q_goal, q_pre = self._choose(p, w.scene, q0)
+        attempts = cfg.max_attempts if cfg.retry else 1
         pos0, R0, _, _ = control.forward_kinematics(self.kin, q0)
         st = _State(
             d=d,
@@ -548,6 +605,9 @@ class Executor:
             p_hold=pos0,
             filt=jnp.zeros(6),
             contact_point=jnp.full(3, jnp.nan),
+            grasps_p=jnp.zeros((attempts, 3)).at[0].set(grasp.position),
+            grasps_R=jnp.zeros((attempts, 3, 3)).at[0].set(grasp.rotation),
+            contacts=jnp.full((attempts, 3), jnp.nan),
             collided=jnp.bool_(False),
             collisions=jnp.int32(0),
             finger_collisions=jnp.zeros(3, jnp.int32),
@@ -560,41 +620,51 @@ class Executor:
             joint_mode=jnp.bool_(False),
             key=key,
         )
-        n_att = cfg.steps(cfg.attempt_time, self.dt)
-        attempts = cfg.max_attempts if cfg.retry else 1
+        n_slot, slots = self._slots()
 
-        def attempt(st: _State, k):
+        def slot(st: _State, k):
             st, tr = jax.lax.scan(
-                lambda s, _: self._control(s, p, m, True, None), st, None, length=n_att
+                lambda s, _: self._control(s, p, m, True, None), st, None, length=n_slot
             )
-            contact = st.contact_point
-            grasp_k = (st.p_grasp, st.R_grasp)
-            # Eq. 13: the felt contact becomes an obstacle; re-plan for the waiting worlds
-            replan = st.collided & (k < attempts - 1)
+            # Eq. 13: the felt contact becomes an obstacle; the worlds whose back-off is done
+            # re-plan (the others go on where they are)
+            replan = st.collided & (st.phase == WAIT) & (st.attempts < attempts)
             sc = st.scene
-            slot = jnp.argmin(sc.obstacle_mask)  # first free slot
+            slot_k = jnp.argmin(sc.obstacle_mask)  # first free slot
             cov = p.contact_std**2 * jnp.eye(3)
             added = gg.Scene(
                 target=sc.target,
                 obstacles=gg.Gaussian(
-                    sc.obstacles.mean.at[slot].set(contact),
-                    sc.obstacles.cov.at[slot].set(cov),
+                    sc.obstacles.mean.at[slot_k].set(st.contact_point),
+                    sc.obstacles.cov.at[slot_k].set(cov),
                 ),
-                obstacle_mask=sc.obstacle_mask.at[slot].set(True),
+                obstacle_mask=sc.obstacle_mask.at[slot_k].set(True),
                 table_z=sc.table_z,
             )
             q = st.d.qpos[:7]
-            new_grasp, ok, q_goal, q_pre = self._choose(p, added, q)
+
+            def choose():
+                g, ok, q_goal, q_pre = self._choose(p, added, q)
+                return g.position, g.rotation, ok, q_goal, q_pre
+
+            if self.vectorize == "map":  # one world: plan only when it re-plans
+                keep = lambda: (st.p_grasp, st.R_grasp, jnp.bool_(True), st.q_goal, st.q_pre)  # noqa: E731
+                g_pos, g_rot, ok, q_goal, q_pre = jax.lax.cond(replan, choose, keep)
+            else:  # a batch: a cond would run both branches anyway
+                g_pos, g_rot, ok, q_goal, q_pre = choose()
             scene = jax.tree.map(lambda a, b: jnp.where(replan, a, b), added, sc)
             pick = lambda a, b: jnp.where(replan, a, b)  # noqa: E731
+            n = st.attempts  # the new attempt's index
             st = dataclasses.replace(
                 st,
                 scene=scene,
                 repellers=jax.tree.map(
                     lambda a, b: jnp.where(replan, a, b), _repellers(added), st.repellers
                 ),
-                p_grasp=pick(new_grasp.position, st.p_grasp),
-                R_grasp=pick(new_grasp.rotation, st.R_grasp),
+                p_grasp=pick(g_pos, st.p_grasp),
+                R_grasp=pick(g_rot, st.R_grasp),
+                grasps_p=pick(st.grasps_p.at[n].set(g_pos), st.grasps_p),
+                grasps_R=pick(st.grasps_R.at[n].set(g_rot), st.grasps_R),
                 q_goal=pick(q_goal, st.q_goal),
                 q_pre=pick(q_pre, st.q_pre),
                 best_err=jnp.where(replan, jnp.inf, st.best_err),
@@ -608,9 +678,11 @@ class Executor:
                 unreachable=st.unreachable | (replan & ~ok),
             )
             finite = jnp.all(jnp.isfinite(st.d.qpos))
-            return st, (grasp_k, contact, finite, tr if cfg.record else None)
+            return st, (finite, tr if cfg.record else None)
 
-        st, (grasps_k, contacts, finite_k, traces) = jax.lax.scan(attempt, st, jnp.arange(attempts))
+        st, (finite_k, traces) = jax.lax.scan(slot, st, jnp.arange(slots))
+        grasps_k = (st.grasps_p, st.grasps_R)
+        contacts = st.contacts
         reached = st.phase == READY
         # pinch, lift, hold: the hold point is where the hand is now
         pos, _, _, _ = control.forward_kinematics(self.kin, st.d.qpos[:7])

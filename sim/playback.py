@@ -9,8 +9,8 @@ The simulated world is built from what the planner believes (:func:`world_from_s
 target becomes a solid of its Gaussian's size standing on the table (a cylinder when its footprint
 is round, a box otherwise), each obstacle an immovable cylinder. The execution is
 :class:`sim.execute.Executor`'s (``record=True``); frames are computed on the host by MuJoCo C's
-kinematics from the recorded joint positions. Attempts the execution did not need (it waits in
-them) are cut from the timeline; ``cut_s`` says how much.
+kinematics from the recorded joint positions. The wait at the grasp pose until the attempts' time is
+up is cut from the timeline; ``cut_s`` says how much.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ import numpy as np
 
 import gaussgrasp as gg
 
-from .execute import PHASES, ExecConfig, ExecParams
+from .execute import PHASES, READY, ExecConfig, ExecParams
 from .objects import ObjectSpec
 from .trials import executor_for
 from .world import (
@@ -175,7 +175,7 @@ class Playback:
     contact_points: np.ndarray
     """``(attempts, 3)``: where each attempt's collision was felt (NaN: none)."""
     cut_s: float
-    """Seconds of waiting in unneeded attempts cut from the timeline."""
+    """Seconds of waiting at the grasp pose (until the attempts' time is up) cut from the timeline."""
     final_start_s: float
     """When the pinch starts on the timeline (then the lift and the hold)."""
     object_geom: int
@@ -226,11 +226,12 @@ def execute_scene(
     out = jax.device_get(ex(worlds, params, jax.random.key(seed)))
     tr = out.traces
     dt = ex.dt
-    n_att = cfg.steps(cfg.attempt_time, dt)
+    n_att = ex.attempt_steps()
     used = int(out.attempts[0])
-    total_att = cfg.max_attempts if cfg.retry else 1
     keep = np.ones(tr["qpos"].shape[1], bool)
-    keep[used * n_att : total_att * n_att] = False
+    ready = np.flatnonzero(np.asarray(tr["phase"][0])[:n_att] == READY)
+    if len(ready):  # the hand waits at the grasp pose until the attempts' time is up
+        keep[ready[0] + 1 : n_att] = False
     qpos = np.asarray(tr["qpos"][0])[keep]
     filt = np.asarray(tr["filtered_torque"][0])[keep]
     phase = np.asarray(tr["phase"][0])[keep]
@@ -284,6 +285,6 @@ def execute_scene(
         grasp_rotation=np.asarray(out.grasp_rotation[0])[:used],
         contact_points=np.asarray(out.contact_points[0])[:used],
         cut_s=float((~keep).sum() * dt),
-        final_start_s=float(used * n_att * dt),
+        final_start_s=float(keep[:n_att].sum() * dt),
         object_geom=drawn.index(target_geom),
     )

@@ -42,8 +42,8 @@ def density(p, mean, cov):
     return math.exp(-0.5 * m2) / math.sqrt((2 * math.pi) ** 3 * np.linalg.det(cov))
 
 
-def relevant(target_mean, obs_means, obs_covs, pts, delta_max, reach_sigmas):
-    radius = max(math.sqrt(sum(float(c) ** 2 for c in h)) for h in pts)
+def relevant(target_mean, obs_means, obs_covs, pts, delta_max, reach_sigmas, approach=0.0):
+    radius = max(math.sqrt(sum(float(c) ** 2 for c in h)) for h in pts) + approach
     out = []
     for m, c in zip(obs_means, obs_covs, strict=True):
         dist = math.sqrt(sum((float(m[k]) - float(target_mean[k])) ** 2 for k in range(3)))
@@ -69,23 +69,37 @@ def cost(
     obstacle_weight=1.0,
     reach_sigmas=3.0,
     charge_density=0.0,
+    approach_distance=0.0,
+    approach_weight=1.0,
 ):
     """Returns (total, collision, feasible) for one candidate. With ``charge_density > 0`` the
-    charge's slope grows by the target's peak density over it, where that exceeds 1."""
+    charge's slope grows by the target's peak density over it, where that exceeds 1. With
+    ``approach_distance > 0`` the hand placed that far back (and half that far) along its
+    approach, i.e. at a larger delta, adds ``approach_weight`` times the mean of the two obstacle
+    density sums."""
     points = hand_points(alpha, beta, delta, target_mean, pts)
-    rel = relevant(target_mean, obs_means, obs_covs, pts, delta_max, reach_sigmas)
+    rel = relevant(
+        target_mean, obs_means, obs_covs, pts, delta_max, reach_sigmas, approach_distance
+    )
     collision = 0.0
     for p in points:
         collision += density(p, target_mean, target_cov)
         for m, c, r in zip(obs_means, obs_covs, rel, strict=True):
             if r:
                 collision += obstacle_weight * density(p, m, c)
+    along = 0.0
+    for frac in (0.5, 1.0) if approach_distance > 0 else ():
+        for p in hand_points(alpha, beta, delta + frac * approach_distance, target_mean, pts):
+            for m, c, r in zip(obs_means, obs_covs, rel, strict=True):
+                if r:
+                    along += obstacle_weight * density(p, m, c)
     feasible = all(p[2] >= table_z + table_clearance for p in points)
     slope = delta_charge
     if charge_density > 0:
         peak = 1.0 / math.sqrt((2 * math.pi) ** 3 * np.linalg.det(np.asarray(target_cov, float)))
         slope = delta_charge * max(1.0, peak / charge_density)
-    total = collision + slope * len(points) * delta if feasible else math.inf
+    approach = approach_weight * along / 2.0
+    total = collision + approach + slope * len(points) * delta if feasible else math.inf
     return total, collision, feasible
 
 

@@ -43,6 +43,8 @@ def ref_cost(raw, alpha, beta, delta, params):
         delta_charge=float(params.delta_charge),
         table_clearance=float(params.table_clearance),
         charge_density=float(params.charge_density),
+        approach_distance=float(params.approach_distance),
+        approach_weight=float(params.approach_weight),
     )
 
 
@@ -51,8 +53,10 @@ def test_candidate_cost_matches_numpy_reference(seed):
     rng = np.random.default_rng(seed)
     scene, raw = random_scene(rng, n_obs=seed % 6)
     # odd seeds: the charge scaled by the target's peak density (their targets' peaks, 160 to
-    # 1700 / m^3, lie on both sides of 500)
-    params = gg.CostParams.create(charge_density=500.0 * (seed % 2))
+    # 1700 / m^3, lie on both sides of 500); every third seed the paper's cost without the
+    # approach, the others the approach from 13 cm (weight 1) or 20 cm (weight 2.5)
+    approach = [dict(approach_distance=0.0), {}, dict(approach_distance=0.2, approach_weight=2.5)]
+    params = gg.CostParams.create(charge_density=500.0 * (seed % 2), **approach[seed % 3])
     cands = np.stack(
         [
             rng.uniform(0, math.pi / 2, 16),
@@ -70,6 +74,8 @@ def test_candidate_cost_matches_numpy_reference(seed):
         total, collision, feasible = ref_cost(raw, a, b, d, params)
         assert bool(terms.feasible[i]) == feasible
         np.testing.assert_allclose(float(terms.collision[i]), collision, rtol=2e-4, atol=1e-4)
+        if seed % 3 == 0:
+            assert float(terms.approach[i]) == 0.0
         if feasible:
             n_feasible += 1
             np.testing.assert_allclose(float(terms.total[i]), total, rtol=2e-4)
@@ -114,6 +120,33 @@ def test_near_obstacle_counts_far_obstacle_does_not():
     c0 = candidate_cost(*args, alone, HAND, params).total
     assert float(candidate_cost(*args, with_far, HAND, params).total) == float(c0)
     assert float(candidate_cost(*args, with_near, HAND, params).total) > float(c0)
+
+
+def test_an_obstacle_on_the_approach_is_charged_and_avoided():
+    """A neighbour 14 cm in front of the target, on the way of the side grasp at beta = 0
+    (approach +y): the grasp pose's density barely sees it, the approach does; the paper's cost
+    (approach_distance = 0) still grasps from that side, the default turns the hand away."""
+    t, cov = [0.0, 0.0, 0.1], np.diag([0.02, 0.04, 0.06]) ** 2
+    scene = gg.Scene.create(t, cov, [[0.0, -0.14, 0.1]], [np.diag([0.02, 0.02, 0.05]) ** 2])
+    alone = gg.Scene.create(t, cov)
+    on = gg.CostParams.create()
+    cand = (jnp.float32(0.0), jnp.float32(0.0), jnp.float32(0.04))
+    with_obs, without = (
+        candidate_cost(*cand, scene, HAND, on),
+        candidate_cost(*cand, alone, HAND, on),
+    )
+    assert float(without.approach) == 0.0
+    assert float(with_obs.approach) > 50 * float(with_obs.collision - without.collision)
+
+    def approach_of(g):
+        return float(candidate_cost(g.alpha, g.beta, g.delta, scene, HAND, on).approach)
+
+    opts = dict(beta_range=(-0.6, 0.6), alpha_mode="paper")
+    g_off = gg.plan(scene, HAND, approach_distance=0.0, **opts)
+    g_on = gg.plan(scene, HAND, **opts)
+    assert float(g_off.alpha) == 0.0 and abs(float(g_off.beta)) < 0.2
+    assert approach_of(g_off) > 1000.0  # its fingers pass through the neighbour
+    assert approach_of(g_on) < 0.01 * approach_of(g_off)
 
 
 def test_table_rule_forbids_side_grasp_of_low_object():

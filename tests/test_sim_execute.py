@@ -203,6 +203,20 @@ def test_expected_contacts_are_the_targets_footprint():
     np.testing.assert_array_equal(got, [True, True, False, True, False])
 
 
+def test_a_fingertip_at_the_table_is_not_a_collision():
+    """A contact counts as the table's when the tip's site is less than the phalanx radius plus
+    ``table_margin`` above the believed table plane; ``ExecParams`` checks the margin."""
+    from sim.execute import Executor
+
+    radius, margin, table_z = 0.009, 0.008, 0.75
+    z = table_z + radius + margin + np.array([-0.012, -0.001, 0.001, 0.05])
+    pts = jnp.asarray(np.stack([np.zeros(4), np.zeros(4), z], axis=1), jnp.float32)
+    got = np.asarray(Executor._on_table(pts, jnp.float32(table_z), jnp.float32(radius + margin)))
+    np.testing.assert_array_equal(got, [True, True, False, False])
+    with pytest.raises(ValueError, match="table_margin"):
+        ExecParams.create(table_margin=float("nan"))
+
+
 def test_a_new_round_starts_where_the_object_ended():
     """rounds > 1: the next round's world holds the object at the last round's final pose, and
     exact perception is told the Gaussian of the object at that pose (sample_worlds' own
