@@ -123,6 +123,14 @@ class ExecParams:
     via_height: Float[Array, ""]
     """Metres: the hand first goes this far above the pre-grasp pose, then down to it."""
     approach_speed: Float[Array, ""]
+    approach_lag: Float[Array, ""]
+    """Metres: the straight approach's goal moves on only while the palm is this close to it (a
+    hand held back does not leave its goal running ahead)."""
+    approach_windup: Float[Array, ""]
+    """Radians: on the approach the joints' servo targets stay this close to the joints (0.3
+    elsewhere): a hand held back by the target (its contact is expected) builds up no push that
+    surges into it when a finger slips past (measured: the 3.5 cm Nivea and the Milk carton
+    knocked over 8-12 cm in 0.25 s)."""
     retreat_distance: Float[Array, ""]
     torque_threshold: Float[Array, ""]
     """N m, on the filtered torque of any joint of a finger."""
@@ -170,6 +178,8 @@ class ExecParams:
         pre_distance: float = 0.13,
         via_height: float = 0.0,
         approach_speed: float = 0.08,
+        approach_lag: float = 0.015,
+        approach_windup: float = 0.06,
         retreat_distance: float = 0.06,
         torque_threshold: float = 0.02,
         filter_tau: float = 0.02,
@@ -194,6 +204,8 @@ class ExecParams:
             pre_distance=pre_distance,
             via_height=via_height,
             approach_speed=approach_speed,
+            approach_lag=approach_lag,
+            approach_windup=approach_windup,
             retreat_distance=retreat_distance,
             torque_threshold=torque_threshold,
             filter_tau=filter_tau,
@@ -216,7 +228,13 @@ class ExecParams:
         drop = np.asarray(drop_position, np.float64)
         if drop.shape != (3,) or not np.all(np.isfinite(drop)):
             raise ValueError(f"drop_position must be 3 finite numbers; got {drop_position!r}")
-        for k in ("approach_speed", "filter_tau", "torque_threshold"):
+        for k in (
+            "approach_speed",
+            "approach_lag",
+            "approach_windup",
+            "filter_tau",
+            "torque_threshold",
+        ):
             if vals[k] <= 0:
                 raise ValueError(f"{k} must be positive; got {vals[k]}")
         return ExecParams(
@@ -478,7 +496,10 @@ class Executor:
             dq = jnp.where(st.joint_mode & ((ph == VIA) | (ph == PRE)), dq_joint, dq)
         lo, hi = self.kin.limits[:, 0], self.kin.limits[:, 1]
         q_des = jnp.clip(st.q_des + dq * self.dt, lo, hi)
-        q_des = jnp.clip(q_des, q - 0.3, q + 0.3)
+        # anti-windup: the servo target stays near the joints (closer on the approach: a hand
+        # held back by the target must not wind up and then surge into it)
+        band = jnp.where(ph == APPROACH, p.approach_windup, 0.3)
+        q_des = jnp.clip(q_des, q - band, q + band)
         qf = d.qpos[self.finger_qadr]
         if close_cmd is None:
             fingers = jnp.zeros(6)
@@ -505,8 +526,12 @@ class Executor:
         # transitions
         err = jnp.sqrt(jnp.sum((pos - goal) ** 2))
         rot_err = jnp.sqrt(jnp.sum(control.orientation_error(R_goal, R) ** 2))
+        # the approach's goal moves on only while the palm keeps up with it
+        keep_up = err < p.approach_lag
         s = jnp.where(
-            ph == APPROACH, jnp.minimum(st.s + p.approach_speed * self.dt, p.pre_distance), 0.0
+            ph == APPROACH,
+            jnp.minimum(st.s + keep_up * p.approach_speed * self.dt, p.pre_distance),
+            0.0,
         )
         new_phase = ph
         arrived = (err < 0.01) & (rot_err < 0.05)
