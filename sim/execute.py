@@ -306,6 +306,10 @@ class _State:
     contacts: Array
     """``(max_attempts, 3)``: where each attempt's collision was felt (NaN: none)."""
     collided: Array
+    armed: Array
+    """``(3,)``: the finger may report a collision: its filtered torque has been below the
+    threshold since the last re-plan (a finger still pressed against what it felt reports no
+    second collision the moment the new approach starts)."""
     collisions: Array
     finger_collisions: Array
     attempts: Array
@@ -320,6 +324,11 @@ class _State:
     joint_mode: Array
     """This phase's transit has stalled and goes on in joint space (:attr:`ExecParams.stall_time`)."""
     key: Array
+
+
+def _finger_torque(filt: Array) -> Array:
+    """``(3,)``: each finger's larger |filtered torque| of its two joints."""
+    return jnp.max(jnp.abs(filt.reshape(3, 2)), axis=1)
 
 
 def _repellers(sc: gg.Scene) -> tuple[Array, Array]:
@@ -512,7 +521,7 @@ class Executor:
         raw = d.sensordata[:6] + p.torque_noise * jax.random.normal(sub, (6,))
         a = self.dt / (p.filter_tau + self.dt)
         filt = st.filt + a * (raw - st.filt)
-        per_finger = jnp.max(jnp.abs(filt.reshape(3, 2)), axis=1)
+        per_finger = _finger_torque(filt)
         hit = (
             (per_finger > p.torque_threshold)
             & active_sensing
@@ -521,6 +530,7 @@ class Executor:
         tips = d.site_xpos[self.site_ids[7:]]
         hit = hit & ~(p.expected_contacts & self._on_target(tips, sc.target, p.target_margin))
         hit = hit & ~self._on_table(tips, sc.table_z, self.phalanx_radius + p.table_margin)
+        hit = hit & st.armed
         event = jnp.any(hit) & ~st.collided
         finger = jnp.argmax(jnp.where(hit, per_finger, -1.0))
         # transitions
@@ -574,6 +584,7 @@ class Executor:
                 event, st.contacts.at[st.attempts - 1].set(tips[finger]), st.contacts
             ),
             collided=st.collided | event,
+            armed=st.armed | (per_finger < p.torque_threshold),
             collisions=st.collisions + event,
             finger_collisions=st.finger_collisions + (event & (jnp.arange(3) == finger)),
             key=key,
@@ -634,6 +645,7 @@ class Executor:
             grasps_R=jnp.zeros((attempts, 3, 3)).at[0].set(grasp.rotation),
             contacts=jnp.full((attempts, 3), jnp.nan),
             collided=jnp.bool_(False),
+            armed=jnp.ones(3, bool),
             collisions=jnp.int32(0),
             finger_collisions=jnp.zeros(3, jnp.int32),
             attempts=jnp.int32(1),
@@ -698,6 +710,7 @@ class Executor:
                 phase=jnp.where(replan, jnp.where(ok, VIA, STUCK), st.phase).astype(jnp.int32),
                 t_phase=jnp.where(replan, 0, st.t_phase),
                 collided=jnp.where(replan, False, st.collided),
+                armed=jnp.where(replan, _finger_torque(st.filt) < p.torque_threshold, st.armed),
                 contact_point=jnp.where(replan, jnp.nan, st.contact_point),
                 attempts=st.attempts + replan,
                 unreachable=st.unreachable | (replan & ~ok),
