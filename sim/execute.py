@@ -6,7 +6,9 @@ For one world (vmapped over the batch in :func:`execute`):
    candidate that damped least squares IK reaches (the reachability check);
 2. move to the pre-grasp pose ``pre_distance`` behind the grasp along the approach axis, under the
    vector field (point attractor, table plane and obstacle spheres as repellers) and DLS IK, at
-   240 Hz; then approach in a straight line at ``approach_speed``;
+   240 Hz; then approach in a straight line at ``approach_speed`` (its goal waits for a palm
+   held back, ``approach_lag``, and the servo targets stay within ``approach_windup`` of the
+   joints: no push builds up against the target);
 3. sense: the six finger joint torques, with noise, low-pass filtered; a finger whose filtered
    torque exceeds ``torque_threshold`` while the hand moves in reports a collision, unless its
    tip is where the target is believed to be (within ``target_margin`` of the target's 2-sigma
@@ -14,8 +16,10 @@ For one world (vmapped over the batch in :func:`execute`):
    (``ExecParams.expected_contacts``; off, every contact is one, as in the paper); nor is a
    fingertip at the believed table plane (``table_margin``);
 4. on a collision (with retries on): back off ``retreat_distance``, add the finger tip's position
-   as an obstacle Gaussian (Eq. 13, std ``contact_std``), re-plan, and approach again, at most
-   ``max_attempts`` times in all. Without retries the approach goes on blind;
+   as an obstacle Gaussian (Eq. 13, std ``contact_std``), re-plan at the next multiple of
+   ``replan_interval`` after the back-off, and approach again, at most ``max_attempts`` times in
+   all; a finger reports again only once its torque has fallen below the threshold. Without
+   retries the approach goes on blind;
 5. the 3-finger pinch (each finger joint closes with at most ``grip_torque``), lift by
    ``lift_height``, hold for ``hold_time``. Success: the object is still lifted at the end;
 6. with ``ExecConfig.transport_time > 0``: carry the object to the predefined place
@@ -76,8 +80,8 @@ class ExecConfig:
     max_attempts: int = 3
     attempt_time: float = 4.5
     """Seconds of simulation per attempt (move to pre-grasp, approach, back off): the attempts
-    take ``max_attempts * attempt_time`` in all (``attempt_time`` without retries), however they
-    share it: a slow transit goes on, a quick back-off re-plans early."""
+    take ``max_attempts * attempt_time`` in all (the blind grasp, ``retry=False``, as long), however
+    they share it: a slow transit goes on, a quick back-off re-plans early."""
     replan_interval: float = 0.5
     """Seconds: a world whose back-off after a felt collision is done re-plans at the next
     multiple of this (the attempts' time is one ``lax.scan`` of this many seconds' steps each;
@@ -387,8 +391,8 @@ class Executor:
     def _slots(self) -> tuple[int, int]:
         """``(steps, slots)``: the attempts' time as ``slots`` scans of ``steps`` steps."""
         cfg = self.config
-        attempts = cfg.max_attempts if cfg.retry else 1
-        total = attempts * cfg.steps(cfg.attempt_time, self.dt)
+        # without retries too: the blind grasp gets the same time as the closed loop
+        total = cfg.max_attempts * cfg.steps(cfg.attempt_time, self.dt)
         n = min(cfg.steps(cfg.replan_interval, self.dt), total)
         return n, -(-total // n)
 
