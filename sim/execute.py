@@ -273,7 +273,7 @@ class Outcome:
     """``(world, 7)``: the object's free joint at the end (centre, quaternion w x y z)."""
     lifted: Array
     finite: Array
-    """No NaN or inf in the state at any attempt boundary and at the end."""
+    """No NaN or inf in the state at the end of any re-plan slot and at the end."""
     grasp_position: Array
     """``(world, attempt, 3)``: the palm position of each attempt's grasp, metres, world."""
     grasp_rotation: Array
