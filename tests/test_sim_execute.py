@@ -98,7 +98,8 @@ def test_planted_obstacle_is_felt_by_finger1_and_the_retry_succeeds(object_name)
     assert np.all(np.linalg.norm(first_contact - tip, axis=1) < 0.12)
     assert np.all(out.attempts >= 2) and np.all(out.success), (out.attempts, out.success)
 
-    blind = executor_for(spec, ExecConfig(retry=False, **CFG))
+    # one attempt's time (4.5 s) is enough to feel it: the blind program need not simulate 13.5 s
+    blind = executor_for(spec, ExecConfig(retry=False, **dict(CFG, max_attempts=1)))
     out_blind = jax.device_get(blind(planted, params, jax.random.key(0)))
     assert np.all(out_blind.attempts == 1)
     assert np.all(out_blind.collisions >= 1)  # felt, but ignored
