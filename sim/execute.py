@@ -303,7 +303,6 @@ class _State:
     R_grasp: Array
     p_hold: Array
     filt: Array
-    contact_point: Array
     grasps_p: Array
     """``(max_attempts, 3)``: each attempt's grasp position (zeros: not started)."""
     grasps_R: Array
@@ -583,7 +582,6 @@ class Executor:
             s=jnp.where(new_phase == APPROACH, s, 0.0),
             p_hold=p_hold,
             filt=filt,
-            contact_point=jnp.where(event, tips[finger], st.contact_point),
             contacts=jnp.where(
                 event, st.contacts.at[st.attempts - 1].set(tips[finger]), st.contacts
             ),
@@ -644,7 +642,6 @@ class Executor:
             R_grasp=grasp.rotation,
             p_hold=pos0,
             filt=jnp.zeros(6),
-            contact_point=jnp.full(3, jnp.nan),
             grasps_p=jnp.zeros((attempts, 3)).at[0].set(grasp.position),
             grasps_R=jnp.zeros((attempts, 3, 3)).at[0].set(grasp.rotation),
             contacts=jnp.full((attempts, 3), jnp.nan),
@@ -676,7 +673,7 @@ class Executor:
             added = gg.Scene(
                 target=sc.target,
                 obstacles=gg.Gaussian(
-                    sc.obstacles.mean.at[slot_k].set(st.contact_point),
+                    sc.obstacles.mean.at[slot_k].set(st.contacts[st.attempts - 1]),
                     sc.obstacles.cov.at[slot_k].set(cov),
                 ),
                 obstacle_mask=sc.obstacle_mask.at[slot_k].set(True),
@@ -715,7 +712,6 @@ class Executor:
                 t_phase=jnp.where(replan, 0, st.t_phase),
                 collided=jnp.where(replan, False, st.collided),
                 armed=jnp.where(replan, _finger_torque(st.filt) < p.torque_threshold, st.armed),
-                contact_point=jnp.where(replan, jnp.nan, st.contact_point),
                 attempts=st.attempts + replan,
                 unreachable=st.unreachable | (replan & ~ok),
             )
