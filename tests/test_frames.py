@@ -32,7 +32,13 @@ def test_device_frames_agree_with_perceive():
         )
         np.testing.assert_allclose(np.asarray(out.num_points[i, :k]), host.num_points, rtol=1e-3)
     single = perceive_frames(clouds[0], jax.random.split(jax.random.PRNGKey(0), 2)[0])
-    np.testing.assert_array_equal(np.asarray(single.labels), np.asarray(out.labels[0]))
+    # the same frame alone and in a batch: XLA may compile the two differently (on this AMD
+    # EPYC, one pixel of 307,200 at the clustering distance changes its label), so the labels
+    # agree but for a handful of pixels, and the objects found are the same
+    same = np.asarray(single.labels) == np.asarray(out.labels[0])
+    assert np.sum(~same) <= 10, f"{np.sum(~same)} pixels labelled differently"
+    assert int(single.object_mask.sum()) == int(out.object_mask[0].sum())
+    np.testing.assert_allclose(np.asarray(single.mean), np.asarray(out.mean[0]), atol=1e-4)
 
 
 def test_frame_without_a_plane_and_bad_shapes():
