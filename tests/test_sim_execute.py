@@ -45,9 +45,10 @@ def test_exact_knowledge_grasps_every_table_i_object():
     assert np.all(res.final_height[res.success] > 0.08)  # lifted 10 cm, held
 
 
-def _planted(object_name: str, plant: bool, seed: int = 0):
-    """One world of ``object_name`` (exact perception, no random obstacles) and, with ``plant``,
-    a small obstacle the planner does not know about, centred where finger1's tip ends up."""
+def _planted(object_name: str, seed: int = 0):
+    """One world of ``object_name`` (exact perception, no random obstacles), 4 noise draws, as
+    it is (``clear``) and with a small obstacle the planner does not know about, centred where
+    finger1's tip ends up (``planted``). Returns ``(clear, clear_outcome, planted, tip, spec)``."""
     spec = resolve_objects(object_name)[0]
     ex = executor_for(spec, ExecConfig(retry=True, **CFG))
     opts = WorldOptions(perception="exact", p_hidden=0.0, max_visible=0)
@@ -55,27 +56,26 @@ def _planted(object_name: str, plant: bool, seed: int = 0):
     w = jax.tree.map(lambda x: jnp.repeat(x, BATCH, axis=0), w)  # one world, 4 noise draws
     # finger1's tip at the grasp the executor chooses (its beta range and reach check) in the
     # clear world
-    clear = jax.device_get(ex(w, ExecParams.create(expected_contacts=False), jax.random.key(0)))
-    pos, R = np.asarray(clear.grasp_position)[0, 0], np.asarray(clear.grasp_rotation)[0, 0]
+    out = jax.device_get(ex(w, ExecParams.create(expected_contacts=False), jax.random.key(0)))
+    pos, R = np.asarray(out.grasp_position)[0, 0], np.asarray(out.grasp_rotation)[0, 0]
     tip = pos + R @ np.asarray(ex.hand.points[8])
     mocap = np.asarray(w.mocap_pos).copy()
     size = np.asarray(w.geom_size).copy()
     rb = np.asarray(w.geom_rbound).copy()
     hidden = np.asarray(w.hidden).copy()
-    if plant:
-        g = ex.model.geom("obstacle0").id
-        mocap[:, 0] = tip
-        size[:, g] = [0.01, 0.008, 0.0]
-        rb[:, g] = 0.013
-        hidden[:, 0] = True
-    w = dataclasses.replace(
+    g = ex.model.geom("obstacle0").id
+    mocap[:, 0] = tip
+    size[:, g] = [0.01, 0.008, 0.0]
+    rb[:, g] = 0.013
+    hidden[:, 0] = True
+    planted = dataclasses.replace(
         w,
         mocap_pos=jnp.asarray(mocap),
         geom_size=jnp.asarray(size),
         geom_rbound=jnp.asarray(rb),
         hidden=jnp.asarray(hidden),
     )
-    return w, tip, spec
+    return w, out, planted, tip, spec
 
 
 @pytest.mark.parametrize("object_name", ["Water bottle"])
@@ -83,13 +83,11 @@ def test_planted_obstacle_is_felt_by_finger1_and_the_retry_succeeds(object_name)
     # the paper's rule (every felt contact is an obstacle): the planted obstacle stands where
     # finger1's tip ends, close enough to the target to pass for it under expected_contacts
     params = ExecParams.create(expected_contacts=False)
-    clear, _, spec = _planted(object_name, plant=False)
+    _, out, planted, tip, spec = _planted(object_name)
     ex = executor_for(spec, ExecConfig(retry=True, **CFG))
-    out = jax.device_get(ex(clear, params, jax.random.key(0)))
     assert np.all(out.collisions == 0), "a collision felt with nothing in the way"
     assert np.all(out.success)
 
-    planted, tip, _ = _planted(object_name, plant=True)
     out = jax.device_get(ex(planted, params, jax.random.key(0)))
     fc = np.asarray(out.finger_collisions)
     assert np.all(fc[:, 1] >= 1), f"finger1 did not feel the obstacle: {fc}"
