@@ -171,6 +171,8 @@ def main(
     # the whole trial program
     params = ExecParams.create()
     cfg = ex.config
+    # the most steps a trial takes (a world whose attempts are over goes on to the pinch at the
+    # next re-plan slot: steps_per_s counts a trial as this many steps)
     total_steps = ex.attempt_steps() + sum(
         cfg.steps(t, ex.dt) for t in (cfg.close_time, cfg.lift_time, cfg.hold_time)
     )

@@ -21,7 +21,10 @@ For one world (vmapped over the batch in :func:`execute`):
    all; a finger reports again only once its torque has fallen below the threshold. Without
    retries the approach goes on blind;
 5. the 3-finger pinch (each finger joint closes with at most ``grip_torque``), lift by
-   ``lift_height``, hold for ``hold_time``. Success: the object is still lifted at the end;
+   ``lift_height``, hold for ``hold_time``. The pinch starts at the first ``replan_interval``
+   slot's end at which the attempts are over (the hand at the grasp pose, no grasp reachable,
+   or no attempt left), at the latest when the attempts' time is up. Success: the object is
+   still lifted at the end;
 6. with ``ExecConfig.transport_time > 0``: carry the object to the predefined place
    ``ExecParams.drop_position`` under the vector field (the perceived obstacles repel the palm, the
    fingers and the carried object's believed centre, and the push slides around them), lower it,
@@ -29,9 +32,11 @@ For one world (vmapped over the batch in :func:`execute`):
    place; ``Outcome.transport_contact_steps``: steps in which the hand or the object touched an
    obstacle on the way (the model must let them collide: ``executor_for`` builds it so).
 
-Every world runs all the steps; a world that is done waits. Nothing returns to Python per step:
-the attempts' time is a ``lax.scan`` over ``replan_interval`` slots whose body is a ``lax.scan`` of
-simulation steps and the re-plan of the worlds whose back-off is done.
+Nothing returns to Python per step: the attempts' time is a ``lax.while_loop`` over
+``replan_interval`` slots whose body is a ``lax.scan`` of simulation steps and the re-plan of the
+worlds whose back-off is done; it ends when the attempts are over (per world on the CPU's
+``lax.map``; in a vmapped batch when the last world's are, the others keeping their state), and
+with ``record`` the traces show a world that is done as paused until the pinch.
 """
 
 from __future__ import annotations
@@ -595,6 +600,16 @@ class Executor:
         return st, (raw, filt, new_phase, obj_z, d.qpos)
 
     @staticmethod
+    def _attempts_over(st: _State, max_attempts: int):
+        """The world's attempts can change nothing more: the hand is at the grasp pose
+        (READY), no grasp is reachable (STUCK), or it backed off from a felt collision with no
+        attempt left (READY and STUCK have no way out; a felt collision needs VIA, PRE or
+        APPROACH)."""
+        ph = st.phase
+        spent = (ph == WAIT) & st.collided & (st.attempts >= max_attempts)
+        return (ph == READY) | (ph == STUCK) | spent
+
+    @staticmethod
     def _on_table(points, table_z, margin):
         """``(n,)``: finger sites less than ``margin`` above the table plane (a contact there is
         the table's)."""
@@ -718,7 +733,37 @@ class Executor:
             finite = jnp.all(jnp.isfinite(st.d.qpos))
             return st, (finite, tr if cfg.record else None)
 
-        st, (finite_k, traces) = jax.lax.scan(slot, st, jnp.arange(slots))
+        # the slots run while the world's attempts can still change something: a world at the
+        # grasp pose, with no grasp reachable, or backed off with no attempt left goes on to the
+        # pinch (on the CPU's lax.map each world stops on its own; a vmapped batch runs until
+        # its last world is done, the others keeping their state)
+        def more(c):
+            k, st, _, _ = c
+            return (k < slots) & ~self._attempts_over(st, attempts)
+
+        def body(c):
+            k, st, fin, buf = c
+            st, (finite, tr) = slot(st, k)
+            if cfg.record:
+                buf = jax.tree.map(lambda b, x: b.at[k].set(x), buf, tr)
+            return k + 1, st, fin & finite, buf
+
+        def paused(st: _State):
+            # what the traces show of a world waiting for the pinch: its state, repeated
+            obj_z = st.d.qpos[self.obj_qadr + 2]
+            vals = (st.filt, st.filt, st.phase, obj_z, st.d.qpos)
+            return tuple(jnp.broadcast_to(v, (slots, n_slot) + jnp.shape(v)) for v in vals)
+
+        buf = paused(st) if cfg.record else None
+        k_end, st, finite_k, buf = jax.lax.while_loop(more, body, (0, st, jnp.bool_(True), buf))
+        traces = None
+        if cfg.record:
+            done = jnp.arange(slots) < k_end
+            traces = jax.tree.map(
+                lambda b, r: jnp.where(done.reshape((slots,) + (1,) * (b.ndim - 1)), b, r),
+                buf,
+                paused(st),
+            )
         grasps_k = (st.grasps_p, st.grasps_R)
         contacts = st.contacts
         reached = st.phase == READY
