@@ -46,9 +46,9 @@ def test_exact_knowledge_grasps_every_table_i_object():
 
 
 def _planted(object_name: str, seed: int = 0):
-    """One world of ``object_name`` (exact perception, no random obstacles), 4 noise draws, as
-    it is (``clear``) and with a small obstacle the planner does not know about, centred where
-    finger1's tip ends up (``planted``). Returns ``(clear, clear_outcome, planted, tip, spec)``."""
+    """One world of ``object_name`` (exact perception, no random obstacles), 4 noise draws: its
+    outcome as it is, and the world with a small obstacle the planner does not know about,
+    centred where finger1's tip ends up. Returns ``(clear_outcome, planted, tip, spec)``."""
     spec = resolve_objects(object_name)[0]
     ex = executor_for(spec, ExecConfig(retry=True, **CFG))
     opts = WorldOptions(perception="exact", p_hidden=0.0, max_visible=0)
@@ -75,7 +75,7 @@ def _planted(object_name: str, seed: int = 0):
         geom_rbound=jnp.asarray(rb),
         hidden=jnp.asarray(hidden),
     )
-    return w, out, planted, tip, spec
+    return out, planted, tip, spec
 
 
 @pytest.mark.parametrize("object_name", ["Water bottle"])
@@ -83,7 +83,7 @@ def test_planted_obstacle_is_felt_by_finger1_and_the_retry_succeeds(object_name)
     # the paper's rule (every felt contact is an obstacle): the planted obstacle stands where
     # finger1's tip ends, close enough to the target to pass for it under expected_contacts
     params = ExecParams.create(expected_contacts=False)
-    _, out, planted, tip, spec = _planted(object_name)
+    out, planted, tip, spec = _planted(object_name)
     ex = executor_for(spec, ExecConfig(retry=True, **CFG))
     assert np.all(out.collisions == 0), "a collision felt with nothing in the way"
     assert np.all(out.success)
