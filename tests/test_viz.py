@@ -192,14 +192,18 @@ def test_browser_renders_the_scene_and_replans(viewer, tmp_path):
             page.on("console", lambda m: messages.append(m.text))
             page.goto(url)
             page.wait_for_selector("canvas", timeout=60_000)
-            second = browser.new_page()  # a second client at the same time
+            # a second client at the same time: what matters is that the server serves both,
+            # not that a background page lays its canvas out (in CI one kept a 0x0 canvas
+            # for 60 s on a loaded 2-core machine), so wait for its canvas to exist only
+            second = browser.new_page(viewport={"width": 640, "height": 400})
             second.goto(url)
-            second.wait_for_selector("canvas", timeout=60_000)
+            second.wait_for_selector("canvas", state="attached", timeout=60_000)
             deadline = time.time() + 60
             while len(viewer.server.get_clients()) < 2 and time.time() < deadline:
                 time.sleep(0.2)
             assert len(viewer.server.get_clients()) == 2
             second.close()
+            page.bring_to_front()
             before = viewer.replans
             page.get_by_role("button", name="Re-plan").click()
             deadline = time.time() + 60
