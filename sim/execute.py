@@ -32,11 +32,18 @@ For one world (vmapped over the batch in :func:`execute`):
    place; ``Outcome.transport_contact_steps``: steps in which the hand or the object touched an
    obstacle on the way (the model must let them collide: ``executor_for`` builds it so).
 
-Nothing returns to Python per step: the attempts' time is a ``lax.while_loop`` over
-``replan_interval`` slots whose body is a ``lax.scan`` of simulation steps and the re-plan of the
-worlds whose back-off is done; it ends when the attempts are over (per world on the CPU's
-``lax.map``; in a vmapped batch when the last world's are, the others keeping their state), and
-with ``record`` the traces show a world that is done as paused until the pinch.
+Nothing returns to Python per step: the whole episode is one ``lax.while_loop`` over
+``replan_interval`` slots whose body is a ``lax.scan`` of simulation steps and, at the slot's
+end, the re-plan of the worlds whose back-off is done. Every stage (attempts, pinch, lift, hold,
+carry, release) runs through the same step function, its stage in the loop's state, so the
+program holds one copy of the physics step, which its compile time is mostly spent on (the
+tests' config on a 2-core CPU: trace and compile 151 s with a copy per stage, 115 s with one,
+measured one after the other). On a CPU the worlds run one after the other through one
+program of one world, whatever the batch's size; on a GPU as one vmapped batch. ``retry`` is an
+argument of the program: the closed loop and the blind grasp of one config share it. Each world
+is done when its last stage is (on a CPU each on its own; a vmapped batch's loop runs until its
+last world is done, the others keeping their state); with ``record`` the traces show a world
+whose attempts ended early as paused until their time is up, then the pinch.
 """
 
 from __future__ import annotations
@@ -62,6 +69,8 @@ from .world import MODEL_FIELDS, Worlds
 __all__ = ["ExecConfig", "ExecParams", "Outcome", "Executor", "PHASES"]
 
 PRE, APPROACH, RETREAT, READY, WAIT, STUCK, VIA, CARRY, RELEASE = range(9)
+_ATTEMPTING, _HOLDING, _CARRYING, _DONE = range(4)
+"""The episode's stages (one ``lax.while_loop`` of re-plan slots runs them all)."""
 BETA_RANGE = (-1.2, 1.2)
 """The planner's beta range in the simulation, radians: the arm stands on the -y side, and IK
 reaches side grasps that approach within about 70 degrees of +y (wider ones mostly not)."""
@@ -331,6 +340,8 @@ class _State:
     """Steps since the distance last fell 5 mm below ``best_err``."""
     joint_mode: Array
     """This phase's transit has stalled and goes on in joint space (:attr:`ExecParams.stall_time`)."""
+    retry: Array
+    """``ExecConfig.retry``, traced: the closed loop and the blind grasp are one program."""
     key: Array
 
 
@@ -360,8 +371,9 @@ class Executor:
         vectorize: str = "auto",
     ):
         """``vectorize``: 'vmap' runs the worlds as one batch (the GPU's way), 'map' one after the
-        other inside the same program (on a CPU, XLA runs MJX's vmapped solver some 60x slower
-        per world than a loop of unbatched steps), 'auto' picks by the default backend."""
+        other through a one-world program (on a CPU, XLA runs MJX's vmapped solver some 60x
+        slower per world than a loop of unbatched steps; one program serves every batch size),
+        'auto' picks by the default backend."""
         if vectorize == "auto":
             vectorize = "map" if jax.default_backend() == "cpu" else "vmap"
         if vectorize not in ("vmap", "map"):
@@ -390,7 +402,10 @@ class Executor:
         )
         self.q_starts = start_configurations(self.kin)
         self.q_home = self.q_starts[0] if q_home is None else np.asarray(q_home, np.float32)
+        # ExecConfig.retry is an argument, not a constant: a closed-loop and a blind executor of
+        # the same config compile to the same program (JAX's persistent cache shares it)
         self._jit = jax.jit(self._run)
+        self._jit_one = jax.jit(self._run_one)
 
     def _slots(self) -> tuple[int, int]:
         """``(steps, slots)``: the attempts' time as ``slots`` scans of ``steps`` steps."""
@@ -442,11 +457,18 @@ class Executor:
         grasp = jax.tree.map(lambda x: x[k], seeds)
         return grasp, ok[k], q_goal[k], q_pre[k]
 
-    def _control(self, st: _State, p: ExecParams, m, active_sensing: bool, close_cmd, carry=None):
-        """One 240 Hz control step and one physics step. ``carry`` (transport): ``(p_hand_object,
-        centres, precisions)``: the perceived obstacles repel the palm, the fingers and the carried
-        object's believed centre (``p_hand_object``, hand frame; its repellers are the obstacles
-        grown by the object: precisions of the summed covariances)."""
+    def _control(
+        self, st: _State, p: ExecParams, m, sensing, closing, close_cmd, carrying=False, carry=None
+    ):
+        """One 240 Hz control step and one physics step. ``sensing``: the finger torques report
+        collisions (the attempts); ``closing``: the goal is ``st.p_hold`` and the fingers close
+        to ``close_cmd`` (0 open, 1 closed: the pinch, lift, hold, carry and release); with
+        ``carrying`` (and ``carry``: ``(p_hand_object, centres, precisions)``) the perceived
+        obstacles repel the palm, the fingers and the carried object's believed centre
+        (``p_hand_object``, hand frame; its repellers are the obstacles grown by the object:
+        precisions of the summed covariances). The flags may be traced: the episode's one scan
+        of steps runs every stage through this one function (one copy of the physics step in
+        the program, which is what its compile time is mostly spent on)."""
         cp = p.control
         d = st.d
         q = d.qpos[:7]
@@ -466,12 +488,11 @@ class Executor:
                 ),
             ),
         )
-        if close_cmd is not None:  # pinch, lift, hold: the goal is the hold point
-            goal = st.p_hold
+        goal = jnp.where(closing, st.p_hold, goal)  # pinch, lift, hold: the hold point
         R_goal = jnp.where(ph == STUCK, R, st.R_grasp)
         sites = d.site_xpos[self.site_ids]
         lowest = jnp.min(sites[:, 2]) - self.phalanx_radius
-        transit = ((ph == VIA) | (ph == PRE) | (ph == RETREAT)) & (close_cmd is None)
+        transit = ((ph == VIA) | (ph == PRE) | (ph == RETREAT)) & ~closing
         sc = st.scene
         centres, prec = st.repellers
         near_goal = jnp.clip(jnp.sqrt(jnp.sum((pos - goal) ** 2)) / 0.1, 0.0, 1.0)
@@ -482,35 +503,36 @@ class Executor:
         # on the palm: the hand is moved as a whole)
         if carry is not None:
             p_hand_obj, c_obj, prec_obj = carry
+            sel = lambda a, b: jnp.where(carrying, a, b)  # noqa: E731
             cp = dataclasses.replace(
                 cp,
-                max_speed=p.carry_speed,
-                repel_gain=p.carry_repel_gain,
-                repel_margin=p.carry_margin,
+                max_speed=sel(p.carry_speed, cp.max_speed),
+                repel_gain=sel(p.carry_repel_gain, cp.repel_gain),
+                repel_margin=sel(p.carry_margin, cp.repel_margin),
             )
             on_obs = sc.obstacle_mask.astype(jnp.float32) * near_goal
-            on = jnp.concatenate([on_obs, jnp.zeros(1)])
+            on = sel(jnp.concatenate([on_obs, jnp.zeros(1)]), on)
         v = control.vector_field(pos, goal, lowest, sc.table_z, centres, prec, on, cp)
         for j in range(4, 10):
             v = v + control.repulsion(sites[j], centres, prec, on, cp)
         if carry is not None:
             v_obj = control.repulsion(pos + R @ p_hand_obj, c_obj, prec_obj, on_obs, cp)
             push = v_obj + control.repulsion(pos, centres, prec, on, cp)
-            v = v + v_obj + control.detour(push, goal - pos)
+            v = jnp.where(carrying, v + v_obj + control.detour(push, goal - pos), v)
         w = control._clip_norm(cp.rot_gain * control.orientation_error(R_goal, R), cp.max_turn)
         J = control.jacobian(pos, anchors, axes)
         J_pinv = control.damped_pinv(J, cp.damping)
         twist = jnp.concatenate([v, w])
         dq = control.dls_from_jacobian(self.kin, q, J, twist, cp, st.q_goal, J_pinv)
-        if carry is None and close_cmd is None:
-            # a stalled transit: straight to the pre-grasp's IK solution in joint space, the
-            # repellers (the vector field less its attractor) still pushing
-            v_att = control._clip_norm(cp.pos_gain * (goal - pos), cp.max_speed)
-            push = control.dls_from_jacobian(
-                self.kin, q, J, jnp.concatenate([v - v_att, jnp.zeros(3)]), cp, J_pinv=J_pinv
-            )
-            dq_joint = control._clip_norm(cp.pos_gain * (st.q_pre - q), cp.max_turn) + push
-            dq = jnp.where(st.joint_mode & ((ph == VIA) | (ph == PRE)), dq_joint, dq)
+        # a stalled transit: straight to the pre-grasp's IK solution in joint space, the
+        # repellers (the vector field less its attractor) still pushing
+        v_att = control._clip_norm(cp.pos_gain * (goal - pos), cp.max_speed)
+        push = control.dls_from_jacobian(
+            self.kin, q, J, jnp.concatenate([v - v_att, jnp.zeros(3)]), cp, J_pinv=J_pinv
+        )
+        dq_joint = control._clip_norm(cp.pos_gain * (st.q_pre - q), cp.max_turn) + push
+        joint = st.joint_mode & ((ph == VIA) | (ph == PRE)) & ~closing
+        dq = jnp.where(joint, dq_joint, dq)
         lo, hi = self.kin.limits[:, 0], self.kin.limits[:, 1]
         q_des = jnp.clip(st.q_des + dq * self.dt, lo, hi)
         # anti-windup: the servo target stays near the joints (closer on the approach: a hand
@@ -518,11 +540,9 @@ class Executor:
         band = jnp.where(ph == APPROACH, p.approach_windup, 0.3)
         q_des = jnp.clip(q_des, q - band, q + band)
         qf = d.qpos[self.finger_qadr]
-        if close_cmd is None:
-            fingers = jnp.zeros(6)
-        else:  # close each joint with at most grip_torque (servo target within torque/kp)
-            closed = jnp.array([1.6, 1.0, 1.6, 1.0, 1.6, 1.0]) * close_cmd
-            fingers = jnp.minimum(closed, qf + p.grip_torque / FINGER_KP)
+        # close each joint with at most grip_torque (servo target within torque/kp)
+        closed = jnp.array([1.6, 1.0, 1.6, 1.0, 1.6, 1.0]) * close_cmd
+        fingers = jnp.where(closing, jnp.minimum(closed, qf + p.grip_torque / FINGER_KP), 0.0)
         d = mjx.step(m, d.replace(ctrl=jnp.concatenate([q_des, fingers])))
         # sensing
         key, sub = jax.random.split(st.key)
@@ -532,7 +552,7 @@ class Executor:
         per_finger = _finger_torque(filt)
         hit = (
             (per_finger > p.torque_threshold)
-            & active_sensing
+            & sensing
             & ((ph == VIA) | (ph == PRE) | (ph == APPROACH))
         )
         tips = d.site_xpos[self.site_ids[7:]]
@@ -564,7 +584,7 @@ class Executor:
         new_phase = jnp.where(
             (ph == RETREAT) & ((err < 0.01) | (st.t_phase * self.dt > 1.0)), WAIT, new_phase
         )
-        retreat = event & self.config.retry
+        retreat = event & st.retry
         new_phase = jnp.where(retreat, RETREAT, new_phase)
         p_hold = jnp.where(retreat, pos - p.retreat_distance * z, st.p_hold)
         p_hold = jnp.where((new_phase == READY) & (ph != READY), st.p_grasp, p_hold)
@@ -600,7 +620,7 @@ class Executor:
         return st, (raw, filt, new_phase, obj_z, d.qpos)
 
     @staticmethod
-    def _attempts_over(st: _State, max_attempts: int):
+    def _attempts_over(st: _State, max_attempts):
         """The world's attempts can change nothing more: the hand is at the grasp pose
         (READY), no grasp is reachable (STUCK), or it backed off from a felt collision with no
         attempt left (READY and STUCK have no way out; a felt collision needs VIA, PRE or
@@ -637,13 +657,113 @@ class Executor:
         )
         return mjx.forward(m, d)
 
-    def _episode(self, w: Worlds, p: ExecParams, key):
+    def _lengths(self) -> tuple[int, int, int, int, int]:
+        """Steps of the pinch, lift, hold, carry and release (the last two 0 without
+        transport)."""
+        cfg = self.config
+        n = [cfg.steps(t, self.dt) for t in (cfg.close_time, cfg.lift_time, cfg.hold_time)]
+        if cfg.transport_time > 0:
+            n += [cfg.steps(cfg.transport_time, self.dt), cfg.steps(cfg.release_time, self.dt)]
+        else:
+            n += [0, 0]
+        return tuple(n)
+
+    def _begin_hold(self, st: _State, sx: dict, go, step):
+        """The worlds with ``go`` end their attempts and begin the pinch at ``step``: the hold
+        point is where the hand is now."""
+        pos, _, _, _ = control.forward_kinematics(self.kin, st.d.qpos[:7])
+        sel = lambda a, b: jnp.where(go, a, b)  # noqa: E731
+        sx = dict(
+            sx,
+            stage=sel(_HOLDING, sx["stage"]).astype(jnp.int32),
+            t=sel(0.0, sx["t"]),
+            start=sel(pos, sx["start"]),
+            reached=sel(st.phase == READY, sx["reached"]),
+            final_start=sel(step, sx["final_start"]).astype(jnp.int32),
+        )
+        if "pause" in sx:  # what the traces show of the attempts' time after their end
+            obj_z = st.d.qpos[self.obj_qadr + 2]
+            now = (st.filt, st.filt, st.phase, obj_z, st.d.qpos)
+            sx["pause"] = jax.tree.map(sel, now, sx["pause"])
+        phase = jnp.where(st.phase == STUCK, STUCK, READY)
+        st = dataclasses.replace(
+            st, p_hold=sel(pos, st.p_hold), phase=sel(phase, st.phase).astype(jnp.int32)
+        )
+        return st, sx
+
+    def _carry_plan(self, st: _State, p: ExecParams) -> dict:
+        """The transport's way from the end of the hold: the believed object in the hand's frame,
+        its repellers' precisions, and the palm's waypoints (up, over, down, back, out)."""
+        sc = st.scene
+        up = jnp.array([0.0, 0.0, 1.0])
+        pos, _, _, _ = control.forward_kinematics(self.kin, st.d.qpos[:7])
+        R_g = st.R_grasp
+        p_hand_obj = R_g.T @ (sc.target.mean - st.p_grasp)  # the believed object, hand frame
+        prec_obj = jnp.linalg.inv(sc.obstacles.cov + sc.target.cov[None] + 1e-8 * jnp.eye(3))
+        # the palm where the believed object is over the place, at the carrying height: the
+        # lift, or higher so that the object's believed bottom passes 3 cm over the obstacles'
+        # 2-sigma tops
+        obj_now = pos + R_g @ p_hand_obj
+        sd_z = lambda c: jnp.sqrt(jnp.maximum(c[..., 2, 2], 0.0))  # noqa: E731
+        tops = jnp.where(
+            sc.obstacle_mask, sc.obstacles.mean[:, 2] + 2.0 * sd_z(sc.obstacles.cov), -jnp.inf
+        )
+        z_carry = jnp.maximum(obj_now[2], jnp.max(tops) + 2.0 * sd_z(sc.target.cov) + 0.03)
+        carry_goal = jnp.concatenate([p.drop_position[:2], z_carry[None]]) - R_g @ p_hand_obj
+        # set down: the object a little below where it was grasped (it slips in the pinch)
+        lowered = carry_goal - (z_carry - obj_now[2] + p.lift_height + 0.01) * up
+        back = lowered - p.pre_distance * R_g[:, 2]  # out along the approach axis, then up
+        return dict(
+            p_hand_obj=p_hand_obj,
+            prec_obj=prec_obj,
+            carry_goal=carry_goal,
+            lowered=lowered,
+            back=back,
+            withdraw=back + 0.05 * up,
+            rise=jnp.concatenate([pos[:2], carry_goal[2:]]),  # the palm straight up first
+            stuck=st.phase == STUCK,
+        )
+
+    def _carry_goal(self, st: _State, sx: dict, t):
+        """The carry's and release's goal at step ``t``: first straight up to the carrying
+        height, then over to the place (the attractor and the repellers), then down; the hand
+        opens once the palm is down (or the lowering time is up), then backs out and up.
+        Returns ``(goal, phase, opening, risen, t_open)``."""
+        _, _, _, n_carry, n_rel = self._lengths()
+        n_open = max(1, int(0.2 * n_rel))
+        n_out = max(1, int(0.3 * n_rel))
+        n_lower = max(1, n_rel - n_open - n_out)  # at most; the hand opens once it is down
+        c = sx["plan"]
+        lowered = c["lowered"]
+        p_now, _, _, _ = control.forward_kinematics(self.kin, st.d.qpos[:7])
+        risen = sx["risen"] | (p_now[2] > c["rise"][2] - 0.02) | (t > 0.5 * n_carry)
+        down = (t >= n_carry) & (jnp.sqrt(jnp.sum((p_now - lowered) ** 2)) < 0.015)
+        t_open = sx["t_open"]
+        t_open = jnp.where((t_open > t) & (down | (t >= n_carry + n_lower)), t, t_open)
+        opening = jnp.clip((t - t_open) / n_open, 0.0, 1.0)
+        out = jnp.clip((t - t_open - n_open) / n_out, 0.0, 1.0)
+        goal = jnp.where(
+            t < n_carry,
+            jnp.where(risen, c["carry_goal"], c["rise"]),
+            jnp.where(
+                t < t_open + n_open,
+                lowered,
+                lowered
+                + jnp.clip(2 * out, 0, 1) * (c["back"] - lowered)
+                + jnp.clip(2 * out - 1, 0, 1) * (c["withdraw"] - c["back"]),
+            ),
+        )
+        phase = jnp.where(c["stuck"], STUCK, jnp.where(t < n_carry, CARRY, RELEASE))
+        return goal, phase, opening, risen, t_open
+
+    def _episode(self, w: Worlds, p: ExecParams, key, retry):
         cfg = self.config
         m = self._world_model(w)
         d = self.initial_data(m, w)
         q0 = jnp.asarray(self.q_home)
         grasp, ok, q_goal, q_pre = self._choose(p, w.scene, q0)
-        attempts = cfg.max_attempts if cfg.retry else 1
+        # the arrays hold max_attempts; without retries one attempt is all (the same program)
+        attempts = jnp.where(retry, cfg.max_attempts, 1)
         pos0, R0, _, _ = control.forward_kinematics(self.kin, q0)
         st = _State(
             d=d,
@@ -657,9 +777,9 @@ class Executor:
             R_grasp=grasp.rotation,
             p_hold=pos0,
             filt=jnp.zeros(6),
-            grasps_p=jnp.zeros((attempts, 3)).at[0].set(grasp.position),
-            grasps_R=jnp.zeros((attempts, 3, 3)).at[0].set(grasp.rotation),
-            contacts=jnp.full((attempts, 3), jnp.nan),
+            grasps_p=jnp.zeros((cfg.max_attempts, 3)).at[0].set(grasp.position),
+            grasps_R=jnp.zeros((cfg.max_attempts, 3, 3)).at[0].set(grasp.rotation),
+            contacts=jnp.full((cfg.max_attempts, 3), jnp.nan),
             collided=jnp.bool_(False),
             armed=jnp.ones(3, bool),
             collisions=jnp.int32(0),
@@ -671,17 +791,100 @@ class Executor:
             best_err=jnp.float32(jnp.inf),
             t_stall=jnp.int32(0),
             joint_mode=jnp.bool_(False),
+            retry=jnp.asarray(retry, bool),
             key=key,
         )
         n_slot, slots = self._slots()
+        n_close, n_lift, n_hold, n_carry, n_rel = self._lengths()
+        n_final = n_close + n_lift + n_hold
+        transport = cfg.transport_time > 0
+        n_after = n_final + n_carry + n_rel  # steps from the pinch on
+        total_slots = slots + -(-n_after // n_slot)
+        up = jnp.array([0.0, 0.0, 1.0])
+        z0 = w.object_qpos[2]
+        obj_z = lambda s: s.d.qpos[self.obj_qadr + 2]  # noqa: E731
+        obs = jnp.asarray(self.obstacle_geom)
+        held = jnp.asarray(self.carried_geom)
 
-        def slot(st: _State, k):
-            st, tr = jax.lax.scan(
-                lambda s, _: self._control(s, p, m, True, None), st, None, length=n_slot
+        def trace_values(s: _State):  # a paused world's traces: its state, repeated
+            return (s.filt, s.filt, s.phase, obj_z(s), s.d.qpos)
+
+        sx = dict(
+            stage=jnp.int32(_ATTEMPTING),
+            t=jnp.float32(0.0),
+            start=pos0,
+            reached=jnp.bool_(False),
+            final_start=jnp.int32(0),
+            z_end=z0,
+        )
+        if cfg.record:
+            sx["pause"] = trace_values(st)
+        if transport:
+            sx.update(
+                plan=self._carry_plan(st, p),
+                risen=jnp.bool_(False),
+                t_open=jnp.float32(n_carry + n_rel + 1),
+                touch_steps=jnp.int32(0),
             )
+        # a world whose attempts are over before they start (no grasp reachable): the pinch
+        st, sx = self._begin_hold(st, sx, self._attempts_over(st, attempts), 0)
+
+        def step(c, _):
+            """One step of whatever stage the world is in (attempts, hold, carry): every stage
+            goes through the same physics step."""
+            st, sx = c
+            stage, t = sx["stage"], sx["t"]
+            # the pinch, lift and hold: the goal rises from where the hand was
+            close = jnp.clip(t / (0.5 * n_close), 0.0, 1.0)
+            lift = jnp.clip((t - n_close) / n_lift, 0.0, 1.0)
+            p_hold = jnp.where(
+                stage == _HOLDING, sx["start"] + p.lift_height * lift * up, st.p_hold
+            )
+            phase, carrying, carry = st.phase, False, None
+            if transport:
+                goal, phase_c, opening, risen, t_open = self._carry_goal(st, sx, t)
+                carrying = stage == _CARRYING
+                p_hold = jnp.where(carrying, goal, p_hold)
+                phase = jnp.where(carrying, phase_c, phase)
+                close = jnp.where(carrying, 1.0 - opening, close)
+                carry = (sx["plan"]["p_hand_obj"], st.scene.obstacles.mean, sx["plan"]["prec_obj"])
+            st_in = dataclasses.replace(st, p_hold=p_hold, phase=phase.astype(jnp.int32))
+            sensing = stage == _ATTEMPTING
+            new, tr = self._control(st_in, p, m, sensing, ~sensing, close, carrying, carry)
+            t1 = t + 1.0
+            end_hold = (stage == _HOLDING) & (t1 >= n_final)
+            nsx = dict(sx, z_end=jnp.where(end_hold, obj_z(new), sx["z_end"]))
+            if transport:
+                cs = new.d._impl.contact if hasattr(new.d, "_impl") else new.d.contact
+                g1, g2 = cs.geom[:, 0], cs.geom[:, 1]
+                hit = ((obs[g1] & held[g2]) | (obs[g2] & held[g1])) & (cs.dist < 0.0)
+                touch = jnp.any(hit)
+                plan_now = self._carry_plan(new, p)
+                nsx.update(
+                    plan=jax.tree.map(lambda a, b: jnp.where(end_hold, a, b), plan_now, sx["plan"]),
+                    risen=jnp.where(carrying, risen, sx["risen"]),
+                    t_open=jnp.where(carrying, t_open, sx["t_open"]),
+                    touch_steps=sx["touch_steps"] + (carrying & touch),
+                )
+                end_carry = carrying & (t1 >= n_carry + n_rel)
+                nstage = jnp.where(end_hold, _CARRYING, jnp.where(end_carry, _DONE, stage))
+                tr = tr + (touch,)
+            else:
+                nstage = jnp.where(end_hold, _DONE, stage)
+            nsx["stage"] = nstage.astype(jnp.int32)
+            nsx["t"] = jnp.where(nstage != stage, 0.0, t1)
+            # a world that is done keeps its state for the rest of the slot
+            done = stage == _DONE
+            keep = lambda a, b: jnp.where(done, a, b)  # noqa: E731
+            return (jax.tree.map(keep, st, new), jax.tree.map(keep, sx, nsx)), (
+                tr if cfg.record else None
+            )
+
+        def slot_end(st: _State, sx: dict, k):
             # Eq. 13: the felt contact becomes an obstacle; the worlds whose back-off is done
             # re-plan (the others go on where they are)
-            replan = st.collided & (st.phase == WAIT) & (st.attempts < attempts)
+            attempting = sx["stage"] == _ATTEMPTING
+            replan = attempting & st.collided & (st.phase == WAIT) & (st.attempts < attempts)
             sc = st.scene
             slot_k = jnp.argmin(sc.obstacle_mask)  # first free slot
             cov = p.contact_std**2 * jnp.eye(3)
@@ -730,199 +933,110 @@ class Executor:
                 attempts=st.attempts + replan,
                 unreachable=st.unreachable | (replan & ~ok),
             )
-            finite = jnp.all(jnp.isfinite(st.d.qpos))
-            return st, (finite, tr if cfg.record else None)
+            # the attempts end when they can change nothing more, at the latest when their
+            # time is up; the pinch begins at this slot's end
+            over = attempting & (self._attempts_over(st, attempts) | (k + 1 >= slots))
+            return self._begin_hold(st, sx, over, (k + 1) * n_slot)
 
-        # the slots run while the world's attempts can still change something: a world at the
-        # grasp pose, with no grasp reachable, or backed off with no attempt left goes on to the
-        # pinch (on the CPU's lax.map each world stops on its own; a vmapped batch runs until
-        # its last world is done, the others keeping their state)
+        # the slots run until the world is done (on a CPU each world stops on its
+        # own; a vmapped batch runs until its last world is done, the others keeping their state)
         def more(c):
-            k, st, _, _ = c
-            return (k < slots) & ~self._attempts_over(st, attempts)
+            k, _, sx, _, _ = c
+            return (k < total_slots) & (sx["stage"] != _DONE)
 
         def body(c):
-            k, st, fin, buf = c
-            st, (finite, tr) = slot(st, k)
+            k, st, sx, fin, buf = c
+            (st, sx), tr = jax.lax.scan(step, (st, sx), None, length=n_slot)
+            st, sx = slot_end(st, sx, k)
+            fin = fin & jnp.all(jnp.isfinite(st.d.qpos))
             if cfg.record:
                 buf = jax.tree.map(lambda b, x: b.at[k].set(x), buf, tr)
-            return k + 1, st, fin & finite, buf
+            return k + 1, st, sx, fin, buf
 
-        def paused(st: _State):
-            # what the traces show of a world waiting for the pinch: its state, repeated
-            obj_z = st.d.qpos[self.obj_qadr + 2]
-            vals = (st.filt, st.filt, st.phase, obj_z, st.d.qpos)
-            return tuple(jnp.broadcast_to(v, (slots, n_slot) + jnp.shape(v)) for v in vals)
-
-        buf = paused(st) if cfg.record else None
-        k_end, st, finite_k, buf = jax.lax.while_loop(more, body, (0, st, jnp.bool_(True), buf))
-        traces = None
+        buf = None
         if cfg.record:
-            done = jnp.arange(slots) < k_end
-            traces = jax.tree.map(
-                lambda b, r: jnp.where(done.reshape((slots,) + (1,) * (b.ndim - 1)), b, r),
-                buf,
-                paused(st),
-            )
-        grasps_k = (st.grasps_p, st.grasps_R)
-        contacts = st.contacts
-        reached = st.phase == READY
-        # pinch, lift, hold: the hold point is where the hand is now
-        pos, _, _, _ = control.forward_kinematics(self.kin, st.d.qpos[:7])
-        st = dataclasses.replace(st, p_hold=pos, phase=jnp.where(st.phase == STUCK, STUCK, READY))
-        n_close = cfg.steps(cfg.close_time, self.dt)
-        n_lift = cfg.steps(cfg.lift_time, self.dt)
-        n_hold = cfg.steps(cfg.hold_time, self.dt)
-        up = jnp.array([0.0, 0.0, 1.0])
-        start = pos
-
-        def final(st: _State, t):
-            close = jnp.clip(t / (0.5 * n_close), 0.0, 1.0)
-            lift = jnp.clip((t - n_close) / n_lift, 0.0, 1.0)
-            st = dataclasses.replace(st, p_hold=start + p.lift_height * lift * up)
-            return self._control(st, p, m, False, close)
-
-        z0 = w.object_qpos[2]
-        st, tr_final = jax.lax.scan(
-            final, st, jnp.arange(n_close + n_lift + n_hold, dtype=jnp.float32)
-        )
-        z_end = st.d.qpos[self.obj_qadr + 2]
-        height = z_end - z0
-        finite = jnp.all(finite_k) & jnp.all(jnp.isfinite(st.d.qpos))
+            vals = trace_values(st) + ((jnp.bool_(False),) if transport else ())
+            buf = tuple(jnp.broadcast_to(v, (total_slots, n_slot) + jnp.shape(v)) for v in vals)
+        _, st, sx, finite, buf = jax.lax.while_loop(more, body, (0, st, sx, jnp.bool_(True), buf))
+        height = sx["z_end"] - z0
+        finite = finite & jnp.all(jnp.isfinite(st.d.qpos))
         lifted = height > 0.5 * p.lift_height
         success = lifted & finite
         placed, contact_steps = jnp.bool_(False), jnp.int32(0)
-        parts = [traces, tr_final]
-        if cfg.transport_time > 0:
-            st, placed, touch, tr_carry = self._transport(st, p, m, z_end)
-            placed = placed & success & jnp.all(jnp.isfinite(st.d.qpos))
-            contact_steps = jnp.sum(touch).astype(jnp.int32)
-            parts.append(tr_carry)
+        if transport:
+            q = st.d.qpos[self.obj_qadr : self.obj_qadr + 7]
+            near = jnp.sqrt(jnp.sum((q[:2] - p.drop_position[:2]) ** 2)) < p.drop_tolerance
+            upright = 1.0 - 2.0 * (q[4] ** 2 + q[5] ** 2) > math.cos(math.radians(20.0))
+            down = q[2] < sx["z_end"] - 0.5 * p.lift_height  # put down, not still held up
+            placed = near & upright & down & success & finite
+            contact_steps = sx["touch_steps"].astype(jnp.int32)
+        traces = None
         if cfg.record:
+            # the traces as if the attempts took all their time (paused after their end), then
+            # the pinch, lift, hold and carry: the buffer's steps from where the pinch began
+            n_att = n_slot * slots
+            fs = sx["final_start"]
+            i = jnp.arange(n_att)
+            idx = jnp.concatenate([jnp.clip(jnp.minimum(i, fs - 1), 0), fs + jnp.arange(n_after)])
+            paused = jnp.concatenate([i >= fs, jnp.zeros(n_after, bool)])
+            flat = [b.reshape((-1,) + b.shape[2:])[idx] for b in buf]
 
-            def flat(a):
-                return a.reshape((-1,) + a.shape[2:])
+            def shown(a, pz):
+                return jnp.where(paused.reshape((-1,) + (1,) * (a.ndim - 1)), pz, a)
 
             names = ("raw_torque", "filtered_torque", "phase", "object_z", "qpos")
-            traces = {
-                name: jnp.concatenate([flat(parts[0][i])] + [x[i] for x in parts[1:]])
-                for i, name in enumerate(names)
-            }
-            if cfg.transport_time > 0:  # per step of the carry and release
-                traces["obstacle_contact"] = touch
-        else:
-            traces = None
-        g_pos, g_rot = grasps_k
+            traces = {n: shown(a, pz) for n, a, pz in zip(names, flat, sx["pause"], strict=False)}
+            if transport:  # per step of the carry and release
+                traces["obstacle_contact"] = flat[5][n_att + n_final :]
         return Outcome(
             success=success,
             attempts=st.attempts,
             first_attempt_success=success & (st.attempts == 1),
             collisions=st.collisions,
             finger_collisions=st.finger_collisions,
-            reached=reached,
+            reached=sx["reached"],
             unreachable=st.unreachable,
             object_height=height,
             object_qpos=st.d.qpos[self.obj_qadr : self.obj_qadr + 7],
             lifted=lifted,
             finite=finite,
-            grasp_position=g_pos,
-            grasp_rotation=g_rot,
-            contact_points=contacts,
+            grasp_position=st.grasps_p,
+            grasp_rotation=st.grasps_R,
+            contact_points=st.contacts,
             placed=placed,
             transport_contact_steps=contact_steps,
             traces=traces,
         )
 
-    def _transport(self, st: _State, p: ExecParams, m, z_hold):
-        """Carry the held object to ``p.drop_position``, lower it, open the hand, withdraw.
-        Returns ``(state, placed, touch (step,), traces)``: ``touch``, per step: the hand or the
-        object touched an obstacle."""
-        cfg = self.config
-        sc = st.scene
-        up = jnp.array([0.0, 0.0, 1.0])
-        pos, _, _, _ = control.forward_kinematics(self.kin, st.d.qpos[:7])
-        R_g = st.R_grasp
-        p_hand_obj = R_g.T @ (sc.target.mean - st.p_grasp)  # the believed object, hand frame
-        prec_obj = jnp.linalg.inv(sc.obstacles.cov + sc.target.cov[None] + 1e-8 * jnp.eye(3))
-        carry = (p_hand_obj, sc.obstacles.mean, prec_obj)
-        # the palm where the believed object is over the place, at the carrying height: the
-        # lift, or higher so that the object's believed bottom passes 3 cm over the obstacles'
-        # 2-sigma tops
-        obj_now = pos + R_g @ p_hand_obj
-        sd_z = lambda c: jnp.sqrt(jnp.maximum(c[..., 2, 2], 0.0))  # noqa: E731
-        tops = jnp.where(
-            sc.obstacle_mask, sc.obstacles.mean[:, 2] + 2.0 * sd_z(sc.obstacles.cov), -jnp.inf
-        )
-        z_carry = jnp.maximum(obj_now[2], jnp.max(tops) + 2.0 * sd_z(sc.target.cov) + 0.03)
-        carry_goal = jnp.concatenate([p.drop_position[:2], z_carry[None]]) - R_g @ p_hand_obj
-        # set down: the object a little below where it was grasped (it slips in the pinch)
-        lowered = carry_goal - (z_carry - obj_now[2] + p.lift_height + 0.01) * up
-        back = lowered - p.pre_distance * R_g[:, 2]  # out along the approach axis, then up
-        withdraw = back + 0.05 * up
-        rise = jnp.concatenate([pos[:2], carry_goal[2:]])  # the palm straight up first
-        n_carry = cfg.steps(cfg.transport_time, self.dt)
-        n_rel = cfg.steps(cfg.release_time, self.dt)
-        n_open = max(1, int(0.2 * n_rel))
-        n_out = max(1, int(0.3 * n_rel))
-        n_lower = max(1, n_rel - n_open - n_out)  # at most; the hand opens once it is down
-        stuck = st.phase == STUCK
-        obs = jnp.asarray(self.obstacle_geom)
-        held = jnp.asarray(self.carried_geom)
-
-        def body(carry_state, t):
-            # first straight up to the carrying height, then over to the place (the attractor
-            # and the repellers), then down; the hand opens once the palm is down (or the
-            # lowering time is up), then backs out and up
-            st, risen, t_open = carry_state
-            p_now, _, _, _ = control.forward_kinematics(self.kin, st.d.qpos[:7])
-            risen = risen | (p_now[2] > rise[2] - 0.02) | (t > 0.5 * n_carry)
-            down = (t >= n_carry) & (jnp.sqrt(jnp.sum((p_now - lowered) ** 2)) < 0.015)
-            t_open = jnp.where((t_open > t) & (down | (t >= n_carry + n_lower)), t, t_open)
-            opening = jnp.clip((t - t_open) / n_open, 0.0, 1.0)
-            out = jnp.clip((t - t_open - n_open) / n_out, 0.0, 1.0)
-            goal = jnp.where(
-                t < n_carry,
-                jnp.where(risen, carry_goal, rise),
-                jnp.where(
-                    t < t_open + n_open,
-                    lowered,
-                    lowered
-                    + jnp.clip(2 * out, 0, 1) * (back - lowered)
-                    + jnp.clip(2 * out - 1, 0, 1) * (withdraw - back),
-                ),
-            )
-            phase = jnp.where(stuck, STUCK, jnp.where(t < n_carry, CARRY, RELEASE))
-            st = dataclasses.replace(st, p_hold=goal, phase=phase.astype(jnp.int32))
-            st, tr = self._control(st, p, m, False, 1.0 - opening, carry)
-            c = st.d._impl.contact if hasattr(st.d, "_impl") else st.d.contact
-            g1, g2 = c.geom[:, 0], c.geom[:, 1]
-            touch = ((obs[g1] & held[g2]) | (obs[g2] & held[g1])) & (c.dist < 0.0)
-            return (st, risen, t_open), (tr, jnp.any(touch))
-
-        ts = jnp.arange(n_carry + n_rel, dtype=jnp.float32)
-        init = (st, jnp.bool_(False), jnp.float32(n_carry + n_rel + 1))
-        (st, _, _), (tr, touch) = jax.lax.scan(body, init, ts)
-        q = st.d.qpos[self.obj_qadr : self.obj_qadr + 7]
-        near = jnp.sqrt(jnp.sum((q[:2] - p.drop_position[:2]) ** 2)) < p.drop_tolerance
-        upright = 1.0 - 2.0 * (q[4] ** 2 + q[5] ** 2) > math.cos(math.radians(20.0))
-        down = q[2] < z_hold - 0.5 * p.lift_height  # put down, not still held up
-        return st, near & upright & down, touch, tr
-
-    def _run(self, worlds: Worlds, p: ExecParams, key):
-        n = worlds.object_qpos.shape[0]
-        keys = jax.random.split(key, n)
+    def _run(self, worlds: Worlds, p: ExecParams, key, retry):
+        """The vmapped batch: one program for the batch's size."""
+        keys = jax.random.split(key, worlds.object_qpos.shape[0])
         with jax.numpy_dtype_promotion("standard"), jax.numpy_rank_promotion("allow"):
-            if self.vectorize == "vmap":
-                return jax.vmap(self._episode, in_axes=(0, None, 0))(worlds, p, keys)
-            return jax.lax.map(lambda wk: self._episode(wk[0], p, wk[1]), (worlds, keys))
+            return jax.vmap(self._episode, in_axes=(0, None, 0, None))(worlds, p, keys, retry)
+
+    def _run_one(self, w: Worlds, p: ExecParams, key, retry):
+        """One world: one program for any batch (the CPU's way)."""
+        with jax.numpy_dtype_promotion("standard"), jax.numpy_rank_promotion("allow"):
+            return self._episode(w, p, key, retry)
 
     def __call__(self, worlds: Worlds, params: ExecParams, key) -> Outcome:
+        retry = jnp.bool_(self.config.retry)
         with (
             jax.numpy_dtype_promotion("standard"),
             jax.numpy_rank_promotion("allow"),
             jax.default_matmul_precision("highest"),
         ):
-            return self._jit(worlds, params, key)
+            if self.vectorize == "vmap":
+                return self._jit(worlds, params, key, retry)
+            # one world after the other through the one-world program: the batch's size does
+            # not recompile (the demo's single worlds and the tests' batches of 4 share it)
+            n = worlds.object_qpos.shape[0]
+            keys = jax.random.split(key, n)
+            outs = [
+                self._jit_one(jax.tree.map(lambda x, i=i: x[i], worlds), params, keys[i], retry)
+                for i in range(n)
+            ]
+            return jax.tree.map(lambda *xs: jnp.stack(xs), *outs)
 
 
 def start_configurations(kin: control.ArmKinematics) -> np.ndarray:

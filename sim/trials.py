@@ -8,6 +8,7 @@ res.to_json("trials.json")
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import inspect
 import json
@@ -197,15 +198,24 @@ def _model_key(spec: ObjectSpec):
 def executor_for(
     spec: ObjectSpec, config: ExecConfig, vectorize: str = "auto", num_obstacles: int = 3
 ) -> Executor:
-    """The compiled program for this object's model and config (cached: built once a process)."""
+    """The compiled program for this object's model and config (cached: built once a process).
+    Configs that differ only in ``retry`` share one model and one compiled program (``retry`` is
+    an argument of it): the blind executor is a copy of the closed loop's with its config."""
     key = (_model_key(spec), config, vectorize, num_obstacles)
     if key not in _EXECUTORS:
-        model = arm_hand_model(
-            object_mesh=spec.mesh,
-            num_obstacles=num_obstacles,
-            object_hits_obstacles=config.transport_time > 0,  # the carried object must not pass
-        )
-        _EXECUTORS[key] = Executor(model, config, vectorize=vectorize)
+        closed = dataclasses.replace(config, retry=True)
+        base = (_model_key(spec), closed, vectorize, num_obstacles)
+        if base not in _EXECUTORS:
+            model = arm_hand_model(
+                object_mesh=spec.mesh,
+                num_obstacles=num_obstacles,
+                object_hits_obstacles=config.transport_time > 0,  # the carried object must not pass
+            )
+            _EXECUTORS[base] = Executor(model, closed, vectorize=vectorize)
+        if key != base:
+            ex = copy.copy(_EXECUTORS[base])  # the same jitted functions, its own config
+            ex.config = config
+            _EXECUTORS[key] = ex
     return _EXECUTORS[key]
 
 

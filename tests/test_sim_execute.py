@@ -96,8 +96,9 @@ def test_planted_obstacle_is_felt_by_finger1_and_the_retry_succeeds(object_name)
     assert np.all(np.linalg.norm(first_contact - tip, axis=1) < 0.12)
     assert np.all(out.attempts >= 2) and np.all(out.success), (out.attempts, out.success)
 
-    # one attempt's time (4.5 s) is enough to feel it: the blind program need not simulate 13.5 s
-    blind = executor_for(spec, ExecConfig(retry=False, **dict(CFG, max_attempts=1)))
+    # the blind grasp: the same config less the retries (the same compiled program: retry is an
+    # argument of it; the blind world goes on to the pinch when it reaches the grasp pose)
+    blind = executor_for(spec, ExecConfig(retry=False, **CFG))
     out_blind = jax.device_get(blind(planted, params, jax.random.key(0)))
     assert np.all(out_blind.attempts == 1)
     assert np.all(out_blind.collisions >= 1)  # felt, but ignored

@@ -192,13 +192,13 @@ def test_browser_renders_the_scene_and_replans(viewer, tmp_path):
             page.on("console", lambda m: messages.append(m.text))
             page.goto(url)
             page.wait_for_selector("canvas", timeout=60_000)
-            # a second client at the same time: what matters is that the server serves both,
-            # not that a background page lays its canvas out (in CI one kept a 0x0 canvas
-            # for 60 s on a loaded 2-core machine), so wait for its canvas to exist only
+            # a second client at the same time: what matters is that the server serves both
+            # (its client count), not how soon the second page draws: on a loaded 2-core
+            # machine, with the scene and a recorded execution to build in software WebGL, its
+            # page kept a 0x0 canvas and answered no selector for 60 s (CI, 2026-12-16)
             second = browser.new_page(viewport={"width": 640, "height": 400})
             second.goto(url)
-            second.wait_for_selector("canvas", state="attached", timeout=60_000)
-            deadline = time.time() + 60
+            deadline = time.time() + 180
             while len(viewer.server.get_clients()) < 2 and time.time() < deadline:
                 time.sleep(0.2)
             assert len(viewer.server.get_clients()) == 2
