@@ -648,14 +648,17 @@ class Executor:
 
     def initial_data(self, m, w: Worlds) -> mjx.Data:
         """One world's start: the arm at home holding it, the fingers open, the object and the
-        obstacles placed (``m``: that world's model, :meth:`_world_model`)."""
+        obstacles placed (``m``: that world's model, :meth:`_world_model`). Only its kinematics
+        are computed (the sites the first control step reads): the first physics step computes
+        the rest from the joints, and ``mjx.forward`` here would be a second copy of the
+        collision and constraint pipeline in the program."""
         d = mjx.make_data(self.mx)
         qpos = d.qpos.at[:7].set(jnp.asarray(self.q_home))
         qpos = qpos.at[self.obj_qadr : self.obj_qadr + 7].set(w.object_qpos)
         d = d.replace(
             qpos=qpos, mocap_pos=w.mocap_pos, ctrl=jnp.concatenate([qpos[:7], jnp.zeros(6)])
         )
-        return mjx.forward(m, d)
+        return mjx.kinematics(m, d)
 
     def _lengths(self) -> tuple[int, int, int, int, int]:
         """Steps of the pinch, lift, hold, carry and release (the last two 0 without
