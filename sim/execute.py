@@ -671,6 +671,11 @@ class Executor:
             n += [0, 0]
         return tuple(n)
 
+    def _paused_traces(self, st: _State) -> tuple:
+        """A paused world's per-step trace values (raw and filtered torque, phase, object
+        height, joints): its state, repeated."""
+        return (st.filt, st.filt, st.phase, st.d.qpos[self.obj_qadr + 2], st.d.qpos)
+
     def _begin_hold(self, st: _State, sx: dict, go, step):
         """The worlds with ``go`` end their attempts and begin the pinch at ``step``: the hold
         point is where the hand is now."""
@@ -685,9 +690,7 @@ class Executor:
             final_start=sel(step, sx["final_start"]).astype(jnp.int32),
         )
         if "pause" in sx:  # what the traces show of the attempts' time after their end
-            obj_z = st.d.qpos[self.obj_qadr + 2]
-            now = (st.filt, st.filt, st.phase, obj_z, st.d.qpos)
-            sx["pause"] = jax.tree.map(sel, now, sx["pause"])
+            sx["pause"] = jax.tree.map(sel, self._paused_traces(st), sx["pause"])
         phase = jnp.where(st.phase == STUCK, STUCK, READY)
         st = dataclasses.replace(
             st, p_hold=sel(pos, st.p_hold), phase=sel(phase, st.phase).astype(jnp.int32)
@@ -809,9 +812,6 @@ class Executor:
         obs = jnp.asarray(self.obstacle_geom)
         held = jnp.asarray(self.carried_geom)
 
-        def trace_values(s: _State):  # a paused world's traces: its state, repeated
-            return (s.filt, s.filt, s.phase, obj_z(s), s.d.qpos)
-
         sx = dict(
             stage=jnp.int32(_ATTEMPTING),
             t=jnp.float32(0.0),
@@ -821,7 +821,7 @@ class Executor:
             z_end=z0,
         )
         if cfg.record:
-            sx["pause"] = trace_values(st)
+            sx["pause"] = self._paused_traces(st)
         if transport:
             sx.update(
                 plan=self._carry_plan(st, p),
@@ -958,7 +958,7 @@ class Executor:
 
         buf = None
         if cfg.record:
-            vals = trace_values(st) + ((jnp.bool_(False),) if transport else ())
+            vals = self._paused_traces(st) + ((jnp.bool_(False),) if transport else ())
             buf = tuple(jnp.broadcast_to(v, (total_slots, n_slot) + jnp.shape(v)) for v in vals)
         _, st, sx, finite, buf = jax.lax.while_loop(more, body, (0, st, sx, jnp.bool_(True), buf))
         height = sx["z_end"] - z0
