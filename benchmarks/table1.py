@@ -92,6 +92,20 @@ def _plot(runs: dict[str, dict], path: Path) -> None:
     plt.close(fig)
 
 
+def _failure_table(runs: dict[str, dict]) -> str:
+    """Why the failed trials failed (``sim.TrialResults.failure_reasons``), per run and object."""
+    lines = ["Failures by reason (the last round's; `sim.trials.FAILURE_REASONS`):", ""]
+    for label, r in runs.items():
+        parts = [
+            f"{o['name']}: " + ", ".join(f"{k} {v}" for k, v in o.get("failures", {}).items())
+            for o in r["objects"]
+            if o.get("failures")
+        ]
+        total = ", ".join(f"{k} {v}" for k, v in r["total"].get("failures", {}).items())
+        lines.append(f"- **{label}** ({total or 'none'}): " + "; ".join(parts))
+    return "\n".join(lines)
+
+
 _CAMERA_FLAGS = ("support", "front_strip", "level", "table_edge")
 
 
@@ -228,6 +242,8 @@ def main(
             "",
             table,
             "",
+            _failure_table(runs),
+            "",
         ]
         json.with_suffix(".md").write_text("\n".join(md))
         _plot(runs, json.with_suffix(".png"))
@@ -249,7 +265,9 @@ def main(
         print(
             f"{label}: {t['successes']}/{t['trials']} success, "
             f"{t['first_attempt_successes']}/{t['trials']} first attempt, "
-            f"{d['wall_time_s']:.1f} s (compile included)",
+            f"{d['wall_time_s']:.1f} s (compile included; "
+            + ", ".join(f"{k} {v:.1f} s" for k, v in d["timings_s"].items())
+            + ")",
             flush=True,
         )
         table = write()

@@ -29,7 +29,17 @@ from .objects import ObjectSpec, resolve_objects
 from .tasks import DROP_POSITION, transport_worlds
 from .world import WorldOptions, posed_covariance, sample_worlds
 
-__all__ = ["TrialResults", "run_trials", "executor_for"]
+__all__ = ["TrialResults", "run_trials", "executor_for", "FAILURE_REASONS"]
+
+FAILURE_REASONS = (
+    "not perceived",  # the camera's frame showed no target (perception 'tof')
+    "non-finite",  # NaN or inf in the simulation
+    "no reachable grasp",  # the last approach never reached a grasp pose; no candidate was
+    "grasp pose not reached",  # ... reachable / the attempts' time ran out first
+    "knocked over",  # the hand reached a grasp pose; the object ended tilted > 45 degrees
+    "not lifted or dropped",  # the hand reached a grasp pose; the object stands, not held up
+)
+"""The failure reasons of :meth:`TrialResults.failure_reasons`, in the order they are tested."""
 
 _EXECUTORS: dict[Any, Executor] = {}
 _FIELDS_CONFIG = {f.name for f in dataclasses.fields(ExecConfig)}
@@ -78,6 +88,38 @@ class TrialResults:
     transport_contact_steps: np.ndarray | None = None
     """Transport: 240 Hz steps of the carry and release with the hand or the object touching an
     obstacle (``> 0``: a collision on the way)."""
+    timings: dict[str, float] = dataclasses.field(default_factory=dict)
+    """Seconds of the run's parts, summed over batches and rounds: 'worlds' (sampling them),
+    'perception' (the simulated camera and ``perceive_frames``), 'execution' (the MJX program;
+    its first call includes its compile)."""
+    object_qpos: np.ndarray | None = None
+    """``(trial, 7)``: the object's free joint at the end (centre, quaternion w x y z)."""
+
+    def failure_reasons(self) -> list[str]:
+        """Why each trial failed ('' for a success), from its last round, the first that applies:
+        see :data:`FAILURE_REASONS`."""
+        tilt = np.zeros(len(self))
+        if self.object_qpos is not None:
+            q = np.asarray(self.object_qpos, float)
+            cos = 1.0 - 2.0 * (q[:, 4] ** 2 + q[:, 5] ** 2)  # the object's z axis against world z
+            tilt = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+        out = []
+        for i in range(len(self)):
+            if self.success[i]:
+                out.append("")
+            elif self.perceived is not None and not self.perceived[i]:
+                out.append("not perceived")
+            elif not self.finite[i]:
+                out.append("non-finite")
+            elif not self.reached[i]:
+                out.append(
+                    "no reachable grasp" if self.unreachable[i] else "grasp pose not reached"
+                )
+            elif tilt[i] > 45.0:
+                out.append("knocked over")
+            else:
+                out.append("not lifted or dropped")
+        return out
 
     def __len__(self) -> int:
         return len(self.object)
@@ -96,10 +138,15 @@ class TrialResults:
                     mean_attempts=float(self.attempts[idx].mean()),
                     collisions=int(self.collisions[idx].sum()),
                     first_round_successes=int(self._first_round()[idx].sum()),
+                    failures=self._failure_counts(idx),
                     **self._transport_counts(idx),
                 )
             )
         return rows
+
+    def _failure_counts(self, idx) -> dict[str, int]:
+        reasons = np.asarray(self.failure_reasons(), dtype=object)[idx]
+        return {r: int(np.sum(reasons == r)) for r in FAILURE_REASONS if np.any(reasons == r)}
 
     def _transport_counts(self, idx) -> dict[str, int]:
         """Transport: put down at the place, and carried trials that touched an obstacle."""
@@ -124,11 +171,13 @@ class TrialResults:
             not_perceived=0 if self.perceived is None else int((~self.perceived).sum()),
             max_rounds=self.max_rounds,
             first_round_successes=int(self._first_round().sum()),
+            failures=self._failure_counts(slice(None)),
             mean_rounds=float(self.rounds.mean()) if self.rounds is not None and len(self) else 1.0,
             **self._transport_counts(slice(None)),
         )
 
     def to_dict(self) -> dict[str, Any]:
+        reasons = self.failure_reasons()
         trials = [
             dict(
                 object=self.object[i],
@@ -140,6 +189,7 @@ class TrialResults:
                 final_height_m=float(self.final_height[i]),
                 perceived=None if self.perceived is None else bool(self.perceived[i]),
                 rounds=1 if self.rounds is None else int(self.rounds[i]),
+                failure=reasons[i],
                 **(
                     {}
                     if self.placed is None
@@ -158,6 +208,7 @@ class TrialResults:
             seed=self.seed,
             device=self.device,
             wall_time_s=self.wall_time_s,
+            timings_s=self.timings,
             objects=self.per_object(),
             total=self.totals(),
             trials=trials,
@@ -284,6 +335,7 @@ def run_trials(
         groups.setdefault(_model_key(s), []).append(i)
     collected: dict[str, list] = {}
     order: list[int] = []
+    timings = dict(worlds=0.0, perception=0.0, execution=0.0)
     for members in groups.values():
         ex = executor_for(specs[members[0]], config, vectorize, wopts.num_obstacles)
         index = np.repeat(np.asarray(members), trials_per_object)
@@ -292,17 +344,24 @@ def run_trials(
             chunk = index[start : start + bs]
             padded = np.concatenate([chunk, np.full(bs - len(chunk), chunk[0])])
             make = transport_worlds if task == "transport" else sample_worlds
+            t_part = time.perf_counter()
             worlds = make(ex.model, specs, padded, rng, wopts)
+            timings["worlds"] += time.perf_counter() - t_part
             out, used = None, np.ones(bs, int)
             for r in range(rounds):
                 if r > 0:  # the failed trials start again from where their object ended up
                     worlds = _next_round(worlds, out.object_qpos, [specs[i] for i in padded], wopts)
                 key, sub, k_cam = jax.random.split(key, 3)
                 found = None
+                t_part = time.perf_counter()
                 if wopts.perception == "tof":
                     scene, found, _ = perceive_worlds(ex.model, worlds, k_cam, rng, camera_opts)
                     worlds = dataclasses.replace(worlds, scene=scene)
+                    found = np.asarray(found)  # waits for the device
+                    timings["perception"] += time.perf_counter() - t_part
+                t_part = time.perf_counter()
                 new = jax.device_get(ex(worlds, params, sub))
+                timings["execution"] += time.perf_counter() - t_part
                 if found is not None:
                     found = np.asarray(found)
                     if r == 0:
@@ -329,6 +388,7 @@ def run_trials(
                 "collisions",
                 "finger_collisions",
                 "object_height",
+                "object_qpos",
                 "reached",
                 "unreachable",
                 "finite",
@@ -356,6 +416,8 @@ def run_trials(
         collisions=cat["collisions"].astype(int),
         finger_collisions=cat["finger_collisions"].astype(int),
         final_height=cat["object_height"].astype(float),
+        object_qpos=cat["object_qpos"].astype(float),
+        timings=timings,
         reached=cat["reached"].astype(bool),
         unreachable=cat["unreachable"].astype(bool),
         finite=cat["finite"].astype(bool),

@@ -148,7 +148,55 @@ def test_random_batch_stays_finite_and_consistent():
     assert sum(r["successes"] for r in rows.values()) == int(res.success.sum())
     d = json.loads(res.to_json())
     assert d["total"]["trials"] == 8 and len(d["trials"]) == 8
+    reasons = res.failure_reasons()
+    assert [r == "" for r in reasons] == list(res.success)
+    assert set(reasons) - {""} <= set(sim.trials.FAILURE_REASONS)
+    assert sum(d["total"]["failures"].values()) == 8 - d["total"]["successes"]
     assert "| **total** |" in res.to_markdown()
+
+
+def test_failure_reasons_follow_the_outcome():
+    """Hand-made outcomes of six trials, one per reason but the simulation's NaN, plus a success."""
+    n = 6
+    half = np.sqrt(0.5)
+    qpos = np.tile([0.5, 0.0, 0.8, 1.0, 0.0, 0.0, 0.0], (n, 1))
+    qpos[3, 3:] = [half, half, 0.0, 0.0]  # lying on its side: 90 degrees about x
+    qpos[4, 3:] = [np.cos(0.3), 0.0, 0.0, np.sin(0.3)]  # turned about z only: still upright
+    res = sim.TrialResults(
+        object=["Mug"] * n,
+        size_m=[(0.08, 0.08, 0.095)] * n,
+        success=np.array([True, False, False, False, False, False]),
+        attempts=np.ones(n, int),
+        first_attempt_success=np.array([True, False, False, False, False, False]),
+        collisions=np.zeros(n, int),
+        finger_collisions=np.zeros((n, 3), int),
+        final_height=np.zeros(n),
+        reached=np.array([True, False, False, True, True, True]),
+        unreachable=np.array([False, True, False, False, False, False]),
+        finite=np.ones(n, bool),
+        contact_points=np.full((n, 3, 3), np.nan),
+        retry=True,
+        seed=0,
+        wall_time_s=0.0,
+        device="cpu",
+        perceived=np.array([True, True, True, True, True, False]),
+        object_qpos=qpos,
+    )
+    assert res.failure_reasons() == [
+        "",
+        "no reachable grasp",
+        "grasp pose not reached",
+        "knocked over",
+        "not lifted or dropped",
+        "not perceived",
+    ]
+    assert res.totals()["failures"] == {
+        "not perceived": 1,
+        "no reachable grasp": 1,
+        "grasp pose not reached": 1,
+        "knocked over": 1,
+        "not lifted or dropped": 1,
+    }
 
 
 def test_bad_arguments_are_named():
