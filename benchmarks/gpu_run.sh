@@ -15,13 +15,16 @@ dmon=$!
 start=$(date +%s)
 extra=""
 [ "${ABLATION:-0}" = 1 ] && extra="--ablation"
-timeout ${T1:-450} python benchmarks/table1.py --trials ${TRIALS:-100} --seed 0 --device gpu $extra --json $OUT/table1_gpu.json 2>&1 | grep -v "^|" | tail -30
+[ -n "${COMPARE:-}" ] && extra="$extra --compare $COMPARE"  # e.g. COMPARE='blind "old perception"'
+eval timeout ${T1:-450} python benchmarks/table1.py --trials ${TRIALS:-100} --seed 0 --device gpu $extra --json $OUT/table1_gpu.json 2>&1 | grep -v "^|" | tail -30
 echo "table1 took $(( $(date +%s) - start )) s"
 [ -f $OUT/table1_gpu.md ] && cat $OUT/table1_gpu.md | tail -25
 left=$(( ${TOTAL:-540} - ($(date +%s) - start) ))
 echo "left $left s"
 if [ $left -gt 120 ]; then
-  if [ "${BENCH:-transport}" = sim ]; then
+  if [ "${BENCH:-transport}" = none ]; then
+    :
+  elif [ "${BENCH:-transport}" = sim ]; then
     timeout $left python benchmarks/bench_sim.py --batch 4096 --steps 120 --cpu-batch 256 --trial-batch 1024 --json-path $OUT/sim_gpu.json 2>&1 | tail -12
   else
     timeout $left python benchmarks/transport.py --trials ${TTRIALS:-10} --seed 0 --device gpu --json $OUT/transport_gpu.json 2>&1 | tail -30

@@ -106,7 +106,7 @@ def _failure_table(runs: dict[str, dict]) -> str:
     return "\n".join(lines)
 
 
-_CAMERA_FLAGS = ("support", "front_strip", "level", "table_edge")
+_CAMERA_FLAGS = ("support", "front_strip", "level", "table_edge", "flying_jump", "top_depth")
 
 
 def main(
@@ -124,7 +124,10 @@ def main(
     front_strip: bool = True,
     level: bool = True,
     table_edge: bool = True,
+    flying_jump: float = 0.01,
+    top_depth: bool = True,
     variants: bool = False,
+    compare: tuple[str, ...] = (),
 ) -> None:
     """Run Table I in simulation and write its JSON, markdown and plot.
 
@@ -150,8 +153,14 @@ def main(
         level: level the perceived scene by the fitted table plane (``CameraOptions.level``).
         table_edge: with level, also undo the yaw of the table's far edge
             (``CameraOptions.table_edge``: the table's pose is known).
-        variants: also run the same trials with the other front_strip, level and table_edge
-            settings.
+        flying_jump: metres: the perception drops the ToF camera's flying pixels
+            (``sim.camera.CameraOptions.flying_jump``); 0: keeps them.
+        top_depth: the support model measures the object's depth from its top face
+            (``CameraOptions.top_depth``); off: as deep as it is wide.
+        variants: also run the same trials with the other front_strip, level, table_edge,
+            flying_jump and top_depth settings.
+        compare: further runs by their label (those of ``ablation`` and ``variants``, e.g.
+            'blind', 'old perception'), after the main run.
 
     """
     _select_device(device)
@@ -174,33 +183,51 @@ def main(
         front_strip=front_strip,
         level=level,
         table_edge=table_edge,
+        flying_jump=flying_jump,
+        top_depth=top_depth,
     )
     tag = perception + (" blind" if no_retry else "")
+    other_rounds = 1 if rounds > 1 else 2
+    ablations = [  # the most telling first: a run cut short by a time limit keeps these
+        ("blind", dict(base, retry=False, rounds=1)),
+        ("exact", dict(base, perception="exact")),
+        ("paper contacts", dict(base, expected_contacts=not expected_contacts)),
+        (f"{other_rounds} round{'s' * (other_rounds > 1)}", dict(base, rounds=other_rounds)),
+        ("no support" if support else "support", dict(base, support=not support)),
+    ]
+    if perception != "tof":  # the support model is the camera's
+        ablations = [p for p in ablations if "support" not in p[0]]
+    others = [
+        (
+            "no front strip" if front_strip else "front strip",
+            dict(base, front_strip=not front_strip),
+        ),
+        ("no level" if level else "level", dict(base, level=not level)),
+        (
+            "no table edge" if table_edge else "table edge",
+            dict(base, table_edge=not table_edge, level=True),
+        ),
+        (
+            "flying pixels kept" if flying_jump > 0 else "flying pixels dropped",
+            dict(base, flying_jump=0.0 if flying_jump > 0 else 0.01),
+        ),
+        ("no top depth" if top_depth else "top depth", dict(base, top_depth=not top_depth)),
+        (
+            "old perception" if flying_jump > 0 and top_depth else "new perception",
+            dict(base, flying_jump=0.0 if flying_jump > 0 else 0.01, top_depth=not top_depth),
+        ),
+    ]
+    known = dict(ablations + others)
     plan = [(tag, base)]
     if ablation:
-        other_rounds = 1 if rounds > 1 else 2
-        plan += [  # the most telling first: a run cut short by a time limit keeps these
-            ("blind", dict(base, retry=False, rounds=1)),
-            ("exact", dict(base, perception="exact")),
-            ("paper contacts", dict(base, expected_contacts=not expected_contacts)),
-            (f"{other_rounds} round{'s' * (other_rounds > 1)}", dict(base, rounds=other_rounds)),
-            ("no support" if support else "support", dict(base, support=not support)),
-        ]
-        if perception != "tof":  # the support model is the camera's
-            plan = [p for p in plan if "support" not in p[0]]
-        plan = list(dict(plan).items())
+        plan += ablations
     if variants:
-        plan += [
-            (
-                "no front strip" if front_strip else "front strip",
-                dict(base, front_strip=not front_strip),
-            ),
-            ("no level" if level else "level", dict(base, level=not level)),
-            (
-                "no table edge" if table_edge else "table edge",
-                dict(base, table_edge=not table_edge, level=True),
-            ),
-        ]
+        plan += others
+    for label in compare:
+        if label not in known:
+            raise SystemExit(f"unknown --compare run {label!r}; known: {sorted(known)}")
+        plan.append((label, known[label]))
+    plan = list(dict(plan).items())
 
     def write() -> str:
         """JSON, markdown and plot of the runs so far (after every run: a run cut short by a
@@ -215,6 +242,8 @@ def main(
             front_strip=front_strip,
             level=level,
             table_edge=table_edge,
+            flying_jump=flying_jump,
+            top_depth=top_depth,
             device=info,
             hardware=hardware_name(info),
             versions=dict(jax=jax.__version__, mujoco=mujoco.__version__),
@@ -236,7 +265,9 @@ def main(
             "target); 'support' = the standing-object perception model; 'front strip' = its "
             "front face from the median depth of the cluster's middle; 'level' = the scene "
             "levelled by the fitted table plane; 'table edge' = also turned so that the table's "
-            "far edge runs along x (its pose known); 'N rounds' = a failed "
+            "far edge runs along x (its pose known); 'flying pixels' = the ToF camera's mixed "
+            "pixels at edges (dropped by default); 'top depth' = the object's depth from its top "
+            "face (off: as deep as wide); 'N rounds' = a failed "
             "trial repeats the whole action, perception included. Options of each run are in the "
             "JSON.",
             "",

@@ -22,7 +22,7 @@ from .clusters import grid_components
 from .plane import fit_plane_and_candidates, plane_priors, ransac_samples
 from .types import MIN_STD, pytree_dataclass
 
-__all__ = ["FramePerception", "perceive_frames"]
+__all__ = ["FramePerception", "perceive_frames", "flying_pixels"]
 
 
 @pytree_dataclass
@@ -62,14 +62,18 @@ def _perceive_frame(
     tolerance,
     min_points,
     min_plane_points,
+    flying_jump,
     *,
     max_objects,
     num_hypotheses,
 ):
     H, W, _ = points.shape
     N = H * W
+    valid = jnp.all(jnp.isfinite(points), axis=-1)
+    valid = valid & ~flying_pixels(points, flying_jump)
+    points = jnp.where(valid[..., None], points, jnp.nan)
     flat = points.reshape(N, 3)
-    valid = jnp.all(jnp.isfinite(flat), axis=-1)
+    valid = valid.reshape(N)
     clean = jnp.where(valid[:, None], flat, 0.0)
     n, d, inliers, plane, cand = fit_plane_and_candidates(
         clean,
@@ -132,10 +136,28 @@ def _perceive_frame(
     )
 
 
+def flying_pixels(points: Float[Array, "H W 3"], jump: Float[Array, ""]) -> Bool[Array, "H W"]:
+    """Flying (mixed) pixels of one organized frame in its camera frame: a pixel whose range
+    lies between its two neighbours' along a row or a column, more than ``jump`` metres from
+    each. A time-of-flight pixel that sees both an object's edge and what lies behind it reports
+    a blend of the two ranges: a point in mid-air on the ray, which can join the object and the
+    background into one cluster. A point of a surface has a neighbour on each side within the
+    noise (a surface would have to run within ``atan(pixel spacing / jump)`` of the ray, some 15
+    degrees for the SR4000 at 1.3 m and 2 cm, for its points to be taken). ``jump <= 0``: none."""
+    r = jnp.linalg.norm(points, axis=-1)
+    r = jnp.where(jnp.isfinite(r), r, jnp.nan)
+    pad = jnp.pad(r, 1, constant_values=jnp.nan)
+    out = jnp.zeros(r.shape, bool)
+    for a, b in ((pad[:-2, 1:-1], pad[2:, 1:-1]), (pad[1:-1, :-2], pad[1:-1, 2:])):
+        da, db = a - r, b - r  # NaN (a missing neighbour) compares False
+        out = out | ((da > jump) & (db < -jump)) | ((da < -jump) & (db > jump))
+    return out & (jump > 0)
+
+
 @functools.lru_cache(maxsize=16)
 def _batched(max_objects: int, num_hypotheses: int):
     one = functools.partial(_perceive_frame, max_objects=max_objects, num_hypotheses=num_hypotheses)
-    return jax.jit(jax.vmap(one, in_axes=(0, 0) + (None,) * 10))
+    return jax.jit(jax.vmap(one, in_axes=(0, 0) + (None,) * 11))
 
 
 def perceive_frames(
@@ -153,17 +175,21 @@ def perceive_frames(
     min_plane_points: int = 500,
     max_objects: int = 16,
     num_hypotheses: int = 256,
+    flying_jump: float = 0.0,
 ) -> FramePerception:
     """Perceive organized frames ``(B, H, W, 3)`` (or one ``(H, W, 3)``) on the JAX device.
 
     Frames are in their camera frames (non-finite where invalid); options as in
     :func:`gaussgrasp.perceive` (with ``up`` the normal points along it, else toward the sensor).
     ``key``: a PRNG key for RANSAC (default ``PRNGKey(0)``), split per frame. The input may be a
-    device array (a simulated batch); the result stays on the device.
+    device array (a simulated batch); the result stays on the device. ``flying_jump`` (metres;
+    0: off) drops the flying pixels of a time-of-flight camera first (:func:`flying_pixels`).
     """
     arr = frames if isinstance(frames, jax.Array) else jnp.asarray(np.asarray(frames, np.float32))
     if arr.ndim not in (3, 4) or arr.shape[-1] != 3:
         raise ValueError(f"frames must have shape (B, H, W, 3) or (H, W, 3); got {arr.shape}")
+    if not (np.isfinite(flying_jump) and flying_jump >= 0):
+        raise ValueError(f"flying_jump must be a finite number >= 0 (metres); got {flying_jump!r}")
     single = arr.ndim == 3
     arr = arr[None] if single else arr
     up_vec, toward, cos_tilt, hr = plane_priors(up, max_plane_tilt_deg, plane_height_range)
@@ -181,6 +207,7 @@ def perceive_frames(
         f32(cluster_tolerance),
         np.int32(min_points),
         np.int32(min_plane_points),
+        f32(flying_jump),
     )
     out = _batched(max_objects, num_hypotheses)(arr.astype(jnp.float32), keys, *scalars)
     return jax.tree.map(lambda x: x[0], out) if single else out

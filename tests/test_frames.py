@@ -1,9 +1,10 @@
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import gaussgrasp as gg
-from gaussgrasp.frames import perceive_frames
+from gaussgrasp.frames import flying_pixels, perceive_frames
 
 from .realdata import REAL, needs_real_data
 
@@ -49,3 +50,39 @@ def test_frame_without_a_plane_and_bad_shapes():
     assert np.all(np.asarray(out.labels) == -1)
     with pytest.raises(ValueError, match=r"\(B, H, W, 3\)"):
         perceive_frames(np.zeros((10, 3)))
+
+
+def test_flying_pixels_are_the_mixed_ranges_between_an_edge_and_its_background():
+    """A block 20 cm in front of a wall, range noise of 3 mm, and on the block's upper edge a row
+    of pixels that report blends of the two ranges (as a ToF pixel that sees both does): the
+    blends more than the jump from both sides are flagged, nothing else."""
+    rng = np.random.default_rng(0)
+    H, W = 40, 50
+    u, v = np.meshgrid((np.arange(W) - W / 2) / 200.0, (np.arange(H) - H / 2) / 200.0)
+    rays = np.stack([u, v, np.ones_like(u)], -1)
+    rays /= np.linalg.norm(rays, axis=-1, keepdims=True)
+    r = np.full((H, W), 1.2)
+    r[20:, 10:40] = 1.0  # the block: rows 20.., its upper edge row 20
+    w = rng.uniform(0.0, 1.0, W)
+    mixed_row = 1.0 * w + 1.2 * (1 - w)
+    r[20, 10:40] = mixed_row[10:40]
+    r = r + rng.normal(0.0, 0.003, r.shape)
+    pts = (rays * r[..., None]).astype(np.float32)
+    pts[0, 0] = np.nan  # an invalid pixel is no neighbour
+    got = np.asarray(flying_pixels(jnp.asarray(pts), 0.02))
+    expect = np.zeros((H, W), bool)
+    between = (mixed_row - 1.0 > 0.03) & (1.2 - mixed_row > 0.03)  # clear of the noise
+    expect[20, 10:40] = between[10:40]
+    assert np.all(got[expect]), "a blend far from both sides was kept"
+    unsure = np.zeros((H, W), bool)
+    unsure[20, 10:40] = ~between[10:40]  # blends within 3 cm of a side: either way
+    assert not np.any(got & ~expect & ~unsure), np.argwhere(got & ~expect & ~unsure)
+    assert not np.any(np.asarray(flying_pixels(jnp.asarray(pts), 0.0)))
+
+
+def test_flying_jump_must_be_a_non_negative_number():
+    frame = np.zeros((8, 8, 3), np.float32)
+    with pytest.raises(ValueError, match="flying_jump"):
+        perceive_frames(frame, flying_jump=-0.01)
+    with pytest.raises(ValueError, match="flying_jump"):
+        perceive_frames(frame, flying_jump=float("nan"))

@@ -232,3 +232,34 @@ def test_table_edge_removes_the_calibration_yaw(setup):
     assert err["on"][0] < 0.85 * err["off"][0], err
     assert err["on"][1] < err["off"][1], err
     assert err["on"][0] < err["none"][0] + 0.004, err
+
+
+def _major_axis_error_deg(cov_a, cov_b):
+    """Angle between the horizontal major axes of two covariances, degrees (0..90)."""
+    va = np.linalg.eigh(cov_a[:2, :2])[1][:, 1]
+    vb = np.linalg.eigh(cov_b[:2, :2])[1][:, 1]
+    return float(np.degrees(np.arccos(min(1.0, abs(float(va @ vb))))))
+
+
+def test_top_depth_keeps_a_box_oblong(setup):
+    """Boxes longer than deep, at random yaws: measured from the top face, the perceived
+    Gaussian's horizontal major axis follows the box's long side; assumed as deep as wide, a box
+    lying across the view looks square and the axis is a guess. Reference: the true Gaussians."""
+    model, specs, _, _ = setup
+    names = ["Sponge", "Butter box", "Iced Tea box", "Cereal box"]
+    boxes = [i for i, s in enumerate(specs) if s.name in names]
+    rng = np.random.default_rng(8)
+    worlds = sample_worlds(model, specs, np.asarray(boxes)[np.arange(30) % 4], rng, WorldOptions())
+    true_cov = np.asarray(worlds.true_scene.target.cov)
+    errors = {}
+    for top in (False, True):
+        o = camera.CameraOptions(calibration_deg=(0.0, 0.0), front_strip=True, top_depth=top)
+        scene, found, _ = camera.perceive_worlds(model, worlds, jax.random.key(2), rng, o)
+        f = np.asarray(found)
+        assert f.mean() > 0.9
+        cov = np.asarray(scene.target.cov)
+        errors[top] = np.array(
+            [_major_axis_error_deg(cov[w], true_cov[w]) for w in np.flatnonzero(f)]
+        )
+    assert np.median(errors[True]) < 10.0 and np.mean(errors[True] > 30) < 0.15, errors[True]
+    assert np.mean(errors[True]) < 0.7 * np.mean(errors[False]), errors
