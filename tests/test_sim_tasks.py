@@ -9,6 +9,7 @@ import mujoco
 import numpy as np
 import pytest
 
+import gaussgrasp as gg
 import sim
 from sim.execute import CARRY, ExecConfig, ExecParams
 from sim.models import arm_hand_model
@@ -90,8 +91,8 @@ def test_transport_worlds_put_the_obstacles_on_the_way():
 
 def test_transport_places_the_object_and_its_contacts_match_mujoco_c():
     """Two worlds: a free way (the Soda can is put down standing within the tolerance of the
-    place: checked from its final pose) and one with a tall obstacle halfway that the planner is
-    not told of (no repeller, no higher carry: the carried can runs into it). MJX's per-step
+    place: checked from its final pose) and one with a 20 cm obstacle halfway that the planner
+    believes 6 cm tall (no higher carry, no carry repellers: the carried can runs into it). MJX's per-step
     obstacle contact flag agrees with MuJoCo C's contacts on the recorded states."""
     spec = resolve_objects(["Soda can"])
     cfg = ExecConfig(max_attempts=1, hold_time=0.5, transport_time=4.0, record=True)
@@ -106,12 +107,21 @@ def test_transport_places_the_object_and_its_contacts_match_mujoco_c():
     start = np.asarray(w.object_qpos[1, :2])
     xy = start + 0.5 * (np.asarray(DROP_POSITION[:2]) - start)
     place_obstacle(mocap[1], size[1], rbound[1], gid, 0, xy, 0.03, 0.20)
-    scene = dataclasses.replace(w.scene, obstacle_mask=jax.numpy.zeros_like(w.scene.obstacle_mask))
+    # the planner believes world 1's obstacle 6 cm tall (its transit's repellers keep the hand
+    # off it: the way from the arm's home to the can passes the same spot) and carries at the
+    # lift's height, without the carry's repellers: the carried can runs into the true 20 cm
+    mask = np.zeros(np.shape(w.scene.obstacle_mask), bool)
+    mask[1, 0] = True
+    o_mean, o_cov = np.array(w.scene.obstacles.mean), np.array(w.scene.obstacles.cov)
+    o_mean[1, 0] = [xy[0], xy[1], TABLE_Z + 0.03]
+    o_cov[1, 0] = np.diag([0.03**2, 0.03**2, 0.01**2])
+    believed = gg.Gaussian(jax.numpy.asarray(o_mean), jax.numpy.asarray(o_cov))
+    scene = dataclasses.replace(w.scene, obstacle_mask=jax.numpy.asarray(mask), obstacles=believed)
     f32 = lambda a: jax.numpy.asarray(a, jax.numpy.float32)  # noqa: E731
     w = dataclasses.replace(
         w, mocap_pos=f32(mocap), geom_size=f32(size), geom_rbound=f32(rbound), scene=scene
     )
-    params = ExecParams.create(drop_position=DROP_POSITION)
+    params = ExecParams.create(drop_position=DROP_POSITION, carry_repel_gain=0.0)
     out = jax.device_get(ex(w, params, jax.random.key(0)))
     # world 0 must grasp and place; world 1 must reach its grasp and carry into the obstacle
     # (its lift is not asserted: once, in a full CI-like run with MuJoCo 4.1 on an AMD EPYC, its
