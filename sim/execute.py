@@ -286,6 +286,9 @@ class Outcome:
     object_qpos: Array
     """``(world, 7)``: the object's free joint at the end (centre, quaternion w x y z)."""
     lifted: Array
+    held_up: Array
+    """The object was above half the lift height at some step of the pinch, lift and hold
+    (``held_up & ~lifted``: it was dropped)."""
     finite: Array
     """No NaN or inf in the state at the end of any re-plan slot and at the end."""
     grasp_position: Array
@@ -819,6 +822,7 @@ class Executor:
             reached=jnp.bool_(False),
             final_start=jnp.int32(0),
             z_end=z0,
+            z_peak=z0,
         )
         if cfg.record:
             sx["pause"] = self._paused_traces(st)
@@ -856,7 +860,13 @@ class Executor:
             new, tr = self._control(st_in, p, m, sensing, ~sensing, close, carrying, carry)
             t1 = t + 1.0
             end_hold = (stage == _HOLDING) & (t1 >= n_final)
-            nsx = dict(sx, z_end=jnp.where(end_hold, obj_z(new), sx["z_end"]))
+            nsx = dict(
+                sx,
+                z_end=jnp.where(end_hold, obj_z(new), sx["z_end"]),
+                z_peak=jnp.where(
+                    stage == _HOLDING, jnp.maximum(sx["z_peak"], obj_z(new)), sx["z_peak"]
+                ),
+            )
             if transport:
                 cs = new.d._impl.contact if hasattr(new.d, "_impl") else new.d.contact
                 g1, g2 = cs.geom[:, 0], cs.geom[:, 1]
@@ -965,6 +975,7 @@ class Executor:
         finite = finite & jnp.all(jnp.isfinite(st.d.qpos))
         lifted = height > 0.5 * p.lift_height
         success = lifted & finite
+        held_up = (sx["z_peak"] - z0 > 0.5 * p.lift_height) & finite
         placed, contact_steps = jnp.bool_(False), jnp.int32(0)
         if transport:
             q = st.d.qpos[self.obj_qadr : self.obj_qadr + 7]
@@ -1002,6 +1013,7 @@ class Executor:
             object_height=height,
             object_qpos=st.d.qpos[self.obj_qadr : self.obj_qadr + 7],
             lifted=lifted,
+            held_up=held_up,
             finite=finite,
             grasp_position=st.grasps_p,
             grasp_rotation=st.grasps_R,

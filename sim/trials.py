@@ -37,7 +37,8 @@ FAILURE_REASONS = (
     "no reachable grasp",  # the last approach never reached a grasp pose; no candidate was
     "grasp pose not reached",  # ... reachable / the attempts' time ran out first
     "knocked over",  # the hand reached a grasp pose; the object ended tilted > 45 degrees
-    "not lifted or dropped",  # the hand reached a grasp pose; the object stands, not held up
+    "dropped",  # ... the object was held up during the hold, not at its end
+    "not lifted",  # ... the object was never held up (the pinch missed or slipped at once)
 )
 """The failure reasons of :meth:`TrialResults.failure_reasons`, in the order they are tested."""
 
@@ -92,6 +93,8 @@ class TrialResults:
     """Seconds of the run's parts, summed over batches and rounds: 'worlds' (sampling them),
     'perception' (the simulated camera and ``perceive_frames``), 'execution' (the MJX program;
     its first call includes its compile)."""
+    held_up: np.ndarray | None = None
+    """The object was above half the lift height at some step of the pinch, lift and hold."""
     object_qpos: np.ndarray | None = None
     """``(trial, 7)``: the object's free joint at the end (centre, quaternion w x y z)."""
 
@@ -117,8 +120,10 @@ class TrialResults:
                 )
             elif tilt[i] > 45.0:
                 out.append("knocked over")
+            elif self.held_up is not None and self.held_up[i]:
+                out.append("dropped")
             else:
-                out.append("not lifted or dropped")
+                out.append("not lifted")
         return out
 
     def __len__(self) -> int:
@@ -389,6 +394,7 @@ def run_trials(
                 "finger_collisions",
                 "object_height",
                 "object_qpos",
+                "held_up",
                 "reached",
                 "unreachable",
                 "finite",
@@ -417,6 +423,7 @@ def run_trials(
         finger_collisions=cat["finger_collisions"].astype(int),
         final_height=cat["object_height"].astype(float),
         object_qpos=cat["object_qpos"].astype(float),
+        held_up=cat["held_up"].astype(bool),
         timings=timings,
         reached=cat["reached"].astype(bool),
         unreachable=cat["unreachable"].astype(bool),
@@ -469,6 +476,7 @@ def _merge_round(out, new, pending: np.ndarray):
         unreachable=np.asarray(out.unreachable) | (pending & np.asarray(new.unreachable)),
         finite=np.asarray(out.finite) & (~pending | np.asarray(new.finite)),
         lifted=pick(np.asarray(out.lifted), np.asarray(new.lifted)),
+        held_up=pick(np.asarray(out.held_up), np.asarray(new.held_up)),
         placed=pick(np.asarray(out.placed), np.asarray(new.placed)),
         transport_contact_steps=np.asarray(out.transport_contact_steps)
         + pending * np.asarray(new.transport_contact_steps),

@@ -156,8 +156,8 @@ def test_random_batch_stays_finite_and_consistent():
 
 
 def test_failure_reasons_follow_the_outcome():
-    """Hand-made outcomes of six trials, one per reason but the simulation's NaN, plus a success."""
-    n = 6
+    """Hand-made outcomes of seven trials, one per reason but the simulation's NaN, plus a success."""
+    n = 7
     half = np.sqrt(0.5)
     qpos = np.tile([0.5, 0.0, 0.8, 1.0, 0.0, 0.0, 0.0], (n, 1))
     qpos[3, 3:] = [half, half, 0.0, 0.0]  # lying on its side: 90 degrees about x
@@ -165,37 +165,40 @@ def test_failure_reasons_follow_the_outcome():
     res = sim.TrialResults(
         object=["Mug"] * n,
         size_m=[(0.08, 0.08, 0.095)] * n,
-        success=np.array([True, False, False, False, False, False]),
+        success=np.array([True, False, False, False, False, False, False]),
         attempts=np.ones(n, int),
-        first_attempt_success=np.array([True, False, False, False, False, False]),
+        first_attempt_success=np.array([True, False, False, False, False, False, False]),
         collisions=np.zeros(n, int),
         finger_collisions=np.zeros((n, 3), int),
         final_height=np.zeros(n),
-        reached=np.array([True, False, False, True, True, True]),
-        unreachable=np.array([False, True, False, False, False, False]),
+        reached=np.array([True, False, False, True, True, True, True]),
+        unreachable=np.array([False, True, False, False, False, False, False]),
         finite=np.ones(n, bool),
         contact_points=np.full((n, 3, 3), np.nan),
         retry=True,
         seed=0,
         wall_time_s=0.0,
         device="cpu",
-        perceived=np.array([True, True, True, True, True, False]),
+        perceived=np.array([True, True, True, True, True, False, True]),
         object_qpos=qpos,
+        held_up=np.array([True, False, False, False, False, False, True]),
     )
     assert res.failure_reasons() == [
         "",
         "no reachable grasp",
         "grasp pose not reached",
         "knocked over",
-        "not lifted or dropped",
+        "not lifted",
         "not perceived",
+        "dropped",
     ]
     assert res.totals()["failures"] == {
         "not perceived": 1,
         "no reachable grasp": 1,
         "grasp pose not reached": 1,
         "knocked over": 1,
-        "not lifted or dropped": 1,
+        "dropped": 1,
+        "not lifted": 1,
     }
 
 
