@@ -20,7 +20,7 @@ def demo(
 ) -> None:
     """The paper's loop on one cluttered table in simulation: the simulated ToF camera sees it,
     the objects are perceived, and each in turn is grasped by the MJX arm and hand with
-    torque-sensed retries; prints each outcome and saves a picture (2.5-4 minutes on a
+    torque-sensed retries; prints each outcome and saves a picture (2-4 minutes on a
     2-core CPU, compile included). With --plan-only, plan a grasp for each of 15 kitchen
     objects and save a picture (seconds); with --cloud, perceive a point cloud file (.pcd, .ply,
     .npy, .npz) and plan for its objects.
