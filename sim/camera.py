@@ -112,27 +112,6 @@ class CameraOptions:
     2.8% vs 4.3%; for oblong targets the angle between the perceived and the true horizontal
     major axis median 7 vs 15 degrees, above 30 degrees in 4% vs 25%. (``flying_jump`` 0.02
     alone changed nothing; 0.006 found a little less than 0.01.)"""
-    target_radius: float = 0.10
-    """The target is the nearest cluster within this horizontal distance of the true centre."""
-    min_points: int = 40
-    """Smallest cluster, pixels (an 8 cm object at 1.3 m covers ~200 SR4000 pixels)."""
-    flying_jump: float = 0.01
-    """Metres: drop the flying (mixed) pixels first (``gaussgrasp.frames.flying_pixels``: a
-    range between its two neighbours', this far from each); 0: keep them. The SR4000's mixed
-    pixels at an object's edge otherwise join it to an obstacle close behind it. With
-    ``top_depth``, over 360 Table I worlds (24 per object, seed 3, 1-2 degree calibration
-    error, noise on; 2-core CPU): the target found in 98.9% instead of 98.3% (0.02 m: no
-    change; 0.006 m: 98.6%), its horizontal error above 3 cm in 3.1% instead of 6.5%."""
-    top_depth: bool = True
-    """With ``support``: the object's depth along the view is measured as the extent of its top
-    face (its points within 1.5 cm of its top), from the front face to the top's far edge
-    (the camera looks down on every object), and its centre is half that behind the front face;
-    False: an object is assumed as deep as it is wide (a flat box lying across the view then
-    looks square: the planner cannot tell which way to close on it). Over the same 360 worlds
-    (without flying pixels dropped), the angle between the perceived and the true horizontal
-    major axis of the oblong targets: median 9 instead of 15 degrees, above 30 degrees in 10%
-    instead of 25%; the target found in 98.3% instead of 96.9%; its horizontal error median
-    0.97 instead of 0.89 cm. Both on: 6 degrees median, 7% above 30."""
     cluster_tolerance: float = 0.02
     plane_threshold: float = 0.01
 
