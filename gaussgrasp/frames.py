@@ -142,8 +142,10 @@ def flying_pixels(points: Float[Array, "H W 3"], jump: Float[Array, ""]) -> Bool
     each. A time-of-flight pixel that sees both an object's edge and what lies behind it reports
     a blend of the two ranges: a point in mid-air on the ray, which can join the object and the
     background into one cluster. A point of a surface has a neighbour on each side within the
-    noise (a surface would have to run within ``atan(pixel spacing / jump)`` of the ray, some 15
-    degrees for the SR4000 at 1.3 m and 2 cm, for its points to be taken). ``jump <= 0``: none."""
+    noise, unless the surface runs within about ``atan(pixel spacing / jump)`` of the ray (some
+    30 degrees for the SR4000's 5.6 mm spacing at 1.3 m and a 1 cm jump, i.e. seen at more than
+    60 degrees from its normal), where range noise then takes some of its points too.
+    ``jump <= 0``: none."""
     r = jnp.linalg.norm(points, axis=-1)
     r = jnp.where(jnp.isfinite(r), r, jnp.nan)
     pad = jnp.pad(r, 1, constant_values=jnp.nan)
