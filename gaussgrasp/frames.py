@@ -69,12 +69,9 @@ def _perceive_frame(
 ):
     H, W, _ = points.shape
     N = H * W
-    valid = jnp.all(jnp.isfinite(points), axis=-1)
-    valid = valid & ~flying_pixels(points, flying_jump)
-    points = jnp.where(valid[..., None], points, jnp.nan)
-    flat = points.reshape(N, 3)
+    valid = jnp.all(jnp.isfinite(points), axis=-1) & ~flying_pixels(points, flying_jump)
     valid = valid.reshape(N)
-    clean = jnp.where(valid[:, None], flat, 0.0)
+    clean = jnp.where(valid[:, None], points.reshape(N, 3), 0.0)
     n, d, inliers, plane, cand = fit_plane_and_candidates(
         clean,
         valid,

@@ -101,36 +101,33 @@ class TrialResults:
     def failure_reasons(self) -> list[str]:
         """Why each trial failed ('' for a success), from its last round, the first that applies:
         see :data:`FAILURE_REASONS`."""
-        tilt = np.zeros(len(self))
+        n = len(self)
+        tilt = np.zeros(n)
         if self.object_qpos is not None:
             q = np.asarray(self.object_qpos, float)
             cos = 1.0 - 2.0 * (q[:, 4] ** 2 + q[:, 5] ** 2)  # the object's z axis against world z
             tilt = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
-        out = []
-        for i in range(len(self)):
-            if self.success[i]:
-                out.append("")
-            elif self.perceived is not None and not self.perceived[i]:
-                out.append("not perceived")
-            elif not self.finite[i]:
-                out.append("non-finite")
-            elif not self.reached[i]:
-                out.append(
-                    "no reachable grasp" if self.unreachable[i] else "grasp pose not reached"
-                )
-            elif tilt[i] > 45.0:
-                out.append("knocked over")
-            elif self.held_up is not None and self.held_up[i]:
-                out.append("dropped")
-            else:
-                out.append("not lifted")
-        return out
+        perceived = np.ones(n, bool) if self.perceived is None else np.asarray(self.perceived)
+        held_up = np.zeros(n, bool) if self.held_up is None else np.asarray(self.held_up)
+        reached, unreachable = np.asarray(self.reached), np.asarray(self.unreachable)
+        conditions = [  # in the order of FAILURE_REASONS, after the success
+            np.asarray(self.success),
+            ~perceived,
+            ~np.asarray(self.finite),
+            ~reached & unreachable,
+            ~reached,
+            tilt > 45.0,
+            held_up,
+        ]
+        reasons = np.select(conditions, ["", *FAILURE_REASONS[:-1]], FAILURE_REASONS[-1])
+        return [str(r) for r in reasons]
 
     def __len__(self) -> int:
         return len(self.object)
 
     def per_object(self) -> list[dict[str, Any]]:
         rows = []
+        reasons = np.asarray(self.failure_reasons())
         for name in dict.fromkeys(self.object):
             idx = np.array([o == name for o in self.object])
             rows.append(
@@ -143,14 +140,14 @@ class TrialResults:
                     mean_attempts=float(self.attempts[idx].mean()),
                     collisions=int(self.collisions[idx].sum()),
                     first_round_successes=int(self._first_round()[idx].sum()),
-                    failures=self._failure_counts(idx),
+                    failures=self._failure_counts(reasons[idx]),
                     **self._transport_counts(idx),
                 )
             )
         return rows
 
-    def _failure_counts(self, idx) -> dict[str, int]:
-        reasons = np.asarray(self.failure_reasons(), dtype=object)[idx]
+    @staticmethod
+    def _failure_counts(reasons: np.ndarray) -> dict[str, int]:
         return {r: int(np.sum(reasons == r)) for r in FAILURE_REASONS if np.any(reasons == r)}
 
     def _transport_counts(self, idx) -> dict[str, int]:
@@ -176,7 +173,7 @@ class TrialResults:
             not_perceived=0 if self.perceived is None else int((~self.perceived).sum()),
             max_rounds=self.max_rounds,
             first_round_successes=int(self._first_round().sum()),
-            failures=self._failure_counts(slice(None)),
+            failures=self._failure_counts(np.asarray(self.failure_reasons())),
             mean_rounds=float(self.rounds.mean()) if self.rounds is not None and len(self) else 1.0,
             **self._transport_counts(slice(None)),
         )
@@ -368,7 +365,6 @@ def run_trials(
                 new = jax.device_get(ex(worlds, params, sub))
                 timings["execution"] += time.perf_counter() - t_part
                 if found is not None:
-                    found = np.asarray(found)
                     if r == 0:
                         collected.setdefault("perceived", []).append(found[: len(chunk)])
                     # a target the camera did not find cannot be grasped on purpose
