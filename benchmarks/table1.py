@@ -128,6 +128,7 @@ def main(
     top_depth: bool = True,
     variants: bool = False,
     compare: tuple[str, ...] = (),
+    objects: tuple[str, ...] = (),
 ) -> None:
     """Run Table I in simulation and write its JSON, markdown and plot.
 
@@ -161,6 +162,8 @@ def main(
             flying_jump and top_depth settings.
         compare: further runs by their label (those of ``ablation`` and ``variants``, e.g.
             'blind', 'old perception'), after the main run.
+        objects: Table I names to run (default: all 15), e.g. ``--objects "Salt shaker" Sponge``;
+            the same seed gives the same worlds as in a run of the same objects.
 
     """
     _select_device(device)
@@ -173,6 +176,13 @@ def main(
 
     cache = Path(__file__).resolve().parents[1] / ".jax_cache"
     jax.config.update("jax_compilation_cache_dir", str(cache))
+    if objects:  # a misspelt name stops here, before any run
+        from sim.objects import resolve_objects
+
+        try:
+            resolve_objects(list(objects))
+        except (KeyError, ValueError) as e:
+            raise SystemExit(str(e.args[0] if e.args else e)) from None
     info = device_info()
     base = dict(
         retry=not no_retry,
@@ -286,7 +296,9 @@ def main(
         t0 = time.perf_counter()
         if kw["perception"] != "tof":  # the camera's options
             kw = {k: v for k, v in kw.items() if k not in _CAMERA_FLAGS}
-        res = sim.run_trials("table1", trials, seed=seed, batch_size=batch_size, **kw)
+        res = sim.run_trials(
+            list(objects) or "table1", trials, seed=seed, batch_size=batch_size, **kw
+        )
         d = res.to_dict()
         d["wall_time_s"] = time.perf_counter() - t0
         d["options"] = kw
