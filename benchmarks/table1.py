@@ -159,7 +159,7 @@ def main(
         top_depth: the support model measures the object's depth from its top face
             (``CameraOptions.top_depth``); off: as deep as it is wide.
         variants: also run the same trials with the other front_strip, level, table_edge,
-            flying_jump and top_depth settings.
+            flying_jump and top_depth settings, and the old grip.
         compare: further runs by their label (those of ``ablation`` and ``variants``, e.g.
             'blind', 'old perception'), after the main run.
         objects: Table I names to run (default: all 15), e.g. ``--objects "Salt shaker" Sponge``;
@@ -226,6 +226,8 @@ def main(
             "old perception" if flying_jump > 0 and top_depth else "new perception",
             dict(base, flying_jump=0.0 if flying_jump > 0 else 0.01, top_depth=not top_depth),
         ),
+        # the pinch before the balanced thumb and the latched grip (sim.execute.ExecParams)
+        ("old grip", dict(base, thumb_grip_ratio=1.0, latch_grip=False)),
     ]
     known = dict(ablations + others)
     plan = [(tag, base)]
@@ -277,7 +279,8 @@ def main(
             "levelled by the fitted table plane; 'table edge' = also turned so that the table's "
             "far edge runs along x (its pose known); 'flying pixels' = the ToF camera's mixed "
             "pixels at edges (dropped by default); 'top depth' = the object's depth from its top "
-            "face (off: as deep as wide); 'N rounds' = a failed "
+            "face (off: as deep as wide); 'old grip' = the thumb closing with the fingers' torque "
+            "and the fingers' servo targets following the joints during the hold; 'N rounds' = a failed "
             "trial repeats the whole action, perception included. Options of each run are in the "
             "JSON.",
             "",

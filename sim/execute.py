@@ -159,6 +159,21 @@ class ExecParams:
     contact_std: Float[Array, ""]
     """Metres: the constant std of a felt contact's obstacle Gaussian (Eq. 13)."""
     grip_torque: Float[Array, ""]
+    """N m: each finger joint closes with at most this torque (the thumb's: times
+    ``thumb_grip_ratio``)."""
+    thumb_grip_ratio: Float[Array, ""]
+    """The thumb's joints close with this multiple of ``grip_torque``: the thumb opposes the two
+    fingers, so with 2 the pinch's forces on the object balance (same phalanges, same torques
+    per finger). With 1 the two fingers push the object toward the thumb and bend it open: a
+    light object rides the thumb out of the hand as it lifts (simulated Sponge, 20 g, 2-core
+    CPU: the thumb pushed open in the failures, the object tipped ~40 degrees in the hand)."""
+    latch_grip: Array
+    """From the lift on, each finger joint's servo target stays where the pinch left it (the
+    joint's position at the pinch's end plus its grip torque over kp): a spring about the grasp,
+    so an object that slides in the hand pushes one side open against a growing force. False:
+    the target keeps following the joint (a constant torque, the pinch's own rule, with no
+    restoring force: a light object crept along the grasp axis during the hold and was thrown
+    out, simulated Sponge, 2-core CPU)."""
     lift_height: Float[Array, ""]
     reach_tolerance: Float[Array, ""]
     """Metres: IK must come this close to a grasp pose for it to count as reachable."""
@@ -204,12 +219,14 @@ class ExecParams:
         torque_noise: float = 0.003,
         contact_std: float = 0.015,
         grip_torque: float = 0.8,
+        thumb_grip_ratio: float = 2.0,
         lift_height: float = 0.10,
         reach_tolerance: float = 0.01,
         stall_time: float = 0.75,
         target_margin: float = 0.06,
         table_margin: float = 0.008,
         expected_contacts: bool = True,
+        latch_grip: bool = True,
         drop_position=(-0.25, -0.05, 0.75),
         drop_tolerance: float = 0.05,
         carry_speed: float = 0.12,
@@ -230,6 +247,7 @@ class ExecParams:
             torque_noise=torque_noise,
             contact_std=contact_std,
             grip_torque=grip_torque,
+            thumb_grip_ratio=thumb_grip_ratio,
             lift_height=lift_height,
             reach_tolerance=reach_tolerance,
             stall_time=stall_time,
@@ -260,6 +278,7 @@ class ExecParams:
             search=search
             or SearchParams.create(beta_range=BETA_RANGE, approach_distance=pre_distance),
             expected_contacts=jnp.asarray(bool(expected_contacts)),
+            latch_grip=jnp.asarray(bool(latch_grip)),
             drop_position=jnp.asarray(drop, jnp.float32),
             **{k: jnp.asarray(v, jnp.float32) for k, v in vals.items()},
         )
@@ -461,7 +480,16 @@ class Executor:
         return grasp, ok[k], q_goal[k], q_pre[k]
 
     def _control(
-        self, st: _State, p: ExecParams, m, sensing, closing, close_cmd, carrying=False, carry=None
+        self,
+        st: _State,
+        p: ExecParams,
+        m,
+        sensing,
+        closing,
+        close_cmd,
+        carrying=False,
+        carry=None,
+        grip=None,
     ):
         """One 240 Hz control step and one physics step. ``sensing``: the finger torques report
         collisions (the attempts); ``closing``: the goal is ``st.p_hold`` and the fingers close
@@ -469,7 +497,9 @@ class Executor:
         ``carrying`` (and ``carry``: ``(p_hand_object, centres, precisions)``) the perceived
         obstacles repel the palm, the fingers and the carried object's believed centre
         (``p_hand_object``, hand frame; its repellers are the obstacles grown by the object:
-        precisions of the summed covariances). The flags may be traced: the episode's one scan
+        precisions of the summed covariances); ``grip``: ``(q_grip, latched)``: where
+        ``latched``, the fingers' servo targets are set from ``q_grip`` (the joints at the pinch's
+        end, ``ExecParams.latch_grip``) instead of the joints now. The flags may be traced: the episode's one scan
         of steps runs every stage through this one function (one copy of the physics step in
         the program, which is what its compile time is mostly spent on)."""
         cp = p.control
@@ -543,9 +573,13 @@ class Executor:
         band = jnp.where(ph == APPROACH, p.approach_windup, 0.3)
         q_des = jnp.clip(q_des, q - band, q + band)
         qf = d.qpos[self.finger_qadr]
-        # close each joint with at most grip_torque (servo target within torque/kp)
+        # close each joint with at most its grip torque (servo target within torque/kp); the
+        # thumb (FINGER_JOINTS' first two) against the two fingers with thumb_grip_ratio times it
         closed = jnp.array([1.6, 1.0, 1.6, 1.0, 1.6, 1.0]) * close_cmd
-        fingers = jnp.where(closing, jnp.minimum(closed, qf + p.grip_torque / FINGER_KP), 0.0)
+        ratio = jnp.concatenate([jnp.full(2, p.thumb_grip_ratio), jnp.ones(4)])
+        torque = p.grip_torque * ratio
+        base = qf if grip is None else jnp.where(grip[1] & p.latch_grip, grip[0], qf)
+        fingers = jnp.where(closing, jnp.minimum(closed, base + torque / FINGER_KP), 0.0)
         d = mjx.step(m, d.replace(ctrl=jnp.concatenate([q_des, fingers])))
         # sensing
         key, sub = jax.random.split(st.key)
@@ -823,6 +857,7 @@ class Executor:
             final_start=jnp.int32(0),
             z_end=z0,
             z_peak=z0,
+            grip=st.d.qpos[self.finger_qadr],
         )
         if cfg.record:
             sx["pause"] = self._paused_traces(st)
@@ -857,12 +892,21 @@ class Executor:
                 carry = (sx["plan"]["p_hand_obj"], st.scene.obstacles.mean, sx["plan"]["prec_obj"])
             st_in = dataclasses.replace(st, p_hold=p_hold, phase=phase.astype(jnp.int32))
             sensing = stage == _ATTEMPTING
-            new, tr = self._control(st_in, p, m, sensing, ~sensing, close, carrying, carry)
+            # from the lift on (and while carrying) the fingers hold the pinch's posture
+            latched = ((stage == _HOLDING) & (t >= n_close)) | (stage == _CARRYING)
+            new, tr = self._control(
+                st_in, p, m, sensing, ~sensing, close, carrying, carry, (sx["grip"], latched)
+            )
             t1 = t + 1.0
             end_hold = (stage == _HOLDING) & (t1 >= n_final)
             nsx = dict(
                 sx,
                 z_end=jnp.where(end_hold, obj_z(new), sx["z_end"]),
+                grip=jnp.where(
+                    (stage == _HOLDING) & (t1 == n_close),
+                    new.d.qpos[self.finger_qadr],
+                    sx["grip"],
+                ),
                 z_peak=jnp.where(
                     stage == _HOLDING, jnp.maximum(sx["z_peak"], obj_z(new)), sx["z_peak"]
                 ),
