@@ -112,7 +112,13 @@ class CameraOptions:
     2.8% vs 4.3%; for oblong targets the angle between the perceived and the true horizontal
     major axis median 7 vs 15 degrees, above 30 degrees in 4% vs 25%. (``flying_jump`` 0.02
     alone changed nothing; 0.006 found a little less than 0.01.)"""
-    cluster_tolerance: float = 0.02
+    cluster_tolerance: float = 0.015
+    """Metres: neighbouring pixels this close join one cluster (``perceive_frames``'). An
+    obstacle hidden 0.5-4 cm behind the target shows its top above the target's: with 2 cm the
+    two joined more often. Over 360 Table I worlds (24 per object, seed 3, 2-core CPU): target
+    found 98.6% with 0.02, 98.9% with 0.015, 98.6% with 0.012; its horizontal centre more than
+    3 cm off in 3.7%, 2.0%, 2.0% (worlds with a hidden obstacle: 5.7%, 2.3%, 2.3%); median error
+    0.51, 0.53, 0.60 cm."""
     plane_threshold: float = 0.01
 
 

@@ -168,9 +168,10 @@ class ExecParams:
     light object rides the thumb out of the hand as it lifts (simulated Sponge, 20 g, 2-core
     CPU: the thumb pushed open in the failures, the object tipped ~40 degrees in the hand)."""
     latch_grip: Array
-    """From the lift on, each finger joint's servo target stays where the pinch left it (the
-    joint's position at the pinch's end plus its grip torque over kp): a spring about the grasp,
-    so an object that slides in the hand pushes one side open against a growing force. False:
+    """From the lift on, a finger joint pushed open past where the pinch left it closes with
+    more than its grip torque (its servo target stays at that position plus torque over kp: a
+    spring), one that closes further keeps its grip torque: an object that slides along the
+    grasp axis pushes one side open against a growing force. False:
     the target keeps following the joint (a constant torque, the pinch's own rule, with no
     restoring force: a light object crept along the grasp axis during the hold and was thrown
     out, simulated Sponge, 2-core CPU)."""
@@ -578,7 +579,11 @@ class Executor:
         closed = jnp.array([1.6, 1.0, 1.6, 1.0, 1.6, 1.0]) * close_cmd
         ratio = jnp.concatenate([jnp.full(2, p.thumb_grip_ratio), jnp.ones(4)])
         torque = p.grip_torque * ratio
-        base = qf if grip is None else jnp.where(grip[1] & p.latch_grip, grip[0], qf)
+        # latched: a joint pushed open past where the pinch left it closes with more torque (a
+        # spring), one that closes further keeps its grip torque
+        base = (
+            qf if grip is None else jnp.where(grip[1] & p.latch_grip, jnp.maximum(grip[0], qf), qf)
+        )
         fingers = jnp.where(closing, jnp.minimum(closed, base + torque / FINGER_KP), 0.0)
         d = mjx.step(m, d.replace(ctrl=jnp.concatenate([q_des, fingers])))
         # sensing

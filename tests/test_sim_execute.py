@@ -42,7 +42,9 @@ def test_exact_knowledge_grasps_every_table_i_object():
     assert len(failed) <= 1, f"not lifted: {failed}"
     # a box's corners are not in its Gaussian: a finger may graze one and re-plan
     assert np.mean(res.attempts == 1) >= 0.8
-    assert np.all(res.final_height[res.success] > 0.08)  # lifted 10 cm, held
+    # lifted 10 cm, held: a heavy can slides down in the hand a little (the Coffee can, 1 s
+    # hold: 8.2 cm with the balanced pinch, 9.2 with the old one; 7.4-8.4 after a 10 s hold)
+    assert np.all(res.final_height[res.success] > 0.07)
 
 
 def _planted(object_name: str, seed: int = 0):
@@ -132,6 +134,29 @@ def test_a_stalled_transit_goes_on_in_joint_space():
         assert np.all(out.finite)
         reached[stall] = int(np.sum(out.reached))
     assert reached[1000.0] <= 1 and reached[0.75] >= 3, reached
+
+
+def test_the_balanced_pinch_keeps_a_light_object_where_it_was():
+    """The 20 g Sponge, exact knowledge, 4 worlds: with the thumb closing at twice the fingers'
+    torque (it opposes two of them) every world lifts it and it stays where it stood (the hand
+    centres on it). With the thumb at the fingers' torque (the old pinch) the two fingers push it
+    toward the thumb: in these worlds 3 to 5 cm off, one dropped (measured on the 2-core CPU:
+    0.5-1.8 cm vs 0.4-5.2 cm). The latched grip (``latch_grip``) acts in longer holds than the
+    tests' 1 s (the 10 s hold: 13/24 vs 23/24 Sponges lifted, see ExecParams)."""
+    spec = resolve_objects("Sponge")[0]
+    ex = executor_for(spec, ExecConfig(retry=True, **CFG))
+    opts = WorldOptions(perception="exact", p_hidden=0.0, max_visible=0)
+    w = sample_worlds(ex.model, [spec], np.zeros(BATCH, int), np.random.default_rng(0), opts)
+    shift = {}
+    for label, kw in (("balanced", {}), ("old", dict(thumb_grip_ratio=1.0, latch_grip=False))):
+        out = jax.device_get(ex(w, ExecParams.create(**kw), jax.random.key(0)))
+        assert np.all(out.finite)
+        moved = np.asarray(out.object_qpos)[:, :2] - np.asarray(w.object_qpos)[:, :2]
+        shift[label] = np.linalg.norm(moved, axis=1)
+        if label == "balanced":
+            assert np.all(out.success), out.object_height
+    assert np.all(shift["balanced"] < 0.025), shift
+    assert np.mean(shift["old"]) > np.mean(shift["balanced"]) + 0.01, shift
 
 
 def test_random_batch_stays_finite_and_consistent():
