@@ -197,15 +197,41 @@ def _grasp_at(scene, hand, params, alpha, beta, delta) -> Grasp:
     )
 
 
+def _seed_indices(costs, grid: GridConfig):
+    """The seeds' grid indices ``(alpha, beta, delta)``: the grid's best candidate in each of
+    ``num_seeds`` groups, each alpha's beta sweep cut into ``num_seeds / n_alpha`` sectors (at
+    least one), the rest of the seeds (if the groups are fewer) the next best overall. The best
+    candidate is always a seed; the others are other ways to grasp, not its neighbours: the
+    grid's eight best are as a rule one grasp a few beta or delta steps apart, so when it is out
+    of the arm's reach all of them were (simulated Soda can behind a hidden obstacle: eight top
+    grasps 1.7 cm beyond IK's reach, none to fall back on)."""
+    n_a, n_b, n_d = costs.shape
+    sectors = max(1, min(n_b, grid.num_seeds // n_a))
+    sector = (jnp.arange(n_b) * sectors) // n_b
+    groups = []
+    for a in range(n_a):
+        for k in range(sectors):
+            c = jnp.where((sector == k)[:, None], costs[a], jnp.inf).reshape(-1)
+            groups.append(a * n_b * n_d + jnp.argmin(c))
+    flat = costs.reshape(-1)
+    idx = jnp.stack(groups)
+    idx = idx[jnp.argsort(flat[idx])][: grid.num_seeds]  # more groups than seeds: the best
+    if idx.shape[0] < grid.num_seeds:  # fewer groups than seeds: the next best fill in
+        taken = jnp.zeros(flat.shape, bool).at[idx].set(True)
+        _, more = jax.lax.top_k(-jnp.where(taken, jnp.inf, flat), grid.num_seeds - idx.shape[0])
+        idx = jnp.concatenate([idx, more])
+    idx = idx[jnp.argsort(flat[idx])]  # best first
+    ia, rem = jnp.divmod(idx, n_b * n_d)
+    ib, id_ = jnp.divmod(rem, n_d)
+    return ia, ib, id_
+
+
 def plan_seeds(scene: Scene, hand: HandModel, params: SearchParams, grid: GridConfig) -> Grasp:
     """All ``grid.num_seeds`` refined candidates of one scene, best first (a Grasp with a leading
     seed axis); ``plan`` returns the first. Traceable: ``sim`` calls it inside its rollout to
     fall back on the next candidate when the best one is out of the arm's reach."""
     costs, (alphas, betas, deltas) = sweep(scene, hand, params, grid)
-    flat = costs.reshape(-1)
-    _, idx = jax.lax.top_k(-flat, grid.num_seeds)
-    ia, rem = jnp.divmod(idx, grid.n_beta * grid.n_delta)
-    ib, id_ = jnp.divmod(rem, grid.n_delta)
+    ia, ib, id_ = _seed_indices(costs, grid)
     seed_a, seed_b, seed_d = alphas[ia], betas[ib], deltas[id_]
     x, v = jax.vmap(_refine, in_axes=(None, None, None, None, 0, 0, 0))(
         scene, hand, params, grid, seed_a, seed_b, seed_d

@@ -245,3 +245,32 @@ def test_add_obstacle_reuses_slots():
     more = scene.add_obstacle([0.1, 0.1, 0.1], np.eye(3) * 1e-3)
     assert int(more.num_obstacles) == 3
     assert more.obstacle_mask.shape == scene.obstacle_mask.shape
+
+
+def test_seeds_are_other_ways_to_grasp_and_the_first_is_the_plan():
+    """plan_seeds (sim's fallbacks when the best grasp is out of the arm's reach): the grid's best
+    candidate is among them and the first seed is gg.plan's grasp, and the others come from both
+    alphas and from every beta sector (not the best's neighbours, as the grid's top 8 were),
+    each its sector's grid minimum (brute force over the sweep)."""
+    from gaussgrasp.plan import _seed_indices, plan_seeds
+
+    scene = gg.Scene.create([0.4, 0.0, 0.06], box_cov(0.065, 0.065, 0.12))
+    params = SearchParams.create()
+    grid = make_grid(4096, continuous=False)  # as sim's executor
+    costs = np.asarray(sweep(scene, HAND, params, grid)[0])
+    ia, ib, id_ = (np.asarray(v) for v in _seed_indices(jnp.asarray(costs), grid))
+    assert np.all(np.isfinite(costs[ia, ib, id_]))  # both alphas are feasible here
+    assert (ia[0], ib[0], id_[0]) == np.unravel_index(np.argmin(costs), costs.shape)
+    sectors = grid.num_seeds // grid.n_alpha
+    seen = set()
+    for a, b, d in zip(ia, ib, id_, strict=True):
+        k = b * sectors // grid.n_beta
+        in_sector = (np.arange(grid.n_beta) * sectors // grid.n_beta) == k
+        assert costs[a, b, d] == costs[a][in_sector].min()  # its group's minimum
+        seen.add((int(a), int(k)))
+    assert len(seen) == grid.num_seeds  # one per alpha and beta sector
+    seeds = plan_seeds(scene, HAND, params, grid)
+    best = gg.plan(scene, num_candidates=4096)
+    assert np.all(np.diff(np.asarray(seeds.cost)) >= 0)
+    np.testing.assert_allclose(float(seeds.cost[0]), float(best.cost), rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(seeds.position[0]), np.asarray(best.position), atol=1e-6)
