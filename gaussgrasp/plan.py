@@ -352,7 +352,8 @@ def plan(scene: Scene, hand: HandModel | None = None, **options: Any) -> Grasp:
             when the target is inclined (:func:`gaussgrasp.cost.is_inclined`), else 'paper'.
         beta_range ((-pi/2, pi/2)): radians, end excluded.
         delta_range ((0.02, 0.25)): metres.
-        num_seeds (8), refine_steps (25): the refinement.
+        num_seeds (8), refine_steps (25): the refinement (seeds: the best of each alpha and beta
+            sector of the grid, see ``plan_seeds``).
         delta_charge, charge_density, table_clearance, obstacle_weight, reach_sigmas,
             upright_tolerance_deg, approach_distance (0.13; 0: the paper's cost), approach_weight:
             see :class:`gaussgrasp.cost.CostParams`.
