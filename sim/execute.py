@@ -473,10 +473,14 @@ class Executor:
 
         ok, ok_here, q_goal, q_pre = jax.vmap(reach)(seeds.position, seeds.rotation)
         ok = ok & jnp.isfinite(seeds.cost)
-        # the first reachable (seeds are sorted by cost), one that IK reaches from the current
-        # joints first: the controller starts from there (from another start configuration it
-        # can stall at a joint limit on the way, e.g. the wrist's roll for a top-down grasp)
-        k = jnp.argmax(ok.astype(jnp.int32) * (1 + (ok_here & ok)))
+        # the first reachable (seeds are sorted by cost), or one as good (within 2% of its cost)
+        # that IK reaches from the current joints: the controller starts from there (from
+        # another start configuration it can stall at a joint limit on the way, e.g. the wrist's
+        # roll for a top-down grasp). The seeds are other ways to grasp (plan_seeds), so a worse
+        # one is not taken only for being reachable from here
+        best = seeds.cost[jnp.argmax(ok)]
+        as_good = ok & (seeds.cost <= best + 0.02 * jnp.abs(best))
+        k = jnp.argmax(ok.astype(jnp.int32) * (1 + (ok_here & as_good)))
         grasp = jax.tree.map(lambda x: x[k], seeds)
         return grasp, ok[k], q_goal[k], q_pre[k]
 
