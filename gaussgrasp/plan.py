@@ -215,12 +215,11 @@ def _seed_indices(costs, grid: GridConfig):
             groups.append(a * n_b * n_d + jnp.argmin(c))
     flat = costs.reshape(-1)
     idx = jnp.stack(groups)
-    idx = idx[jnp.argsort(flat[idx])][: grid.num_seeds]  # more groups than seeds: the best
     if idx.shape[0] < grid.num_seeds:  # fewer groups than seeds: the next best fill in
         taken = jnp.zeros(flat.shape, bool).at[idx].set(True)
         _, more = jax.lax.top_k(-jnp.where(taken, jnp.inf, flat), grid.num_seeds - idx.shape[0])
         idx = jnp.concatenate([idx, more])
-    idx = idx[jnp.argsort(flat[idx])]  # best first
+    idx = idx[jnp.argsort(flat[idx])][: grid.num_seeds]  # best first (more groups: the best)
     ia, rem = jnp.divmod(idx, n_b * n_d)
     ib, id_ = jnp.divmod(rem, n_d)
     return ia, ib, id_

@@ -492,9 +492,9 @@ class Executor:
         sensing,
         closing,
         close_cmd,
-        carrying=False,
-        carry=None,
-        grip=None,
+        carrying,
+        carry,
+        grip,
     ):
         """One 240 Hz control step and one physics step. ``sensing``: the finger torques report
         collisions (the attempts); ``closing``: the goal is ``st.p_hold`` and the fingers close
@@ -503,10 +503,11 @@ class Executor:
         obstacles repel the palm, the fingers and the carried object's believed centre
         (``p_hand_object``, hand frame; its repellers are the obstacles grown by the object:
         precisions of the summed covariances); ``grip``: ``(q_grip, latched)``: where
-        ``latched``, the fingers' servo targets are set from ``q_grip`` (the joints at the pinch's
-        end, ``ExecParams.latch_grip``) instead of the joints now. The flags may be traced: the episode's one scan
-        of steps runs every stage through this one function (one copy of the physics step in
-        the program, which is what its compile time is mostly spent on)."""
+        ``latched`` (and ``ExecParams.latch_grip``), the fingers' servo targets are set from
+        ``q_grip`` (the joints at the pinch's end) instead of the joints now. The flags may be
+        traced: the episode's one scan of steps runs every stage through this one function (one
+        copy of the physics step in the program, which is what its compile time is mostly spent
+        on)."""
         cp = p.control
         d = st.d
         q = d.qpos[:7]
@@ -585,9 +586,8 @@ class Executor:
         torque = p.grip_torque * ratio
         # latched: a joint pushed open past where the pinch left it closes with more torque (a
         # spring), one that closes further keeps its grip torque
-        base = (
-            qf if grip is None else jnp.where(grip[1] & p.latch_grip, jnp.maximum(grip[0], qf), qf)
-        )
+        q_grip, latched = grip
+        base = jnp.where(latched & p.latch_grip, jnp.maximum(q_grip, qf), qf)
         fingers = jnp.where(closing, jnp.minimum(closed, base + torque / FINGER_KP), 0.0)
         d = mjx.step(m, d.replace(ctrl=jnp.concatenate([q_des, fingers])))
         # sensing

@@ -140,9 +140,10 @@ def test_the_balanced_pinch_keeps_a_light_object_where_it_was():
     """The 20 g Sponge, exact knowledge, 4 worlds: with the thumb closing at twice the fingers'
     torque (it opposes two of them) every world lifts it and it stays where it stood (the hand
     centres on it). With the thumb at the fingers' torque (the old pinch) the two fingers push it
-    toward the thumb: in these worlds 3 to 5 cm off, one dropped (measured on the 2-core CPU:
+    toward the thumb: in these worlds up to 5 cm off, one not lifted (measured on the 2-core CPU:
     0.5-1.8 cm vs 0.4-5.2 cm). The latched grip (``latch_grip``) acts in longer holds than the
-    tests' 1 s (the 10 s hold: 13/24 vs 23/24 Sponges lifted, see ExecParams)."""
+    tests' 1 s (the 10 s hold: 13/24 Sponges lifted with the thumb's ratio alone, 23/24 with the
+    latch too, see ExecParams)."""
     spec = resolve_objects("Sponge")[0]
     ex = executor_for(spec, ExecConfig(retry=True, **CFG))
     opts = WorldOptions(perception="exact", p_hidden=0.0, max_visible=0)
