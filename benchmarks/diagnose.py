@@ -1,0 +1,170 @@
+"""Why do trials fail? One round of the closed loop for a few objects, every trial explained.
+
+    python benchmarks/diagnose.py --objects "Salt shaker" "Butter box" --trials 8 --seed 1
+
+Samples the worlds, captures and perceives them (the simulated SR4000), runs one round of the MJX
+program with ``record=True``, then replays the recorded joints in MuJoCo C to say, for each trial:
+whether an obstacle was hidden behind the target, the target's perceived centre error, each
+attempt's felt collision and what the hand touched at that step (target / obstacle k / table),
+the grasp pose's IK error for every planner seed, where the fingertips ended in the target's frame
+after the pinch, and the failure reason of :meth:`sim.trials.TrialResults.failure_reasons`.
+The worlds are not those of a Table I run with the same seed (that one samples them in its own
+order); each object's are this script's own, from the seed and the object's name (the same
+whichever other objects are listed).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import zlib
+from typing import Annotated
+
+import jax
+import mujoco
+import numpy as np
+import tyro
+
+from sim.camera import CameraOptions, perceive_worlds
+from sim.execute import APPROACH, PHASES, ExecConfig, ExecParams
+from sim.objects import resolve_objects
+from sim.trials import TrialResults, executor_for
+from sim.world import WorldOptions, apply_to_model, sample_worlds
+
+
+@dataclasses.dataclass
+class Args:
+    objects: Annotated[tuple[str, ...], tyro.conf.arg(aliases=["-o"])] = ("Salt shaker",)
+    """Table I names (or 'table1' for all 15)."""
+    trials: int = 8
+    """Worlds per object."""
+    seed: int = 1
+    failures_only: bool = False
+    """Print only the trials that did not succeed at the first attempt."""
+    param: tuple[str, ...] = ()
+    """``NAME=VALUE`` for :meth:`sim.execute.ExecParams.create` (numbers), e.g.
+    ``--param approach_stall_time=1000``."""
+
+
+def _body_of_geom(model: mujoco.MjModel, g: int) -> str:
+    body = model.body(model.geom_bodyid[g]).name
+    return "table" if body == "world" else body
+
+
+def _touching(model, data, hand_bodies: set[int]) -> list[str]:
+    """'hand body - other' for every contact between the hand/arm and something else."""
+    out = set()
+    for c in data.contact[: data.ncon]:
+        b1, b2 = model.geom_bodyid[c.geom1], model.geom_bodyid[c.geom2]
+        if (b1 in hand_bodies) == (b2 in hand_bodies):
+            continue
+        h, o = (c.geom1, c.geom2) if b1 in hand_bodies else (c.geom2, c.geom1)
+        out.add(f"{model.body(model.geom_bodyid[h]).name}-{_body_of_geom(model, o)}")
+    return sorted(out)
+
+
+def diagnose(args: Args) -> None:
+    specs = resolve_objects(list(args.objects))
+    wopts = WorldOptions(perception="tof")
+    config = ExecConfig(record=True)
+    overrides = {}
+    for item in args.param:
+        name, _, value = item.partition("=")
+        overrides[name] = float(value)
+    params = ExecParams.create(**overrides)
+    for spec in specs:
+        # each object's worlds from its own stream: the same whichever objects are listed
+        rng = np.random.default_rng([args.seed, zlib.crc32(spec.name.encode())])
+        key = jax.random.key(rng.integers(2**31))
+        ex = executor_for(spec, config, "auto", wopts.num_obstacles)
+        model = ex.model
+        index = np.zeros(args.trials, int)
+        worlds = sample_worlds(model, [spec], index, rng, wopts)
+        k_cam, k_run = jax.random.split(key)
+        scene, found, _ = perceive_worlds(model, worlds, k_cam, rng, CameraOptions())
+        worlds = dataclasses.replace(worlds, scene=scene)
+        out = jax.device_get(ex(worlds, params, k_run))
+        res = TrialResults(
+            object=[spec.name] * args.trials,
+            size_m=[spec.size_m] * args.trials,
+            success=np.asarray(out.success) & np.asarray(found),
+            attempts=np.asarray(out.attempts),
+            first_attempt_success=np.asarray(out.first_attempt_success) & np.asarray(found),
+            collisions=np.asarray(out.collisions),
+            finger_collisions=np.asarray(out.finger_collisions),
+            final_height=np.asarray(out.object_height),
+            reached=np.asarray(out.reached),
+            unreachable=np.asarray(out.unreachable),
+            finite=np.asarray(out.finite),
+            contact_points=np.asarray(out.contact_points),
+            retry=True,
+            seed=args.seed,
+            wall_time_s=0.0,
+            device="",
+            perceived=np.asarray(found),
+            held_up=np.asarray(out.held_up),
+            object_qpos=np.asarray(out.object_qpos),
+        )
+        reasons = res.failure_reasons()
+        print(
+            f"\n## {spec.name}: {int(res.success.sum())}/{args.trials} lifted, "
+            f"first attempt {int(res.first_attempt_success.sum())}"
+        )
+        arm_and_hand = {b for b in range(1, model.nbody) if b < model.body("object").id}
+        phase = np.asarray(out.traces["phase"])
+        qpos = np.asarray(out.traces["qpos"])
+        for w in range(args.trials):
+            if args.failures_only and res.first_attempt_success[w]:
+                continue
+            hidden = np.flatnonzero(np.asarray(worlds.hidden[w])).tolist() or "none"
+            err = np.linalg.norm(
+                np.asarray(scene.target.mean[w]) - np.asarray(worlds.true_scene.target.mean[w])
+            )
+            print(
+                f"- world {w}: {'OK ' if res.success[w] else 'FAIL'} "
+                f"{'first' if res.first_attempt_success[w] else '     '} attempts "
+                f"{res.attempts[w]} collisions {res.collisions[w]} fingers "
+                f"{res.finger_collisions[w].tolist()} hidden obstacle {hidden} perceived {bool(found[w])} "
+                f"centre error {100 * err:.1f} cm reached {bool(res.reached[w])} unreachable "
+                f"{bool(res.unreachable[w])} final height {100 * res.final_height[w]:.1f} cm"
+                + (f" reason: {reasons[w]}" if reasons[w] else "")
+            )
+            p = phase[w]
+            cut = np.flatnonzero(np.diff(p)) + 1
+            runs = [
+                (PHASES[p[a]], (b - a) * ex.dt)
+                for a, b in zip(np.r_[0, cut], np.r_[cut, len(p)], strict=True)
+            ]
+            print("    phases: " + ", ".join(f"{n} {s:.2f} s" for n, s in runs))
+            m = apply_to_model(model, worlds, w)
+            d = mujoco.MjData(m)
+            d.mocap_pos[:] = np.asarray(worlds.mocap_pos[w])
+            # the step that ends each approach: a felt collision turns it into a retreat
+            ends = np.flatnonzero((p[:-1] == APPROACH) & (p[1:] != APPROACH))
+            for t in ends:
+                d.qpos[:] = qpos[w, t]
+                mujoco.mj_forward(m, d)
+                print(
+                    f"    step {t} ({t * ex.dt:.2f} s) approach -> {PHASES[p[t + 1]]}: "
+                    f"touching {_touching(m, d, arm_and_hand) or 'nothing'}"
+                )
+            for k, c in enumerate(np.asarray(res.contact_points[w])):
+                if np.all(np.isfinite(c)):
+                    rel = c - np.asarray(worlds.true_scene.target.mean[w])
+                    print(
+                        f"    attempt {k + 1}: felt at {np.round(100 * rel, 1).tolist()} cm "
+                        "from the target's centre"
+                    )
+            # fingertips in the object's frame at the end of the recording
+            d.qpos[:] = qpos[w, -1]
+            mujoco.mj_forward(m, d)
+            ob = m.body("object").id
+            R, x = d.xmat[ob].reshape(3, 3), d.xpos[ob]
+            tips = (d.site_xpos[ex.site_ids[7:]] - x) @ R
+            print(
+                f"    end: fingertips in the object's frame (cm) {np.round(100 * tips, 1).tolist()}"
+                f" touching {_touching(m, d, arm_and_hand) or 'nothing'}"
+            )
+
+
+if __name__ == "__main__":
+    diagnose(tyro.cli(Args))
