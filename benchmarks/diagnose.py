@@ -25,7 +25,7 @@ import numpy as np
 import tyro
 
 from sim.camera import CameraOptions, perceive_worlds
-from sim.execute import APPROACH, PHASES, ExecConfig, ExecParams
+from sim.execute import APPROACH, PHASES, RETREAT, ExecConfig, ExecParams
 from sim.objects import resolve_objects
 from sim.trials import TrialResults, executor_for
 from sim.world import WorldOptions, apply_to_model, sample_worlds
@@ -138,14 +138,30 @@ def diagnose(args: Args) -> None:
             m = apply_to_model(model, worlds, w)
             d = mujoco.MjData(m)
             d.mocap_pos[:] = np.asarray(worlds.mocap_pos[w])
-            # the step that ends each approach: a felt collision turns it into a retreat
-            ends = np.flatnonzero((p[:-1] == APPROACH) & (p[1:] != APPROACH))
+            # the steps that end an approach or start a back-off (a felt collision)
+            ends = np.flatnonzero(((p[:-1] == APPROACH) | (p[1:] == RETREAT)) & (p[1:] != p[:-1]))
             for t in ends:
                 d.qpos[:] = qpos[w, t]
                 mujoco.mj_forward(m, d)
                 print(
-                    f"    step {t} ({t * ex.dt:.2f} s) approach -> {PHASES[p[t + 1]]}: "
+                    f"    step {t} ({t * ex.dt:.2f} s) {PHASES[p[t]]} -> {PHASES[p[t + 1]]}: "
                     f"touching {_touching(m, d, arm_and_hand) or 'nothing'}"
+                )
+            centre = np.asarray(worlds.true_scene.target.mean[w])
+            true_obs, per_obs = worlds.true_scene, scene
+            for k in np.flatnonzero(np.asarray(true_obs.obstacle_mask[w])):
+                rel = np.asarray(true_obs.obstacles.mean[w, k]) - centre
+                std = np.sqrt(np.diag(np.asarray(true_obs.obstacles.cov[w, k])))
+                print(
+                    f"    true obstacle {k}: at {np.round(100 * rel, 1).tolist()} cm, std "
+                    f"{np.round(100 * std, 1).tolist()} cm"
+                )
+            for k in np.flatnonzero(np.asarray(per_obs.obstacle_mask[w])):
+                rel = np.asarray(per_obs.obstacles.mean[w, k]) - centre
+                std = np.sqrt(np.diag(np.asarray(per_obs.obstacles.cov[w, k])))
+                print(
+                    f"    perceived obstacle {k}: at {np.round(100 * rel, 1).tolist()} cm, std "
+                    f"{np.round(100 * std, 1).tolist()} cm"
                 )
             for k, c in enumerate(np.asarray(res.contact_points[w])):
                 if np.all(np.isfinite(c)):
