@@ -16,6 +16,7 @@ whichever other objects are listed).
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import zlib
 from typing import Annotated
 
@@ -62,15 +63,37 @@ def _touching(model, data, hand_bodies: set[int]) -> list[str]:
     return sorted(out)
 
 
+def parse_params(items: tuple[str, ...]) -> ExecParams:
+    """``ExecParams`` with the ``NAME=VALUE`` overrides (SystemExit naming a bad one)."""
+    known = set(inspect.signature(ExecParams.create).parameters)
+    overrides: dict[str, float] = {}
+    for item in items:
+        name, eq, value = item.partition("=")
+        if not eq or name not in known:
+            raise SystemExit(
+                f"--param {item!r}: expected NAME=NUMBER with NAME one of {sorted(known)}"
+            )
+        try:
+            overrides[name] = float(value)
+        except ValueError:
+            raise SystemExit(f"--param {item!r}: {value!r} is not a number") from None
+    try:
+        return ExecParams.create(**overrides)
+    except (TypeError, ValueError) as e:
+        raise SystemExit(f"--param: {e}") from None
+
+
 def diagnose(args: Args) -> None:
-    specs = resolve_objects(list(args.objects))
+    """Run and print (see the module docstring); bad arguments stop before any compile."""
+    if args.trials < 1:
+        raise SystemExit(f"--trials must be at least 1; got {args.trials}")
+    try:
+        specs = resolve_objects(list(args.objects))
+    except (KeyError, ValueError) as e:
+        raise SystemExit(str(e.args[0] if e.args else e)) from None
+    params = parse_params(args.param)
     wopts = WorldOptions(perception="tof")
     config = ExecConfig(record=True)
-    overrides = {}
-    for item in args.param:
-        name, _, value = item.partition("=")
-        overrides[name] = float(value)
-    params = ExecParams.create(**overrides)
     for spec in specs:
         # each object's worlds from its own stream: the same whichever objects are listed
         rng = np.random.default_rng([args.seed, zlib.crc32(spec.name.encode())])

@@ -18,3 +18,30 @@ def test_table1_rejects_an_unknown_compare_label_before_running(tmp_path: Path):
     with pytest.raises(SystemExit, match="unknown --compare run 'blnd'.*'blind'"):
         table1.main(trials=1, objects=("Sponge",), compare=("blnd",), json=tmp_path / "t.json")
     assert not (tmp_path / "t.json").exists()
+
+
+def test_diagnose_rejects_bad_arguments_before_running(capsys):
+    from benchmarks import diagnose
+
+    with pytest.raises(SystemExit, match="unknown object 'Salt shakr'"):
+        diagnose.diagnose(diagnose.Args(objects=("Salt shakr",)))
+    with pytest.raises(SystemExit, match="'torque_treshold=0.1'.*NAME=NUMBER.*torque_threshold"):
+        diagnose.diagnose(diagnose.Args(param=("torque_treshold=0.1",)))
+    with pytest.raises(SystemExit, match="'abc' is not a number"):
+        diagnose.diagnose(diagnose.Args(param=("torque_threshold=abc",)))
+    with pytest.raises(SystemExit, match="torque_threshold must be positive"):
+        diagnose.diagnose(diagnose.Args(param=("torque_threshold=0",)))
+    with pytest.raises(SystemExit, match="--trials must be at least 1"):
+        diagnose.diagnose(diagnose.Args(trials=0))
+    assert capsys.readouterr().out == ""  # nothing ran
+
+
+def test_diagnose_overrides_reach_the_execution_parameters():
+    from benchmarks import diagnose
+
+    p = diagnose.parse_params(("torque_threshold=0.05", "via_height=0.08"))
+    assert float(p.torque_threshold) == pytest.approx(0.05)
+    assert float(p.via_height) == pytest.approx(0.08)
+    assert float(diagnose.parse_params(()).torque_threshold) == pytest.approx(
+        float(diagnose.ExecParams.create().torque_threshold)
+    )
