@@ -51,3 +51,29 @@ def write_results(json_path, doc: dict, markdown: list[str]) -> None:
     path.write_text(json.dumps(doc, indent=2) + "\n")
     path.with_suffix(".md").write_text("\n".join(markdown))
     print(f"wrote {path}, {path.with_suffix('.md')}")
+
+
+def parse_exec_params(items) -> dict[str, float]:
+    """``NAME=NUMBER`` overrides of :meth:`sim.execute.ExecParams.create`'s numbers, checked by
+    it (a SystemExit that names a bad one, before anything runs)."""
+    import inspect
+
+    from sim.execute import ExecParams
+
+    known = set(inspect.signature(ExecParams.create).parameters)
+    overrides: dict[str, float] = {}
+    for item in items:
+        name, eq, value = item.partition("=")
+        if not eq or name not in known:
+            raise SystemExit(
+                f"--param {item!r}: expected NAME=NUMBER with NAME one of {sorted(known)}"
+            )
+        try:
+            overrides[name] = float(value)
+        except ValueError:
+            raise SystemExit(f"--param {item!r}: {value!r} is not a number") from None
+    try:
+        ExecParams.create(**overrides)
+    except (TypeError, ValueError) as e:
+        raise SystemExit(f"--param: {e}") from None
+    return overrides

@@ -16,7 +16,6 @@ whichever other objects are listed).
 from __future__ import annotations
 
 import dataclasses
-import inspect
 import zlib
 from typing import Annotated
 
@@ -25,6 +24,7 @@ import mujoco
 import numpy as np
 import tyro
 
+from benchmarks.common import parse_exec_params
 from sim.camera import CameraOptions, perceive_worlds
 from sim.execute import APPROACH, PHASES, RETREAT, ExecConfig, ExecParams
 from sim.objects import resolve_objects
@@ -65,22 +65,7 @@ def _touching(model, data, hand_bodies: set[int]) -> list[str]:
 
 def parse_params(items: tuple[str, ...]) -> ExecParams:
     """``ExecParams`` with the ``NAME=VALUE`` overrides (SystemExit naming a bad one)."""
-    known = set(inspect.signature(ExecParams.create).parameters)
-    overrides: dict[str, float] = {}
-    for item in items:
-        name, eq, value = item.partition("=")
-        if not eq or name not in known:
-            raise SystemExit(
-                f"--param {item!r}: expected NAME=NUMBER with NAME one of {sorted(known)}"
-            )
-        try:
-            overrides[name] = float(value)
-        except ValueError:
-            raise SystemExit(f"--param {item!r}: {value!r} is not a number") from None
-    try:
-        return ExecParams.create(**overrides)
-    except (TypeError, ValueError) as e:
-        raise SystemExit(f"--param: {e}") from None
+    return ExecParams.create(**parse_exec_params(items))
 
 
 def diagnose(args: Args) -> None:

@@ -129,6 +129,7 @@ def main(
     variants: bool = False,
     compare: tuple[str, ...] = (),
     objects: tuple[str, ...] = (),
+    param: tuple[str, ...] = (),
 ) -> None:
     """Run Table I in simulation and write its JSON, markdown and plot.
 
@@ -164,6 +165,8 @@ def main(
             'blind', 'old perception'), after the main run.
         objects: Table I names to run (default: all 15), e.g. ``--objects "Salt shaker" Sponge``;
             the same seed gives the same worlds as in a run of the same objects.
+        param: ``NAME=NUMBER`` for :meth:`sim.execute.ExecParams.create`, in every run (the
+            main one and those compared), e.g. ``--param target_margin=0.08``.
 
     """
     _select_device(device)
@@ -172,7 +175,7 @@ def main(
     import mujoco
 
     import sim
-    from benchmarks.common import device_info, hardware_name
+    from benchmarks.common import device_info, hardware_name, parse_exec_params
 
     cache = Path(__file__).resolve().parents[1] / ".jax_cache"
     jax.config.update("jax_compilation_cache_dir", str(cache))
@@ -183,6 +186,7 @@ def main(
             resolve_objects(list(objects))
         except (KeyError, ValueError) as e:
             raise SystemExit(str(e.args[0] if e.args else e)) from None
+    overrides = parse_exec_params(param)  # a bad one stops here, before any run
     info = device_info()
     base = dict(
         retry=not no_retry,
@@ -195,6 +199,7 @@ def main(
         table_edge=table_edge,
         flying_jump=flying_jump,
         top_depth=top_depth,
+        **overrides,
     )
     tag = perception + (" blind" if no_retry else "")
     other_rounds = 1 if rounds > 1 else 2
@@ -256,6 +261,7 @@ def main(
             table_edge=table_edge,
             flying_jump=flying_jump,
             top_depth=top_depth,
+            params=overrides,
             device=info,
             hardware=hardware_name(info),
             versions=dict(jax=jax.__version__, mujoco=mujoco.__version__),
@@ -282,7 +288,12 @@ def main(
             "face (off: as deep as wide); 'old grip' = the thumb closing with the fingers' torque "
             "and the fingers' servo targets following the joints during the hold; 'N rounds' = a failed "
             "trial repeats the whole action, perception included. Options of each run are in the "
-            "JSON.",
+            "JSON."
+            + (
+                f" Every run with ExecParams {', '.join(f'{k}={v:g}' for k, v in overrides.items())}."
+                if overrides
+                else ""
+            ),
             "",
             table,
             "",

@@ -45,3 +45,11 @@ def test_diagnose_overrides_reach_the_execution_parameters():
     assert float(diagnose.parse_params(()).torque_threshold) == pytest.approx(
         float(diagnose.ExecParams.create().torque_threshold)
     )
+
+
+def test_table1_rejects_a_bad_param_before_running(tmp_path: Path):
+    with pytest.raises(SystemExit, match="'target_margn=0.08'.*NAME=NUMBER"):
+        table1.main(
+            trials=1, objects=("Sponge",), param=("target_margn=0.08",), json=tmp_path / "t.json"
+        )
+    assert not (tmp_path / "t.json").exists()
