@@ -3,11 +3,12 @@
     python benchmarks/diagnose.py --objects "Salt shaker" "Butter box" --trials 8 --seed 1
 
 Samples the worlds, captures and perceives them (the simulated SR4000), runs one round of the MJX
-program with ``record=True``, then replays the recorded joints in MuJoCo C to say, for each trial:
-whether an obstacle was hidden behind the target, the target's perceived centre error, each
-attempt's felt collision and what the hand touched at that step (target / obstacle k / table),
-the grasp pose's IK error for every planner seed, where the fingertips ended in the target's frame
-after the pinch, and the failure reason of :meth:`sim.trials.TrialResults.failure_reasons`.
+program with ``record=True``, then replays the recorded joints in MuJoCo C to say, for each
+trial: which obstacle was hidden behind the target; the target's perceived centre error and its
+pixels (how many the camera saw, in which perceived clusters); the phases with their durations;
+what the arm and hand touched where each approach ended and each back-off began; the true and
+perceived obstacles; each attempt's felt contact; the fingertips in the object's frame at the
+end; and the failure reason of :meth:`sim.trials.TrialResults.failure_reasons`.
 The worlds are not those of a Table I run with the same seed (that one samples them in its own
 order); each object's are this script's own, from the seed and the object's name (the same
 whichever other objects are listed).
@@ -25,7 +26,7 @@ import numpy as np
 import tyro
 
 from benchmarks.common import parse_exec_params
-from sim.camera import CameraOptions, perceive_worlds
+from sim.camera import CameraOptions, cast_worlds, perceive_worlds, world_geometry
 from sim.execute import APPROACH, PHASES, RETREAT, ExecConfig, ExecParams
 from sim.objects import resolve_objects
 from sim.trials import TrialResults, executor_for
@@ -88,7 +89,11 @@ def diagnose(args: Args) -> None:
         index = np.zeros(args.trials, int)
         worlds = sample_worlds(model, [spec], index, rng, wopts)
         k_cam, k_run = jax.random.split(key)
-        scene, found, _ = perceive_worlds(model, worlds, k_cam, rng, CameraOptions())
+        scene, found, extra = perceive_worlds(model, worlds, k_cam, rng, CameraOptions())
+        # what each pixel truly saw (the same rays from the true camera poses)
+        _, seen = cast_worlds(world_geometry(model, worlds), extra["T_true"])
+        seen, labels = np.asarray(seen), np.asarray(extra["labels"])
+        target_geoms = [model.geom("object_box").id, model.geom("object_cyl").id]
         worlds = dataclasses.replace(worlds, scene=scene)
         out = jax.device_get(ex(worlds, params, k_run))
         res = TrialResults(
@@ -135,6 +140,13 @@ def diagnose(args: Args) -> None:
                 f"centre error {100 * err:.1f} cm reached {bool(res.reached[w])} unreachable "
                 f"{bool(res.unreachable[w])} final height {100 * res.final_height[w]:.1f} cm"
                 + (f" reason: {reasons[w]}" if reasons[w] else "")
+            )
+            on_target = np.isin(seen[w], target_geoms)
+            lab, cnt = np.unique(labels[w][on_target], return_counts=True)
+            print(
+                f"    target pixels seen {int(on_target.sum())}, by perceived label "
+                f"(-1 none, 0 table, k: cluster k) {dict(zip(lab.tolist(), cnt.tolist(), strict=True))}"
+                f"; clusters found {int(np.asarray(extra['found_objects'][w]).sum())}"
             )
             p = phase[w]
             cut = np.flatnonzero(np.diff(p)) + 1
