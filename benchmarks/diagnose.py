@@ -17,7 +17,9 @@ whichever other objects are listed).
 from __future__ import annotations
 
 import dataclasses
+import sys
 import zlib
+from pathlib import Path
 from typing import Annotated
 
 import jax
@@ -25,7 +27,8 @@ import mujoco
 import numpy as np
 import tyro
 
-from benchmarks.common import parse_exec_params
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script: benchmarks.*
+from benchmarks.common import parse_exec_params  # noqa: E402
 from sim.camera import CameraOptions, cast_worlds, perceive_worlds, world_geometry
 from sim.execute import APPROACH, PHASES, RETREAT, ExecConfig, ExecParams
 from sim.objects import resolve_objects

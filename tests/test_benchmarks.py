@@ -53,3 +53,20 @@ def test_table1_rejects_a_bad_param_before_running(tmp_path: Path):
             trials=1, objects=("Sponge",), param=("target_margn=0.08",), json=tmp_path / "t.json"
         )
     assert not (tmp_path / "t.json").exists()
+
+
+def test_diagnose_runs_as_a_script_and_names_a_bad_argument():
+    """As the README runs it (``python benchmarks/diagnose.py``, no package on the path)."""
+    import subprocess
+    import sys
+
+    root = Path(__file__).resolve().parents[1]
+    r = subprocess.run(
+        [sys.executable, "benchmarks/diagnose.py", "--trials", "0"],
+        cwd=root,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert r.returncode != 0
+    assert "--trials must be at least 1" in r.stderr
