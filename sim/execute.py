@@ -188,8 +188,9 @@ class ExecParams:
     2-sigma footprint (horizontal) and below its 2-sigma top plus this margin is the target.
     8 cm (was 6): a fingertip landing on a low box's top or beside a target perceived 2-3 cm off
     was taken for an obstacle and re-planned (simulated, 2-core CPU: Table I 15 x 8, seed 1,
-    113 -> 115 of 120 lifted, first attempt 102 both; `benchmarks/diagnose.py` Nivea, Salt
-    shaker, Butter box x 16, seed 2: 41 -> 40 lifted, first attempt 32 -> 37)."""
+    113 -> 115 of 120 lifted, first attempt 102 both; seed 2: 113 both, first attempt 97 -> 100;
+    `benchmarks/diagnose.py` Nivea, Salt shaker, Butter box x 16, seed 2: 41 -> 40 lifted, first
+    attempt 32 -> 37)."""
     table_margin: Float[Array, ""]
     """Metres: a felt contact whose fingertip is this close above the believed table plane (past
     the phalanx's radius) is the table, not an obstacle: not a collision, the approach goes on
