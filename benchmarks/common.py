@@ -53,6 +53,17 @@ def write_results(json_path, doc: dict, markdown: list[str]) -> None:
     print(f"wrote {path}, {path.with_suffix('.md')}")
 
 
+def resolve_objects_or_exit(objects):
+    """:func:`sim.objects.resolve_objects`, a misspelt name a SystemExit that names it (before
+    anything runs)."""
+    from sim.objects import resolve_objects
+
+    try:
+        return resolve_objects(list(objects))
+    except (KeyError, ValueError) as e:
+        raise SystemExit(str(e.args[0] if e.args else e)) from None
+
+
 def parse_exec_params(items) -> dict[str, float]:
     """``NAME=NUMBER`` overrides of :meth:`sim.execute.ExecParams.create`'s numbers, checked by
     it (a SystemExit that names a bad one, before anything runs)."""

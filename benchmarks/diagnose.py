@@ -28,10 +28,9 @@ import numpy as np
 import tyro
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script: benchmarks.*
-from benchmarks.common import parse_exec_params  # noqa: E402
+from benchmarks.common import parse_exec_params, resolve_objects_or_exit  # noqa: E402
 from sim.camera import CameraOptions, cast_worlds, perceive_worlds, world_geometry
 from sim.execute import APPROACH, PHASES, RETREAT, ExecConfig, ExecParams
-from sim.objects import resolve_objects
 from sim.trials import TrialResults, executor_for
 from sim.world import WorldOptions, apply_to_model, sample_worlds
 
@@ -76,10 +75,7 @@ def diagnose(args: Args) -> None:
     """Run and print (see the module docstring); bad arguments stop before any compile."""
     if args.trials < 1:
         raise SystemExit(f"--trials must be at least 1; got {args.trials}")
-    try:
-        specs = resolve_objects(list(args.objects))
-    except (KeyError, ValueError) as e:
-        raise SystemExit(str(e.args[0] if e.args else e)) from None
+    specs = resolve_objects_or_exit(args.objects)
     params = parse_params(args.param)
     wopts = WorldOptions(perception="tof")
     config = ExecConfig(record=True)
@@ -132,9 +128,8 @@ def diagnose(args: Args) -> None:
             if args.failures_only and res.first_attempt_success[w]:
                 continue
             hidden = np.flatnonzero(np.asarray(worlds.hidden[w])).tolist() or "none"
-            err = np.linalg.norm(
-                np.asarray(scene.target.mean[w]) - np.asarray(worlds.true_scene.target.mean[w])
-            )
+            centre = np.asarray(worlds.true_scene.target.mean[w])
+            err = np.linalg.norm(np.asarray(scene.target.mean[w]) - centre)
             print(
                 f"- world {w}: {'OK ' if res.success[w] else 'FAIL'} "
                 f"{'first' if res.first_attempt_success[w] else '     '} attempts "
@@ -170,25 +165,17 @@ def diagnose(args: Args) -> None:
                     f"    step {t} ({t * ex.dt:.2f} s) {PHASES[p[t]]} -> {PHASES[p[t + 1]]}: "
                     f"touching {_touching(m, d, arm_and_hand) or 'nothing'}"
                 )
-            centre = np.asarray(worlds.true_scene.target.mean[w])
-            true_obs, per_obs = worlds.true_scene, scene
-            for k in np.flatnonzero(np.asarray(true_obs.obstacle_mask[w])):
-                rel = np.asarray(true_obs.obstacles.mean[w, k]) - centre
-                std = np.sqrt(np.diag(np.asarray(true_obs.obstacles.cov[w, k])))
-                print(
-                    f"    true obstacle {k}: at {np.round(100 * rel, 1).tolist()} cm, std "
-                    f"{np.round(100 * std, 1).tolist()} cm"
-                )
-            for k in np.flatnonzero(np.asarray(per_obs.obstacle_mask[w])):
-                rel = np.asarray(per_obs.obstacles.mean[w, k]) - centre
-                std = np.sqrt(np.diag(np.asarray(per_obs.obstacles.cov[w, k])))
-                print(
-                    f"    perceived obstacle {k}: at {np.round(100 * rel, 1).tolist()} cm, std "
-                    f"{np.round(100 * std, 1).tolist()} cm"
-                )
+            for label, sc in (("true", worlds.true_scene), ("perceived", scene)):
+                for k in np.flatnonzero(np.asarray(sc.obstacle_mask[w])):
+                    rel = np.asarray(sc.obstacles.mean[w, k]) - centre
+                    std = np.sqrt(np.diag(np.asarray(sc.obstacles.cov[w, k])))
+                    print(
+                        f"    {label} obstacle {k}: at {np.round(100 * rel, 1).tolist()} cm, std "
+                        f"{np.round(100 * std, 1).tolist()} cm"
+                    )
             for k, c in enumerate(np.asarray(res.contact_points[w])):
                 if np.all(np.isfinite(c)):
-                    rel = c - np.asarray(worlds.true_scene.target.mean[w])
+                    rel = c - centre
                     print(
                         f"    attempt {k + 1}: felt at {np.round(100 * rel, 1).tolist()} cm "
                         "from the target's centre"

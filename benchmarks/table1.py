@@ -175,17 +175,17 @@ def main(
     import mujoco
 
     import sim
-    from benchmarks.common import device_info, hardware_name, parse_exec_params
+    from benchmarks.common import (
+        device_info,
+        hardware_name,
+        parse_exec_params,
+        resolve_objects_or_exit,
+    )
 
     cache = Path(__file__).resolve().parents[1] / ".jax_cache"
     jax.config.update("jax_compilation_cache_dir", str(cache))
     if objects:  # a misspelt name stops here, before any run
-        from sim.objects import resolve_objects
-
-        try:
-            resolve_objects(list(objects))
-        except (KeyError, ValueError) as e:
-            raise SystemExit(str(e.args[0] if e.args else e)) from None
+        resolve_objects_or_exit(objects)
     overrides = parse_exec_params(param)  # a bad one stops here, before any run
     info = device_info()
     base = dict(
