@@ -58,7 +58,11 @@ TABLE_AIM = np.array([0.0, 0.07, TABLE_Z])
 
 @dataclasses.dataclass(frozen=True)
 class CameraOptions:
-    """Options of the simulated capture and of the on-device perception."""
+    """Options of the simulated capture and of the on-device perception. The switches, the
+    noise, the calibration error and ``target_radius`` are arguments of the compiled perception:
+    one program serves every setting of them (for one batch size); the clustering's parameters
+    (``min_points``, ``flying_jump``, ``cluster_tolerance``, ``plane_threshold``) compile their
+    own."""
 
     noise: tof.ToFNoise = tof.ToFNoise()
     calibration_deg: tuple[float, float] = (1.0, 2.0)
@@ -303,16 +307,34 @@ def perceive_worlds(
         worlds.object_qpos[:, :3],
         jnp.asarray(tof.geom_brightness(model), jnp.float32),
         key,
-        opts,
+        _traced_options(opts),
+        (opts.plane_threshold, opts.cluster_tolerance, opts.min_points, opts.flying_jump),
         slots,
         tuple(float(v) for v in T_nom[2, :3]),  # world z in the believed camera frame
     )
 
 
-@functools.partial(jax.jit, static_argnames=("opts", "slots", "up_cam"))
-def _perceive_jit(geometry, T_true, T_nom, target_true, brightness, key, opts, slots, up_cam):
+_SWITCHES = ("view_correction", "support", "front_strip", "level", "table_edge", "top_depth")
+
+
+def _traced_options(opts: CameraOptions) -> dict:
+    """The options that are arguments of the compiled perception, not constants of it: the
+    switches, the noise and the target radius (one program serves every setting of them; the
+    clustering's parameters and the slot count still compile their own)."""
+    out = {k: jnp.asarray(bool(getattr(opts, k))) for k in _SWITCHES}
+    out["noise"] = tuple(jnp.float32(v) for v in dataclasses.astuple(opts.noise))
+    out["target_radius"] = jnp.float32(opts.target_radius)
+    return out
+
+
+@functools.partial(jax.jit, static_argnames=("clustering", "slots", "up_cam"))
+def _perceive_jit(
+    geometry, T_true, T_nom, target_true, brightness, key, opts, clustering, slots, up_cam
+):
     with jax.numpy_rank_promotion("allow"):
-        return _perceive(geometry, T_true, T_nom, target_true, brightness, key, opts, slots, up_cam)
+        return _perceive(
+            geometry, T_true, T_nom, target_true, brightness, key, opts, clustering, slots, up_cam
+        )
 
 
 EDGE_QUANTILE = 0.05
@@ -330,7 +352,7 @@ TOP_BAND = 0.015
 """Metres: a cluster's points this close below its top are its top face (``top_depth``)."""
 
 
-def _standing_extent(clouds, per, K, front_strip: bool = True, top_depth: bool = True):
+def _standing_extent(clouds, per, K, front_strip=True, top_depth=True):
     """Objects stand on the table and are about as deep as they are wide (the assumption of
     ``correct_front_view``), but measured with extents instead of variances, which a single
     view's top face does not fool. Per cluster, in the camera frame:
@@ -374,17 +396,19 @@ def _standing_extent(clouds, per, K, front_strip: bool = True, top_depth: bool =
         pu = pz @ u.T
         u_lo, u_hi = quantile(pu, EDGE_QUANTILE), quantile(pu, 1 - EDGE_QUANTILE)
         half = 0.5 * (u_hi - u_lo)
-        if front_strip:
+
+        def strip_front():
             # the front face: the median depth of the middle 30% of the width (a low quantile of
             # all points sits some 1.6 range-noise sigmas in front of it)
             strip = onehot & (jnp.abs(pu - 0.5 * (u_lo + u_hi)) < 0.3 * half)
-            v_min = jnp.where(
+            return jnp.where(
                 jnp.sum(strip, 0) >= 5, quantile(pv, 0.5, strip), quantile(pv, EDGE_QUANTILE)
             )
-        else:
-            v_min = quantile(pv, EDGE_QUANTILE)
-        depth = 2.0 * half
-        if top_depth:  # the top face's far edge, where the top face was seen
+
+        v_min = jax.lax.cond(front_strip, strip_front, lambda: quantile(pv, EDGE_QUANTILE))
+        across = 2.0 * half  # as deep as wide
+
+        def top_face_depth():  # the top face's far edge, where the top face was seen
             top_face = onehot & (h[:, None] > (top - TOP_BAND)[None])
             # the far edge's last row of pixels ends somewhere within its footprint on the top
             # face (about 1 cm at 1.3 m), the quantile short of that: the farthest points lie
@@ -393,13 +417,15 @@ def _standing_extent(clouds, per, K, front_strip: bool = True, top_depth: bool =
             sin_e = jnp.abs(jnp.sum(mean * n, -1)) / jnp.maximum(rng_c, 1e-9)
             footprint = rng_c * PIXEL_ANGLE / jnp.maximum(sin_e, 0.2)
             v_back = quantile(pv, 1 - EDGE_QUANTILE, top_face) + TOP_EDGE_PIXELS * footprint
-            depth = jnp.where(jnp.sum(top_face, 0) >= 10, jnp.maximum(v_back - v_min, 0.0), depth)
+            return jnp.where(jnp.sum(top_face, 0) >= 10, jnp.maximum(v_back - v_min, 0.0), across)
+
+        depth = jax.lax.cond(top_depth, top_face_depth, lambda: across)
         centre_v = v_min + 0.5 * depth
         shift = jnp.where(found, centre_v - jnp.sum(mean * v, -1), 0.0)
         mean = mean + shift[:, None] * v
         var_v = jnp.einsum("ki,kij,kj->k", v, cov, v)
         var_u = jnp.einsum("ki,kij,kj->k", u, cov, u)
-        target = var_u if not top_depth else depth**2 / 12
+        target = jnp.where(top_depth, depth**2 / 12, var_u)
         add = jnp.where(found, jnp.maximum(target - var_v, 0.0), 0.0)
         cov = cov + add[:, None, None] * v[:, :, None] * v[:, None, :]
         return mean, cov
@@ -483,45 +509,64 @@ def _yaw_rotation(angle):
     )
 
 
-def _perceive(geometry, T_true, T_nom, target_true, brightness, key, opts, slots, up_cam):
+def _perceive(
+    geometry, T_true, T_nom, target_true, brightness, key, opts, clustering, slots, up_cam
+):
+    """``opts``: :func:`_traced_options`' dict (traced); ``clustering``: ``(plane_threshold,
+    cluster_tolerance, min_points, flying_jump)`` (static)."""
+    plane_threshold, cluster_tolerance, min_points, flying_jump = clustering
+    noise = tof.ToFNoise(*opts["noise"])
     dist, gid = cast_worlds(geometry, T_true)
     k_noise, k_ransac = jax.random.split(key)
     keys = jax.random.split(k_noise, dist.shape[0])
-    clouds = jax.vmap(lambda k, d, g: tof.apply_noise(k, d, g, brightness, opts.noise))(
-        keys, dist, gid
-    )
+    clouds = jax.vmap(lambda k, d, g: tof.apply_noise(k, d, g, brightness, noise))(keys, dist, gid)
     per = gg.perceive_frames(
         clouds,
         k_ransac,
         up=up_cam,
-        plane_threshold=opts.plane_threshold,
-        cluster_tolerance=opts.cluster_tolerance,
-        min_points=opts.min_points,
+        plane_threshold=plane_threshold,
+        cluster_tolerance=cluster_tolerance,
+        min_points=min_points,
         max_objects=slots + 1,
-        flying_jump=opts.flying_jump,
+        flying_jump=flying_jump,
     )
-    mean_c, cov_c = per.mean, per.cov
-    if opts.support:
-        mean_c, cov_c = _standing_extent(clouds, per, slots + 1, opts.front_strip, opts.top_depth)
+    support = opts["support"]
+    mean_c, cov_c = jax.lax.cond(
+        support,
+        lambda: _standing_extent(clouds, per, slots + 1, opts["front_strip"], opts["top_depth"]),
+        lambda: (per.mean, per.cov),
+    )
     R, t = T_nom[:3, :3], T_nom[:3, 3]
     mean = mean_c @ R.T + t
     cov = jnp.einsum("ij,...jk,lk->...il", R, cov_c, R)
     n_w = per.plane_normal @ R.T  # plane n.x + offset = 0 in the camera frame
     off_w = per.plane_offset - jnp.sum(n_w * t, -1)
-    yaw_found = jnp.zeros(mean.shape[:1], bool)
-    if opts.level:
+    no_yaw = jnp.zeros(mean.shape[:1], bool)
+
+    def levelled():
         Rl = _level_rotation(n_w)
-        if opts.table_edge:  # the edge runs along world x: undo its yaw in the levelled frame
+
+        def edge():  # the edge runs along world x: undo its yaw in the levelled frame
             pts = t + jnp.einsum("wij,whvj->whvi", Rl @ R, clouds)
-            yaw, yaw_found = jax.vmap(_edge_yaw)(pts, per.labels == 0)
-            Rl = _yaw_rotation(-yaw) @ Rl  # a turn about the camera's vertical keeps the plane
-        mean, cov, n_w, off_w = _level(mean, cov, n_w, off_w, t, Rl)
-    if opts.view_correction and not opts.support:  # support includes its own view model
-        mean, cov = correct_front_view(mean, cov, t, n_w[:, None, :])
+            yaw, found = jax.vmap(_edge_yaw)(pts, per.labels == 0)
+            return _yaw_rotation(-yaw) @ Rl, found  # a turn about the camera's vertical
+
+        Rl2, found = jax.lax.cond(opts["table_edge"], edge, lambda: (Rl, no_yaw))
+        return (*_level(mean, cov, n_w, off_w, t, Rl2), found)
+
+    mean, cov, n_w, off_w, yaw_found = jax.lax.cond(
+        opts["level"], levelled, lambda: (mean, cov, n_w, off_w, no_yaw)
+    )
+    # support includes its own view model
+    mean, cov = jax.lax.cond(
+        opts["view_correction"] & ~support,
+        lambda: correct_front_view(mean, cov, t, n_w[:, None, :]),
+        lambda: (mean, cov),
+    )
     d_h = jnp.linalg.norm(mean[..., :2] - target_true[:, None, :2], axis=-1)
     d_h = jnp.where(per.object_mask, d_h, jnp.inf)
     ti = jnp.argmin(d_h, -1)
-    found = per.plane_found & (jnp.min(d_h, -1) <= opts.target_radius)
+    found = per.plane_found & (jnp.min(d_h, -1) <= opts["target_radius"])
     t_mean = jnp.take_along_axis(mean, ti[:, None, None], 1)[:, 0]
     t_cov = jnp.take_along_axis(cov, ti[:, None, None, None], 1)[:, 0]
     # obstacles: every other found cluster, in order, into the first slots

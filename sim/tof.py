@@ -234,14 +234,11 @@ def apply_noise(key, dist, geomid, brightness, noise: ToFNoise, cam: CameraIntri
     nrm = jnp.cross(dx, dy)
     nlen = jnp.linalg.norm(nrm, axis=-1)
     cos_inc = jnp.abs(jnp.sum(nrm * rays, -1)) / jnp.where(nlen > 0, nlen, 1.0)
-    grazing = (nlen > 0) & (cos_inc < math.cos(math.radians(noise.grazing_deg)))
-    # dark surfaces
+    grazing = (nlen > 0) & (cos_inc < jnp.cos(jnp.radians(noise.grazing_deg)))
+    # dark surfaces (the noise's fields may be traced: one program for every noise setting)
     b = jnp.asarray(brightness, jnp.float32)[jnp.clip(geomid, 0, None)]
-    keep_p = (
-        jnp.clip(b / noise.dark_brightness, 0.0, 1.0)
-        if noise.dark_brightness > 0
-        else jnp.ones_like(b)
-    )
+    dark_b = noise.dark_brightness
+    keep_p = jnp.where(dark_b > 0, jnp.clip(b / jnp.where(dark_b > 0, dark_b, 1.0), 0.0, 1.0), 1.0)
     dark = jax.random.uniform(k_dark, r.shape) > keep_p
     # range noise
     sigma = noise.sigma0 + noise.sigma2 * r * r

@@ -105,7 +105,10 @@ def test_perceive_worlds_finds_the_targets(setup):
     assert np.asarray(found0).all() and np.all(err0 < 0.045), err0
     # standing on the table: the height from the plane to the cluster's top fixes the height
     sup = camera.CameraOptions(noise=tof.ToFNoise.off(), calibration_deg=(0.0, 0.0), support=True)
+    compiled = camera._perceive_jit._cache_size()
     scene1, _, _ = camera.perceive_worlds(model, worlds, jax.random.key(0), rng, sup)
+    # the switches and the noise are arguments of the compiled program, not constants
+    assert camera._perceive_jit._cache_size() == compiled
     dz0 = np.abs(np.asarray(scene0.target.mean - worlds.true_scene.target.mean)[:, 2])
     dz1 = np.abs(np.asarray(scene1.target.mean - worlds.true_scene.target.mean)[:, 2])
     assert np.all(dz1 < 0.012) and dz1.mean() < 0.5 * dz0.mean(), (dz0, dz1)
