@@ -7,7 +7,8 @@ program with ``record=True``, then replays the recorded joints in MuJoCo C to sa
 trial: which obstacle was hidden behind the target; the target's perceived centre error and its
 pixels (how many the camera saw, in which perceived clusters); the phases with their durations;
 what the arm and hand touched where each approach ended and each back-off began; the true and
-perceived obstacles; each attempt's felt contact; the fingertips in the object's frame at the
+perceived obstacles; where no candidate was reachable at some plan, each plan's candidates with
+IK's errors to their grasp and pre-grasp poses; each attempt's felt contact; the fingertips in the object's frame at the
 end; and the failure reason of :meth:`sim.trials.TrialResults.failure_reasons`.
 The worlds are not those of a Table I run with the same seed (that one samples them in its own
 order); each object's are this script's own, from the seed and the object's name (the same
@@ -27,10 +28,12 @@ import mujoco
 import numpy as np
 import tyro
 
+import gaussgrasp as gg
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script: benchmarks.*
 from benchmarks.common import parse_exec_params, resolve_objects_or_exit  # noqa: E402
 from sim.camera import CameraOptions, cast_worlds, perceive_worlds, world_geometry
-from sim.execute import APPROACH, PHASES, RETREAT, ExecConfig, ExecParams
+from sim.execute import APPROACH, PHASES, RETREAT, STUCK, VIA, WAIT, ExecConfig, ExecParams
 from sim.trials import TrialResults, executor_for
 from sim.world import WorldOptions, apply_to_model, sample_worlds
 
@@ -49,6 +52,11 @@ class Args:
     ``--param approach_stall_time=1000``."""
 
 
+def _cm(v) -> list[float]:
+    """A vector in metres as centimetres, one decimal (plain floats: no float32 digits)."""
+    return [round(100 * float(x), 1) for x in np.ravel(v)]
+
+
 def _body_of_geom(model: mujoco.MjModel, g: int) -> str:
     body = model.body(model.geom_bodyid[g]).name
     return "table" if body == "world" else body
@@ -64,6 +72,49 @@ def _touching(model, data, hand_bodies: set[int]) -> list[str]:
         h, o = (c.geom1, c.geom2) if b1 in hand_bodies else (c.geom2, c.geom1)
         out.add(f"{model.body(model.geom_bodyid[h]).name}-{_body_of_geom(model, o)}")
     return sorted(out)
+
+
+def _plans(ex, scene, w: int, phase, qpos, contacts, contact_std: float):
+    """``(time s, joints, scene)`` of each plan of world ``w``: the first from the home joints and
+    the perceived scene, then one per re-plan (a back-off's end: WAIT -> VIA / STUCK) with the
+    felt contacts so far added as obstacles, as ``Executor``'s slot end does (Eq. 13)."""
+    one = jax.tree.map(lambda a: np.asarray(a[w]), scene)
+    out = [(0.0, np.asarray(ex.q_home), one)]
+    p = phase[w]
+    steps = np.flatnonzero((p[:-1] == WAIT) & np.isin(p[1:], (VIA, STUCK)))
+    felt = [c for c in contacts[w] if np.all(np.isfinite(c))]
+    mean, cov, mask = one.obstacles.mean.copy(), one.obstacles.cov.copy(), one.obstacle_mask.copy()
+    for t, c in zip(steps, felt[: len(steps)], strict=False):
+        k = int(np.argmin(mask))  # first free slot
+        mean[k], cov[k], mask[k] = c, contact_std**2 * np.eye(3), True
+        sc = gg.Scene(
+            target=one.target,
+            obstacles=gg.Gaussian(mean.copy(), cov.copy()),
+            obstacle_mask=mask.copy(),
+            table_z=one.table_z,
+        )
+        out.append(((t + 1) * ex.dt, qpos[w, t + 1, :7], sc))
+    return out
+
+
+def _print_reach(ex, params, plans, centre) -> None:
+    """Each plan's candidates (best first) and IK's errors to their grasp and pre-grasp poses."""
+    reach = jax.jit(ex.reach_seeds)
+    for t, q, sc in plans:
+        seeds, info = jax.device_get(reach(params, sc, q.astype(np.float32)))
+        print(
+            f"    plan at {t:.2f} s ({int(sc.obstacle_mask.sum())} obstacles): "
+            f"{int(info['ok'].sum())}/{len(seeds.cost)} candidates reachable"
+        )
+        for i in range(len(seeds.cost)):
+            rel = _cm(seeds.position[i] - centre)
+            print(
+                f"      {'ok ' if info['ok'][i] else '-- '} cost {seeds.cost[i]:.3g} alpha "
+                f"{np.degrees(seeds.alpha[i]):.0f} beta {np.degrees(seeds.beta[i]):.0f} delta "
+                f"{100 * seeds.delta[i]:.1f} cm at {rel} cm; IK error grasp "
+                f"{1000 * info['grasp_err'][i]:.1f} mm {info['grasp_rot_err'][i]:.3f} rad, pre "
+                f"{1000 * info['pre_err'][i]:.1f} mm {info['pre_rot_err'][i]:.3f} rad"
+            )
 
 
 def parse_params(items: tuple[str, ...]) -> ExecParams:
@@ -169,17 +220,16 @@ def diagnose(args: Args) -> None:
                 for k in np.flatnonzero(np.asarray(sc.obstacle_mask[w])):
                     rel = np.asarray(sc.obstacles.mean[w, k]) - centre
                     std = np.sqrt(np.diag(np.asarray(sc.obstacles.cov[w, k])))
-                    print(
-                        f"    {label} obstacle {k}: at {np.round(100 * rel, 1).tolist()} cm, std "
-                        f"{np.round(100 * std, 1).tolist()} cm"
-                    )
+                    print(f"    {label} obstacle {k}: at {_cm(rel)} cm, std {_cm(std)} cm")
+            if res.unreachable[w]:
+                plans = _plans(
+                    ex, scene, w, phase, qpos, res.contact_points, float(params.contact_std)
+                )
+                _print_reach(ex, params, plans, centre)
             for k, c in enumerate(np.asarray(res.contact_points[w])):
                 if np.all(np.isfinite(c)):
                     rel = c - centre
-                    print(
-                        f"    attempt {k + 1}: felt at {np.round(100 * rel, 1).tolist()} cm "
-                        "from the target's centre"
-                    )
+                    print(f"    attempt {k + 1}: felt at {_cm(rel)} cm from the target's centre")
             # fingertips in the object's frame at the end of the recording
             d.qpos[:] = qpos[w, -1]
             mujoco.mj_forward(m, d)
@@ -187,7 +237,7 @@ def diagnose(args: Args) -> None:
             R, x = d.xmat[ob].reshape(3, 3), d.xpos[ob]
             tips = (d.site_xpos[ex.site_ids[7:]] - x) @ R
             print(
-                f"    end: fingertips in the object's frame (cm) {np.round(100 * tips, 1).tolist()}"
+                f"    end: fingertips in the object's frame (cm) {[_cm(t) for t in tips]}"
                 f" touching {_touching(m, d, arm_and_hand) or 'nothing'}"
             )
 

@@ -452,11 +452,14 @@ class Executor:
     def _world_model(self, w: Worlds):
         return self.mx.tree_replace({name: getattr(w, name) for name in MODEL_FIELDS})
 
-    def _choose(self, p: ExecParams, scene: gg.Scene, q):
-        """Plan, then the best candidate whose grasp and pre-grasp poses IK reaches (from the
-        current joints and from the start configurations). Returns (grasp, reachable, q_goal,
-        q_pre): q_goal is the IK solution of the grasp, which the controller's null space heads
-        for; q_pre the pre-grasp pose's (from the same start), the goal of a stalled transit."""
+    def reach_seeds(self, p: ExecParams, scene: gg.Scene, q):
+        """The planner's candidates for one scene (``plan_seeds``, best first) and how well IK
+        reaches each from the joints ``q`` and from the start configurations. Returns ``(seeds,
+        info)``; ``info``'s arrays have a leading seed axis: ``ok`` (grasp and pre-grasp poses
+        both within ``reach_tolerance`` and 0.05 rad from one start), ``ok_here`` (from ``q``),
+        ``q_goal`` / ``q_pre`` (the IK solutions from the first such start), and the best errors
+        over the starts: ``grasp_err`` / ``pre_err`` (metres), ``grasp_rot_err`` /
+        ``pre_rot_err`` (radians). ``benchmarks/diagnose.py`` prints them for a failed re-plan."""
         seeds = plan_seeds(scene, self.hand, p.search, self.grid)
         starts = jnp.concatenate([q[None], jnp.asarray(self.q_starts)])
 
@@ -474,10 +477,29 @@ class Executor:
             ok2 = (ep2 < p.reach_tolerance) & (er2 < 0.05)
             both = ok1 & ok2
             j = jnp.argmax(both)
-            return jnp.any(both), both[0], qs[j], qs2[j]
+            return dict(
+                ok=jnp.any(both),
+                ok_here=both[0],
+                q_goal=qs[j],
+                q_pre=qs2[j],
+                grasp_err=jnp.min(ep),
+                grasp_rot_err=jnp.min(er),
+                pre_err=jnp.min(ep2),
+                pre_rot_err=jnp.min(er2),
+            )
 
-        ok, ok_here, q_goal, q_pre = jax.vmap(reach)(seeds.position, seeds.rotation)
-        ok = ok & jnp.isfinite(seeds.cost)
+        info = jax.vmap(reach)(seeds.position, seeds.rotation)
+        info["ok"] = info["ok"] & jnp.isfinite(seeds.cost)
+        return seeds, info
+
+    def _choose(self, p: ExecParams, scene: gg.Scene, q):
+        """Plan, then the best candidate whose grasp and pre-grasp poses IK reaches (from the
+        current joints and from the start configurations; :meth:`reach_seeds`). Returns (grasp,
+        reachable, q_goal, q_pre): q_goal is the IK solution of the grasp, which the controller's
+        null space heads for; q_pre the pre-grasp pose's (from the same start), the goal of a
+        stalled transit."""
+        seeds, info = self.reach_seeds(p, scene, q)
+        ok, ok_here, q_goal, q_pre = info["ok"], info["ok_here"], info["q_goal"], info["q_pre"]
         # the first reachable (seeds are sorted by cost), or one as good (within 2% of its cost)
         # that IK reaches from the current joints: the controller starts from there (from
         # another start configuration it can stall at a joint limit on the way, e.g. the wrist's

@@ -269,7 +269,7 @@ def test_seeds_are_other_ways_to_grasp_and_the_first_is_the_plan():
         assert costs[a, b, d] == costs[a][in_sector].min()  # its group's minimum
         seen.add((int(a), int(k)))
     assert len(seen) == grid.num_seeds  # one per alpha and beta sector
-    seeds = plan_seeds(scene, HAND, params, grid)
+    seeds = jax.jit(plan_seeds, static_argnums=3)(scene, HAND, params, grid)  # eager: 20 s more
     best = gg.plan(scene, num_candidates=4096)
     assert np.all(np.diff(np.asarray(seeds.cost)) >= 0)
     np.testing.assert_allclose(float(seeds.cost[0]), float(best.cost), rtol=1e-6)

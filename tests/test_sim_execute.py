@@ -228,6 +228,42 @@ def test_failure_reasons_follow_the_outcome():
     }
 
 
+def test_reach_report_agrees_with_the_arms_kinematics():
+    """Executor.reach_seeds (what _choose picks from; diagnose.py prints it): a candidate counts as
+    reachable exactly when IK's best errors to its grasp and pre-grasp poses are within the
+    tolerances, and the joints it returns put the hand there (MuJoCo C's forward kinematics)."""
+    import mujoco
+
+    spec = resolve_objects("Soda can")[0]
+    ex = executor_for(spec, ExecConfig(retry=True, **CFG))
+    w = sample_worlds(ex.model, [spec], np.zeros(1, int), np.random.default_rng(3), WorldOptions())
+    scene = jax.tree.map(lambda x: x[0], w.scene)
+    p = ExecParams.create()
+    seeds, info = jax.device_get(jax.jit(ex.reach_seeds)(p, scene, jnp.asarray(ex.q_home)))
+    tol = float(p.reach_tolerance)
+    within = (info["grasp_err"] < tol) & (info["grasp_rot_err"] < 0.05)
+    within &= (info["pre_err"] < tol) & (info["pre_rot_err"] < 0.05)
+    # "ok" needs both poses from one start; the best errors may come from different starts
+    assert np.all(~info["ok"] | within) and info["ok"].any()
+    finite = np.isfinite(seeds.cost)  # an infeasible candidate (cost inf) is never taken
+    assert not np.any(info["ok"] & ~finite)
+    assert np.all(np.diff(seeds.cost[finite]) >= 0) and np.all(np.diff(finite.astype(int)) <= 0)
+    m = ex.model
+    d = mujoco.MjData(m)
+    palm = m.site("P0").id  # the palm centre, in the hand frame
+    for i in np.flatnonzero(info["ok"]):
+        for q, target in (
+            (info["q_goal"][i], seeds.position[i]),
+            (info["q_pre"][i], seeds.position[i] - float(p.pre_distance) * seeds.rotation[i][:, 2]),
+        ):
+            d.qpos[:7] = q
+            mujoco.mj_kinematics(m, d)
+            assert np.linalg.norm(d.site_xpos[palm] - target) < tol + 1e-4
+            np.testing.assert_allclose(
+                d.site_xmat[palm].reshape(3, 3), seeds.rotation[i], atol=0.06
+            )
+
+
 def test_bad_arguments_are_named():
     with pytest.raises(ValueError, match="trials_per_object"):
         sim.run_trials("mug", 0, seed=0)
