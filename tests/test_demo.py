@@ -8,6 +8,8 @@ import gaussgrasp as gg
 from gaussgrasp.demo import kitchen_table, run_demo, table_scenes
 from gaussgrasp.objects import KITCHEN_OBJECTS, find_object, solid_covariance
 
+from .cache import subprocess_env
+
 
 def test_solid_covariances_match_sampled_points():
     rng = np.random.default_rng(0)
@@ -113,6 +115,7 @@ def test_cli_demo_on_a_real_cloud(tmp_path):
         ],
         capture_output=True,
         text=True,
+        env=subprocess_env(),
     )
     assert res.returncode == 0, res.stderr
     assert "object 1" in res.stdout

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import pytest
 
+from .cache import subprocess_env
 from .realdata import REAL
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -13,7 +14,11 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def run(*args):
     res = subprocess.run(
-        [sys.executable, *map(str, args)], capture_output=True, text=True, cwd=ROOT
+        [sys.executable, *map(str, args)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env=subprocess_env(),
     )
     assert res.returncode == 0, res.stderr[-2000:]
     return res.stdout
