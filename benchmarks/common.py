@@ -65,13 +65,18 @@ def resolve_objects_or_exit(objects):
 
 
 def parse_exec_params(items) -> dict[str, float]:
-    """``NAME=NUMBER`` overrides of :meth:`sim.execute.ExecParams.create`'s numbers, checked by
-    it (a SystemExit that names a bad one, before anything runs)."""
+    """``NAME=NUMBER`` overrides of :meth:`sim.execute.ExecParams.create`'s numbers, and
+    ``control.NAME=NUMBER`` of :meth:`sim.control.ControlParams.create`'s (the vector field and
+    the IK: ``control.repel_margin``, ...), checked by them (a SystemExit that names a bad one,
+    before anything runs). :func:`exec_param_options` turns them into ``ExecParams.create``'s
+    arguments."""
     import inspect
 
+    from sim.control import ControlParams
     from sim.execute import ExecParams
 
-    known = set(inspect.signature(ExecParams.create).parameters)
+    known = set(inspect.signature(ExecParams.create).parameters) - {"control_params", "search"}
+    known |= {"control." + k for k in inspect.signature(ControlParams.create).parameters}
     overrides: dict[str, float] = {}
     for item in items:
         name, eq, value = item.partition("=")
@@ -84,7 +89,19 @@ def parse_exec_params(items) -> dict[str, float]:
         except ValueError:
             raise SystemExit(f"--param {item!r}: {value!r} is not a number") from None
     try:
-        ExecParams.create(**overrides)
+        ExecParams.create(**exec_param_options(overrides))
     except (TypeError, ValueError) as e:
         raise SystemExit(f"--param: {e}") from None
     return overrides
+
+
+def exec_param_options(overrides: dict[str, float]) -> dict:
+    """:func:`parse_exec_params`' overrides as ``ExecParams.create``'s (and ``run_trials``')
+    keyword arguments: the ``control.`` ones become one ``control_params``."""
+    from sim.control import ControlParams
+
+    out = {k: v for k, v in overrides.items() if not k.startswith("control.")}
+    ctrl = {k[len("control.") :]: v for k, v in overrides.items() if k.startswith("control.")}
+    if ctrl:
+        out["control_params"] = ControlParams.create(**ctrl)
+    return out

@@ -31,7 +31,11 @@ import tyro
 import gaussgrasp as gg
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script: benchmarks.*
-from benchmarks.common import parse_exec_params, resolve_objects_or_exit  # noqa: E402
+from benchmarks.common import (  # noqa: E402
+    exec_param_options,
+    parse_exec_params,
+    resolve_objects_or_exit,
+)
 from sim.camera import CameraOptions, cast_worlds, perceive_worlds, world_geometry
 from sim.execute import APPROACH, PHASES, RETREAT, STUCK, VIA, WAIT, ExecConfig, ExecParams
 from sim.trials import TrialResults, executor_for
@@ -49,7 +53,8 @@ class Args:
     """Print only the trials that did not succeed at the first attempt."""
     param: tuple[str, ...] = ()
     """``NAME=VALUE`` for :meth:`sim.execute.ExecParams.create` (numbers), e.g.
-    ``--param approach_stall_time=1000``."""
+    ``--param target_margin=0.06``; ``control.NAME=VALUE`` for
+    :meth:`sim.control.ControlParams.create`, e.g. ``--param control.repel_margin=0.06``."""
 
 
 def _cm(v) -> list[float]:
@@ -119,7 +124,7 @@ def _print_reach(ex, params, plans, centre) -> None:
 
 def parse_params(items: tuple[str, ...]) -> ExecParams:
     """``ExecParams`` with the ``NAME=VALUE`` overrides (SystemExit naming a bad one)."""
-    return ExecParams.create(**parse_exec_params(items))
+    return ExecParams.create(**exec_param_options(parse_exec_params(items)))
 
 
 def diagnose(args: Args) -> None:

@@ -166,7 +166,9 @@ def main(
         objects: Table I names to run (default: all 15), e.g. ``--objects "Salt shaker" Sponge``;
             the same seed gives the same worlds as in a run of the same objects.
         param: ``NAME=NUMBER`` for :meth:`sim.execute.ExecParams.create`, in every run (the
-            main one and those compared), e.g. ``--param target_margin=0.08``.
+            main one and those compared), e.g. ``--param target_margin=0.08``;
+            ``control.NAME=NUMBER`` for :meth:`sim.control.ControlParams.create`, e.g.
+            ``--param control.repel_margin=0.06``.
 
     """
     _select_device(device)
@@ -177,6 +179,7 @@ def main(
     import sim
     from benchmarks.common import (
         device_info,
+        exec_param_options,
         hardware_name,
         parse_exec_params,
         resolve_objects_or_exit,
@@ -199,7 +202,7 @@ def main(
         table_edge=table_edge,
         flying_jump=flying_jump,
         top_depth=top_depth,
-        **overrides,
+        **exec_param_options(overrides),
     )
     tag = perception + (" blind" if no_retry else "")
     other_rounds = 1 if rounds > 1 else 2

@@ -45,6 +45,16 @@ def test_diagnose_overrides_reach_the_execution_parameters():
     assert float(diagnose.parse_params(()).torque_threshold) == pytest.approx(
         float(diagnose.ExecParams.create().torque_threshold)
     )
+    # control.NAME: the vector field's numbers, the others at their defaults
+    c = diagnose.parse_params(("control.repel_margin=0.06", "target_margin=0.05"))
+    default = diagnose.ExecParams.create()
+    assert float(c.control.repel_margin) == pytest.approx(0.06)
+    assert float(c.target_margin) == pytest.approx(0.05)
+    assert float(c.control.repel_gain) == pytest.approx(float(default.control.repel_gain))
+    with pytest.raises(SystemExit, match="control.repel_margn"):
+        diagnose.parse_params(("control.repel_margn=0.06",))
+    with pytest.raises(SystemExit, match="repel_margin"):
+        diagnose.parse_params(("control.repel_margin=-1",))
 
 
 def test_table1_rejects_a_bad_param_before_running(tmp_path: Path):
