@@ -1,10 +1,14 @@
 """Test configuration: strict dtype and rank promotion (as equinox's tests do), and JAX's
-persistent compilation cache so that CI recompiles as little as possible."""
+persistent compilation cache so that CI recompiles as little as possible (shared by the test
+workers of pytest-xdist and by the tests' subprocesses, tests/cache.py)."""
 
 import os
 import socket
 
-import jax
+# two test workers (pyproject's addopts): on a GPU neither may take most of its memory up front
+os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
+
+import jax  # noqa: E402
 import pytest
 
 jax.config.update("jax_numpy_dtype_promotion", "strict")
