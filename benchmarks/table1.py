@@ -318,7 +318,9 @@ def main(
         )
         d = res.to_dict()
         d["wall_time_s"] = time.perf_counter() - t0
-        d["options"] = kw
+        # the options as given (--param's control.* as the numbers, not the ControlParams)
+        d["options"] = {k: v for k, v in kw.items() if k != "control_params"}
+        d["options"].update({k: v for k, v in overrides.items() if k.startswith("control.")})
         del d["trials"]
         runs[label] = d
         t = d["total"]

@@ -1,6 +1,7 @@
 """The benchmark scripts' argument checks: a misspelt object or run label stops before any run
 (and before any compile), with a message that names it."""
 
+import json
 from pathlib import Path
 
 import pytest
@@ -80,3 +81,53 @@ def test_diagnose_runs_as_a_script_and_names_a_bad_argument():
     )
     assert r.returncode != 0
     assert "--trials must be at least 1" in r.stderr
+
+
+def test_table1_writes_a_control_param_as_its_number(tmp_path: Path, monkeypatch):
+    """--param control.NAME reaches run_trials as ControlParams and the JSON as the number (a
+    ControlParams in the run's options once made the JSON unwritable after a whole run). The
+    simulation is replaced by a recorder of its arguments and a one-trial result."""
+    import numpy as np
+
+    import sim
+
+    seen = {}
+
+    def fake_run_trials(objects, trials, **kw):
+        seen.update(kw)
+        return sim.TrialResults(
+            object=["Sponge"],
+            size_m=[(0.09, 0.06, 0.04)],
+            success=np.array([True]),
+            attempts=np.ones(1, int),
+            first_attempt_success=np.array([True]),
+            collisions=np.zeros(1, int),
+            finger_collisions=np.zeros((1, 3), int),
+            final_height=np.full(1, 0.1),
+            reached=np.array([True]),
+            unreachable=np.array([False]),
+            finite=np.ones(1, bool),
+            contact_points=np.full((1, 3, 3), np.nan),
+            retry=True,
+            seed=0,
+            wall_time_s=0.0,
+            device="cpu",
+            perceived=np.array([True]),
+            object_qpos=np.array([[0.5, 0.0, 0.8, 1.0, 0.0, 0.0, 0.0]]),
+            held_up=np.array([True]),
+        )
+
+    monkeypatch.setattr(sim, "run_trials", fake_run_trials)
+    out = tmp_path / "t.json"
+    table1.main(
+        trials=1,
+        objects=("Sponge",),
+        param=("control.repel_margin=0.06", "target_margin=0.07"),
+        json=out,
+    )
+    assert float(seen["control_params"].repel_margin) == pytest.approx(0.06)
+    assert seen["target_margin"] == pytest.approx(0.07)
+    doc = json.loads(out.read_text())
+    assert doc["params"] == {"control.repel_margin": 0.06, "target_margin": 0.07}
+    options = next(iter(doc["runs"].values()))["options"]
+    assert options["control.repel_margin"] == 0.06 and "control_params" not in options
