@@ -8,8 +8,8 @@ trial: which obstacle was hidden behind the target; the target's perceived centr
 pixels (how many the camera saw, in which perceived clusters); the phases with their durations;
 what the arm and hand touched where each approach ended and each back-off began; the true and
 perceived obstacles; where no candidate was reachable at some plan, each plan's candidates with
-IK's errors to their grasp and pre-grasp poses; each attempt's felt contact; the fingertips in the object's frame at the
-end; and the failure reason of :meth:`sim.trials.TrialResults.failure_reasons`.
+IK's errors to their grasp and pre-grasp poses; each attempt's felt contact; the fingertips in
+the object's frame at the end; and the failure reason of :meth:`sim.trials.TrialResults.failure_reasons`.
 The worlds are not those of a Table I run with the same seed (that one samples them in its own
 order); each object's are this script's own, from the seed and the object's name (the same
 whichever other objects are listed).
@@ -102,9 +102,9 @@ def _plans(ex, scene, w: int, phase, qpos, contacts, contact_std: float):
     return out
 
 
-def _print_reach(ex, params, plans, centre) -> None:
-    """Each plan's candidates (best first) and IK's errors to their grasp and pre-grasp poses."""
-    reach = jax.jit(ex.reach_seeds)
+def _print_reach(reach, params, plans, centre) -> None:
+    """Each plan's candidates (best first) and IK's errors to their grasp and pre-grasp poses;
+    ``reach``: the executor's ``reach_seeds``, jitted."""
     for t, q, sc in plans:
         seeds, info = jax.device_get(reach(params, sc, q.astype(np.float32)))
         print(
@@ -140,6 +140,7 @@ def diagnose(args: Args) -> None:
         rng = np.random.default_rng([args.seed, zlib.crc32(spec.name.encode())])
         key = jax.random.key(rng.integers(2**31))
         ex = executor_for(spec, config, "auto", wopts.num_obstacles)
+        reach = jax.jit(ex.reach_seeds)  # once per executor: a jit per world would trace again
         model = ex.model
         index = np.zeros(args.trials, int)
         worlds = sample_worlds(model, [spec], index, rng, wopts)
@@ -230,7 +231,7 @@ def diagnose(args: Args) -> None:
                 plans = _plans(
                     ex, scene, w, phase, qpos, res.contact_points, float(params.contact_std)
                 )
-                _print_reach(ex, params, plans, centre)
+                _print_reach(reach, params, plans, centre)
             for k, c in enumerate(np.asarray(res.contact_points[w])):
                 if np.all(np.isfinite(c)):
                     rel = c - centre
