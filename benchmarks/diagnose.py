@@ -6,7 +6,8 @@ Samples the worlds, captures and perceives them (the simulated SR4000), runs one
 program with ``record=True``, then replays the recorded joints in MuJoCo C to say, for each
 trial: which obstacle was hidden behind the target; the target's perceived centre error and its
 pixels (how many the camera saw, in which perceived clusters); the phases with their durations;
-what the arm and hand touched where each approach ended and each back-off began; the true and
+what the arm and hand touched where each approach ended and each back-off began (and where
+the palm was: how far from that attempt's pre-grasp pose); the true and
 perceived obstacles; where no candidate was reachable at some plan, each plan's candidates with
 IK's errors to their grasp and pre-grasp poses; each attempt's felt contact; the fingertips in
 the object's frame at the end; and the failure reason of :meth:`sim.trials.TrialResults.failure_reasons`.
@@ -215,12 +216,22 @@ def diagnose(args: Args) -> None:
             d.mocap_pos[:] = np.asarray(worlds.mocap_pos[w])
             # the steps that end an approach or start a back-off (a felt collision)
             ends = np.flatnonzero(((p[:-1] == APPROACH) | (p[1:] == RETREAT)) & (p[1:] != p[:-1]))
+            palm = m.site("P0").id
             for t in ends:
                 d.qpos[:] = qpos[w, t]
                 mujoco.mj_forward(m, d)
+                # which attempt's grasp: one more for each re-plan (back-off's end) before t
+                a = int(np.sum((p[:t] == WAIT) & np.isin(p[1 : t + 1], (VIA, STUCK))))
+                g_pos = np.asarray(out.grasp_position[w, a])
+                g_rot = np.asarray(out.grasp_rotation[w, a])
+                pre = g_pos - float(params.pre_distance) * g_rot[:, 2]
+                x = d.site_xpos[palm]
                 print(
                     f"    step {t} ({t * ex.dt:.2f} s) {PHASES[p[t]]} -> {PHASES[p[t + 1]]}: "
-                    f"touching {_touching(m, d, arm_and_hand) or 'nothing'}"
+                    f"touching {_touching(m, d, arm_and_hand) or 'nothing'}; palm at "
+                    f"{_cm(x - centre)} cm, {100 * np.linalg.norm(x - pre):.1f} cm from the "
+                    f"pre-grasp pose {_cm(pre - centre)} cm (approach axis "
+                    f"{np.round(g_rot[:, 2], 2).tolist()})"
                 )
             for label, sc in (("true", worlds.true_scene), ("perceived", scene)):
                 for k in np.flatnonzero(np.asarray(sc.obstacle_mask[w])):
