@@ -71,6 +71,12 @@ __all__ = ["ExecConfig", "ExecParams", "Outcome", "Executor", "PHASES"]
 PRE, APPROACH, RETREAT, READY, WAIT, STUCK, VIA, CARRY, RELEASE = range(9)
 _ATTEMPTING, _HOLDING, _CARRYING, _DONE = range(4)
 """The episode's stages (one ``lax.while_loop`` of re-plan slots runs them all)."""
+_CORRIDOR = 0.06
+"""Metres: an obstacle's footprint this close to the transit's horizontal line is on its way
+(:meth:`Executor._transit_floor`)."""
+_RISE_TIME = 2.0
+"""Seconds: the transit's clearance holds the hand up at most this long into the transit (a floor
+the arm cannot reach does not hold it forever)."""
 BETA_RANGE = (-1.2, 1.2)
 """The planner's beta range in the simulation, radians: the arm stands on the -y side, and IK
 reaches side grasps that approach within about 70 degrees of +y (wider ones mostly not)."""
@@ -140,6 +146,17 @@ class ExecParams:
     pre_distance: Float[Array, ""]
     via_height: Float[Array, ""]
     """Metres: the hand first goes this far above the pre-grasp pose, then down to it."""
+    transit_clearance: Float[Array, ""]
+    """Metres: on the way to the pre-grasp pose (the transit's first 2 s), while the palm is more
+    than ``transit_near`` from it horizontally, the hand's lowest point rises to this far above
+    the 2-sigma top of every perceived obstacle near the way (within its 2-sigma footprint plus
+    6 cm of the line from the palm to the pre-grasp pose) before it moves on horizontally: the
+    arm starts low in front of the table and swung its fingers, which lead the palm, into the
+    obstacles between (simulated, 2-core CPU: 5 of 60 first attempts felt such a collision, 3 of
+    them then failed). Negative: off (straight to the pre-grasp pose under the repellers)."""
+    transit_near: Float[Array, ""]
+    """Metres: horizontally this close to the pre-grasp pose the clearance no longer holds the hand
+    up (it goes down to a low pre-grasp pose)."""
     approach_speed: Float[Array, ""]
     approach_lag: Float[Array, ""]
     """Metres: the straight approach's goal moves on only while the palm is this close to it (a
@@ -216,6 +233,8 @@ class ExecParams:
     def create(
         pre_distance: float = 0.13,
         via_height: float = 0.0,
+        transit_clearance: float = 0.03,
+        transit_near: float = 0.08,
         approach_speed: float = 0.08,
         approach_lag: float = 0.015,
         approach_windup: float = 0.06,
@@ -244,6 +263,7 @@ class ExecParams:
         vals = dict(
             pre_distance=pre_distance,
             via_height=via_height,
+            transit_near=transit_near,
             approach_speed=approach_speed,
             approach_lag=approach_lag,
             approach_windup=approach_windup,
@@ -267,6 +287,9 @@ class ExecParams:
         if not math.isfinite(table_margin):
             raise ValueError(f"table_margin must be finite; got {table_margin!r}")
         vals["table_margin"] = table_margin
+        if not math.isfinite(transit_clearance):
+            raise ValueError(f"transit_clearance must be finite; got {transit_clearance!r}")
+        vals["transit_clearance"] = transit_clearance
         drop = np.asarray(drop_position, np.float64)
         if drop.shape != (3,) or not np.all(np.isfinite(drop)):
             raise ValueError(f"drop_position must be 3 finite numbers; got {drop_position!r}")
@@ -581,6 +604,21 @@ class Executor:
         v = control.vector_field(pos, goal, lowest, sc.table_z, centres, prec, on, cp)
         for j in range(4, 10):
             v = v + control.repulsion(sites[j], centres, prec, on, cp)
+        # the transit's clearance: first up over the obstacles near the way, then across
+        floor = self._transit_floor(pos, goal, sc, p.transit_clearance)
+        hold = (
+            (ph == VIA)
+            & ~closing
+            & (p.transit_clearance >= 0)
+            & (st.t_phase * self.dt < _RISE_TIME)
+        )
+        far = jnp.clip((jnp.sqrt(jnp.sum((goal - pos)[:2] ** 2)) - p.transit_near) / 0.05, 0, 1)
+        deficit = floor - lowest
+        lim = jnp.where(hold, far * jnp.clip(deficit / 0.03, 0.0, 1.0), 0.0)
+        rise = jnp.minimum(cp.pos_gain * jnp.maximum(deficit, 0.0), cp.max_speed)
+        v = jnp.concatenate(
+            [v[:2] * (1.0 - lim), jnp.where(lim > 0, jnp.maximum(v[2], far * rise), v[2])[None]]
+        )
         if carry is not None:
             v_obj = control.repulsion(pos + R @ p_hand_obj, c_obj, prec_obj, on_obs, cp)
             push = v_obj + control.repulsion(pos, centres, prec, on, cp)
@@ -665,7 +703,8 @@ class Executor:
         changed = new_phase != ph
         improved = err < st.best_err - 0.005
         best_err = jnp.where(changed, jnp.inf, jnp.where(improved, err, st.best_err))
-        t_stall = jnp.where(changed | improved, 0, st.t_stall + 1)
+        # rising over the obstacles need not bring the hand closer: not a stall
+        t_stall = jnp.where(changed | improved | (lim > 0), 0, st.t_stall + 1)
         stalled = ((ph == VIA) | (ph == PRE)) & (t_stall * self.dt > p.stall_time)
         joint_mode = ~changed & (st.joint_mode | stalled)
         st = dataclasses.replace(
@@ -701,6 +740,24 @@ class Executor:
         ph = st.phase
         spent = (ph == WAIT) & st.collided & (st.attempts >= max_attempts)
         return (ph == READY) | (ph == STUCK) | spent
+
+    @staticmethod
+    def _transit_floor(pos, goal, scene: gg.Scene, clearance):
+        """The height the hand's lowest point keeps in transit (:attr:`ExecParams.
+        transit_clearance`): ``clearance`` above the 2-sigma top of the highest perceived
+        obstacle whose 2-sigma footprint (a circle of the horizontal standard deviations' mean)
+        comes within ``_CORRIDOR`` of the horizontal line from ``pos`` to ``goal``; -inf if
+        none does."""
+        ob = scene.obstacles
+        c = ob.cov
+        r = 2.0 * jnp.sqrt(jnp.maximum(0.5 * (c[:, 0, 0] + c[:, 1, 1]), 0.0))
+        top = ob.mean[:, 2] + 2.0 * jnp.sqrt(jnp.maximum(c[:, 2, 2], 0.0))
+        a, b = pos[:2], goal[:2]
+        ab = b - a
+        t = jnp.clip((ob.mean[:, :2] - a[None]) @ ab / jnp.maximum(ab @ ab, 1e-9), 0.0, 1.0)
+        off = ob.mean[:, :2] - (a[None] + t[:, None] * ab[None])
+        near = scene.obstacle_mask & (jnp.sqrt(jnp.sum(off**2, axis=-1)) < r + _CORRIDOR)
+        return jnp.max(jnp.where(near, top + clearance, -jnp.inf))
 
     @staticmethod
     def _on_table(points, table_z, margin):

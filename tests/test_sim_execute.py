@@ -330,6 +330,41 @@ def test_a_fingertip_at_the_table_is_not_a_collision():
         ExecParams.create(table_margin=float("nan"))
 
 
+def test_the_transit_floor_counts_only_the_obstacles_near_the_way():
+    """``Executor._transit_floor``: the clearance above the 2-sigma top of the highest perceived
+    obstacle whose 2-sigma footprint comes within 6 cm of the horizontal line from the palm to
+    the goal; off the line, masked out or none: -inf. Reference: the numbers by hand."""
+    from sim.execute import Executor
+
+    pos, goal = jnp.array([0.0, -0.3, 0.9]), jnp.array([0.0, 0.0, 1.0])  # along +y at x = 0
+    # std 2 cm horizontally (footprint radius 4 cm), 5 cm vertically (2-sigma top: +10 cm)
+    cov = np.diag([0.02**2, 0.02**2, 0.05**2])
+    mean = np.array(
+        [
+            [0.09, -0.15, 0.80],  # 9 cm beside the line: footprint 4 + 6 cm reaches it
+            [0.11, -0.15, 0.90],  # 11 cm beside: not on the way, although higher
+            [0.00, -0.10, 0.95],  # on the line but masked out (no obstacle)
+            [0.00, 0.05, 0.99],  # beyond the goal, 5 cm: the segment ends there, 5 < 10
+        ]
+    )
+    mask = np.array([True, True, False, False])
+
+    def floor(mask, clearance=0.03):
+        sc = gg.Scene(
+            target=gg.Gaussian(jnp.zeros(3), jnp.eye(3) * 1e-4),
+            obstacles=gg.Gaussian(jnp.asarray(mean), jnp.asarray(np.stack([cov] * 4))),
+            obstacle_mask=jnp.asarray(mask),
+            table_z=jnp.float32(0.75),
+        )
+        return float(Executor._transit_floor(pos, goal, sc, jnp.float32(clearance)))
+
+    assert floor(mask) == pytest.approx(0.80 + 0.10 + 0.03, abs=1e-6)
+    assert floor(np.array([False, True, False, True])) == pytest.approx(0.99 + 0.13, abs=1e-6)
+    assert floor(np.array([False, True, False, False])) == -np.inf
+    with pytest.raises(ValueError, match="transit_clearance"):
+        ExecParams.create(transit_clearance=float("nan"))
+
+
 def test_a_new_round_starts_where_the_object_ended():
     """rounds > 1: the next round's world holds the object at the last round's final pose, and
     exact perception is told the Gaussian of the object at that pose (sample_worlds' own
