@@ -401,6 +401,14 @@ def _finger_torque(filt: Array) -> Array:
     return jnp.max(jnp.abs(filt.reshape(3, 2)), axis=1)
 
 
+def _footprint(g: gg.Gaussian) -> tuple[Array, Array]:
+    """``(radius, top)`` of Gaussians (any leading axes): the radius of the 2-sigma footprint (a
+    circle of the horizontal standard deviations' mean) and the height of the 2-sigma top."""
+    c = g.cov
+    r = 2.0 * jnp.sqrt(jnp.maximum(0.5 * (c[..., 0, 0] + c[..., 1, 1]), 0.0))
+    return r, g.mean[..., 2] + 2.0 * jnp.sqrt(jnp.maximum(c[..., 2, 2], 0.0))
+
+
 def _repellers(sc: gg.Scene) -> tuple[Array, Array]:
     """Centres and precisions of the repellers: the obstacles and, in transit, the target."""
     centres = jnp.concatenate([sc.obstacles.mean, sc.target.mean[None]])
@@ -749,9 +757,7 @@ class Executor:
         comes within ``_CORRIDOR`` of the horizontal line from ``pos`` to ``goal``; -inf if
         none does."""
         ob = scene.obstacles
-        c = ob.cov
-        r = 2.0 * jnp.sqrt(jnp.maximum(0.5 * (c[:, 0, 0] + c[:, 1, 1]), 0.0))
-        top = ob.mean[:, 2] + 2.0 * jnp.sqrt(jnp.maximum(c[:, 2, 2], 0.0))
+        r, top = _footprint(ob)
         a, b = pos[:2], goal[:2]
         ab = b - a
         t = jnp.clip((ob.mean[:, :2] - a[None]) @ ab / jnp.maximum(ab @ ab, 1e-9), 0.0, 1.0)
@@ -770,9 +776,7 @@ class Executor:
         """``(n,)``: points where a finger touching the believed target may be: within
         ``margin`` of its 2-sigma footprint (a circle of the horizontal standard deviations'
         mean) and below its 2-sigma top plus ``margin``."""
-        c = target.cov
-        r = 2.0 * jnp.sqrt(jnp.maximum(0.5 * (c[0, 0] + c[1, 1]), 0.0))
-        top = target.mean[2] + 2.0 * jnp.sqrt(jnp.maximum(c[2, 2], 0.0))
+        r, top = _footprint(target)
         d = jnp.sqrt(jnp.sum((points[:, :2] - target.mean[None, :2]) ** 2, axis=-1))
         return (d < r + margin) & (points[:, 2] < top + margin)
 
