@@ -30,6 +30,7 @@ import gaussgrasp as gg
 from .objects import ObjectSpec
 from .world import (
     TABLE_Z,
+    HomeClearance,
     WorldOptions,
     Worlds,
     obstacle_geoms,
@@ -65,7 +66,8 @@ def transport_worlds(
 ) -> Worlds:
     """Table I's worlds without their random obstacles, and ``num_in_way`` (a range) obstacle
     cylinders on the way from the object to ``drop_position``: at 35-70% of the way, up to 3 cm to
-    its side, radius 2.5-4 cm, height 8-18 cm, clear of the object and the place by 1.5 cm (where
+    its side, radius 2.5-4 cm, height 8-18 cm, clear of the object and the place by 1.5 cm and of
+    the resting arm by ``opts.home_clearance`` (where
     50 draws find no such spot, a world has one obstacle fewer). They are visible ('tof'
     perception sees them; 'exact' is told them)."""
     if opts.perception not in ("tof", "exact"):
@@ -79,6 +81,7 @@ def transport_worlds(
     w = sample_worlds(model, specs, object_index, rng, quiet)
     mocap, size, rbound = np.array(w.mocap_pos), np.array(w.geom_size), np.array(w.geom_rbound)
     gids = [obstacle_geoms(model, k) for k in range(K)]
+    home = HomeClearance(model, opts.home_clearance) if opts.home_clearance >= 0 else None
     drop = np.asarray(drop_position, np.float64)[:2]
     obj_q = np.asarray(w.object_qpos)
     true_scenes = []
@@ -102,6 +105,7 @@ def transport_worlds(
                     np.linalg.norm(p - start) > spec.radius + r + 0.015
                     and np.linalg.norm(p - drop) > spec.radius + r + 0.015
                     and all(np.linalg.norm(p - q) > r + rq + 0.01 for q, rq in placed)
+                    and (home is None or home(p, r, h))
                 )
                 if clear:
                     break

@@ -14,7 +14,8 @@ model of a single front view (:func:`front_view_estimate`):
 Obstacles: up to ``num_obstacles`` static cylinders. With probability ``p_hidden`` one of them
 stands right behind the target, seen from the camera, and is occluded (absent from the planner's
 scene): the fingers meet it unexpectedly, as in the paper's experiments. The others are visible
-and estimated as above. Obstacles are mocap bodies: they do not move when touched.
+and estimated as above. None stands within ``home_clearance`` of the arm and hand at home.
+Obstacles are mocap bodies: they do not move when touched.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
+import zlib
 
 import jax.numpy as jnp
 import mujoco
@@ -40,6 +42,8 @@ __all__ = [
     "front_view_estimate",
     "apply_to_model",
     "CAMERA_POS",
+    "HomeClearance",
+    "home_qpos",
 ]
 
 CAMERA_POS = np.array([0.0, -0.95, 1.55])
@@ -68,8 +72,15 @@ class WorldOptions:
     friction_scale: tuple[float, float] = (0.85, 1.15)
     region_x: tuple[float, float] = (-0.10, 0.10)
     region_y: tuple[float, float] = (0.02, 0.12)
+    home_clearance: float = 0.01
+    """Obstacles stand at least this far (metres) from the arm and hand in their home pose (where
+    each trial starts: the arm is parked there before the camera looks); a draw closer than that
+    is drawn again (:class:`HomeClearance`). Negative: no check (the obstacle may stand in the
+    resting hand, as in the worlds before 2026-12-17: about 2 in 100)."""
 
     def __post_init__(self):
+        if not math.isfinite(self.home_clearance):
+            raise ValueError(f"home_clearance must be finite; got {self.home_clearance}")
         if self.perception not in ("tof", "front_view", "exact"):
             raise ValueError(
                 f"perception must be 'tof', 'front_view' or 'exact'; got {self.perception!r}"
@@ -206,15 +217,67 @@ def with_layout(
     )
 
 
-def _place(rng, centre, r_target, r_obs, direction_range, gap, others):
-    """A position for an obstacle of radius r_obs around the target, clear of ``others``."""
+def _place(rng, centre, r_target, r_obs, direction_range, gap, others, free=None):
+    """A position for an obstacle of radius r_obs around the target, clear of ``others`` (and
+    where ``free(xy)``, if given, says so)."""
     for _ in range(50):
         ang = rng.uniform(*direction_range)
         dist = r_target + r_obs + rng.uniform(*gap)
         p = centre[:2] + dist * np.array([math.cos(ang), math.sin(ang)])
-        if all(np.linalg.norm(p - q) > r_obs + rq + 0.01 for q, rq in others):
+        if all(np.linalg.norm(p - q) > r_obs + rq + 0.01 for q, rq in others) and (
+            free is None or free(p)
+        ):
             return p
     return None
+
+
+_HOME_QPOS: dict[bytes, np.ndarray] = {}
+
+
+def home_qpos(model: mujoco.MjModel) -> np.ndarray:
+    """The arm's 7 home joints (``sim.execute.start_configurations``'s first: where every trial
+    starts), found by IK once per arm geometry in a process."""
+    key = b"".join(
+        np.ascontiguousarray(a).tobytes()
+        for a in (model.body_pos, model.body_quat, model.jnt_axis, model.jnt_range)
+    )
+    if key not in _HOME_QPOS:
+        from . import control
+        from .execute import start_configurations
+
+        _HOME_QPOS[key] = start_configurations(control.ArmKinematics.from_model(model))[0]
+    return _HOME_QPOS[key]
+
+
+class HomeClearance:
+    """Is a standing cylinder at least ``clearance`` from the arm and hand at home? MuJoCo C's
+    exact geom distance (``mj_geomDistance``) between obstacle 0's cylinder, moved and sized to
+    the candidate, and every geom of the arm's and hand's bodies that obstacles collide with, the
+    joints at :func:`home_qpos`. On a copy of ``model`` (which is left as it is)."""
+
+    def __init__(self, model: mujoco.MjModel, clearance: float):
+        self.m = copy.copy(model)
+        self.d = mujoco.MjData(self.m)
+        self.d.qpos[:7] = home_qpos(model)
+        self.clearance = float(clearance)
+        self.cyl = g = obstacle_geoms(model, 0)[0]
+        first_object = model.body("object").id
+        ct, ca = model.geom_contype, model.geom_conaffinity
+        self.robot = [  # those the obstacles collide with (the simulated arm's links do not)
+            r
+            for r in range(model.ngeom)
+            if 0 < model.geom_bodyid[r] < first_object and (ct[r] & ca[g] or ct[g] & ca[r])
+        ]
+
+    def __call__(self, xy, radius: float, height: float) -> bool:
+        m, d, g = self.m, self.d, self.cyl
+        d.mocap_pos[0] = [xy[0], xy[1], TABLE_Z + height / 2]
+        m.geom_size[g] = [radius, height / 2, 0.0]
+        m.geom_rbound[g] = math.sqrt(radius * radius + height * height / 4)
+        m.geom_aabb[g] = [0, 0, 0, radius, radius, height / 2]
+        mujoco.mj_kinematics(m, d)
+        c = self.clearance
+        return all(mujoco.mj_geomDistance(m, d, g, r, c, None) >= c for r in self.robot)
 
 
 def sample_worlds(
@@ -241,6 +304,7 @@ def sample_worlds(
         if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name) >= 0
     }
     obs_gid = [obstacle_geoms(model, k) for k in range(K)]
+    home = HomeClearance(model, opts.home_clearance) if opts.home_clearance >= 0 else None
     bid = model.body("object").id
     geom_size = np.repeat(model.geom_size[None], n, 0).astype(np.float64)
     geom_rbound = np.repeat(model.geom_rbound[None], n, 0).astype(np.float64)
@@ -291,41 +355,61 @@ def sample_worlds(
         true_cov = spec.covariance(yaw)
         R_cal = random_rotation(rng, opts.calibration_deg)
         # obstacles: one hidden behind the target (maybe), then visible ones around it
-        view = centre[:2] - CAMERA_POS[:2]
-        view_ang = math.atan2(view[1], view[0])
-        placed: list[tuple[np.ndarray, float]] = []
-        obs_means, obs_covs, obs_true_m, obs_true_c = [], [], [], []
-        n_vis = int(rng.integers(0, opts.max_visible + 1))
-        want_hidden = rng.uniform() < opts.p_hidden
-        for k in range(K):
-            is_hidden = k == 0 and want_hidden
-            active = is_hidden or (1 <= k <= n_vis)
-            park_obstacle(mocap_pos[w], geom_size[w], geom_rbound[w], obs_gid[k], k)
-            if not active:
-                continue
-            r_o = rng.uniform(0.025, 0.045)
-            h_o = rng.uniform(0.08, 0.22)
-            if is_hidden:
-                rng_dir = (view_ang - 0.9, view_ang + 0.9)
-                gap = (0.005, 0.04)
-            else:
-                rng_dir = (view_ang + 1.0, view_ang + 2 * math.pi - 1.0)
-                gap = (0.02, 0.10)
-            p = _place(rng, centre, spec.radius, r_o, rng_dir, gap, placed)
-            if p is None:
-                continue  # stays parked
-            placed.append((p, r_o))
-            place_obstacle(mocap_pos[w], geom_size[w], geom_rbound[w], obs_gid[k], k, p, r_o, h_o)
-            m_true = mocap_pos[w, k].copy()
-            c_true = np.diag([r_o * r_o / 4, r_o * r_o / 4, h_o * h_o / 12])
-            obs_true_m.append(m_true)
-            obs_true_c.append(c_true)
-            if is_hidden:
-                hidden[w, k] = True
-            else:
-                m_est, c_est = front_view_estimate(m_true, c_true, rng, opts, R_cal)
-                obs_means.append(m_est)
-                obs_covs.append(c_est)
+
+        def obstacles(check, mocap, size, rbound, centre=centre, r_t=spec.radius, R_cal=R_cal):
+            """The world's obstacles (written into ``mocap``, ``size``, ``rbound``): their true
+            and estimated Gaussians, which are hidden, and whether a draw was made again
+            (``check``: :class:`HomeClearance` or None)."""
+            view = centre[:2] - CAMERA_POS[:2]
+            view_ang = math.atan2(view[1], view[0])
+            placed: list[tuple[np.ndarray, float]] = []
+            true_m, true_c, est_m, est_c, hid = [], [], [], [], np.zeros(K, bool)
+            redrawn = False
+            n_vis = int(rng.integers(0, opts.max_visible + 1))
+            want_hidden = rng.uniform() < opts.p_hidden
+            for k in range(K):
+                is_hidden = k == 0 and want_hidden
+                active = is_hidden or (1 <= k <= n_vis)
+                park_obstacle(mocap, size, rbound, obs_gid[k], k)
+                if not active:
+                    continue
+                r_o = rng.uniform(0.025, 0.045)
+                h_o = rng.uniform(0.08, 0.22)
+                if is_hidden:
+                    rng_dir = (view_ang - 0.9, view_ang + 0.9)
+                    gap = (0.005, 0.04)
+                else:
+                    rng_dir = (view_ang + 1.0, view_ang + 2 * math.pi - 1.0)
+                    gap = (0.02, 0.10)
+                p = _place(rng, centre, r_t, r_o, rng_dir, gap, placed)
+                if p is not None and check is not None and not check(p, r_o, h_o):
+                    redrawn = True  # from a stream of its own (see below)
+                    sub = np.random.default_rng(zlib.crc32(np.asarray(p).tobytes()))
+                    free = lambda xy, r_o=r_o, h_o=h_o: check(xy, r_o, h_o)  # noqa: E731
+                    p = _place(sub, centre, r_t, r_o, rng_dir, gap, placed, free)
+                if p is None:
+                    continue  # stays parked
+                placed.append((p, r_o))
+                place_obstacle(mocap, size, rbound, obs_gid[k], k, p, r_o, h_o)
+                m_true = mocap[k].copy()
+                c_true = np.diag([r_o * r_o / 4, r_o * r_o / 4, h_o * h_o / 12])
+                true_m.append(m_true)
+                true_c.append(c_true)
+                if is_hidden:
+                    hid[k] = True
+                else:
+                    m_est, c_est = front_view_estimate(m_true, c_true, rng, opts, R_cal)
+                    est_m.append(m_est)
+                    est_c.append(c_est)
+            return true_m, true_c, est_m, est_c, hid, redrawn
+
+        state = copy.deepcopy(rng.bit_generator.state)
+        obs_true_m, obs_true_c, obs_means, obs_covs, hidden[w], redrawn = obstacles(
+            home, mocap_pos[w], geom_size[w], geom_rbound[w]
+        )
+        if redrawn:  # the stream goes on as if drawn unchecked: the other worlds stay the same
+            rng.bit_generator.state = state
+            obstacles(None, mocap_pos[w].copy(), geom_size[w].copy(), geom_rbound[w].copy())
         m_est, c_est = front_view_estimate(centre, true_cov, rng, opts, R_cal)
         est_t.append((m_est, c_est))
         true_t.append((centre, true_cov))

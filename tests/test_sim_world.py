@@ -1,6 +1,8 @@
 """sim.objects and sim.world: names, specs, meshes, inertia against MuJoCo's own, the front-view
 degradation model, and randomized worlds that stand still on the table."""
 
+import copy
+import dataclasses
 import math
 
 import mujoco
@@ -112,3 +114,44 @@ def test_sampled_worlds_rest_on_the_table_and_hide_occluded_obstacles():
         for _ in range(240):
             mujoco.mj_step(model, data)
         assert np.linalg.norm(data.qpos[adr : adr + 3] - start) < 3e-3, specs[w].name
+
+
+def _near_the_resting_arm(model, worlds, margin):
+    """Per world: does MuJoCo C's collision pipeline (the whole world's model, every obstacle,
+    geom margins of ``margin``) report a contact between the arm or hand at home and an
+    obstacle?"""
+    m = copy.copy(model)
+    obstacle = np.array([m.geom(g).name.startswith("obstacle") for g in range(m.ngeom)])
+    robot = (m.geom_bodyid > 0) & (m.geom_bodyid < m.body("object").id)
+    m.geom_margin[obstacle] = margin
+    d = mujoco.MjData(m)
+    out = []
+    for w in range(worlds.object_qpos.shape[0]):
+        sw.apply_to_model(m, worlds, w)
+        mujoco.mj_resetData(m, d)
+        d.qpos[:7] = sw.home_qpos(model)
+        d.mocap_pos[:] = np.asarray(worlds.mocap_pos[w])
+        mujoco.mj_forward(m, d)
+        g1, g2 = d.contact.geom[: d.ncon, 0], d.contact.geom[: d.ncon, 1]
+        pair = (obstacle[g1] & robot[g2]) | (obstacle[g2] & robot[g1])
+        out.append(bool(np.any(pair & (d.contact.dist[: d.ncon] < margin))))
+    return np.array(out)
+
+
+def test_no_obstacle_stands_in_the_resting_hand_and_the_other_worlds_stay():
+    model = arm_hand_model()
+    spec = resolve_objects("Butter box")
+    n, opts = 120, sw.WorldOptions(max_visible=2)
+    unchecked = dataclasses.replace(opts, home_clearance=-1.0)
+    before = sw.sample_worlds(model, spec, np.zeros(n, int), np.random.default_rng(4), unchecked)
+    after = sw.sample_worlds(model, spec, np.zeros(n, int), np.random.default_rng(4), opts)
+    near = _near_the_resting_arm(model, before, 0.01)
+    assert near.sum() >= 2  # without the check some obstacles stand in or at the resting hand
+    assert not _near_the_resting_arm(model, after, 0.0099).any()
+    # a world whose draws were all clear is the same world
+    np.testing.assert_array_equal(
+        np.asarray(before.mocap_pos)[~near], np.asarray(after.mocap_pos)[~near]
+    )
+    np.testing.assert_array_equal(np.asarray(before.object_qpos), np.asarray(after.object_qpos))
+    with pytest.raises(ValueError, match="home_clearance"):
+        sw.WorldOptions(home_clearance=float("nan"))
