@@ -74,9 +74,6 @@ _ATTEMPTING, _HOLDING, _CARRYING, _DONE = range(4)
 _CORRIDOR = 0.06
 """Metres: an obstacle's footprint this close to the transit's horizontal line is on its way
 (:meth:`Executor._transit_floor`)."""
-_RISE_TIME = 2.0
-"""Seconds: the transit's clearance holds the hand up at most this long into the transit (a floor
-the arm cannot reach does not hold it forever)."""
 BETA_RANGE = (-1.2, 1.2)
 """The planner's beta range in the simulation, radians: the arm stands on the -y side, and IK
 reaches side grasps that approach within about 70 degrees of +y (wider ones mostly not)."""
@@ -147,13 +144,18 @@ class ExecParams:
     via_height: Float[Array, ""]
     """Metres: the hand first goes this far above the pre-grasp pose, then down to it."""
     transit_clearance: Float[Array, ""]
-    """Metres: on the way to the pre-grasp pose (the transit's first 2 s), while the palm is more
-    than ``transit_near`` from it horizontally, the hand's lowest point rises to this far above
-    the 2-sigma top of every perceived obstacle near the way (within its 2-sigma footprint plus
-    6 cm of the line from the palm to the pre-grasp pose) before it moves on horizontally: the
-    arm starts low in front of the table and swung its fingers, which lead the palm, into the
-    obstacles between (simulated, 2-core CPU: 5 of 60 first attempts felt such a collision, 3 of
-    them then failed). Negative: off (straight to the pre-grasp pose under the repellers)."""
+    """Metres: on the way to the pre-grasp pose, while the palm is more than ``transit_near``
+    from it horizontally, the hand's lowest point keeps this far above the 2-sigma top of every
+    perceived obstacle near the rest of the way (within its 2-sigma footprint plus 6 cm of the
+    line from the palm, or from a finger site, to where it would be at the pre-grasp pose, the
+    hand not turning): it first rises, the horizontal motion held, and comes down only past
+    them: the arm starts low in front of the table and swung its fingers, which lead the palm,
+    into the obstacles between (simulated, 2-core CPU: 5 of 60 first attempts felt such a
+    collision, 3 of them then failed). Until 2026-12-17 the floor held for
+    the transit's first 2 s only, and the hand then came down across the obstacles (6 of 10
+    failed first attempts of diagnose.py seed 6). A floor the arm cannot reach stalls the
+    transit (``stall_time``: joint mode). Negative: off (straight to the pre-grasp pose under
+    the repellers)."""
     transit_near: Float[Array, ""]
     """Metres: horizontally this close to the pre-grasp pose the clearance no longer holds the hand
     up (it goes down to a low pre-grasp pose)."""
@@ -613,13 +615,8 @@ class Executor:
         for j in range(4, 10):
             v = v + control.repulsion(sites[j], centres, prec, on, cp)
         # the transit's clearance: first up over the obstacles near the way, then across
-        floor = self._transit_floor(pos, goal, sc, p.transit_clearance)
-        hold = (
-            (ph == VIA)
-            & ~closing
-            & (p.transit_clearance >= 0)
-            & (st.t_phase * self.dt < _RISE_TIME)
-        )
+        floor = self._hand_floor(pos, sites[4:10], goal, sc, p.transit_clearance)
+        hold = (ph == VIA) & ~closing & (p.transit_clearance >= 0)
         far = jnp.clip((jnp.sqrt(jnp.sum((goal - pos)[:2] ** 2)) - p.transit_near) / 0.05, 0, 1)
         deficit = floor - lowest
         lim = jnp.where(hold, far * jnp.clip(deficit / 0.03, 0.0, 1.0), 0.0)
@@ -711,8 +708,10 @@ class Executor:
         changed = new_phase != ph
         improved = err < st.best_err - 0.005
         best_err = jnp.where(changed, jnp.inf, jnp.where(improved, err, st.best_err))
-        # rising over the obstacles need not bring the hand closer: not a stall
-        t_stall = jnp.where(changed | improved | (lim > 0), 0, st.t_stall + 1)
+        # rising over the obstacles need not bring the hand closer: not a stall while it rises
+        # (a floor the arm cannot reach stalls it: joint mode)
+        rising = (lim > 0) & ((J[:3] @ d.qvel[:7])[2] > 0.01)
+        t_stall = jnp.where(changed | improved | rising, 0, st.t_stall + 1)
         stalled = ((ph == VIA) | (ph == PRE)) & (t_stall * self.dt > p.stall_time)
         joint_mode = ~changed & (st.joint_mode | stalled)
         st = dataclasses.replace(
@@ -764,6 +763,15 @@ class Executor:
         off = ob.mean[:, :2] - (a[None] + t[:, None] * ab[None])
         near = scene.obstacle_mask & (jnp.sqrt(jnp.sum(off**2, axis=-1)) < r + _CORRIDOR)
         return jnp.max(jnp.where(near, top + clearance, -jnp.inf))
+
+    @staticmethod
+    def _hand_floor(pos, points, goal, scene: gg.Scene, clearance):
+        """:meth:`_transit_floor` of the palm's way (``pos`` to ``goal``) and of each of
+        ``points`` (the finger sites: they lead the palm by up to 12 cm, off its line) to where
+        it would be with the palm at the goal, the hand not turning; the highest."""
+        way = jnp.concatenate([pos[None], points])
+        floors = jax.vmap(lambda a: Executor._transit_floor(a, a + goal - pos, scene, clearance))
+        return jnp.max(floors(way))
 
     @staticmethod
     def _on_table(points, table_z, margin):

@@ -361,6 +361,20 @@ def test_the_transit_floor_counts_only_the_obstacles_near_the_way():
     assert floor(mask) == pytest.approx(0.80 + 0.10 + 0.03, abs=1e-6)
     assert floor(np.array([False, True, False, True])) == pytest.approx(0.99 + 0.13, abs=1e-6)
     assert floor(np.array([False, True, False, False])) == -np.inf
+    # the hand's floor: a finger site 12 cm beside the palm (+x) has the obstacle 11 cm beside the
+    # palm's line 1 cm from its own; one 12 cm to the other side adds nothing
+    sc = gg.Scene(
+        target=gg.Gaussian(jnp.zeros(3), jnp.eye(3) * 1e-4),
+        obstacles=gg.Gaussian(jnp.asarray(mean), jnp.asarray(np.stack([cov] * 4))),
+        obstacle_mask=jnp.asarray(np.array([False, True, False, False])),
+        table_z=jnp.float32(0.75),
+    )
+    side = jnp.array([[0.12, 0.0, 0.0]])
+    c = jnp.float32(0.03)
+    assert float(Executor._hand_floor(pos, pos[None] + side, goal, sc, c)) == pytest.approx(
+        1.03, abs=1e-6
+    )
+    assert float(Executor._hand_floor(pos, pos[None] - side, goal, sc, c)) == -np.inf
     with pytest.raises(ValueError, match="transit_clearance"):
         ExecParams.create(transit_clearance=float("nan"))
 
