@@ -909,31 +909,33 @@ class Executor:
         m = self._world_model(w)
         d = self.initial_data(m, w)
         q0 = jnp.asarray(self.q_home)
-        grasp, ok, q_goal, q_pre = self._choose(p, w.scene, q0)
         # the arrays hold max_attempts; without retries one attempt is all (the same program)
         attempts = jnp.where(retry, cfg.max_attempts, 1)
         pos0, R0, _, _ = control.forward_kinematics(self.kin, q0)
+        # the first plan is made at the first slot's start, by the re-plans' code (one copy of
+        # the planner and the reachability IK in the program: their compile is a good part of
+        # its compile); until then no grasp and no attempt
         st = _State(
             d=d,
             q_des=q0,
-            q_goal=q_goal,
-            q_pre=q_pre,
-            phase=jnp.where(ok, VIA, STUCK).astype(jnp.int32),
+            q_goal=q0,
+            q_pre=q0,
+            phase=jnp.int32(VIA),
             t_phase=jnp.int32(0),
             s=jnp.float32(0.0),
-            p_grasp=grasp.position,
-            R_grasp=grasp.rotation,
+            p_grasp=jnp.zeros(3),
+            R_grasp=jnp.eye(3),
             p_hold=pos0,
             filt=jnp.zeros(6),
-            grasps_p=jnp.zeros((cfg.max_attempts, 3)).at[0].set(grasp.position),
-            grasps_R=jnp.zeros((cfg.max_attempts, 3, 3)).at[0].set(grasp.rotation),
+            grasps_p=jnp.zeros((cfg.max_attempts, 3)),
+            grasps_R=jnp.zeros((cfg.max_attempts, 3, 3)),
             contacts=jnp.full((cfg.max_attempts, 3), jnp.nan),
             collided=jnp.bool_(False),
             armed=jnp.ones(3, bool),
             collisions=jnp.int32(0),
             finger_collisions=jnp.zeros(3, jnp.int32),
-            attempts=jnp.int32(1),
-            unreachable=~ok,
+            attempts=jnp.int32(0),
+            unreachable=jnp.bool_(False),
             scene=w.scene,
             repellers=_repellers(w.scene),
             best_err=jnp.float32(jnp.inf),
@@ -973,8 +975,6 @@ class Executor:
                 t_open=jnp.float32(n_carry + n_rel + 1),
                 touch_steps=jnp.int32(0),
             )
-        # a world whose attempts are over before they start (no grasp reachable): the pinch
-        st, sx = self._begin_hold(st, sx, self._attempts_over(st, attempts), 0)
 
         def step(c, _):
             """One step of whatever stage the world is in (attempts, hold, carry): every stage
@@ -1042,11 +1042,14 @@ class Executor:
                 tr if cfg.record else None
             )
 
-        def slot_end(st: _State, sx: dict, k):
-            # Eq. 13: the felt contact becomes an obstacle; the worlds whose back-off is done
-            # re-plan (the others go on where they are)
+        def slot_start(st: _State, sx: dict, k):
+            # the first slot plans on the perceived scene; later ones (Eq. 13): the felt contact
+            # of the last slot becomes an obstacle and the worlds whose back-off is done re-plan
+            # (the others go on where they are)
             attempting = sx["stage"] == _ATTEMPTING
-            replan = attempting & st.collided & (st.phase == WAIT) & (st.attempts < attempts)
+            first = k == 0
+            felt = st.collided & (st.phase == WAIT) & (st.attempts < attempts)
+            replan = attempting & (first | felt)
             sc = st.scene
             slot_k = jnp.argmin(sc.obstacle_mask)  # first free slot
             cov = p.contact_std**2 * jnp.eye(3)
@@ -1059,7 +1062,8 @@ class Executor:
                 obstacle_mask=sc.obstacle_mask.at[slot_k].set(True),
                 table_z=sc.table_z,
             )
-            q = st.d.qpos[:7]
+            added = jax.tree.map(lambda a, b: jnp.where(first, a, b), sc, added)
+            q = st.d.qpos[:7]  # the first slot: the home joints
 
             def choose():
                 g, ok, q_goal, q_pre = self._choose(p, added, q)
@@ -1095,10 +1099,11 @@ class Executor:
                 attempts=st.attempts + replan,
                 unreachable=st.unreachable | (replan & ~ok),
             )
-            # the attempts end when they can change nothing more, at the latest when their
-            # time is up; the pinch begins at this slot's end
-            over = attempting & (self._attempts_over(st, attempts) | (k + 1 >= slots))
-            return self._begin_hold(st, sx, over, (k + 1) * n_slot)
+            # the attempts end when they can change nothing more (e.g. no grasp reachable at
+            # the first plan), at the latest when their time is up; the pinch begins at this
+            # slot's start
+            over = attempting & (self._attempts_over(st, attempts) | (k >= slots))
+            return self._begin_hold(st, sx, over, k * n_slot)
 
         # the slots run until the world is done (on a CPU each world stops on its
         # own; a vmapped batch runs until its last world is done, the others keeping their state)
@@ -1108,8 +1113,8 @@ class Executor:
 
         def body(c):
             k, st, sx, fin, buf = c
+            st, sx = slot_start(st, sx, k)
             (st, sx), tr = jax.lax.scan(step, (st, sx), None, length=n_slot)
-            st, sx = slot_end(st, sx, k)
             fin = fin & jnp.all(jnp.isfinite(st.d.qpos))
             if cfg.record:
                 buf = jax.tree.map(lambda b, x: b.at[k].set(x), buf, tr)
