@@ -93,9 +93,14 @@ def test_planted_obstacle_is_felt_by_finger1_and_the_retry_succeeds(object_name)
     out = jax.device_get(ex(planted, params, jax.random.key(0)))
     fc = np.asarray(out.finger_collisions)
     assert np.all(fc[:, 1] >= 1), f"finger1 did not feel the obstacle: {fc}"
-    assert np.all(fc[:, 0] == 0) and np.all(fc[:, 2] == 0), f"other fingers reported: {fc}"
-    first_contact = np.asarray(out.contact_points)[:, 0]
-    assert np.all(np.linalg.norm(first_contact - tip, axis=1) < 0.12)
+    assert np.all(fc[:, 2] == 0), f"finger2 reported: {fc}"
+    contacts = np.asarray(out.contact_points)
+    assert np.all(np.linalg.norm(contacts[:, 0] - tip, axis=1) < 0.03)  # felt there first
+    # a later report is not the planted obstacle again (the re-plan keeps clear of it): under
+    # the paper's rule a finger touching the target is one too (since the transit's clearance
+    # holds the hand over the felt contact, the thumb brushes the bottle's top on the way down)
+    later = contacts[:, 1:][np.all(np.isfinite(contacts[:, 1:]), axis=-1)]
+    assert np.all(np.linalg.norm(later - tip, axis=-1) > 0.05), later
     assert np.all(out.attempts >= 2) and np.all(out.success), (out.attempts, out.success)
 
     # the blind grasp: the same config less the retries (the same compiled program: retry is an
