@@ -1208,13 +1208,24 @@ class Executor:
             return jax.tree.map(lambda *xs: jnp.stack(xs), *outs)
 
 
+_STARTS: dict[bytes, np.ndarray] = {}
+
+
 def start_configurations(kin: control.ArmKinematics) -> np.ndarray:
-    """``(2, 7)``: the arm's home and a second seed for the reachability IK, both found once by
-    IK. The home holds the palm 22 cm left of the table's centre, 20 cm in front (y = -0.2 m), 10 cm
-    above the table, approaching +y (the LWR-4's elbow cannot fold enough to hold it higher or
-    closer to its base): from there the vector field reaches every pre-grasp that
-    IK reaches (from a pose above the table, pointing down, it stalled at the elbow's limit for
+    """``(2, 7)``: the arm's home and a second seed for the reachability IK, both found by IK
+    once per arm geometry in a process (2-4 s on the 2-core CPU; every executor and
+    ``sim.world.home_qpos`` ask for them). The home holds the palm 22 cm left of the table's
+    centre, 20 cm in front (y = -0.2 m), 10 cm above the table, approaching +y (the LWR-4's elbow
+    cannot fold enough to hold it higher or closer to its base): from there the vector field
+    reaches every pre-grasp that IK reaches (from a pose above the table, pointing down, it stalled at the elbow's limit for
     about 1 in 5). The second seed points down 45 cm above the table."""
+    key = b"".join(np.asarray(a).tobytes() for a in jax.tree.leaves(kin))
+    if key not in _STARTS:
+        _STARTS[key] = _solve_start_configurations(kin)
+    return _STARTS[key].copy()
+
+
+def _solve_start_configurations(kin: control.ArmKinematics) -> np.ndarray:
     from gaussgrasp.hand import hand_rotation
 
     with jax.numpy_dtype_promotion("standard"), jax.numpy_rank_promotion("allow"):

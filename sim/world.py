@@ -231,22 +231,13 @@ def _place(rng, centre, r_target, r_obs, direction_range, gap, others, free=None
     return None
 
 
-_HOME_QPOS: dict[bytes, np.ndarray] = {}
-
-
 def home_qpos(model: mujoco.MjModel) -> np.ndarray:
     """The arm's 7 home joints (``sim.execute.start_configurations``'s first: where every trial
-    starts), found by IK once per arm geometry in a process."""
-    key = b"".join(
-        np.ascontiguousarray(a).tobytes()
-        for a in (model.body_pos, model.body_quat, model.jnt_axis, model.jnt_range)
-    )
-    if key not in _HOME_QPOS:
-        from . import control
-        from .execute import start_configurations
+    starts)."""
+    from . import control
+    from .execute import start_configurations
 
-        _HOME_QPOS[key] = start_configurations(control.ArmKinematics.from_model(model))[0]
-    return _HOME_QPOS[key]
+    return start_configurations(control.ArmKinematics.from_model(model))[0]
 
 
 class HomeClearance:
