@@ -52,6 +52,12 @@ class Args:
     seed: int = 1
     failures_only: bool = False
     """Print only the trials that did not succeed at the first attempt."""
+    timeline: bool = False
+    """Print every printed trial's palm every 0.25 s: phase, distance to and rotation from the
+    attempt's pre-grasp pose, height."""
+    plans: bool = False
+    """Print every printed trial's plans (each plan's candidates with their costs and IK
+    errors), not only those of the trials where no candidate was reachable."""
     param: tuple[str, ...] = ()
     """``NAME=VALUE`` for :meth:`sim.execute.ExecParams.create` (numbers), e.g.
     ``--param target_margin=0.06``; ``control.NAME=VALUE`` for
@@ -121,6 +127,35 @@ def _print_reach(reach, params, plans, centre) -> None:
                 f"{1000 * info['grasp_err'][i]:.1f} mm {info['grasp_rot_err'][i]:.3f} rad, pre "
                 f"{1000 * info['pre_err'][i]:.1f} mm {info['pre_rot_err'][i]:.3f} rad"
             )
+
+
+def _print_timeline(m, d, p, qpos, out, w: int, params, centre, dt: float) -> None:
+    """World ``w``'s palm every 0.25 s of the attempts (``p``: its phases, ``qpos``: its joints):
+    phase, distance to its attempt's pre-grasp pose, rotation from the grasp's, height above the
+    target's centre."""
+    palm = m.site("P0").id
+    hand = {b for b in range(1, m.nbody) if b < m.body("object").id}
+    every = max(1, round(0.25 / dt))
+    for t in range(0, len(p), every):
+        a = int(np.sum((p[:t] == WAIT) & np.isin(p[1 : t + 1], (VIA, STUCK))))
+        g_pos, g_rot = np.asarray(out.grasp_position[w, a]), np.asarray(out.grasp_rotation[w, a])
+        pre = g_pos - float(params.pre_distance) * g_rot[:, 2]
+        d.qpos[:] = qpos[t]
+        mujoco.mj_forward(m, d)
+        x, R = d.site_xpos[palm], d.site_xmat[palm].reshape(3, 3)
+        turn = np.degrees(np.arccos(np.clip((np.trace(g_rot.T @ R) - 1) / 2, -1, 1)))
+        q, lim = qpos[t, :7], m.jnt_range[:7]
+        at = [j + 1 for j in range(7) if min(q[j] - lim[j, 0], lim[j, 1] - q[j]) < 0.05]
+        ob = m.body("object").id
+        tilt = np.degrees(np.arccos(np.clip(d.xmat[ob][8], -1, 1)))
+        print(
+            f"      {t * dt:5.2f} s {PHASES[p[t]]:>9} attempt {a + 1}: palm "
+            f"{100 * np.linalg.norm(x - pre):5.1f} cm from pre-grasp, {turn:3.0f} deg, "
+            f"height {100 * (x[2] - centre[2]):5.1f} cm; object up "
+            f"{100 * (d.xpos[ob][2] - centre[2]):4.1f} cm, tilt {tilt:3.0f} deg"
+            + (f", joints {at} at a limit" if at else "")
+            + (f"; touching {', '.join(touch)}" if (touch := _touching(m, d, hand)) else "")
+        )
 
 
 def parse_params(items: tuple[str, ...]) -> ExecParams:
@@ -226,19 +261,23 @@ def diagnose(args: Args) -> None:
                 g_rot = np.asarray(out.grasp_rotation[w, a])
                 pre = g_pos - float(params.pre_distance) * g_rot[:, 2]
                 x = d.site_xpos[palm]
+                R_now = d.site_xmat[palm].reshape(3, 3)
+                turn = np.degrees(np.arccos(np.clip((np.trace(g_rot.T @ R_now) - 1) / 2, -1, 1)))
                 print(
                     f"    step {t} ({t * ex.dt:.2f} s) {PHASES[p[t]]} -> {PHASES[p[t + 1]]}: "
                     f"touching {_touching(m, d, arm_and_hand) or 'nothing'}; palm at "
                     f"{_cm(x - centre)} cm, {100 * np.linalg.norm(x - pre):.1f} cm from the "
                     f"pre-grasp pose {_cm(pre - centre)} cm (approach axis "
-                    f"{np.round(g_rot[:, 2], 2).tolist()})"
+                    f"{np.round(g_rot[:, 2], 2).tolist()}), {turn:.0f} degrees from its rotation"
                 )
+            if args.timeline:
+                _print_timeline(m, d, p, qpos[w], out, w, params, centre, ex.dt)
             for label, sc in (("true", worlds.true_scene), ("perceived", scene)):
                 for k in np.flatnonzero(np.asarray(sc.obstacle_mask[w])):
                     rel = np.asarray(sc.obstacles.mean[w, k]) - centre
                     std = np.sqrt(np.diag(np.asarray(sc.obstacles.cov[w, k])))
                     print(f"    {label} obstacle {k}: at {_cm(rel)} cm, std {_cm(std)} cm")
-            if res.unreachable[w]:
+            if res.unreachable[w] or args.plans:
                 plans = _plans(
                     ex, scene, w, phase, qpos, res.contact_points, float(params.contact_std)
                 )

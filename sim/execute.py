@@ -202,6 +202,13 @@ class ExecParams:
     vector field held by a joint limit, e.g. the wrist's roll on the way to a top-down grasp, or
     by its repellers) goes on in joint space, straight to the IK solution of the pre-grasp pose
     (the repellers still act). Large: never."""
+    stall_turn: Float[Array, ""]
+    """Radians: a transit to the pre-grasp pose whose rotation error has grown this far above
+    its smallest so far goes on in joint space too (as a stalled one, ``stall_time``): the
+    flange's roll at its limit, the vector field moved the hand on across the table while it
+    turned away from the grasp's rotation, and it arrived at a top grasp's pre-grasp pose 55-100
+    degrees off, its open thumb in the obstacle beside (diagnose.py Sponge seed 2 --timeline,
+    3 of 8 worlds). Large: never."""
     target_margin: Float[Array, ""]
     """Metres: with ``expected_contacts``, a felt contact this close to the believed target's
     2-sigma footprint (horizontal) and below its 2-sigma top plus this margin is the target.
@@ -250,6 +257,7 @@ class ExecParams:
         lift_height: float = 0.10,
         reach_tolerance: float = 0.01,
         stall_time: float = 0.75,
+        stall_turn: float = 0.26,
         target_margin: float = 0.08,
         table_margin: float = 0.008,
         expected_contacts: bool = True,
@@ -279,6 +287,7 @@ class ExecParams:
             lift_height=lift_height,
             reach_tolerance=reach_tolerance,
             stall_time=stall_time,
+            stall_turn=stall_turn,
             target_margin=target_margin,
             drop_tolerance=drop_tolerance,
             carry_speed=carry_speed,
@@ -389,6 +398,8 @@ class _State:
     """``_repellers(scene)``: recomputed only when the scene changes (at a re-plan)."""
     best_err: Array
     """The smallest distance to the goal in this phase so far, metres."""
+    best_rot: Array
+    """Radians: the smallest rotation error to the goal in this phase (``stall_turn``)."""
     t_stall: Array
     """Steps since the distance last fell 5 mm below ``best_err``."""
     joint_mode: Array
@@ -708,11 +719,15 @@ class Executor:
         changed = new_phase != ph
         improved = err < st.best_err - 0.005
         best_err = jnp.where(changed, jnp.inf, jnp.where(improved, err, st.best_err))
+        best_rot = jnp.where(changed, jnp.inf, jnp.minimum(rot_err, st.best_rot))
         # rising over the obstacles need not bring the hand closer: not a stall while it rises
         # (a floor the arm cannot reach stalls it: joint mode)
         rising = (lim > 0) & ((J[:3] @ d.qvel[:7])[2] > 0.01)
         t_stall = jnp.where(changed | improved | rising, 0, st.t_stall + 1)
-        stalled = ((ph == VIA) | (ph == PRE)) & (t_stall * self.dt > p.stall_time)
+        # a transit that turns away from the grasp's rotation (a wrist joint at its limit while
+        # the arm moves on) is stalled too
+        turned = (ph == VIA) & (rot_err > st.best_rot + p.stall_turn)
+        stalled = ((ph == VIA) | (ph == PRE)) & ((t_stall * self.dt > p.stall_time) | turned)
         joint_mode = ~changed & (st.joint_mode | stalled)
         st = dataclasses.replace(
             st,
@@ -721,6 +736,7 @@ class Executor:
             phase=new_phase,
             t_phase=t_phase,
             best_err=best_err,
+            best_rot=best_rot,
             t_stall=t_stall,
             joint_mode=joint_mode,
             s=jnp.where(new_phase == APPROACH, s, 0.0),
@@ -939,6 +955,7 @@ class Executor:
             scene=w.scene,
             repellers=_repellers(w.scene),
             best_err=jnp.float32(jnp.inf),
+            best_rot=jnp.float32(jnp.inf),
             t_stall=jnp.int32(0),
             joint_mode=jnp.bool_(False),
             retry=jnp.asarray(retry, bool),
@@ -1090,6 +1107,7 @@ class Executor:
                 q_goal=pick(q_goal, st.q_goal),
                 q_pre=pick(q_pre, st.q_pre),
                 best_err=jnp.where(replan, jnp.inf, st.best_err),
+                best_rot=jnp.where(replan, jnp.inf, st.best_rot),
                 t_stall=jnp.where(replan, 0, st.t_stall),
                 joint_mode=st.joint_mode & ~replan,
                 phase=jnp.where(replan, jnp.where(ok, VIA, STUCK), st.phase).astype(jnp.int32),

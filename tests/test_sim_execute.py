@@ -1,11 +1,13 @@
 """Grasp execution in MJX (sim.execute, sim.run_trials): exact knowledge grasps every Table I
 object, a planted obstacle is felt by the finger that hits it and only then and the retry
-succeeds, a stalled transit goes on in joint space, and long random batches stay finite.
+succeeds, a stalled transit (or one that turns away from the grasp) goes on in joint space, and
+long random batches stay finite.
 
 CPU-sized: every test uses the same two compiled programs (retry on / off) and batches of 4."""
 
 import dataclasses
 import json
+import zlib
 
 import jax
 import jax.numpy as jnp
@@ -139,6 +141,33 @@ def test_a_stalled_transit_goes_on_in_joint_space():
         assert np.all(out.finite)
         reached[stall] = int(np.sum(out.reached))
     assert reached[1000.0] <= 1 and reached[0.75] >= 3, reached
+
+
+def test_a_transit_that_turns_away_from_the_grasp_goes_on_in_joint_space():
+    """Top-down grasps of the flat Sponge beside a tall obstacle (worlds 3 and 7 of
+    ``benchmarks/diagnose.py --objects Sponge --seed 2``, known exactly here): on the way across
+    the table the flange's roll sits at its limit and the hand turns away from the grasp's
+    rotation while the vector field moves it on; it arrived above the Sponge 55-100 degrees off,
+    its open thumb in the obstacle, and every re-plan did the same. With ``stall_turn`` the
+    transit goes on in joint space once the error has grown 15 degrees: both worlds reach the
+    grasp without a felt contact and lift the Sponge; without it (never) neither reaches it."""
+    spec = resolve_objects("Sponge")[0]
+    ex = executor_for(spec, ExecConfig(retry=True, **CFG))
+    rng = np.random.default_rng([2, zlib.crc32(b"Sponge")])  # diagnose.py's stream
+    rng.integers(2**31)
+    w = sample_worlds(ex.model, [spec], np.zeros(8, int), rng, WorldOptions(perception="tof"))
+    w = dataclasses.replace(w, scene=w.true_scene)
+    w = jax.tree.map(lambda x: x[np.array([3, 7, 3, 7])], w)
+    out = {
+        turn: jax.device_get(ex(w, ExecParams.create(stall_turn=turn), jax.random.key(0)))
+        for turn in (100.0, 0.26)
+    }
+    never, turned = out[100.0], out[0.26]
+    assert np.all(never.finite) and np.all(turned.finite)
+    assert not np.any(never.reached), never.reached
+    assert np.all(never.finger_collisions[:, 0] >= 1)  # the thumb felt the obstacle
+    assert np.all(turned.reached) and np.all(turned.success), turned.object_height
+    assert np.all(turned.collisions == 0), turned.finger_collisions
 
 
 def test_the_balanced_pinch_keeps_a_light_object_where_it_was():
