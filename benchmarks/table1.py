@@ -103,6 +103,10 @@ def _failure_table(runs: dict[str, dict]) -> str:
         ]
         total = ", ".join(f"{k} {v}" for k, v in r["total"].get("failures", {}).items())
         lines.append(f"- **{label}** ({total or 'none'}): " + "; ".join(parts))
+        first = r["total"].get("first_round_failures")
+        if first is not None and r["total"].get("max_rounds", 1) > 1:
+            said = ", ".join(f"{k} {v}" for k, v in first.items())
+            lines.append(f"  - its first rounds' failures: {said or 'none'}")
     return "\n".join(lines)
 
 

@@ -97,30 +97,23 @@ class TrialResults:
     """The object was above half the lift height at some step of the pinch, lift and hold."""
     object_qpos: np.ndarray | None = None
     """``(trial, 7)``: the object's free joint at the end (centre, quaternion w x y z)."""
+    first_round_failure: list[str] | None = None
+    """Why each trial's first round failed ('' where it succeeded; see :data:`FAILURE_REASONS`):
+    :meth:`failure_reasons` tells the last round's, after a first failure has moved or tipped
+    the object. None where it was not recorded."""
 
     def failure_reasons(self) -> list[str]:
         """Why each trial failed ('' for a success), from its last round, the first that applies:
         see :data:`FAILURE_REASONS`."""
-        n = len(self)
-        tilt = np.zeros(n)
-        if self.object_qpos is not None:
-            q = np.asarray(self.object_qpos, float)
-            cos = 1.0 - 2.0 * (q[:, 4] ** 2 + q[:, 5] ** 2)  # the object's z axis against world z
-            tilt = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
-        perceived = np.ones(n, bool) if self.perceived is None else np.asarray(self.perceived)
-        held_up = np.zeros(n, bool) if self.held_up is None else np.asarray(self.held_up)
-        reached, unreachable = np.asarray(self.reached), np.asarray(self.unreachable)
-        conditions = [  # in the order of FAILURE_REASONS, after the success
-            np.asarray(self.success),
-            ~perceived,
-            ~np.asarray(self.finite),
-            ~reached & unreachable,
-            ~reached,
-            tilt > 45.0,
-            held_up,
-        ]
-        reasons = np.select(conditions, ["", *FAILURE_REASONS[:-1]], FAILURE_REASONS[-1])
-        return [str(r) for r in reasons]
+        return failure_reasons_of(
+            self.success,
+            self.finite,
+            self.reached,
+            self.unreachable,
+            self.perceived,
+            self.held_up,
+            self.object_qpos,
+        )
 
     def __len__(self) -> int:
         return len(self.object)
@@ -141,6 +134,7 @@ class TrialResults:
                     collisions=int(self.collisions[idx].sum()),
                     first_round_successes=int(self._first_round()[idx].sum()),
                     failures=self._failure_counts(reasons[idx]),
+                    **self._first_round_counts(idx),
                     **self._transport_counts(idx),
                 )
             )
@@ -162,6 +156,13 @@ class TrialResults:
             return self.success
         return self.success & (self.rounds == 1)
 
+    def _first_round_counts(self, idx) -> dict[str, Any]:
+        if self.first_round_failure is None:
+            return {}
+        return dict(
+            first_round_failures=self._failure_counts(np.asarray(self.first_round_failure)[idx])
+        )
+
     def totals(self) -> dict[str, Any]:
         return dict(
             trials=len(self),
@@ -175,6 +176,7 @@ class TrialResults:
             first_round_successes=int(self._first_round().sum()),
             failures=self._failure_counts(np.asarray(self.failure_reasons())),
             mean_rounds=float(self.rounds.mean()) if self.rounds is not None and len(self) else 1.0,
+            **self._first_round_counts(slice(None)),
             **self._transport_counts(slice(None)),
         )
 
@@ -192,6 +194,11 @@ class TrialResults:
                 perceived=None if self.perceived is None else bool(self.perceived[i]),
                 rounds=1 if self.rounds is None else int(self.rounds[i]),
                 failure=reasons[i],
+                **(
+                    {}
+                    if self.first_round_failure is None
+                    else dict(first_round_failure=self.first_round_failure[i])
+                ),
                 **(
                     {}
                     if self.placed is None
@@ -246,6 +253,35 @@ class TrialResults:
 
 def _model_key(spec: ObjectSpec):
     return ("mesh", id(spec.mesh)) if spec.shape == "mesh" else ("primitive",)
+
+
+def failure_reasons_of(
+    success, finite, reached, unreachable, perceived=None, held_up=None, object_qpos=None
+) -> list[str]:
+    """Why each trial failed ('' for a success), the first of :data:`FAILURE_REASONS` that
+    applies, from its outcome's arrays (``perceived`` None: every target found; ``held_up``
+    None: never held up; ``object_qpos`` None: no tilt known)."""
+    success = np.asarray(success, bool)
+    n = len(success)
+    tilt = np.zeros(n)
+    if object_qpos is not None:
+        q = np.asarray(object_qpos, float)
+        cos = 1.0 - 2.0 * (q[:, 4] ** 2 + q[:, 5] ** 2)  # the object's z axis against world z
+        tilt = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+    perceived = np.ones(n, bool) if perceived is None else np.asarray(perceived, bool)
+    held_up = np.zeros(n, bool) if held_up is None else np.asarray(held_up, bool)
+    reached, unreachable = np.asarray(reached, bool), np.asarray(unreachable, bool)
+    conditions = [  # in the order of FAILURE_REASONS, after the success
+        success,
+        ~perceived,
+        ~np.asarray(finite, bool),
+        ~reached & unreachable,
+        ~reached,
+        tilt > 45.0,
+        held_up,
+    ]
+    reasons = np.select(conditions, ["", *FAILURE_REASONS[:-1]], FAILURE_REASONS[-1])
+    return [str(r) for r in reasons]
 
 
 def executor_for(
@@ -375,6 +411,15 @@ def run_trials(
                     )
                 if r == 0:
                     out = new
+                    first_failure = failure_reasons_of(
+                        new.success,
+                        new.finite,
+                        new.reached,
+                        new.unreachable,
+                        found,
+                        new.held_up,
+                        new.object_qpos,
+                    )
                 else:
                     pending = ~np.asarray(out.success)
                     used = used + pending
@@ -382,6 +427,9 @@ def run_trials(
                 if np.all(np.asarray(out.success)[: len(chunk)]):
                     break
             collected.setdefault("rounds", []).append(used[: len(chunk)])
+            collected.setdefault("first_failure", []).append(
+                np.asarray(first_failure)[: len(chunk)]
+            )
             for name in (
                 "success",
                 "attempts",
@@ -434,6 +482,7 @@ def run_trials(
         perceived=cat["perceived"].astype(bool) if "perceived" in cat else None,
         perception=wopts.perception,
         rounds=cat["rounds"].astype(int),
+        first_round_failure=[str(r) for r in cat["first_failure"]],
         max_rounds=int(rounds),
         task=task,
         placed=cat["placed"].astype(bool) if task == "transport" else None,

@@ -413,6 +413,44 @@ def test_the_transit_floor_counts_only_the_obstacles_near_the_way():
         ExecParams.create(transit_clearance=float("nan"))
 
 
+def test_the_first_round_keeps_its_own_failure_reason():
+    """``TrialResults.first_round_failure``: what went wrong in each trial's first round (the
+    final ``failure_reasons`` are the last round's). Reasons against hand-made outcomes, then a
+    2-round run whose fingers close with no torque (no trial can succeed): every first
+    round says why it failed, each trial took both rounds, and the JSON and totals carry it."""
+    from sim.trials import FAILURE_REASONS, failure_reasons_of
+
+    up = [1.0, 0.0, 0.0, 0.0]
+    tipped = [np.cos(np.pi / 4), np.sin(np.pi / 4), 0.0, 0.0]  # 90 degrees about x
+    q = np.array([[0, 0, 0, *up], [0, 0, 0, *up], [0, 0, 0, *tipped], [0, 0, 0, *up]])
+    got = failure_reasons_of(
+        success=[True, False, False, False],
+        finite=[True, True, True, True],
+        reached=[True, False, True, True],
+        unreachable=[False, True, False, False],
+        perceived=[True, True, True, True],
+        held_up=[False, False, False, True],
+        object_qpos=q,
+    )
+    assert got == ["", "no reachable grasp", "knocked over", "dropped"]
+    res = sim.run_trials(
+        "Soda can",
+        2,
+        seed=0,
+        perception="exact",
+        rounds=2,
+        batch_size=BATCH,
+        grip_torque=0.0,
+        **CFG,
+    )
+    assert res.first_round_failure is not None and len(res.first_round_failure) == 2
+    assert all(r in FAILURE_REASONS for r in res.first_round_failure), res.first_round_failure
+    assert not np.any(res.success) and np.all(res.rounds == 2)
+    tot = res.totals()
+    assert sum(tot["first_round_failures"].values()) == 2
+    assert [t["first_round_failure"] for t in res.to_dict()["trials"]] == res.first_round_failure
+
+
 def test_a_new_round_starts_where_the_object_ended():
     """rounds > 1: the next round's world holds the object at the last round's final pose, and
     exact perception is told the Gaussian of the object at that pose (sample_worlds' own
