@@ -53,8 +53,9 @@ class Args:
     failures_only: bool = False
     """Print only the trials that did not succeed at the first attempt."""
     timeline: bool = False
-    """Print every printed trial's palm every 0.25 s: phase, distance to and rotation from the
-    attempt's pre-grasp pose, height."""
+    """Print every printed trial's state every 0.25 s: phase, the palm's distance to and rotation
+    from the attempt's pre-grasp pose and height, arm joints at a limit, the object's height and
+    tilt, what the arm and hand touch."""
     plans: bool = False
     """Print every printed trial's plans (each plan's candidates with their costs and IK
     errors), not only those of the trials where no candidate was reachable."""
@@ -129,24 +130,33 @@ def _print_reach(reach, params, plans, centre) -> None:
             )
 
 
-def _print_timeline(m, d, p, qpos, out, w: int, params, centre, dt: float) -> None:
+def _palm_at(m, d, p, t: int, qpos_t, out, w: int, params):
+    """World ``w`` at step ``t`` (``p``: its phases; ``d`` is set to the joints ``qpos_t``):
+    ``(attempt index, grasp rotation, pre-grasp position, palm position, palm's rotation from the
+    grasp's in degrees)``; the attempt is one more for each re-plan (back-off's end) before t."""
+    d.qpos[:] = qpos_t
+    mujoco.mj_forward(m, d)
+    a = int(np.sum((p[:t] == WAIT) & np.isin(p[1 : t + 1], (VIA, STUCK))))
+    g_pos, g_rot = np.asarray(out.grasp_position[w, a]), np.asarray(out.grasp_rotation[w, a])
+    pre = g_pos - float(params.pre_distance) * g_rot[:, 2]
+    palm = m.site("P0").id
+    x, R = d.site_xpos[palm].copy(), d.site_xmat[palm].reshape(3, 3)
+    turn = np.degrees(np.arccos(np.clip((np.trace(g_rot.T @ R) - 1) / 2, -1, 1)))
+    return a, g_rot, pre, x, turn
+
+
+def _print_timeline(m, d, p, qpos, out, w: int, params, centre, dt: float, hand) -> None:
     """World ``w``'s palm every 0.25 s of the attempts (``p``: its phases, ``qpos``: its joints):
     phase, distance to its attempt's pre-grasp pose, rotation from the grasp's, height above the
-    target's centre."""
-    palm = m.site("P0").id
-    hand = {b for b in range(1, m.nbody) if b < m.body("object").id}
+    target's centre, arm joints at a limit, the object's height and tilt, what the arm and hand
+    (the bodies ``hand``) touch."""
     every = max(1, round(0.25 / dt))
+    ob = m.body("object").id
+    lim = m.jnt_range[:7]
     for t in range(0, len(p), every):
-        a = int(np.sum((p[:t] == WAIT) & np.isin(p[1 : t + 1], (VIA, STUCK))))
-        g_pos, g_rot = np.asarray(out.grasp_position[w, a]), np.asarray(out.grasp_rotation[w, a])
-        pre = g_pos - float(params.pre_distance) * g_rot[:, 2]
-        d.qpos[:] = qpos[t]
-        mujoco.mj_forward(m, d)
-        x, R = d.site_xpos[palm], d.site_xmat[palm].reshape(3, 3)
-        turn = np.degrees(np.arccos(np.clip((np.trace(g_rot.T @ R) - 1) / 2, -1, 1)))
-        q, lim = qpos[t, :7], m.jnt_range[:7]
+        a, _, pre, x, turn = _palm_at(m, d, p, t, qpos[t], out, w, params)
+        q = qpos[t, :7]
         at = [j + 1 for j in range(7) if min(q[j] - lim[j, 0], lim[j, 1] - q[j]) < 0.05]
-        ob = m.body("object").id
         tilt = np.degrees(np.arccos(np.clip(d.xmat[ob][8], -1, 1)))
         print(
             f"      {t * dt:5.2f} s {PHASES[p[t]]:>9} attempt {a + 1}: palm "
@@ -251,18 +261,8 @@ def diagnose(args: Args) -> None:
             d.mocap_pos[:] = np.asarray(worlds.mocap_pos[w])
             # the steps that end an approach or start a back-off (a felt collision)
             ends = np.flatnonzero(((p[:-1] == APPROACH) | (p[1:] == RETREAT)) & (p[1:] != p[:-1]))
-            palm = m.site("P0").id
             for t in ends:
-                d.qpos[:] = qpos[w, t]
-                mujoco.mj_forward(m, d)
-                # which attempt's grasp: one more for each re-plan (back-off's end) before t
-                a = int(np.sum((p[:t] == WAIT) & np.isin(p[1 : t + 1], (VIA, STUCK))))
-                g_pos = np.asarray(out.grasp_position[w, a])
-                g_rot = np.asarray(out.grasp_rotation[w, a])
-                pre = g_pos - float(params.pre_distance) * g_rot[:, 2]
-                x = d.site_xpos[palm]
-                R_now = d.site_xmat[palm].reshape(3, 3)
-                turn = np.degrees(np.arccos(np.clip((np.trace(g_rot.T @ R_now) - 1) / 2, -1, 1)))
+                _, g_rot, pre, x, turn = _palm_at(m, d, p, t, qpos[w, t], out, w, params)
                 print(
                     f"    step {t} ({t * ex.dt:.2f} s) {PHASES[p[t]]} -> {PHASES[p[t + 1]]}: "
                     f"touching {_touching(m, d, arm_and_hand) or 'nothing'}; palm at "
@@ -271,7 +271,7 @@ def diagnose(args: Args) -> None:
                     f"{np.round(g_rot[:, 2], 2).tolist()}), {turn:.0f} degrees from its rotation"
                 )
             if args.timeline:
-                _print_timeline(m, d, p, qpos[w], out, w, params, centre, ex.dt)
+                _print_timeline(m, d, p, qpos[w], out, w, params, centre, ex.dt, arm_and_hand)
             for label, sc in (("true", worlds.true_scene), ("perceived", scene)):
                 for k in np.flatnonzero(np.asarray(sc.obstacle_mask[w])):
                     rel = np.asarray(sc.obstacles.mean[w, k]) - centre

@@ -1235,8 +1235,9 @@ def start_configurations(kin: control.ArmKinematics) -> np.ndarray:
     ``sim.world.home_qpos`` ask for them). The home holds the palm 22 cm left of the table's
     centre, 20 cm in front (y = -0.2 m), 10 cm above the table, approaching +y (the LWR-4's elbow
     cannot fold enough to hold it higher or closer to its base): from there the vector field
-    reaches every pre-grasp that IK reaches (from a pose above the table, pointing down, it stalled at the elbow's limit for
-    about 1 in 5). The second seed points down 45 cm above the table."""
+    reaches every pre-grasp that IK reaches (from a pose above the table, pointing down, it
+    stalled at the elbow's limit for about 1 in 5). The second seed points down 45 cm above the
+    table."""
     key = b"".join(np.asarray(a).tobytes() for a in jax.tree.leaves(kin))
     if key not in _STARTS:
         _STARTS[key] = _solve_start_configurations(kin)
