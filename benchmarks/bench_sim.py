@@ -56,7 +56,7 @@ def main(
     steps: int = 240,
     cpu_batch: int = 64,
     trial_batch: tuple[int, ...] = (1024,),
-    json_path: Path = Path("benchmarks/results/sim_gpu.json"),
+    json_path: Path | None = None,
     variants: tuple[str, ...] = (),
     variant_batch: int = 4096,
 ) -> None:
@@ -65,12 +65,16 @@ def main(
     steps: steps per rollout (240 = one simulated second).
     cpu_batch: worlds in the mujoco.rollout baseline.
     trial_batch: worlds in the whole-trial program run (empty: skip).
-    json_path: JSON output; markdown beside it.
+    json_path: JSON output, markdown beside it (default: benchmarks/results/sim_cpu.json or
+        sim_gpu.json after the default JAX backend, so a CPU run never replaces the GPU's).
     variants: model variants stepped at ``variant_batch`` worlds, beside the default model
         (names in ``VARIANTS``: pyramidal cones, fewer contacts, fewer solver iterations, ...).
     variant_batch: worlds for each variant.
     """
     info = device_info()
+    if json_path is None:
+        backend = "gpu" if jax.default_backend() == "gpu" else "cpu"
+        json_path = Path(f"benchmarks/results/sim_{backend}.json")
     model = arm_hand_model()
     ex = Executor(model, ExecConfig(hold_time=10.0), vectorize="auto")
     rng = np.random.default_rng(0)
