@@ -92,7 +92,9 @@ class TrialResults:
     timings: dict[str, float] = dataclasses.field(default_factory=dict)
     """Seconds of the run's parts, summed over batches and rounds: 'worlds' (sampling them),
     'perception' (the simulated camera and ``perceive_frames``), 'execution' (the MJX program;
-    its first call includes its compile)."""
+    its first call includes its compile), and 'execution_round_N' (round N's part of it: a
+    later round runs the same compiled program on the same batch, so round 1 less round 2 is
+    about the compile)."""
     held_up: np.ndarray | None = None
     """The object was above half the lift height at some step of the pinch, lift and hold."""
     object_qpos: np.ndarray | None = None
@@ -399,7 +401,10 @@ def run_trials(
                     timings["perception"] += time.perf_counter() - t_part
                 t_part = time.perf_counter()
                 new = jax.device_get(ex(worlds, params, sub))
-                timings["execution"] += time.perf_counter() - t_part
+                dt = time.perf_counter() - t_part
+                timings["execution"] += dt
+                per_round = f"execution_round_{r + 1}"
+                timings[per_round] = timings.get(per_round, 0.0) + dt
                 if found is not None:
                     if r == 0:
                         collected.setdefault("perceived", []).append(found[: len(chunk)])

@@ -449,6 +449,10 @@ def test_the_first_round_keeps_its_own_failure_reason():
     tot = res.totals()
     assert sum(tot["first_round_failures"].values()) == 2
     assert [t["first_round_failure"] for t in res.to_dict()["trials"]] == res.first_round_failure
+    # each round's execution time on its own, adding up to the whole
+    t = res.timings
+    assert t["execution_round_1"] > 0 and t["execution_round_2"] > 0
+    assert t["execution_round_1"] + t["execution_round_2"] == pytest.approx(t["execution"])
 
 
 def test_a_new_round_starts_where_the_object_ended():
