@@ -1,4 +1,5 @@
-"""Why do trials fail? One round of the closed loop for a few objects, every trial explained.
+"""Why do trials fail? A round of the closed loop for a few objects (``--rounds``: more, for the
+trials that failed), every trial explained.
 
     python benchmarks/diagnose.py --objects "Salt shaker" "Butter box" --trials 8 --seed 1
 
@@ -39,7 +40,7 @@ from benchmarks.common import (  # noqa: E402
 )
 from sim.camera import CameraOptions, cast_worlds, perceive_worlds, world_geometry
 from sim.execute import APPROACH, PHASES, RETREAT, STUCK, VIA, WAIT, ExecConfig, ExecParams
-from sim.trials import TrialResults, executor_for
+from sim.trials import TrialResults, _next_round, executor_for
 from sim.world import WorldOptions, apply_to_model, sample_worlds
 
 
@@ -59,6 +60,9 @@ class Args:
     plans: bool = False
     """Print every printed trial's plans (each plan's candidates with their costs and IK
     errors), not only those of the trials where no candidate was reachable."""
+    rounds: int = 1
+    """Rounds of the whole action (as ``table1.py``'s): the trials that failed a round are
+    captured, perceived and run again from where their object ended up, and explained again."""
     param: tuple[str, ...] = ()
     """``NAME=VALUE`` for :meth:`sim.execute.ExecParams.create` (numbers), e.g.
     ``--param target_margin=0.06``; ``control.NAME=VALUE`` for
@@ -177,6 +181,8 @@ def diagnose(args: Args) -> None:
     """Run and print (see the module docstring); bad arguments stop before any compile."""
     if args.trials < 1:
         raise SystemExit(f"--trials must be at least 1; got {args.trials}")
+    if args.rounds < 1:
+        raise SystemExit(f"--rounds must be at least 1; got {args.rounds}")
     specs = resolve_objects_or_exit(args.objects)
     params = parse_params(args.param)
     wopts = WorldOptions(perception="tof")
@@ -190,112 +196,133 @@ def diagnose(args: Args) -> None:
         model = ex.model
         index = np.zeros(args.trials, int)
         worlds = sample_worlds(model, [spec], index, rng, wopts)
-        k_cam, k_run = jax.random.split(key)
-        scene, found, extra = perceive_worlds(model, worlds, k_cam, rng, CameraOptions())
-        # what each pixel truly saw (the same rays from the true camera poses)
-        _, seen = cast_worlds(world_geometry(model, worlds), extra["T_true"])
-        seen, labels = np.asarray(seen), np.asarray(extra["labels"])
-        target_geoms = [model.geom("object_box").id, model.geom("object_cyl").id]
-        worlds = dataclasses.replace(worlds, scene=scene)
-        out = jax.device_get(ex(worlds, params, k_run))
-        res = TrialResults(
-            object=[spec.name] * args.trials,
-            size_m=[spec.size_m] * args.trials,
-            success=np.asarray(out.success) & np.asarray(found),
-            attempts=np.asarray(out.attempts),
-            first_attempt_success=np.asarray(out.first_attempt_success) & np.asarray(found),
-            collisions=np.asarray(out.collisions),
-            finger_collisions=np.asarray(out.finger_collisions),
-            final_height=np.asarray(out.object_height),
-            reached=np.asarray(out.reached),
-            unreachable=np.asarray(out.unreachable),
-            finite=np.asarray(out.finite),
-            contact_points=np.asarray(out.contact_points),
-            retry=True,
-            seed=args.seed,
-            wall_time_s=0.0,
-            device="",
-            perceived=np.asarray(found),
-            held_up=np.asarray(out.held_up),
-            object_qpos=np.asarray(out.object_qpos),
-        )
-        reasons = res.failure_reasons()
+        pending, end_qpos = np.ones(args.trials, bool), None
+        for r in range(args.rounds):
+            if r > 0:  # the failed trials again from where their object ended up
+                worlds = _next_round(worlds, end_qpos, [spec] * args.trials, wopts)
+                key = jax.random.fold_in(key, r)
+            success, end_qpos = _round(args, spec, ex, reach, params, worlds, rng, key, pending, r)
+            pending &= ~success
+            if not pending.any():
+                break
+
+
+def _round(args: Args, spec, ex, reach, params, worlds, rng, key, pending, r: int):
+    """One round of the closed loop for every world, explained for the ``pending`` ones (those
+    not yet lifted); returns each world's success and its object's final pose."""
+    model = ex.model
+    k_cam, k_run = jax.random.split(key)
+    scene, found, extra = perceive_worlds(model, worlds, k_cam, rng, CameraOptions())
+    # what each pixel truly saw (the same rays from the true camera poses)
+    _, seen = cast_worlds(world_geometry(model, worlds), extra["T_true"])
+    seen, labels = np.asarray(seen), np.asarray(extra["labels"])
+    target_geoms = [model.geom("object_box").id, model.geom("object_cyl").id]
+    worlds = dataclasses.replace(worlds, scene=scene)
+    out = jax.device_get(ex(worlds, params, k_run))
+    res = TrialResults(
+        object=[spec.name] * args.trials,
+        size_m=[spec.size_m] * args.trials,
+        success=np.asarray(out.success) & np.asarray(found),
+        attempts=np.asarray(out.attempts),
+        first_attempt_success=np.asarray(out.first_attempt_success) & np.asarray(found),
+        collisions=np.asarray(out.collisions),
+        finger_collisions=np.asarray(out.finger_collisions),
+        final_height=np.asarray(out.object_height),
+        reached=np.asarray(out.reached),
+        unreachable=np.asarray(out.unreachable),
+        finite=np.asarray(out.finite),
+        contact_points=np.asarray(out.contact_points),
+        retry=True,
+        seed=args.seed,
+        wall_time_s=0.0,
+        device="",
+        perceived=np.asarray(found),
+        held_up=np.asarray(out.held_up),
+        object_qpos=np.asarray(out.object_qpos),
+    )
+    reasons = res.failure_reasons()
+    if r == 0:
         print(
             f"\n## {spec.name}: {int(res.success.sum())}/{args.trials} lifted, "
             f"first attempt {int(res.first_attempt_success.sum())}"
         )
-        arm_and_hand = {b for b in range(1, model.nbody) if b < model.body("object").id}
-        phase = np.asarray(out.traces["phase"])
-        qpos = np.asarray(out.traces["qpos"])
-        for w in range(args.trials):
-            if args.failures_only and res.first_attempt_success[w]:
-                continue
-            hidden = np.flatnonzero(np.asarray(worlds.hidden[w])).tolist() or "none"
-            centre = np.asarray(worlds.true_scene.target.mean[w])
-            err = np.linalg.norm(np.asarray(scene.target.mean[w]) - centre)
+    else:
+        print(
+            f"\n## {spec.name}, round {r + 1}: {int(res.success[pending].sum())} of the "
+            f"{int(pending.sum())} trials not lifted before lifted, first attempt "
+            f"{int(res.first_attempt_success[pending].sum())}"
+        )
+    arm_and_hand = {b for b in range(1, model.nbody) if b < model.body("object").id}
+    phase = np.asarray(out.traces["phase"])
+    qpos = np.asarray(out.traces["qpos"])
+    for w in range(args.trials):
+        if not pending[w] or (args.failures_only and res.first_attempt_success[w]):
+            continue
+        hidden = np.flatnonzero(np.asarray(worlds.hidden[w])).tolist() or "none"
+        centre = np.asarray(worlds.true_scene.target.mean[w])
+        err = np.linalg.norm(np.asarray(scene.target.mean[w]) - centre)
+        print(
+            f"- world {w}: {'OK ' if res.success[w] else 'FAIL'} "
+            f"{'first' if res.first_attempt_success[w] else '     '} attempts "
+            f"{res.attempts[w]} collisions {res.collisions[w]} fingers "
+            f"{res.finger_collisions[w].tolist()} hidden obstacle {hidden} perceived {bool(found[w])} "
+            f"centre error {100 * err:.1f} cm reached {bool(res.reached[w])} unreachable "
+            f"{bool(res.unreachable[w])} final height {100 * res.final_height[w]:.1f} cm"
+            + (f" reason: {reasons[w]}" if reasons[w] else "")
+        )
+        on_target = np.isin(seen[w], target_geoms)
+        lab, cnt = np.unique(labels[w][on_target], return_counts=True)
+        print(
+            f"    target pixels seen {int(on_target.sum())}, by perceived label "
+            f"(-1 none, 0 table, k: cluster k) {dict(zip(lab.tolist(), cnt.tolist(), strict=True))}"
+            f"; clusters found {int(np.asarray(extra['found_objects'][w]).sum())}"
+        )
+        p = phase[w]
+        cut = np.flatnonzero(np.diff(p)) + 1
+        runs = [
+            (PHASES[p[a]], (b - a) * ex.dt)
+            for a, b in zip(np.r_[0, cut], np.r_[cut, len(p)], strict=True)
+        ]
+        print("    phases: " + ", ".join(f"{n} {s:.2f} s" for n, s in runs))
+        m = apply_to_model(model, worlds, w)
+        d = mujoco.MjData(m)
+        d.mocap_pos[:] = np.asarray(worlds.mocap_pos[w])
+        # the steps that end an approach or start a back-off (a felt collision)
+        ends = np.flatnonzero(((p[:-1] == APPROACH) | (p[1:] == RETREAT)) & (p[1:] != p[:-1]))
+        for t in ends:
+            _, g_rot, pre, x, turn = _palm_at(m, d, p, t, qpos[w, t], out, w, params)
             print(
-                f"- world {w}: {'OK ' if res.success[w] else 'FAIL'} "
-                f"{'first' if res.first_attempt_success[w] else '     '} attempts "
-                f"{res.attempts[w]} collisions {res.collisions[w]} fingers "
-                f"{res.finger_collisions[w].tolist()} hidden obstacle {hidden} perceived {bool(found[w])} "
-                f"centre error {100 * err:.1f} cm reached {bool(res.reached[w])} unreachable "
-                f"{bool(res.unreachable[w])} final height {100 * res.final_height[w]:.1f} cm"
-                + (f" reason: {reasons[w]}" if reasons[w] else "")
+                f"    step {t} ({t * ex.dt:.2f} s) {PHASES[p[t]]} -> {PHASES[p[t + 1]]}: "
+                f"touching {_touching(m, d, arm_and_hand) or 'nothing'}; palm at "
+                f"{_cm(x - centre)} cm, {100 * np.linalg.norm(x - pre):.1f} cm from the "
+                f"pre-grasp pose {_cm(pre - centre)} cm (approach axis "
+                f"{np.round(g_rot[:, 2], 2).tolist()}), {turn:.0f} degrees from its rotation"
             )
-            on_target = np.isin(seen[w], target_geoms)
-            lab, cnt = np.unique(labels[w][on_target], return_counts=True)
-            print(
-                f"    target pixels seen {int(on_target.sum())}, by perceived label "
-                f"(-1 none, 0 table, k: cluster k) {dict(zip(lab.tolist(), cnt.tolist(), strict=True))}"
-                f"; clusters found {int(np.asarray(extra['found_objects'][w]).sum())}"
-            )
-            p = phase[w]
-            cut = np.flatnonzero(np.diff(p)) + 1
-            runs = [
-                (PHASES[p[a]], (b - a) * ex.dt)
-                for a, b in zip(np.r_[0, cut], np.r_[cut, len(p)], strict=True)
-            ]
-            print("    phases: " + ", ".join(f"{n} {s:.2f} s" for n, s in runs))
-            m = apply_to_model(model, worlds, w)
-            d = mujoco.MjData(m)
-            d.mocap_pos[:] = np.asarray(worlds.mocap_pos[w])
-            # the steps that end an approach or start a back-off (a felt collision)
-            ends = np.flatnonzero(((p[:-1] == APPROACH) | (p[1:] == RETREAT)) & (p[1:] != p[:-1]))
-            for t in ends:
-                _, g_rot, pre, x, turn = _palm_at(m, d, p, t, qpos[w, t], out, w, params)
-                print(
-                    f"    step {t} ({t * ex.dt:.2f} s) {PHASES[p[t]]} -> {PHASES[p[t + 1]]}: "
-                    f"touching {_touching(m, d, arm_and_hand) or 'nothing'}; palm at "
-                    f"{_cm(x - centre)} cm, {100 * np.linalg.norm(x - pre):.1f} cm from the "
-                    f"pre-grasp pose {_cm(pre - centre)} cm (approach axis "
-                    f"{np.round(g_rot[:, 2], 2).tolist()}), {turn:.0f} degrees from its rotation"
-                )
-            if args.timeline:
-                _print_timeline(m, d, p, qpos[w], out, w, params, centre, ex.dt, arm_and_hand)
-            for label, sc in (("true", worlds.true_scene), ("perceived", scene)):
-                for k in np.flatnonzero(np.asarray(sc.obstacle_mask[w])):
-                    rel = np.asarray(sc.obstacles.mean[w, k]) - centre
-                    std = np.sqrt(np.diag(np.asarray(sc.obstacles.cov[w, k])))
-                    print(f"    {label} obstacle {k}: at {_cm(rel)} cm, std {_cm(std)} cm")
-            if res.unreachable[w] or args.plans:
-                plans = _plans(
-                    ex, scene, w, phase, qpos, res.contact_points, float(params.contact_std)
-                )
-                _print_reach(reach, params, plans, centre)
-            for k, c in enumerate(np.asarray(res.contact_points[w])):
-                if np.all(np.isfinite(c)):
-                    rel = c - centre
-                    print(f"    attempt {k + 1}: felt at {_cm(rel)} cm from the target's centre")
-            # fingertips in the object's frame at the end of the recording
-            d.qpos[:] = qpos[w, -1]
-            mujoco.mj_forward(m, d)
-            ob = m.body("object").id
-            R, x = d.xmat[ob].reshape(3, 3), d.xpos[ob]
-            tips = (d.site_xpos[ex.site_ids[7:]] - x) @ R
-            print(
-                f"    end: fingertips in the object's frame (cm) {[_cm(t) for t in tips]}"
-                f" touching {_touching(m, d, arm_and_hand) or 'nothing'}"
-            )
+        if args.timeline:
+            _print_timeline(m, d, p, qpos[w], out, w, params, centre, ex.dt, arm_and_hand)
+        for label, sc in (("true", worlds.true_scene), ("perceived", scene)):
+            for k in np.flatnonzero(np.asarray(sc.obstacle_mask[w])):
+                rel = np.asarray(sc.obstacles.mean[w, k]) - centre
+                std = np.sqrt(np.diag(np.asarray(sc.obstacles.cov[w, k])))
+                print(f"    {label} obstacle {k}: at {_cm(rel)} cm, std {_cm(std)} cm")
+        if res.unreachable[w] or args.plans:
+            plans = _plans(ex, scene, w, phase, qpos, res.contact_points, float(params.contact_std))
+            _print_reach(reach, params, plans, centre)
+        for k, c in enumerate(np.asarray(res.contact_points[w])):
+            if np.all(np.isfinite(c)):
+                rel = c - centre
+                print(f"    attempt {k + 1}: felt at {_cm(rel)} cm from the target's centre")
+        # fingertips in the object's frame at the end of the recording
+        d.qpos[:] = qpos[w, -1]
+        mujoco.mj_forward(m, d)
+        ob = m.body("object").id
+        R, x = d.xmat[ob].reshape(3, 3), d.xpos[ob]
+        tips = (d.site_xpos[ex.site_ids[7:]] - x) @ R
+        print(
+            f"    end: fingertips in the object's frame (cm) {[_cm(t) for t in tips]}"
+            f" touching {_touching(m, d, arm_and_hand) or 'nothing'}"
+        )
+    return res.success, np.asarray(out.object_qpos)
 
 
 if __name__ == "__main__":

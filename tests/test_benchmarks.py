@@ -34,6 +34,8 @@ def test_diagnose_rejects_bad_arguments_before_running(capsys):
         diagnose.diagnose(diagnose.Args(param=("torque_threshold=0",)))
     with pytest.raises(SystemExit, match="--trials must be at least 1"):
         diagnose.diagnose(diagnose.Args(trials=0))
+    with pytest.raises(SystemExit, match="--rounds must be at least 1"):
+        diagnose.diagnose(diagnose.Args(rounds=0))
     assert capsys.readouterr().out == ""  # nothing ran
 
 
