@@ -24,6 +24,7 @@ def test_table1_rejects_an_unknown_compare_label_before_running(tmp_path: Path):
 def test_diagnose_rejects_bad_arguments_before_running(capsys):
     from benchmarks import diagnose
 
+    capsys.readouterr()  # what importing printed (mujoco.mjx's note on the missing warp)
     with pytest.raises(SystemExit, match="unknown object 'Salt shakr'"):
         diagnose.diagnose(diagnose.Args(objects=("Salt shakr",)))
     with pytest.raises(SystemExit, match="'torque_treshold=0.1'.*NAME=NUMBER.*torque_threshold"):
