@@ -149,11 +149,12 @@ def _palm_at(m, d, p, t: int, qpos_t, out, w: int, params):
     return a, g_rot, pre, x, turn
 
 
-def _print_timeline(m, d, p, qpos, out, w: int, params, centre, dt: float, hand) -> None:
+def _print_timeline(m, d, p, qpos, out, w: int, params, centre, dt: float, hand, tips) -> None:
     """World ``w``'s palm every 0.25 s of the attempts (``p``: its phases, ``qpos``: its joints):
     phase, distance to its attempt's pre-grasp pose, rotation from the grasp's, height above the
     target's centre, arm joints at a limit, the object's height and tilt, what the arm and hand
-    (the bodies ``hand``) touch."""
+    (the bodies ``hand``) touch, and while they touch the object the fingertips' (the sites
+    ``tips``) heights above the object's centre."""
     every = max(1, round(0.25 / dt))
     ob = m.body("object").id
     lim = m.jnt_range[:7]
@@ -169,6 +170,11 @@ def _print_timeline(m, d, p, qpos, out, w: int, params, centre, dt: float, hand)
             f"{100 * (d.xpos[ob][2] - centre[2]):4.1f} cm, tilt {tilt:3.0f} deg"
             + (f", joints {at} at a limit" if at else "")
             + (f"; touching {', '.join(touch)}" if (touch := _touching(m, d, hand)) else "")
+            + (
+                f"; fingertips {_cm(d.site_xpos[tips][:, 2] - d.xpos[ob][2])} cm above its centre"
+                if any(c.endswith("-object") for c in touch)
+                else ""
+            )
         )
 
 
@@ -299,7 +305,9 @@ def _round(args: Args, spec, ex, reach, params, worlds, rng, key, pending, r: in
                 f"{np.round(g_rot[:, 2], 2).tolist()}), {turn:.0f} degrees from its rotation"
             )
         if args.timeline:
-            _print_timeline(m, d, p, qpos[w], out, w, params, centre, ex.dt, arm_and_hand)
+            _print_timeline(
+                m, d, p, qpos[w], out, w, params, centre, ex.dt, arm_and_hand, ex.site_ids[7:]
+            )
         for label, sc in (("true", worlds.true_scene), ("perceived", scene)):
             for k in np.flatnonzero(np.asarray(sc.obstacle_mask[w])):
                 rel = np.asarray(sc.obstacles.mean[w, k]) - centre
