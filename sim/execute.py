@@ -1206,22 +1206,35 @@ class Executor:
         with jax.numpy_dtype_promotion("standard"), jax.numpy_rank_promotion("allow"):
             return self._episode(w, p, key, retry)
 
-    def __call__(self, worlds: Worlds, params: ExecParams, key) -> Outcome:
+    def __call__(self, worlds: Worlds, params: ExecParams, key, only=None) -> Outcome:
+        """Run every world's episode; returns their outcomes (leading axis: world).
+
+        ``only``: indices of the worlds whose outcomes are wanted (in that order; the outcome
+        has ``len(only)`` worlds), each run exactly as in the whole batch (its own key of the
+        batch's). One world after the other (``vectorize='map'``) runs only those, e.g. the
+        failed trials of a round again; a vmapped batch runs them all (its program has the
+        batch's size) and takes those."""
         retry = jnp.bool_(self.config.retry)
+        n = worlds.object_qpos.shape[0]
+        index = np.arange(n) if only is None else np.asarray(only, dtype=int).reshape(-1)
+        if index.size and (index.min() < 0 or index.max() >= n):
+            raise IndexError(f"only: world indices must lie in [0, {n}); got {index.tolist()}")
         with (
             jax.numpy_dtype_promotion("standard"),
             jax.numpy_rank_promotion("allow"),
             jax.default_matmul_precision("highest"),
         ):
             if self.vectorize == "vmap":
-                return self._jit(worlds, params, key, retry)
+                out = self._jit(worlds, params, key, retry)
+                return out if only is None else jax.tree.map(lambda x: x[index], out)
+            if not index.size:
+                raise ValueError("only: no world to run")
             # one world after the other through the one-world program: the batch's size does
             # not recompile (the demo's single worlds and the tests' batches of 4 share it)
-            n = worlds.object_qpos.shape[0]
             keys = jax.random.split(key, n)
             outs = [
                 self._jit_one(jax.tree.map(lambda x, i=i: x[i], worlds), params, keys[i], retry)
-                for i in range(n)
+                for i in index
             ]
             return jax.tree.map(lambda *xs: jnp.stack(xs), *outs)
 

@@ -400,7 +400,11 @@ def run_trials(
                     found = np.asarray(found)  # waits for the device
                     timings["perception"] += time.perf_counter() - t_part
                 t_part = time.perf_counter()
-                new = jax.device_get(ex(worlds, params, sub))
+                if r == 0:
+                    new = jax.device_get(ex(worlds, params, sub))
+                else:  # only the failed trials run again (one world at a time: only they run)
+                    again = np.flatnonzero(~np.asarray(out.success))
+                    new = _scatter(out, jax.device_get(ex(worlds, params, sub, only=again)), again)
                 dt = time.perf_counter() - t_part
                 timings["execution"] += dt
                 per_round = f"execution_round_{r + 1}"
@@ -507,6 +511,17 @@ def _execution_options(options: dict, wopts: WorldOptions, **config):
         **{k: v for k, v in options.items() if k in _FIELDS_CAMERA},
     )
     return config, params, camera
+
+
+def _scatter(out, part, index: np.ndarray):
+    """``out``'s outcome with the worlds ``index`` replaced by ``part``'s (in that order)."""
+
+    def put(a, b):
+        a = np.array(a)
+        a[index] = np.asarray(b)
+        return a
+
+    return jax.tree.map(put, out, part)
 
 
 def _merge_round(out, new, pending: np.ndarray):

@@ -82,6 +82,27 @@ def _planted(object_name: str, seed: int = 0):
     return out, planted, tip, spec
 
 
+def test_only_the_chosen_worlds_run_each_as_in_the_whole_batch():
+    """``Executor(..., only=...)`` (a later round's failed trials): the chosen worlds' outcomes,
+    in the order asked, equal the whole batch's for them (each world keeps its own key of the
+    batch's); a bad choice is refused."""
+    spec = resolve_objects("Soda can")[0]
+    ex = executor_for(spec, ExecConfig(retry=True, **CFG))
+    opts = WorldOptions(perception="exact")
+    w = sample_worlds(ex.model, [spec], np.zeros(3, int), np.random.default_rng(7), opts)
+    p, key = ExecParams.create(), jax.random.key(3)
+    whole = jax.device_get(ex(w, p, key))
+    part = jax.device_get(ex(w, p, key, only=[2, 0]))
+    for name in ("success", "attempts", "collisions", "object_qpos", "grasp_position"):
+        np.testing.assert_array_equal(
+            np.asarray(getattr(part, name)), np.asarray(getattr(whole, name))[[2, 0]], name
+        )
+    with pytest.raises(IndexError, match="only: world indices must lie in"):
+        ex(w, p, key, only=[3])
+    with pytest.raises(ValueError, match="only: no world to run"):
+        ex(w, p, key, only=[])
+
+
 @pytest.mark.parametrize("object_name", ["Water bottle"])
 def test_planted_obstacle_is_felt_by_finger1_and_the_retry_succeeds(object_name):
     # the paper's rule (every felt contact is an obstacle): the planted obstacle stands where
