@@ -179,7 +179,11 @@ class ExecParams:
     """Metres: the constant std of a felt contact's obstacle Gaussian (Eq. 13)."""
     grip_torque: Float[Array, ""]
     """N m: each finger joint closes with at most this torque (the thumb's: times
-    ``thumb_grip_ratio``)."""
+    ``thumb_grip_ratio``). 0.5 (was 0.8): the 20 g Sponge squeezed at 0.8 rose and tilted
+    within the pinch and fell in the lift (``diagnose.py --timeline`` Sponge seed 2 world 3).
+    Table I, 2-core CPU, the same worlds: seed 1 15 x 8 118/120 (0.8: 116), seed 2 117/120
+    (114), seeds 3 and 4 15 x 4 54/60 and 58/60 (the same); 1 trial dropped in the four, as
+    with 0.8."""
     thumb_grip_ratio: Float[Array, ""]
     """The thumb's joints close with this multiple of ``grip_torque``: the thumb opposes the two
     fingers, so with 2 the pinch's forces on the object balance (same phalanges, same torques
@@ -252,7 +256,7 @@ class ExecParams:
         filter_tau: float = 0.02,
         torque_noise: float = 0.003,
         contact_std: float = 0.015,
-        grip_torque: float = 0.8,
+        grip_torque: float = 0.5,
         thumb_grip_ratio: float = 2.0,
         lift_height: float = 0.10,
         reach_tolerance: float = 0.01,
