@@ -93,7 +93,8 @@ class TrialResults:
     """Seconds of the run's parts, summed over batches and rounds: 'worlds' (sampling them),
     'perception' (the simulated camera and ``perceive_frames``), 'execution' (the MJX program;
     its first call includes its compile), and 'execution_round_N' (round N's part of it: a
-    later round runs the same compiled program on the same batch, so round 1 less round 2 is
+    later round runs only the failed trials, one world at a time on the CPU; a vmapped batch
+    runs the same compiled program on the whole batch again, so there round 1 less round 2 is
     about the compile)."""
     held_up: np.ndarray | None = None
     """The object was above half the lift height at some step of the pinch, lift and hold."""
