@@ -1221,6 +1221,8 @@ class Executor:
         retry = jnp.bool_(self.config.retry)
         n = worlds.object_qpos.shape[0]
         index = np.arange(n) if only is None else np.asarray(only, dtype=int).reshape(-1)
+        if only is not None and not index.size:
+            raise ValueError("only: no world to run")
         if index.size and (index.min() < 0 or index.max() >= n):
             raise IndexError(f"only: world indices must lie in [0, {n}); got {index.tolist()}")
         with (
@@ -1231,8 +1233,6 @@ class Executor:
             if self.vectorize == "vmap":
                 out = self._jit(worlds, params, key, retry)
                 return out if only is None else jax.tree.map(lambda x: x[index], out)
-            if not index.size:
-                raise ValueError("only: no world to run")
             # one world after the other through the one-world program: the batch's size does
             # not recompile (the demo's single worlds and the tests' batches of 4 share it)
             keys = jax.random.split(key, n)

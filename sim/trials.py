@@ -404,7 +404,8 @@ def run_trials(
                 if r == 0:
                     new = jax.device_get(ex(worlds, params, sub))
                 else:  # only the failed trials run again (one world at a time: only they run)
-                    again = np.flatnonzero(~np.asarray(out.success))
+                    pending = ~np.asarray(out.success)
+                    again = np.flatnonzero(pending)
                     new = _scatter(out, jax.device_get(ex(worlds, params, sub, only=again)), again)
                 dt = time.perf_counter() - t_part
                 timings["execution"] += dt
@@ -431,7 +432,6 @@ def run_trials(
                         new.object_qpos,
                     )
                 else:
-                    pending = ~np.asarray(out.success)
                     used = used + pending
                     out = _merge_round(out, new, pending)
                 if np.all(np.asarray(out.success)[: len(chunk)]):
