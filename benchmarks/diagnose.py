@@ -40,7 +40,7 @@ from benchmarks.common import (  # noqa: E402
 )
 from sim.camera import CameraOptions, cast_worlds, perceive_worlds, world_geometry
 from sim.execute import APPROACH, PHASES, RETREAT, STUCK, VIA, WAIT, ExecConfig, ExecParams
-from sim.trials import TrialResults, _next_round, executor_for
+from sim.trials import TrialResults, _next_round, _scatter, executor_for
 from sim.world import WorldOptions, apply_to_model, sample_worlds
 
 
@@ -202,20 +202,22 @@ def diagnose(args: Args) -> None:
         model = ex.model
         index = np.zeros(args.trials, int)
         worlds = sample_worlds(model, [spec], index, rng, wopts)
-        pending, end_qpos = np.ones(args.trials, bool), None
+        pending, out = np.ones(args.trials, bool), None
         for r in range(args.rounds):
             if r > 0:  # the failed trials again from where their object ended up
-                worlds = _next_round(worlds, end_qpos, [spec] * args.trials, wopts)
+                worlds = _next_round(worlds, out.object_qpos, [spec] * args.trials, wopts)
                 key = jax.random.fold_in(key, r)
-            success, end_qpos = _round(args, spec, ex, reach, params, worlds, rng, key, pending, r)
+            success, out = _round(args, spec, ex, reach, params, worlds, rng, key, pending, r, out)
             pending &= ~success
             if not pending.any():
                 break
 
 
-def _round(args: Args, spec, ex, reach, params, worlds, rng, key, pending, r: int):
-    """One round of the closed loop for every world, explained for the ``pending`` ones (those
-    not yet lifted); returns each world's success and its object's final pose."""
+def _round(args: Args, spec, ex, reach, params, worlds, rng, key, pending, r: int, last=None):
+    """One round of the closed loop, explained for the ``pending`` worlds (those not yet
+    lifted). Every world is seen and perceived; after the first round only the pending ones
+    run (``Executor(..., only=)``, as ``run_trials``' rounds; the others keep ``last``, the
+    previous round's outcome). Returns each world's success and the round's outcome."""
     model = ex.model
     k_cam, k_run = jax.random.split(key)
     scene, found, extra = perceive_worlds(model, worlds, k_cam, rng, CameraOptions())
@@ -224,7 +226,11 @@ def _round(args: Args, spec, ex, reach, params, worlds, rng, key, pending, r: in
     seen, labels = np.asarray(seen), np.asarray(extra["labels"])
     target_geoms = [model.geom("object_box").id, model.geom("object_cyl").id]
     worlds = dataclasses.replace(worlds, scene=scene)
-    out = jax.device_get(ex(worlds, params, k_run))
+    if last is None:
+        out = jax.device_get(ex(worlds, params, k_run))
+    else:
+        idx = np.flatnonzero(pending)
+        out = _scatter(last, jax.device_get(ex(worlds, params, k_run, only=idx)), idx)
     res = TrialResults(
         object=[spec.name] * args.trials,
         size_m=[spec.size_m] * args.trials,
@@ -330,7 +336,7 @@ def _round(args: Args, spec, ex, reach, params, worlds, rng, key, pending, r: in
             f"    end: fingertips in the object's frame (cm) {[_cm(t) for t in tips]}"
             f" touching {_touching(m, d, arm_and_hand) or 'nothing'}"
         )
-    return res.success, np.asarray(out.object_qpos)
+    return res.success, out
 
 
 if __name__ == "__main__":
