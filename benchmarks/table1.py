@@ -110,6 +110,35 @@ def _failure_table(runs: dict[str, dict]) -> str:
     return "\n".join(lines)
 
 
+def _paired_table(runs: dict[str, dict]) -> str:
+    """Each run against the first, trial by trial (one call's runs share their worlds): how many
+    both lifted, neither, only the one or only the other, and a two-sided sign test on the trials
+    where they differ (``scipy.stats.binomtest``: how likely so uneven a split is if neither run
+    is better). Empty with one run, or without per-trial results (older JSON)."""
+    from scipy.stats import binomtest
+
+    labels = list(runs)
+    main = runs[labels[0]].get("per_trial", {}).get("success")
+    lines = []
+    for label in labels[1:]:
+        other = runs[label].get("per_trial", {}).get("success")
+        if main is None or other is None or len(other) != len(main):
+            continue
+        pairs = list(zip(main, other, strict=True))
+        both, neither = pairs.count(("1", "1")), pairs.count(("0", "0"))
+        only_main, only_other = pairs.count(("1", "0")), pairs.count(("0", "1"))
+        n = only_main + only_other
+        p = binomtest(only_main, n).pvalue if n else 1.0
+        lines.append(
+            f"- **{labels[0]}** against **{label}**: both lifted {both}, neither {neither}, only "
+            f"{labels[0]} {only_main}, only {label} {only_other} (two-sided sign test on the "
+            f"{n} that differ: p = {p:.3g})"
+        )
+    if not lines:
+        return ""
+    return "\n".join(["Trial by trial (the same worlds):", "", *lines])
+
+
 _CAMERA_FLAGS = ("support", "front_strip", "level", "table_edge", "flying_jump", "top_depth")
 
 
@@ -307,6 +336,8 @@ def main(
             _failure_table(runs),
             "",
         ]
+        if paired := _paired_table(runs):
+            md += [paired, ""]
         json.with_suffix(".md").write_text("\n".join(md))
         _plot(runs, json.with_suffix(".png"))
         return table
@@ -325,6 +356,12 @@ def main(
         # the options as given (--param's control.* as the numbers, not the ControlParams)
         d["options"] = {k: v for k, v in kw.items() if k != "control_params"}
         d["options"].update({k: v for k, v in overrides.items() if k.startswith("control.")})
+        # per trial, in run order (the same worlds in every run of one call): lifted and lifted
+        # at the first attempt, as strings of 0 and 1 (what the paired comparison needs)
+        d["per_trial"] = {
+            key: "".join("1" if t[key] else "0" for t in d["trials"])
+            for key in ("success", "first_attempt_success")
+        }
         del d["trials"]
         runs[label] = d
         t = d["total"]
@@ -338,6 +375,8 @@ def main(
         )
         table = write()
     print(table)
+    if paired := _paired_table(runs):
+        print(paired)
     print(f"wrote {json}, {json.with_suffix('.md')}, {json.with_suffix('.png')}")
 
 

@@ -134,3 +134,22 @@ def test_table1_writes_a_control_param_as_its_number(tmp_path: Path, monkeypatch
     assert doc["params"] == {"control.repel_margin": 0.06, "target_margin": 0.07}
     options = next(iter(doc["runs"].values()))["options"]
     assert options["control.repel_margin"] == 0.06 and "control_params" not in options
+
+
+def test_table1_pairs_the_runs_trial_by_trial_with_a_sign_test():
+    """Counted by hand: 7 trials, the closed loop alone lifts 3 and the blind grasp alone 1;
+    the two-sided sign test on those 4 is 2 * (C(4,0) + C(4,1)) / 2**4 = 0.625. Five trials
+    that only the first lifts: 2 / 2**5 = 0.0625."""
+
+    def run(success: str) -> dict:
+        return {"per_trial": {"success": success, "first_attempt_success": success}}
+
+    text = table1._paired_table({"tof": run("1110110"), "blind": run("0010011")})
+    assert "both lifted 2, neither 1, only tof 3, only blind 1" in text
+    assert "on the 4 that differ: p = 0.625" in text
+    text = table1._paired_table({"tof": run("11111"), "blind": run("00000")})
+    assert "only tof 5, only blind 0" in text and "p = 0.0625" in text
+    # one run, or a run without per-trial results (an older JSON), or other worlds: nothing
+    assert table1._paired_table({"tof": run("101")}) == ""
+    assert table1._paired_table({"tof": run("101"), "old": {}}) == ""
+    assert table1._paired_table({"tof": run("101"), "blind": run("1011")}) == ""
