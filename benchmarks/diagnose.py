@@ -40,7 +40,7 @@ from benchmarks.common import (  # noqa: E402
 )
 from sim.camera import CameraOptions, cast_worlds, perceive_worlds, world_geometry
 from sim.execute import APPROACH, PHASES, RETREAT, STUCK, VIA, WAIT, ExecConfig, ExecParams
-from sim.trials import TrialResults, _next_round, _scatter, executor_for
+from sim.trials import TrialResults, executor_for, next_round_worlds, run_pending
 from sim.world import WorldOptions, apply_to_model, sample_worlds
 
 
@@ -205,7 +205,7 @@ def diagnose(args: Args) -> None:
         pending, out = np.ones(args.trials, bool), None
         for r in range(args.rounds):
             if r > 0:  # the failed trials again from where their object ended up
-                worlds = _next_round(worlds, out.object_qpos, [spec] * args.trials, wopts)
+                worlds = next_round_worlds(worlds, out.object_qpos, [spec] * args.trials, wopts)
                 key = jax.random.fold_in(key, r)
             success, out = _round(args, spec, ex, reach, params, worlds, rng, key, pending, r, out)
             pending &= ~success
@@ -229,8 +229,7 @@ def _round(args: Args, spec, ex, reach, params, worlds, rng, key, pending, r: in
     if last is None:
         out = jax.device_get(ex(worlds, params, k_run))
     else:
-        idx = np.flatnonzero(pending)
-        out = _scatter(last, jax.device_get(ex(worlds, params, k_run, only=idx)), idx)
+        out = run_pending(ex, worlds, params, k_run, last, pending)
     res = TrialResults(
         object=[spec.name] * args.trials,
         size_m=[spec.size_m] * args.trials,

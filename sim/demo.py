@@ -30,7 +30,7 @@ import gaussgrasp as gg
 from .camera import CameraOptions, perceive_worlds
 from .execute import ExecConfig, ExecParams
 from .objects import ObjectSpec, resolve_objects
-from .trials import _next_round, executor_for
+from .trials import executor_for, next_round_worlds
 from .world import (
     TABLE_Z,
     WorldOptions,
@@ -130,7 +130,7 @@ def run_sim_demo(
             break
         if r > 0:  # from where the failed objects ended up, seen anew
             final = np.stack([np.asarray(outs[i].object_qpos[0]) for i in range(n)])
-            worlds = _next_round(worlds, final, specs, wopts)
+            worlds = next_round_worlds(worlds, final, specs, wopts)
         if progress:
             _bar(done_steps, steps, f"round {r + 1}: camera + perception", t0)
         key, k_cam = jax.random.split(key)

@@ -29,7 +29,14 @@ from .objects import ObjectSpec, resolve_objects
 from .tasks import DROP_POSITION, transport_worlds
 from .world import WorldOptions, posed_covariance, sample_worlds
 
-__all__ = ["TrialResults", "run_trials", "executor_for", "FAILURE_REASONS"]
+__all__ = [
+    "TrialResults",
+    "run_trials",
+    "executor_for",
+    "next_round_worlds",
+    "run_pending",
+    "FAILURE_REASONS",
+]
 
 FAILURE_REASONS = (
     "not perceived",  # the camera's frame showed no target (perception 'tof')
@@ -391,7 +398,9 @@ def run_trials(
             out, used = None, np.ones(bs, int)
             for r in range(rounds):
                 if r > 0:  # the failed trials start again from where their object ended up
-                    worlds = _next_round(worlds, out.object_qpos, [specs[i] for i in padded], wopts)
+                    worlds = next_round_worlds(
+                        worlds, out.object_qpos, [specs[i] for i in padded], wopts
+                    )
                 key, sub, k_cam = jax.random.split(key, 3)
                 found = None
                 t_part = time.perf_counter()
@@ -405,8 +414,7 @@ def run_trials(
                     new = jax.device_get(ex(worlds, params, sub))
                 else:  # only the failed trials run again (one world at a time: only they run)
                     pending = ~np.asarray(out.success)
-                    again = np.flatnonzero(pending)
-                    new = _scatter(out, jax.device_get(ex(worlds, params, sub, only=again)), again)
+                    new = run_pending(ex, worlds, params, sub, out, pending)
                 dt = time.perf_counter() - t_part
                 timings["execution"] += dt
                 per_round = f"execution_round_{r + 1}"
@@ -514,15 +522,19 @@ def _execution_options(options: dict, wopts: WorldOptions, **config):
     return config, params, camera
 
 
-def _scatter(out, part, index: np.ndarray):
-    """``out``'s outcome with the worlds ``index`` replaced by ``part``'s (in that order)."""
+def run_pending(ex, worlds, params, key, last, pending: np.ndarray):
+    """A later round of the whole action: only the ``pending`` worlds (boolean, one per world)
+    run again (``Executor(..., only=)``); the others keep ``last``, the previous round's outcome
+    (on the host). Returns the outcome of every world, as ``ex`` would."""
+    index = np.flatnonzero(pending)
+    part = jax.device_get(ex(worlds, params, key, only=index))
 
     def put(a, b):
         a = np.array(a)
         a[index] = np.asarray(b)
         return a
 
-    return jax.tree.map(put, out, part)
+    return jax.tree.map(put, last, part)
 
 
 def _merge_round(out, new, pending: np.ndarray):
@@ -549,7 +561,7 @@ def _merge_round(out, new, pending: np.ndarray):
     )
 
 
-def _next_round(worlds, object_qpos, specs: list[ObjectSpec], wopts: WorldOptions):
+def next_round_worlds(worlds, object_qpos, specs: list[ObjectSpec], wopts: WorldOptions):
     """The worlds of the next round: the object at ``object_qpos`` ``(world, 7)``, where the last
     round left it (the arm starts at home again; a non-finite pose keeps the old one). With
     'exact' perception the planner is told the object's new Gaussian."""

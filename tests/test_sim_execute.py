@@ -18,7 +18,7 @@ import gaussgrasp as gg
 import sim
 from sim.execute import ExecConfig, ExecParams
 from sim.objects import resolve_objects
-from sim.trials import executor_for
+from sim.trials import executor_for, run_pending
 from sim.world import WorldOptions, sample_worlds
 
 CFG = dict(max_attempts=3, attempt_time=4.5, hold_time=1.0)
@@ -97,6 +97,13 @@ def test_only_the_chosen_worlds_run_each_as_in_the_whole_batch():
         np.testing.assert_array_equal(
             np.asarray(getattr(part, name)), np.asarray(getattr(whole, name))[[2, 0]], name
         )
+    # a later round (run_pending): the pending worlds take the new run, the others keep the last
+    last = jax.tree.map(np.zeros_like, whole)
+    merged = run_pending(ex, w, p, key, last, np.array([True, False, True]))
+    for name in ("success", "object_qpos", "grasp_position"):
+        got, want = np.asarray(getattr(merged, name)), np.asarray(getattr(whole, name))
+        np.testing.assert_array_equal(got[[0, 2]], want[[0, 2]], name)
+        np.testing.assert_array_equal(got[1], np.zeros_like(want[1]), name)
     with pytest.raises(IndexError, match="only: world indices must lie in"):
         ex(w, p, key, only=[3])
     with pytest.raises(ValueError, match="only: no world to run"):
@@ -480,7 +487,7 @@ def test_a_new_round_starts_where_the_object_ended():
     """rounds > 1: the next round's world holds the object at the last round's final pose, and
     exact perception is told the Gaussian of the object at that pose (sample_worlds' own
     covariance for a yaw-only pose is the reference)."""
-    from sim.trials import _next_round
+    from sim.trials import next_round_worlds
 
     specs = resolve_objects(["Iced Tea box", "Mug"])
     ex = executor_for(specs[0], ExecConfig(retry=True, **CFG))
@@ -490,7 +497,7 @@ def test_a_new_round_starts_where_the_object_ended():
     q[0, :2] += [0.03, -0.02]  # moved and turned about the vertical by 0.4 rad
     yaw0 = 2 * np.arctan2(q[0, 6], q[0, 3])
     q[0, 3:] = [np.cos((yaw0 + 0.4) / 2), 0, 0, np.sin((yaw0 + 0.4) / 2)]
-    nxt = _next_round(w, q, specs, opts)
+    nxt = next_round_worlds(w, q, specs, opts)
     np.testing.assert_allclose(np.asarray(nxt.object_qpos), q, atol=1e-6)
     np.testing.assert_allclose(np.asarray(nxt.scene.target.mean[0]), q[0, :3], atol=1e-6)
     ref = specs[0].covariance(yaw0 + 0.4)
