@@ -159,6 +159,7 @@ def main(
     table_edge: bool = True,
     flying_jump: float = 0.01,
     top_depth: bool = True,
+    p_hidden: float = 0.5,
     variants: bool = False,
     compare: tuple[str, ...] = (),
     objects: tuple[str, ...] = (),
@@ -192,6 +193,9 @@ def main(
             (``sim.camera.CameraOptions.flying_jump``); 0: keeps them.
         top_depth: the support model measures the object's depth from its top face
             (``CameraOptions.top_depth``); off: as deep as it is wide.
+        p_hidden: probability of an occluded obstacle right behind the target, which the
+            fingers meet unexpectedly (``sim.world.WorldOptions.p_hidden``; 1: every world, the
+            worlds where the re-plan has work to do).
         variants: also run the same trials with the other front_strip, level, table_edge,
             flying_jump and top_depth settings, and the old grip.
         compare: further runs by their label (those of ``ablation`` and ``variants``, e.g.
@@ -223,6 +227,8 @@ def main(
     if objects:  # a misspelt name stops here, before any run
         resolve_objects_or_exit(objects)
     overrides = parse_exec_params(param)  # a bad one stops here, before any run
+    if not 0.0 <= p_hidden <= 1.0:  # also NaN
+        raise SystemExit(f"--p-hidden must be in [0, 1]; got {p_hidden}")
     info = device_info()
     base = dict(
         retry=not no_retry,
@@ -235,6 +241,7 @@ def main(
         table_edge=table_edge,
         flying_jump=flying_jump,
         top_depth=top_depth,
+        p_hidden=p_hidden,
         **exec_param_options(overrides),
     )
     tag = perception + (" blind" if no_retry else "")
@@ -297,6 +304,7 @@ def main(
             table_edge=table_edge,
             flying_jump=flying_jump,
             top_depth=top_depth,
+            p_hidden=p_hidden,
             params=overrides,
             device=info,
             hardware=hardware_name(info),
@@ -311,7 +319,9 @@ def main(
         md = [
             f"# Table I in simulation on {hardware_name(info)}",
             "",
-            f"{trials} trials per object, seed {seed}, {doc['date']}, jax {jax.__version__}, "
+            f"{trials} trials per object, seed {seed}, "
+            + (f"a hidden obstacle with probability {p_hidden:g}, " if p_hidden != 0.5 else "")
+            + f"{doc['date']}, jax {jax.__version__}, "
             f"mujoco {mujoco.__version__}; wall time {doc['wall_time_s']:.0f} s, compile included. "
             "'tof' = the closed loop (simulated SR4000 -> perceive_frames -> plan -> execution); "
             "'blind' = no re-plan after a felt collision; 'exact' = the true Gaussians; "

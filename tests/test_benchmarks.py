@@ -66,6 +66,8 @@ def test_table1_rejects_a_bad_param_before_running(tmp_path: Path):
         table1.main(
             trials=1, objects=("Sponge",), param=("target_margn=0.08",), json=tmp_path / "t.json"
         )
+    with pytest.raises(SystemExit, match="--p-hidden must be in"):
+        table1.main(trials=1, objects=("Sponge",), p_hidden=1.5, json=tmp_path / "t.json")
     assert not (tmp_path / "t.json").exists()
 
 
@@ -126,12 +128,16 @@ def test_table1_writes_a_control_param_as_its_number(tmp_path: Path, monkeypatch
         trials=1,
         objects=("Sponge",),
         param=("control.repel_margin=0.06", "target_margin=0.07"),
+        p_hidden=1.0,
         json=out,
     )
     assert float(seen["control_params"].repel_margin) == pytest.approx(0.06)
     assert seen["target_margin"] == pytest.approx(0.07)
+    assert seen["p_hidden"] == 1.0
     doc = json.loads(out.read_text())
     assert doc["params"] == {"control.repel_margin": 0.06, "target_margin": 0.07}
+    assert doc["p_hidden"] == 1.0
+    assert "a hidden obstacle with probability 1," in out.with_suffix(".md").read_text()
     options = next(iter(doc["runs"].values()))["options"]
     assert options["control.repel_margin"] == 0.06 and "control_params" not in options
 
