@@ -205,7 +205,15 @@ class ExecParams:
     """Seconds: a transit to the pre-grasp pose that has not come 5 mm closer in this long (the
     vector field held by a joint limit, e.g. the wrist's roll on the way to a top-down grasp, or
     by its repellers) goes on in joint space, straight to the IK solution of the pre-grasp pose
-    (the repellers still act). Large: never."""
+    (the repellers still act), unless it stalled at the pre-grasp pose (``stall_approach``).
+    Large: never."""
+    stall_approach: Float[Array, ""]
+    """Metres: a stall within this distance (and 0.1 rad) of the pre-grasp pose goes on to the
+    approach, as one held there 2.5 s does, not in joint space: the straight way to the IK
+    solution can swing the hand round through the wrist's limit into an obstacle beside
+    (diagnose.py Butter box seed 1, world 6: held 1.3 cm and 5 degrees off a top grasp by the
+    flange's roll at its limit, turned to 43 degrees in joint space, felt the obstacle, and again
+    after the re-plan; the time ran out). 0: joint space there too (before 2026-12-18)."""
     stall_turn: Float[Array, ""]
     """Radians: a transit to the pre-grasp pose whose rotation error has grown this far above
     its smallest so far goes on in joint space too (as a stalled one, ``stall_time``): the
@@ -261,6 +269,7 @@ class ExecParams:
         lift_height: float = 0.10,
         reach_tolerance: float = 0.01,
         stall_time: float = 0.75,
+        stall_approach: float = 0.03,
         stall_turn: float = 0.26,
         target_margin: float = 0.08,
         table_margin: float = 0.008,
@@ -291,6 +300,7 @@ class ExecParams:
             lift_height=lift_height,
             reach_tolerance=reach_tolerance,
             stall_time=stall_time,
+            stall_approach=stall_approach,
             stall_turn=stall_turn,
             target_margin=target_margin,
             drop_tolerance=drop_tolerance,
@@ -706,7 +716,9 @@ class Executor:
         arrived = (err < 0.01) & (rot_err < 0.05)
         # the table repeller or a joint limit can hold the hand a little off the pre-grasp pose
         late = (st.t_phase * self.dt > 2.5) & (err < 0.03) & (rot_err < 0.1)
-        new_phase = jnp.where((ph == PRE) & (arrived | late), APPROACH, new_phase)
+        # ... and so does a stall there (ExecParams.stall_approach), not in joint space
+        held = (st.t_stall * self.dt > p.stall_time) & (err < p.stall_approach) & (rot_err < 0.1)
+        new_phase = jnp.where((ph == PRE) & (arrived | late | held), APPROACH, new_phase)
         near = (err < 0.02) & (rot_err < 0.1)
         new_phase = jnp.where((ph == VIA) & (near | late), PRE, new_phase)
         new_phase = jnp.where(

@@ -1,6 +1,7 @@
 """Grasp execution in MJX (sim.execute, sim.run_trials): exact knowledge grasps every Table I
 object, a planted obstacle is felt by the finger that hits it and only then and the retry
-succeeds, a stalled transit (or one that turns away from the grasp) goes on in joint space, and
+succeeds, a stalled transit (or one that turns away from the grasp) goes on in joint space (one
+stalled at the pre-grasp pose goes on to the approach), and
 long random batches stay finite.
 
 CPU-sized: every test uses the same two compiled programs (retry on / off) and batches of 4."""
@@ -196,6 +197,33 @@ def test_a_transit_that_turns_away_from_the_grasp_goes_on_in_joint_space():
     assert np.all(never.finger_collisions[:, 0] >= 1)  # the thumb felt the obstacle
     assert np.all(turned.reached) and np.all(turned.success), turned.object_height
     assert np.all(turned.collisions == 0), turned.finger_collisions
+
+
+def test_a_stall_at_the_pre_grasp_pose_goes_on_to_the_approach():
+    """A top-down grasp of the Butter box beside a visible obstacle (world 6 of
+    ``benchmarks/diagnose.py --objects 'Butter box' --seed 1 --trials 16``, known exactly here;
+    world 1 of it beside, which needs no help): the flange's roll at its limit holds the hand
+    1.3 cm and 5 degrees off the pre-grasp pose. In joint space (``stall_approach=0``, the rule
+    before 2026-12-18) the straight way to the IK solution swung the hand round into the
+    obstacle, the re-plan did the same and the time ran out; going on to the approach from
+    there (the default) lifts it without a felt contact."""
+    spec = resolve_objects("Butter box")[0]
+    ex = executor_for(spec, ExecConfig(retry=True, **CFG))
+    rng = np.random.default_rng([1, zlib.crc32(b"Butter box")])  # diagnose.py's stream
+    rng.integers(2**31)
+    w = sample_worlds(ex.model, [spec], np.zeros(16, int), rng, WorldOptions(perception="tof"))
+    w = dataclasses.replace(w, scene=w.true_scene)
+    w = jax.tree.map(lambda x: x[np.array([6, 1, 6, 1])], w)
+    out = {
+        sa: jax.device_get(ex(w, ExecParams.create(stall_approach=sa), jax.random.key(0)))
+        for sa in (0.0, 0.03)
+    }
+    joint, approach = out[0.0], out[0.03]
+    assert np.all(joint.finite) and np.all(approach.finite)
+    assert not np.any(joint.success[[0, 2]]), joint.object_height
+    assert np.all(joint.collisions[[0, 2]] >= 1), joint.collisions
+    assert np.all(approach.success), approach.object_height
+    assert np.all(approach.collisions == 0), approach.finger_collisions
 
 
 def test_the_balanced_pinch_keeps_a_light_object_where_it_was():
