@@ -63,6 +63,9 @@ class Args:
     rounds: int = 1
     """Rounds of the whole action (as ``table1.py``'s): the trials that failed a round are
     captured, perceived and run again from where their object ended up, and explained again."""
+    p_hidden: float = 0.5
+    """Probability of an occluded obstacle right behind the target
+    (``sim.world.WorldOptions.p_hidden``; 1: every world), as ``table1.py --p-hidden``."""
     param: tuple[str, ...] = ()
     """``NAME=VALUE`` for :meth:`sim.execute.ExecParams.create` (numbers), e.g.
     ``--param target_margin=0.06``; ``control.NAME=VALUE`` for
@@ -189,9 +192,11 @@ def diagnose(args: Args) -> None:
         raise SystemExit(f"--trials must be at least 1; got {args.trials}")
     if args.rounds < 1:
         raise SystemExit(f"--rounds must be at least 1; got {args.rounds}")
+    if not 0.0 <= args.p_hidden <= 1.0:  # also NaN
+        raise SystemExit(f"--p-hidden must be in [0, 1]; got {args.p_hidden}")
     specs = resolve_objects_or_exit(args.objects)
     params = parse_params(args.param)
-    wopts = WorldOptions(perception="tof")
+    wopts = WorldOptions(perception="tof", p_hidden=args.p_hidden)
     config = ExecConfig(record=True)
     for spec in specs:
         # each object's worlds from its own stream: the same whichever objects are listed

@@ -37,6 +37,8 @@ def test_diagnose_rejects_bad_arguments_before_running(capsys):
         diagnose.diagnose(diagnose.Args(trials=0))
     with pytest.raises(SystemExit, match="--rounds must be at least 1"):
         diagnose.diagnose(diagnose.Args(rounds=0))
+    with pytest.raises(SystemExit, match="--p-hidden must be in"):
+        diagnose.diagnose(diagnose.Args(p_hidden=-0.1))
     assert capsys.readouterr().out == ""  # nothing ran
 
 
