@@ -134,6 +134,7 @@ def _print_reach(reach, params, plans, centre) -> None:
                 f"{100 * seeds.delta[i]:.1f} cm at {rel} cm; IK error grasp "
                 f"{1000 * info['grasp_err'][i]:.1f} mm {info['grasp_rot_err'][i]:.3f} rad, pre "
                 f"{1000 * info['pre_err'][i]:.1f} mm {info['pre_rot_err'][i]:.3f} rad"
+                + ("" if info["clear"][i] else "; way in blocked by an obstacle")
             )
 
 

@@ -59,6 +59,7 @@ from jaxtyping import Array, Float
 from mujoco import mjx
 
 import gaussgrasp as gg
+from gaussgrasp.gaussian import whitening
 from gaussgrasp.plan import SearchParams, make_grid, plan_seeds
 from gaussgrasp.types import check_non_negative, pytree_dataclass
 
@@ -213,7 +214,21 @@ class ExecParams:
     solution can swing the hand round through the wrist's limit into an obstacle beside
     (diagnose.py Butter box seed 1, world 6: held 1.3 cm and 5 degrees off a top grasp by the
     flange's roll at its limit, turned to 43 degrees in joint space, felt the obstacle, and again
-    after the re-plan; the time ran out). 0: joint space there too (before 2026-12-18)."""
+    after the re-plan; the time ran out). Such a hand ends a little off the planned grasp pose
+    (the four stalled Butter box worlds of ``test_a_stalled_transit_goes_on_in_joint_space``: 1
+    reached it within ``reach_tolerance`` against 3 in joint space; all four lifted it; Table I
+    seeds 1, 2 and 4 on the 2-core CPU trial by trial the same). 0: joint space there too (before
+    2026-12-18)."""
+    approach_clearance: Float[Array, ""]
+    """Mahalanobis distance: a candidate whose hand points, moved back along its approach axis
+    to where the approach passes (3-12 cm), come this close to a perceived obstacle's Gaussian
+    has its way in blocked; the best reachable candidate with a clear way is taken when there is
+    one (the paper's cost looks at the grasp pose only: a side grasp's approach ran the palm into
+    a short visible obstacle on its line, diagnose.py Nivea seed 1 --p-hidden 1, world 0).
+    0 (the default): off. Not on by default: measured at 2.0 on the 2-core CPU, closed loop,
+    Table I seed 1 15 x 8 trial by trial the same (118/120), seed 2 116/120 against 117 (a Salt
+    shaker), seed 1 15 x 4 with a hidden obstacle in every world 54/60 against 53: no measurable
+    gain."""
     stall_turn: Float[Array, ""]
     """Radians: a transit to the pre-grasp pose whose rotation error has grown this far above
     its smallest so far goes on in joint space too (as a stalled one, ``stall_time``): the
@@ -271,6 +286,7 @@ class ExecParams:
         stall_time: float = 0.75,
         stall_approach: float = 0.03,
         stall_turn: float = 0.26,
+        approach_clearance: float = 0.0,
         target_margin: float = 0.08,
         table_margin: float = 0.008,
         expected_contacts: bool = True,
@@ -302,6 +318,7 @@ class ExecParams:
             stall_time=stall_time,
             stall_approach=stall_approach,
             stall_turn=stall_turn,
+            approach_clearance=approach_clearance,
             target_margin=target_margin,
             drop_tolerance=drop_tolerance,
             carry_speed=carry_speed,
@@ -517,7 +534,8 @@ class Executor:
         both within ``reach_tolerance`` and 0.05 rad from one start), ``ok_here`` (from ``q``),
         ``q_goal`` / ``q_pre`` (the IK solutions from the first such start), and the best errors
         over the starts: ``grasp_err`` / ``pre_err`` (metres), ``grasp_rot_err`` /
-        ``pre_rot_err`` (radians). ``benchmarks/diagnose.py`` prints them for a failed re-plan."""
+        ``pre_rot_err`` (radians), ``clear`` (the way in keeps clear of the perceived obstacles,
+        :attr:`ExecParams.approach_clearance`). ``benchmarks/diagnose.py`` prints them for a failed re-plan."""
         seeds = plan_seeds(scene, self.hand, p.search, self.grid)
         starts = jnp.concatenate([q[None], jnp.asarray(self.q_starts)])
 
@@ -548,6 +566,7 @@ class Executor:
 
         info = jax.vmap(reach)(seeds.position, seeds.rotation)
         info["ok"] = info["ok"] & jnp.isfinite(seeds.cost)
+        info["clear"] = self._way_in_clear(seeds, scene, p.approach_clearance)
         return seeds, info
 
     def _choose(self, p: ExecParams, scene: gg.Scene, q):
@@ -558,16 +577,36 @@ class Executor:
         stalled transit."""
         seeds, info = self.reach_seeds(p, scene, q)
         ok, ok_here, q_goal, q_pre = info["ok"], info["ok_here"], info["q_goal"], info["q_pre"]
+        # a clear way in first (ExecParams.approach_clearance), when one is reachable
         # the first reachable (seeds are sorted by cost), or one as good (within 2% of its cost)
         # that IK reaches from the current joints: the controller starts from there (from
         # another start configuration it can stall at a joint limit on the way, e.g. the wrist's
         # roll for a top-down grasp). The seeds are other ways to grasp (plan_seeds), so a worse
         # one is not taken only for being reachable from here
+        ok = jnp.where(jnp.any(ok & info["clear"]), ok & info["clear"], ok)
         best = seeds.cost[jnp.argmax(ok)]
         as_good = ok & (seeds.cost <= best + 0.02 * jnp.abs(best))
         k = jnp.argmax(ok.astype(jnp.int32) * (1 + (ok_here & as_good)))
         grasp = jax.tree.map(lambda x: x[k], seeds)
         return grasp, ok[k], q_goal[k], q_pre[k]
+
+    @staticmethod
+    def _way_in_clear(seeds: gg.Grasp, scene: gg.Scene, clearance) -> jax.Array:
+        """``(seed,)``: the approach to each candidate keeps its hand points at least
+        ``clearance`` (Mahalanobis) from every perceived obstacle (:attr:`ExecParams.
+        approach_clearance`; 0: all clear)."""
+        ob = scene.obstacles
+        mask = scene.obstacle_mask
+        cov = jnp.where(mask[:, None, None], ob.cov, jnp.eye(3, dtype=ob.cov.dtype))
+        W = whitening(gg.Gaussian(ob.mean, cov))  # (K, 3, 3)
+        back = jnp.array([0.03, 0.06, 0.09, 0.12], jnp.float32)
+        z = seeds.rotation[:, :, 2]  # (S, 3)
+        pts = seeds.finger_points[:, None] - back[None, :, None, None] * z[:, None, None]
+        d = pts[:, :, :, None, :] - ob.mean[None, None, None]  # (S, B, P, K, 3)
+        u = jnp.einsum("kij,sbpkj->sbpki", W, d)
+        dist = jnp.sqrt(jnp.sum(u * u, -1))
+        near = jnp.any((dist < clearance) & mask[None, None, None], axis=(1, 2, 3))
+        return ~near
 
     def _control(
         self,

@@ -149,8 +149,9 @@ def test_a_stalled_transit_goes_on_in_joint_space():
     """Top-down grasps of the flat Butter box: on the way from the side-approach home the vector
     field can turn the wrist's roll into its limit and hold the hand 1-2 cm off the pre-grasp
     pose for good (IK, free of the path, reaches it). With ``stall_time`` the transit goes on in
-    joint space to the pre-grasp's IK solution; without it (never) those worlds never close.
-    The batch: four worlds (of seeds 0, 0, 1, 2) whose transit stalled without it."""
+    joint space to the pre-grasp's IK solution (``stall_approach=0``: also when held near the
+    pre-grasp pose); without it (never) those worlds never close. The batch: four worlds (of
+    seeds 0, 0, 1, 2) whose transit stalled without it."""
     spec = resolve_objects("Butter box")[0]
     ex = executor_for(spec, ExecConfig(retry=True, **CFG))
     opts = WorldOptions(perception="exact", p_hidden=0.0, max_visible=0)
@@ -166,10 +167,16 @@ def test_a_stalled_transit_goes_on_in_joint_space():
     )
     reached = {}
     for stall in (1000.0, 0.75):
-        out = jax.device_get(ex(w, ExecParams.create(stall_time=stall), jax.random.key(0)))
+        p = ExecParams.create(stall_time=stall, stall_approach=0.0)  # joint space, also near
+        out = jax.device_get(ex(w, p, jax.random.key(0)))
         assert np.all(out.finite)
         reached[stall] = int(np.sum(out.reached))
     assert reached[1000.0] <= 1 and reached[0.75] >= 3, reached
+    # the default (stall_approach 3 cm): those held 1-2 cm off go on to the approach from there
+    # instead; they end a little off the planned grasp pose (1 of 4 reached it, measured) but
+    # every world lifts the box
+    out = jax.device_get(ex(w, ExecParams.create(), jax.random.key(0)))
+    assert np.all(out.success), out.object_height
 
 
 def test_a_transit_that_turns_away_from_the_grasp_goes_on_in_joint_space():
@@ -539,3 +546,54 @@ def test_a_new_round_starts_where_the_object_ended():
         sim.run_trials("mug", 1, seed=0, rounds=2, perception="front_view")
     with pytest.raises(ValueError, match="rounds"):
         sim.run_trials("mug", 1, seed=0, rounds=0)
+
+
+def test_a_candidate_whose_way_in_passes_an_obstacle_is_blocked():
+    """``Executor._way_in_clear`` against a numpy reference: each candidate's hand points moved
+    back 3-12 cm along its approach axis, their Mahalanobis distances to the real obstacles. A
+    top-down candidate whose way in passes through an obstacle above it is blocked, a side one
+    beside it is clear, a padded slot (even a degenerate one) blocks nothing, and 0 is off."""
+    import types
+
+    from sim.execute import Executor
+
+    rng = np.random.default_rng(0)
+    pts = rng.normal(0.0, 0.02, (10, 3))
+    down = np.diag([1.0, -1.0, -1.0])  # approach axis -z: the way in comes from above
+    side = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])  # z = (1, 0, 0)
+    seeds = types.SimpleNamespace(
+        rotation=jnp.asarray(np.stack([down, side]), jnp.float32),
+        finger_points=jnp.asarray(np.stack([pts, pts]), jnp.float32),
+    )
+    means = np.array([[0.0, 0.0, 0.10], [-0.08, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    covs = np.stack([np.diag([0.02**2] * 3)] * 2 + [np.zeros((3, 3))])
+    mask = np.array([True, False, False])  # the second would block the side one
+    scene = gg.Scene(
+        target=gg.Gaussian(jnp.zeros(3), jnp.eye(3) * 1e-3),
+        obstacles=gg.Gaussian(jnp.asarray(means, jnp.float32), jnp.asarray(covs, jnp.float32)),
+        obstacle_mask=jnp.asarray(mask),
+        table_z=jnp.float32(-0.1),
+    )
+
+    def reference(clearance):
+        out = []
+        for R, P in zip((down, side), (pts, pts), strict=True):
+            d = [
+                np.sqrt((q - means[k]) @ np.linalg.solve(covs[k], q - means[k]))
+                for s in (0.03, 0.06, 0.09, 0.12)
+                for q in P - s * R[:, 2]
+                for k in np.flatnonzero(mask)
+            ]
+            out.append(min(d) >= clearance)
+        return out
+
+    for c in (2.0, 0.5, 0.0):
+        got = np.asarray(Executor._way_in_clear(seeds, scene, jnp.float32(c)))
+        assert got.tolist() == reference(c), (c, got)
+    assert np.asarray(Executor._way_in_clear(seeds, scene, jnp.float32(2.0))).tolist() == [
+        False,
+        True,
+    ]
+    mask[1] = True  # now the obstacle beside blocks the side candidate's way in too
+    scene = dataclasses.replace(scene, obstacle_mask=jnp.asarray(mask))
+    assert not np.any(np.asarray(Executor._way_in_clear(seeds, scene, jnp.float32(2.0))))
