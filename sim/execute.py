@@ -534,8 +534,9 @@ class Executor:
         both within ``reach_tolerance`` and 0.05 rad from one start), ``ok_here`` (from ``q``),
         ``q_goal`` / ``q_pre`` (the IK solutions from the first such start), and the best errors
         over the starts: ``grasp_err`` / ``pre_err`` (metres), ``grasp_rot_err`` /
-        ``pre_rot_err`` (radians), ``clear`` (the way in keeps clear of the perceived obstacles,
-        :attr:`ExecParams.approach_clearance`). ``benchmarks/diagnose.py`` prints them for a failed re-plan."""
+        ``pre_rot_err`` (radians), ``clear`` (the way in keeps clear of the perceived
+        obstacles, :attr:`ExecParams.approach_clearance`). ``benchmarks/diagnose.py`` prints
+        them for a failed re-plan."""
         seeds = plan_seeds(scene, self.hand, p.search, self.grid)
         starts = jnp.concatenate([q[None], jnp.asarray(self.q_starts)])
 
@@ -577,12 +578,12 @@ class Executor:
         stalled transit."""
         seeds, info = self.reach_seeds(p, scene, q)
         ok, ok_here, q_goal, q_pre = info["ok"], info["ok_here"], info["q_goal"], info["q_pre"]
-        # a clear way in first (ExecParams.approach_clearance), when one is reachable
         # the first reachable (seeds are sorted by cost), or one as good (within 2% of its cost)
         # that IK reaches from the current joints: the controller starts from there (from
         # another start configuration it can stall at a joint limit on the way, e.g. the wrist's
         # roll for a top-down grasp). The seeds are other ways to grasp (plan_seeds), so a worse
-        # one is not taken only for being reachable from here
+        # one is not taken only for being reachable from here. A clear way in first
+        # (ExecParams.approach_clearance), when one is reachable
         ok = jnp.where(jnp.any(ok & info["clear"]), ok & info["clear"], ok)
         best = seeds.cost[jnp.argmax(ok)]
         as_good = ok & (seeds.cost <= best + 0.02 * jnp.abs(best))
