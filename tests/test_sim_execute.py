@@ -179,6 +179,20 @@ def test_a_stalled_transit_goes_on_in_joint_space():
     assert np.all(out.success), out.object_height
 
 
+def _diagnose_worlds(name: str, seed: int, trials: int, picks: list[int]):
+    """``benchmarks/diagnose.py --objects NAME --seed SEED --trials TRIALS``'s worlds (its
+    stream), the planner told the true scene, those of ``picks`` in that order; with the
+    retrying executor of the tests' config."""
+    spec = resolve_objects(name)[0]
+    ex = executor_for(spec, ExecConfig(retry=True, **CFG))
+    rng = np.random.default_rng([seed, zlib.crc32(name.encode())])
+    rng.integers(2**31)  # diagnose.py's key
+    opts = WorldOptions(perception="tof")
+    w = sample_worlds(ex.model, [spec], np.zeros(trials, int), rng, opts)
+    w = dataclasses.replace(w, scene=w.true_scene)
+    return ex, jax.tree.map(lambda x: x[np.asarray(picks)], w)
+
+
 def test_a_transit_that_turns_away_from_the_grasp_goes_on_in_joint_space():
     """Top-down grasps of the flat Sponge beside a tall obstacle (worlds 3 and 7 of
     ``benchmarks/diagnose.py --objects Sponge --seed 2``, known exactly here): on the way across
@@ -187,13 +201,7 @@ def test_a_transit_that_turns_away_from_the_grasp_goes_on_in_joint_space():
     its open thumb in the obstacle, and every re-plan did the same. With ``stall_turn`` the
     transit goes on in joint space once the error has grown 15 degrees: both worlds reach the
     grasp without a felt contact and lift the Sponge; without it (never) neither reaches it."""
-    spec = resolve_objects("Sponge")[0]
-    ex = executor_for(spec, ExecConfig(retry=True, **CFG))
-    rng = np.random.default_rng([2, zlib.crc32(b"Sponge")])  # diagnose.py's stream
-    rng.integers(2**31)
-    w = sample_worlds(ex.model, [spec], np.zeros(8, int), rng, WorldOptions(perception="tof"))
-    w = dataclasses.replace(w, scene=w.true_scene)
-    w = jax.tree.map(lambda x: x[np.array([3, 7, 3, 7])], w)
+    ex, w = _diagnose_worlds("Sponge", seed=2, trials=8, picks=[3, 7, 3, 7])
     out = {
         turn: jax.device_get(ex(w, ExecParams.create(stall_turn=turn), jax.random.key(0)))
         for turn in (100.0, 0.26)
@@ -214,13 +222,7 @@ def test_a_stall_at_the_pre_grasp_pose_goes_on_to_the_approach():
     before 2026-12-18) the straight way to the IK solution swung the hand round into the
     obstacle, the re-plan did the same and the time ran out; going on to the approach from
     there (the default) lifts it without a felt contact."""
-    spec = resolve_objects("Butter box")[0]
-    ex = executor_for(spec, ExecConfig(retry=True, **CFG))
-    rng = np.random.default_rng([1, zlib.crc32(b"Butter box")])  # diagnose.py's stream
-    rng.integers(2**31)
-    w = sample_worlds(ex.model, [spec], np.zeros(16, int), rng, WorldOptions(perception="tof"))
-    w = dataclasses.replace(w, scene=w.true_scene)
-    w = jax.tree.map(lambda x: x[np.array([6, 1, 6, 1])], w)
+    ex, w = _diagnose_worlds("Butter box", seed=1, trials=16, picks=[6, 1, 6, 1])
     out = {
         sa: jax.device_get(ex(w, ExecParams.create(stall_approach=sa), jax.random.key(0)))
         for sa in (0.0, 0.03)
