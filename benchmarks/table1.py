@@ -114,29 +114,55 @@ def _paired_table(runs: dict[str, dict]) -> str:
     """Each run against the first, trial by trial (one call's runs share their worlds): how many
     both lifted, neither, only the one or only the other, and a two-sided sign test on the trials
     where they differ (``scipy.stats.binomtest``: how likely so uneven a split is if neither run
-    is better). Empty with one run, or without per-trial results (older JSON)."""
+    is better); the same for clean grasps (lifted, the hand never touching an obstacle:
+    ``TrialResults.obstacle_contact_steps``) where both runs have them. Empty with one run, or
+    without per-trial results (older JSON)."""
     from scipy.stats import binomtest
 
     labels = list(runs)
-    main = runs[labels[0]].get("per_trial", {}).get("success")
     lines = []
-    for label in labels[1:]:
-        other = runs[label].get("per_trial", {}).get("success")
-        if main is None or other is None or len(other) != len(main):
-            continue
-        pairs = list(zip(main, other, strict=True))
-        both, neither = pairs.count(("1", "1")), pairs.count(("0", "0"))
-        only_main, only_other = pairs.count(("1", "0")), pairs.count(("0", "1"))
-        n = only_main + only_other
-        p = binomtest(only_main, n).pvalue if n else 1.0
-        lines.append(
-            f"- **{labels[0]}** against **{label}**: both lifted {both}, neither {neither}, only "
-            f"{labels[0]} {only_main}, only {label} {only_other} (two-sided sign test on the "
-            f"{n} that differ: p = {p:.3g})"
-        )
+    for key, what in (("success", "lifted"), ("clean", "clean")):
+        main = runs[labels[0]].get("per_trial", {}).get(key)
+        for label in labels[1:]:
+            other = runs[label].get("per_trial", {}).get(key)
+            if main is None or other is None or len(other) != len(main):
+                continue
+            pairs = list(zip(main, other, strict=True))
+            both, neither = pairs.count(("1", "1")), pairs.count(("0", "0"))
+            only_main, only_other = pairs.count(("1", "0")), pairs.count(("0", "1"))
+            n = only_main + only_other
+            p = binomtest(only_main, n).pvalue if n else 1.0
+            lines.append(
+                f"- **{labels[0]}** against **{label}**, {what}: both {both}, neither {neither}, "
+                f"only {labels[0]} {only_main}, only {label} {only_other} (two-sided sign test "
+                f"on the {n} that differ: p = {p:.3g})"
+            )
     if not lines:
         return ""
-    return "\n".join(["Trial by trial (the same worlds):", "", *lines])
+    return "\n".join(
+        [
+            "Trial by trial (the same worlds; 'clean' = lifted and the hand never touched an "
+            "obstacle, seen or hidden, before the carry):",
+            "",
+            *lines,
+        ]
+    )
+
+
+def _contact_line(runs: dict[str, dict]) -> str:
+    """Per run: trials whose hand touched an obstacle (the attempts, pinch, lift, hold) and clean
+    successes; empty where no run recorded them."""
+    parts = []
+    for label, r in runs.items():
+        t = r["total"]
+        if "obstacle_touched" in t:
+            parts.append(
+                f"**{label}** touched an obstacle in {t['obstacle_touched']}/{t['trials']}, "
+                f"clean successes {t['clean_successes']}/{t['trials']}"
+            )
+    if not parts:
+        return ""
+    return "Obstacle contact (the hand against an obstacle, seen or hidden): " + "; ".join(parts)
 
 
 _CAMERA_FLAGS = ("support", "front_strip", "level", "table_edge", "flying_jump", "top_depth")
@@ -346,6 +372,8 @@ def main(
             _failure_table(runs),
             "",
         ]
+        if contact := _contact_line(runs):
+            md += [contact, ""]
         if paired := _paired_table(runs):
             md += [paired, ""]
         json.with_suffix(".md").write_text("\n".join(md))
@@ -372,6 +400,11 @@ def main(
             key: "".join("1" if t[key] else "0" for t in d["trials"])
             for key in ("success", "first_attempt_success")
         }
+        if all("obstacle_contact_steps" in t for t in d["trials"]):
+            d["per_trial"]["clean"] = "".join(
+                "1" if t["success"] and t["obstacle_contact_steps"] == 0 else "0"
+                for t in d["trials"]
+            )
         del d["trials"]
         runs[label] = d
         t = d["total"]
@@ -385,6 +418,8 @@ def main(
         )
         table = write()
     print(table)
+    if contact := _contact_line(runs):
+        print(contact)
     if paired := _paired_table(runs):
         print(paired)
     print(f"wrote {json}, {json.with_suffix('.md')}, {json.with_suffix('.png')}")

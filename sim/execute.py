@@ -393,6 +393,11 @@ class Outcome:
     transport_contact_steps: Array
     """With transport: 240 Hz steps in which the hand or the object touched an obstacle while
     carrying, lowering and withdrawing (0 without transport)."""
+    obstacle_contact_steps: Array
+    """240 Hz steps of the attempts, pinch, lift and hold in which the hand (palm or a phalanx)
+    touched an obstacle, seen or not (penetration depth below zero): a blind grasp that presses
+    on against an unseen obstacle counts its steps here (the obstacles are static bodies in the
+    simulation, so a push that would knock a real one over costs the lift nothing)."""
     traces: dict | None
 
 
@@ -503,6 +508,8 @@ class Executor:
                 for g in range(model.ngeom)
             ]
         )
+        # ... and Outcome.obstacle_contact_steps: an obstacle against the hand (palm, phalanges)
+        self.hand_geom = np.array([model.geom_contype[g] == 2 for g in range(model.ngeom)])
         self.q_starts = start_configurations(self.kin)
         self.q_home = self.q_starts[0] if q_home is None else np.asarray(q_home, np.float32)
         # ExecConfig.retry is an argument, not a constant: a closed-loop and a blind executor of
@@ -1028,6 +1035,7 @@ class Executor:
         obj_z = lambda s: s.d.qpos[self.obj_qadr + 2]  # noqa: E731
         obs = jnp.asarray(self.obstacle_geom)
         held = jnp.asarray(self.carried_geom)
+        hand = jnp.asarray(self.hand_geom)
 
         sx = dict(
             stage=jnp.int32(_ATTEMPTING),
@@ -1038,6 +1046,7 @@ class Executor:
             z_end=z0,
             z_peak=z0,
             grip=st.d.qpos[self.finger_qadr],
+            obstacle_steps=jnp.int32(0),
         )
         if cfg.record:
             sx["pause"] = self._paused_traces(st)
@@ -1089,9 +1098,14 @@ class Executor:
                     stage == _HOLDING, jnp.maximum(sx["z_peak"], obj_z(new)), sx["z_peak"]
                 ),
             )
+            cs = new.d._impl.contact if hasattr(new.d, "_impl") else new.d.contact
+            g1, g2 = cs.geom[:, 0], cs.geom[:, 1]
+            # the hand against an obstacle before the carry (the attempts, pinch, lift, hold)
+            pressed = jnp.any(((obs[g1] & hand[g2]) | (obs[g2] & hand[g1])) & (cs.dist < 0.0))
+            nsx["obstacle_steps"] = sx["obstacle_steps"] + (
+                pressed & ((stage == _ATTEMPTING) | (stage == _HOLDING))
+            )
             if transport:
-                cs = new.d._impl.contact if hasattr(new.d, "_impl") else new.d.contact
-                g1, g2 = cs.geom[:, 0], cs.geom[:, 1]
                 hit = ((obs[g1] & held[g2]) | (obs[g2] & held[g1])) & (cs.dist < 0.0)
                 touch = jnp.any(hit)
                 plan_now = self._carry_plan(new, p)
@@ -1248,6 +1262,7 @@ class Executor:
             contact_points=st.contacts,
             placed=placed,
             transport_contact_steps=contact_steps,
+            obstacle_contact_steps=sx["obstacle_steps"].astype(jnp.int32),
             traces=traces,
         )
 

@@ -96,6 +96,11 @@ class TrialResults:
     transport_contact_steps: np.ndarray | None = None
     """Transport: 240 Hz steps of the carry and release with the hand or the object touching an
     obstacle (``> 0``: a collision on the way)."""
+    obstacle_contact_steps: np.ndarray | None = None
+    """240 Hz steps of the attempts, pinch, lift and hold (every round's, summed) in which the
+    hand touched an obstacle, seen or hidden (``Outcome.obstacle_contact_steps``). A success with
+    0 is a *clean* grasp: lifted without the hand ever touching anything but the target and the
+    table (the obstacles are static in the simulation: a real one pushed would fall over)."""
     timings: dict[str, float] = dataclasses.field(default_factory=dict)
     """Seconds of the run's parts, summed over batches and rounds: 'worlds' (sampling them),
     'perception' (the simulated camera and ``perceive_frames``), 'execution' (the MJX program;
@@ -146,6 +151,7 @@ class TrialResults:
                     failures=self._failure_counts(reasons[idx]),
                     **self._first_round_counts(idx),
                     **self._transport_counts(idx),
+                    **self._contact_counts(idx),
                 )
             )
         return rows
@@ -160,6 +166,24 @@ class TrialResults:
             return {}
         hit = self.success & (self.transport_contact_steps > 0)
         return dict(placed=int(self.placed[idx].sum()), carried_with_contact=int(hit[idx].sum()))
+
+    def _contact_counts(self, idx) -> dict[str, int]:
+        """Trials whose hand touched an obstacle before the carry, and clean successes (lifted,
+        no such touch); {} where not recorded."""
+        if self.obstacle_contact_steps is None:
+            return {}
+        touched = self.obstacle_contact_steps > 0
+        return dict(
+            obstacle_touched=int(touched[idx].sum()),
+            clean_successes=int((self.success & ~touched)[idx].sum()),
+        )
+
+    def clean_success(self) -> np.ndarray:
+        """Per trial: lifted and the hand never touched an obstacle (see
+        ``obstacle_contact_steps``). Raises where that was not recorded."""
+        if self.obstacle_contact_steps is None:
+            raise ValueError("these results have no obstacle_contact_steps")
+        return self.success & (self.obstacle_contact_steps == 0)
 
     def _first_round(self) -> np.ndarray:
         if self.rounds is None:
@@ -188,6 +212,7 @@ class TrialResults:
             mean_rounds=float(self.rounds.mean()) if self.rounds is not None and len(self) else 1.0,
             **self._first_round_counts(slice(None)),
             **self._transport_counts(slice(None)),
+            **self._contact_counts(slice(None)),
         )
 
     def to_dict(self) -> dict[str, Any]:
@@ -204,6 +229,11 @@ class TrialResults:
                 perceived=None if self.perceived is None else bool(self.perceived[i]),
                 rounds=1 if self.rounds is None else int(self.rounds[i]),
                 failure=reasons[i],
+                **(
+                    {}
+                    if self.obstacle_contact_steps is None
+                    else dict(obstacle_contact_steps=int(self.obstacle_contact_steps[i]))
+                ),
                 **(
                     {}
                     if self.first_round_failure is None
@@ -463,6 +493,7 @@ def run_trials(
                 "contact_points",
                 "placed",
                 "transport_contact_steps",
+                "obstacle_contact_steps",
             ):
                 collected.setdefault(name, []).append(np.asarray(getattr(out, name))[: len(chunk)])
             if config.record:
@@ -507,6 +538,7 @@ def run_trials(
         transport_contact_steps=(
             cat["transport_contact_steps"].astype(int) if task == "transport" else None
         ),
+        obstacle_contact_steps=cat["obstacle_contact_steps"].astype(int),
     )
 
 
@@ -558,6 +590,8 @@ def _merge_round(out, new, pending: np.ndarray):
         placed=pick(np.asarray(out.placed), np.asarray(new.placed)),
         transport_contact_steps=np.asarray(out.transport_contact_steps)
         + pending * np.asarray(new.transport_contact_steps),
+        obstacle_contact_steps=np.asarray(out.obstacle_contact_steps)
+        + pending * np.asarray(new.obstacle_contact_steps),
     )
 
 

@@ -149,12 +149,20 @@ def test_table1_pairs_the_runs_trial_by_trial_with_a_sign_test():
     the two-sided sign test on those 4 is 2 * (C(4,0) + C(4,1)) / 2**4 = 0.625. Five trials
     that only the first lifts: 2 / 2**5 = 0.0625."""
 
-    def run(success: str) -> dict:
-        return {"per_trial": {"success": success, "first_attempt_success": success}}
+    def run(success: str, clean: str | None = None) -> dict:
+        per = {"success": success, "first_attempt_success": success}
+        return {"per_trial": per if clean is None else dict(per, clean=clean)}
 
     text = table1._paired_table({"tof": run("1110110"), "blind": run("0010011")})
-    assert "both lifted 2, neither 1, only tof 3, only blind 1" in text
+    assert "lifted: both 2, neither 1, only tof 3, only blind 1" in text
     assert "on the 4 that differ: p = 0.625" in text
+    assert "clean:" not in text  # neither run recorded its obstacle contacts
+    # clean grasps compared alike, on their own strings (3 only tof: p = 2 / 2**3 = 0.25)
+    text = table1._paired_table(
+        {"tof": run("1110110", "1100110"), "blind": run("0010011", "0000010")}
+    )
+    assert "clean: both 1, neither 3, only tof 3, only blind 0" in text
+    assert "on the 3 that differ: p = 0.25" in text
     text = table1._paired_table({"tof": run("11111"), "blind": run("00000")})
     assert "only tof 5, only blind 0" in text and "p = 0.0625" in text
     # one run, or a run without per-trial results (an older JSON), or other worlds: nothing

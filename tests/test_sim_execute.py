@@ -120,6 +120,8 @@ def test_planted_obstacle_is_felt_by_finger1_and_the_retry_succeeds(object_name)
     ex = executor_for(spec, ExecConfig(retry=True, **CFG))
     assert np.all(out.collisions == 0), "a collision felt with nothing in the way"
     assert np.all(out.success)
+    # nothing to touch but the target and the table (parked obstacles, far off, do not count)
+    assert np.all(out.obstacle_contact_steps == 0), out.obstacle_contact_steps
 
     out = jax.device_get(ex(planted, params, jax.random.key(0)))
     fc = np.asarray(out.finger_collisions)
@@ -133,6 +135,9 @@ def test_planted_obstacle_is_felt_by_finger1_and_the_retry_succeeds(object_name)
     later = contacts[:, 1:][np.all(np.isfinite(contacts[:, 1:]), axis=-1)]
     assert np.all(np.linalg.norm(later - tip, axis=-1) > 0.05), later
     assert np.all(out.attempts >= 2) and np.all(out.success), (out.attempts, out.success)
+    # the felt collision was a touch of the obstacle in the physics too (the contacts' geoms)
+    steps = np.asarray(out.obstacle_contact_steps)
+    assert np.all(steps > 0), steps
 
     # the blind grasp: the same config less the retries (the same compiled program: retry is an
     # argument of it; the blind world goes on to the pinch when it reaches the grasp pose)
@@ -140,6 +145,10 @@ def test_planted_obstacle_is_felt_by_finger1_and_the_retry_succeeds(object_name)
     out_blind = jax.device_get(blind(planted, params, jax.random.key(0)))
     assert np.all(out_blind.attempts == 1)
     assert np.all(out_blind.collisions >= 1)  # felt, but ignored
+    # ... and pressed on: the blind hand touches the obstacle for longer than the one that backs
+    # off at the felt collision
+    steps_blind = np.asarray(out_blind.obstacle_contact_steps)
+    assert np.all(steps_blind > steps), (steps_blind, steps)
     # NOT asserted any more: that the blind grasp fails here. Since the delta charge scales with
     # the target's density (CostParams.charge_density) the bottle is grasped deeper and the blind
     # grasp lifts it past the blocked finger (also with a 6 cm tall obstacle): 4/4, like the retry
