@@ -186,6 +186,7 @@ def main(
     flying_jump: float = 0.01,
     top_depth: bool = True,
     p_hidden: float = 0.5,
+    object_hits_obstacles: bool = False,
     variants: bool = False,
     compare: tuple[str, ...] = (),
     objects: tuple[str, ...] = (),
@@ -222,6 +223,9 @@ def main(
         p_hidden: probability of an occluded obstacle right behind the target, which the
             fingers meet unexpectedly (``sim.world.WorldOptions.p_hidden``; 1: every world, the
             worlds where the re-plan has work to do).
+        object_hits_obstacles: the target collides with the obstacles
+            (``sim.execute.ExecConfig.object_hits_obstacles``); off: only the hand touches them, a
+            target pushed into the obstacle behind it passes through.
         variants: also run the same trials with the other front_strip, level, table_edge,
             flying_jump and top_depth settings, and the old grip.
         compare: further runs by their label (those of ``ablation`` and ``variants``, e.g.
@@ -268,6 +272,7 @@ def main(
         flying_jump=flying_jump,
         top_depth=top_depth,
         p_hidden=p_hidden,
+        object_hits_obstacles=object_hits_obstacles,
         **exec_param_options(overrides),
     )
     tag = perception + (" blind" if no_retry else "")
@@ -331,6 +336,7 @@ def main(
             flying_jump=flying_jump,
             top_depth=top_depth,
             p_hidden=p_hidden,
+            object_hits_obstacles=object_hits_obstacles,
             params=overrides,
             device=info,
             hardware=hardware_name(info),
@@ -347,6 +353,7 @@ def main(
             "",
             f"{trials} trials per object, seed {seed}, "
             + (f"a hidden obstacle with probability {p_hidden:g}, " if p_hidden != 0.5 else "")
+            + ("the target colliding with the obstacles, " if object_hits_obstacles else "")
             + f"{doc['date']}, jax {jax.__version__}, "
             f"mujoco {mujoco.__version__}; wall time {doc['wall_time_s']:.0f} s, compile included. "
             "'tof' = the closed loop (simulated SR4000 -> perceive_frames -> plan -> execution); "
@@ -405,6 +412,9 @@ def main(
                 "1" if t["success"] and t["obstacle_contact_steps"] == 0 else "0"
                 for t in d["trials"]
             )
+            d["per_trial"]["obstacle_contact_steps"] = [
+                t["obstacle_contact_steps"] for t in d["trials"]
+            ]
         del d["trials"]
         runs[label] = d
         t = d["total"]

@@ -120,6 +120,11 @@ class ExecConfig:
     release_time: float = 4.0
     """Seconds to lower the carried object (at most 50%: the hand opens once the palm is down),
     open the hand (20%) and back out and up (30%)."""
+    object_hits_obstacles: bool = False
+    """The target collides with the obstacles (as in the transport task, always on there; each
+    obstacle's solid is a capsule inside its cylinder: MJX has no box-cylinder collision). Off
+    (Table I's default so far): a target pushed by the hand passes through an obstacle behind it,
+    which only the hand touches."""
 
     def __post_init__(self):
         if not (isinstance(self.max_attempts, int) and self.max_attempts >= 1):
@@ -252,6 +257,11 @@ class ExecParams:
     expected_contacts: Array
     """A finger that touches the believed target does not count as a collision: the approach goes
     on. False: every felt contact is an obstacle (the paper's rule)."""
+    contact_oracle: Array
+    """An experiment, not a sensor: a felt contact is a collision exactly when the finger touches
+    an obstacle in the simulation (its geoms' contacts), whatever the believed target and table
+    say: the upper bound of what any rule that tells the target's contacts from an obstacle's
+    (``expected_contacts``, ``target_margin``) can give the re-plan. Default off."""
     drop_position: Float[Array, "3"]
     """Metres, world: where a transported object is put down (x, y of its centre; z is ignored,
     the object is lowered by ``lift_height`` from where it is carried)."""
@@ -290,6 +300,7 @@ class ExecParams:
         target_margin: float = 0.08,
         table_margin: float = 0.008,
         expected_contacts: bool = True,
+        contact_oracle: bool = False,
         latch_grip: bool = True,
         drop_position=(-0.25, -0.05, 0.75),
         drop_tolerance: float = 0.05,
@@ -349,6 +360,7 @@ class ExecParams:
             search=search
             or SearchParams.create(beta_range=BETA_RANGE, approach_distance=pre_distance),
             expected_contacts=jnp.asarray(bool(expected_contacts)),
+            contact_oracle=jnp.asarray(bool(contact_oracle)),
             latch_grip=jnp.asarray(bool(latch_grip)),
             drop_position=jnp.asarray(drop, jnp.float32),
             **{k: jnp.asarray(v, jnp.float32) for k, v in vals.items()},
@@ -510,6 +522,13 @@ class Executor:
         )
         # ... and Outcome.obstacle_contact_steps: an obstacle against the hand (palm, phalanges)
         self.hand_geom = np.array([model.geom_contype[g] == 2 for g in range(model.ngeom)])
+        # ... and ExecParams.contact_oracle: each finger's (thumb, finger1, finger2) phalanges
+        self.finger_geom = np.array(
+            [
+                [names[g].startswith(f + "_") for g in range(model.ngeom)]
+                for f in ("thumb", "finger1", "finger2")
+            ]
+        )
         self.q_starts = start_configurations(self.kin)
         self.q_home = self.q_starts[0] if q_home is None else np.asarray(q_home, np.float32)
         # ExecConfig.retry is an argument, not a constant: a closed-loop and a blind executor of
@@ -744,8 +763,11 @@ class Executor:
             & ((ph == VIA) | (ph == PRE) | (ph == APPROACH))
         )
         tips = d.site_xpos[self.site_ids[7:]]
-        hit = hit & ~(p.expected_contacts & self._on_target(tips, sc.target, p.target_margin))
-        hit = hit & ~self._on_table(tips, sc.table_z, self.phalanx_radius + p.table_margin)
+        believed = ~(p.expected_contacts & self._on_target(tips, sc.target, p.target_margin))
+        believed = believed & ~self._on_table(
+            tips, sc.table_z, self.phalanx_radius + p.table_margin
+        )
+        hit = hit & jnp.where(p.contact_oracle, self._touching_obstacle(d), believed)
         hit = hit & st.armed
         event = jnp.any(hit) & ~st.collided
         finger = jnp.argmax(jnp.where(hit, per_finger, -1.0))
@@ -857,6 +879,16 @@ class Executor:
         """``(n,)``: finger sites less than ``margin`` above the table plane (a contact there is
         the table's)."""
         return points[:, 2] - table_z < margin
+
+    def _touching_obstacle(self, d) -> Array:
+        """``(3,)``: each finger (thumb, finger1, finger2) touches an obstacle in ``d``'s
+        contacts (ExecParams.contact_oracle)."""
+        cs = d._impl.contact if hasattr(d, "_impl") else d.contact
+        g1, g2 = cs.geom[:, 0], cs.geom[:, 1]
+        obs = jnp.asarray(self.obstacle_geom)
+        fg = jnp.asarray(self.finger_geom)
+        pair = (fg[:, g1] & obs[g2][None]) | (fg[:, g2] & obs[g1][None])
+        return jnp.any(pair & (cs.dist < 0.0)[None], axis=1)
 
     @staticmethod
     def _on_target(points, target: gg.Gaussian, margin):

@@ -338,7 +338,8 @@ def executor_for(
             model = arm_hand_model(
                 object_mesh=spec.mesh,
                 num_obstacles=num_obstacles,
-                object_hits_obstacles=config.transport_time > 0,  # the carried object must not pass
+                # the carried object must not pass through an obstacle
+                object_hits_obstacles=config.transport_time > 0 or config.object_hits_obstacles,
             )
             _EXECUTORS[base] = Executor(model, closed, vectorize=vectorize)
         if key != base:

@@ -149,6 +149,12 @@ def test_planted_obstacle_is_felt_by_finger1_and_the_retry_succeeds(object_name)
     # off at the felt collision
     steps_blind = np.asarray(out_blind.obstacle_contact_steps)
     assert np.all(steps_blind > steps), (steps_blind, steps)
+    # ExecParams.contact_oracle (the simulation's contacts tell the obstacle): under the default
+    # rule the planted obstacle, this close to the bottle, passes for the target; the oracle
+    # feels it with finger1 all the same, and never the target with the others
+    oracle = jax.device_get(ex(planted, ExecParams.create(contact_oracle=True), jax.random.key(0)))
+    fo = np.asarray(oracle.finger_collisions)
+    assert np.all(fo[:, 1] >= 1) and np.all(fo[:, [0, 2]] == 0), fo
     # NOT asserted any more: that the blind grasp fails here. Since the delta charge scales with
     # the target's density (CostParams.charge_density) the bottle is grasped deeper and the blind
     # grasp lifts it past the blocked finger (also with a 6 cm tall obstacle): 4/4, like the retry
