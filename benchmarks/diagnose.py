@@ -53,6 +53,9 @@ class Args:
     seed: int = 1
     failures_only: bool = False
     """Print only the trials that did not succeed at the first attempt."""
+    touched_only: bool = False
+    """Print only the trials whose hand touched an obstacle (seen or hidden) during the attempts,
+    pinch, lift or hold (``Outcome.obstacle_contact_steps``)."""
     timeline: bool = False
     """Print every printed trial's state every 0.25 s: phase, the palm's distance to and rotation
     from the attempt's pre-grasp pose and height, arm joints at a limit, the object's height and
@@ -273,7 +276,10 @@ def _round(args: Args, spec, ex, reach, params, worlds, rng, key, pending, r: in
     phase = np.asarray(out.traces["phase"])
     qpos = np.asarray(out.traces["qpos"])
     for w in range(args.trials):
+        touch_s = float(np.asarray(out.obstacle_contact_steps)[w]) * ex.dt
         if not pending[w] or (args.failures_only and res.first_attempt_success[w]):
+            continue
+        if args.touched_only and touch_s == 0:
             continue
         hidden = np.flatnonzero(np.asarray(worlds.hidden[w])).tolist() or "none"
         centre = np.asarray(worlds.true_scene.target.mean[w])
@@ -284,7 +290,8 @@ def _round(args: Args, spec, ex, reach, params, worlds, rng, key, pending, r: in
             f"{res.attempts[w]} collisions {res.collisions[w]} fingers "
             f"{res.finger_collisions[w].tolist()} hidden obstacle {hidden} perceived {bool(found[w])} "
             f"centre error {100 * err:.1f} cm reached {bool(res.reached[w])} unreachable "
-            f"{bool(res.unreachable[w])} final height {100 * res.final_height[w]:.1f} cm"
+            f"{bool(res.unreachable[w])} final height {100 * res.final_height[w]:.1f} cm "
+            f"obstacle contact {touch_s:.2f} s"
             + (f" reason: {reasons[w]}" if reasons[w] else "")
         )
         on_target = np.isin(seen[w], target_geoms)
