@@ -257,6 +257,12 @@ class ExecParams:
     expected_contacts: Array
     """A finger that touches the believed target does not count as a collision: the approach goes
     on. False: every felt contact is an obstacle (the paper's rule)."""
+    nearest_contact: Array
+    """With ``expected_contacts``: a felt contact within ``target_margin`` of the believed target
+    is the target only if its fingertip is no nearer a believed obstacle (a perceived one, or an
+    earlier felt contact): the distance to each one's 2-sigma footprint, horizontally, below its
+    top plus 2 cm. Off: the margin alone decides, and a finger pressing on a seen obstacle that
+    stands within 8 cm of a small target passes for touching the target."""
     contact_oracle: Array
     """An experiment, not a sensor: a felt contact is a collision exactly when the finger touches
     an obstacle in the simulation (its geoms' contacts), whatever the believed target and table
@@ -300,6 +306,7 @@ class ExecParams:
         target_margin: float = 0.08,
         table_margin: float = 0.008,
         expected_contacts: bool = True,
+        nearest_contact: bool = False,
         contact_oracle: bool = False,
         latch_grip: bool = True,
         drop_position=(-0.25, -0.05, 0.75),
@@ -360,6 +367,7 @@ class ExecParams:
             search=search
             or SearchParams.create(beta_range=BETA_RANGE, approach_distance=pre_distance),
             expected_contacts=jnp.asarray(bool(expected_contacts)),
+            nearest_contact=jnp.asarray(bool(nearest_contact)),
             contact_oracle=jnp.asarray(bool(contact_oracle)),
             latch_grip=jnp.asarray(bool(latch_grip)),
             drop_position=jnp.asarray(drop, jnp.float32),
@@ -763,7 +771,9 @@ class Executor:
             & ((ph == VIA) | (ph == PRE) | (ph == APPROACH))
         )
         tips = d.site_xpos[self.site_ids[7:]]
-        believed = ~(p.expected_contacts & self._on_target(tips, sc.target, p.target_margin))
+        on_target = self._on_target(tips, sc.target, p.target_margin)
+        on_target = on_target & ~(p.nearest_contact & self._nearer_an_obstacle(tips, sc))
+        believed = ~(p.expected_contacts & on_target)
         believed = believed & ~self._on_table(
             tips, sc.table_z, self.phalanx_radius + p.table_margin
         )
@@ -879,6 +889,19 @@ class Executor:
         """``(n,)``: finger sites less than ``margin`` above the table plane (a contact there is
         the table's)."""
         return points[:, 2] - table_z < margin
+
+    @staticmethod
+    def _nearer_an_obstacle(points, sc: gg.Scene) -> Array:
+        """``(n,)``: points nearer a believed obstacle's 2-sigma footprint than the target's
+        (horizontal distances to the footprints' circles), below that obstacle's 2-sigma top plus
+        2 cm (ExecParams.nearest_contact)."""
+        r_t, _ = _footprint(sc.target)
+        d_t = jnp.sqrt(jnp.sum((points[:, :2] - sc.target.mean[None, :2]) ** 2, axis=-1)) - r_t
+        r_o, top_o = _footprint(sc.obstacles)
+        diff = points[:, None, :2] - sc.obstacles.mean[None, :, :2]
+        d_o = jnp.sqrt(jnp.sum(diff**2, axis=-1)) - r_o[None, :]
+        below = points[:, None, 2] < top_o[None, :] + 0.02
+        return jnp.any(sc.obstacle_mask[None, :] & below & (d_o < d_t[:, None]), axis=1)
 
     def _touching_obstacle(self, d) -> Array:
         """``(3,)``: each finger (thumb, finger1, finger2) touches an obstacle in ``d``'s

@@ -430,6 +430,34 @@ def test_expected_contacts_are_the_targets_footprint():
     np.testing.assert_array_equal(got, [True, True, False, True, False])
 
 
+def test_a_contact_nearer_a_believed_obstacle_is_the_obstacles():
+    """ExecParams.nearest_contact: hand-computed footprints (2-sigma circles of the horizontal
+    stds' mean) of a target at the origin and an obstacle 10 cm along x; a point counts for the
+    obstacle when nearer its circle than the target's and below its top + 2 cm; a masked-out
+    obstacle never does."""
+    from sim.execute import Executor
+
+    target = gg.Gaussian(jnp.array([0.0, 0.0, 0.85]), jnp.diag(jnp.array([1e-4, 1e-4, 0.0025])))
+    # the target's footprint radius 2 cm; the obstacle's 4 cm, its 2-sigma top 0.85 + 0.06
+    obs = gg.Gaussian(
+        jnp.array([[0.10, 0.0, 0.85], [0.0, 0.0, 0.85]]),
+        jnp.array([np.diag([4e-4, 4e-4, 9e-4]), np.diag([4e-4, 4e-4, 9e-4])]),
+    )
+    sc = gg.Scene(
+        target=target, obstacles=obs, obstacle_mask=jnp.array([True, False]), table_z=0.75
+    )
+    pts = jnp.array(
+        [
+            [0.035, 0.0, 0.85],  # 1.5 cm from the target's circle, 2.5 from the obstacle's
+            [0.045, 0.0, 0.85],  # 2.5 and 1.5: the obstacle's
+            [0.045, 0.0, 0.85 + 0.06 + 0.02 + 0.005],  # the same, above its top + 2 cm
+            [0.0, 0.05, 0.85],  # 3 cm from the target's circle, 7.2 from the obstacle's
+        ]
+    )
+    got = np.asarray(Executor._nearer_an_obstacle(pts, sc))
+    np.testing.assert_array_equal(got, [False, True, False, False])
+
+
 def test_a_fingertip_at_the_table_is_not_a_collision():
     """A contact counts as the table's when the tip's site is less than the phalanx radius plus
     ``table_margin`` above the believed table plane; ``ExecParams`` checks the margin."""
