@@ -261,13 +261,21 @@ class ExecParams:
     """With ``expected_contacts``: a felt contact within ``target_margin`` of the believed target
     is the target only if its fingertip is no nearer a believed obstacle (a perceived one, or an
     earlier felt contact): the distance to each one's 2-sigma footprint, horizontally, below its
-    top plus 2 cm. Off: the margin alone decides, and a finger pressing on a seen obstacle that
-    stands within 8 cm of a small target passes for touching the target."""
+    top plus 2 cm. Off (the default): the margin alone decides, and a finger pressing on a seen
+    obstacle that stands within 8 cm of a small target passes for touching the target (a Salt
+    shaker in diagnose.py seed 1: 11 s against a perceived obstacle, grasp pose not reached, no
+    collision felt). Not on: measured on the 2-core CPU, Table I seed 1 15 x 8, closed loop
+    113/120 lifted, first attempt 104, against 118 and 113 off (the target's own contacts near an
+    obstacle re-plan too); the hand touched an obstacle in 24 trials against 22."""
     contact_oracle: Array
     """An experiment, not a sensor: a felt contact is a collision exactly when the finger touches
     an obstacle in the simulation (its geoms' contacts), whatever the believed target and table
     say: the upper bound of what any rule that tells the target's contacts from an obstacle's
-    (``expected_contacts``, ``target_margin``) can give the re-plan. Default off."""
+    (``expected_contacts``, ``target_margin``) can give the re-plan. Default off. Measured on the
+    2-core CPU, Table I seed 1 15 x 4 with a hidden obstacle in every world: 54/60 lifted (first
+    attempt 46) against the default rule's 53 (51) and the blind grasp's 53; trial by trial
+    against the blind grasp only the oracle 2, only blind 1: even a perfect rule buys the re-plan
+    about one trial in 60 here."""
     drop_position: Float[Array, "3"]
     """Metres, world: where a transported object is put down (x, y of its centre; z is ignored,
     the object is lowered by ``lift_height`` from where it is carried)."""
