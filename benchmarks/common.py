@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 import os
 import platform
 
@@ -65,18 +66,21 @@ def resolve_objects_or_exit(objects):
 
 
 def parse_exec_params(items) -> dict[str, float]:
-    """``NAME=NUMBER`` overrides of :meth:`sim.execute.ExecParams.create`'s numbers, and
+    """``NAME=NUMBER`` overrides of :meth:`sim.execute.ExecParams.create`'s numbers,
     ``control.NAME=NUMBER`` of :meth:`sim.control.ControlParams.create`'s (the vector field and
-    the IK: ``control.repel_margin``, ...), checked by them (a SystemExit that names a bad one,
+    the IK: ``control.repel_margin``, ...) and ``cost.NAME=NUMBER`` of the planner's
+    :meth:`gaussgrasp.cost.CostParams.create` (``cost.obstacle_weight``, ...), checked by them (a SystemExit that names a bad one,
     before anything runs). :func:`exec_param_options` turns them into ``ExecParams.create``'s
     arguments."""
     import inspect
 
+    from gaussgrasp.cost import CostParams
     from sim.control import ControlParams
     from sim.execute import ExecParams
 
     known = set(inspect.signature(ExecParams.create).parameters) - {"control_params", "search"}
     known |= {"control." + k for k in inspect.signature(ControlParams.create).parameters}
+    known |= {"cost." + k for k in inspect.signature(CostParams.create).parameters}
     overrides: dict[str, float] = {}
     for item in items:
         name, eq, value = item.partition("=")
@@ -97,11 +101,20 @@ def parse_exec_params(items) -> dict[str, float]:
 
 def exec_param_options(overrides: dict[str, float]) -> dict:
     """:func:`parse_exec_params`' overrides as ``ExecParams.create``'s (and ``run_trials``')
-    keyword arguments: the ``control.`` ones become one ``control_params``."""
+    keyword arguments: the ``control.`` ones become one ``control_params``, the ``cost.`` ones
+    one ``search`` (``ExecParams``' default search with those cost options)."""
+    from gaussgrasp.plan import SearchParams
     from sim.control import ControlParams
+    from sim.execute import BETA_RANGE, ExecParams
 
-    out = {k: v for k, v in overrides.items() if not k.startswith("control.")}
-    ctrl = {k[len("control.") :]: v for k, v in overrides.items() if k.startswith("control.")}
-    if ctrl:
+    def part(prefix):
+        return {k[len(prefix) :]: v for k, v in overrides.items() if k.startswith(prefix)}
+
+    out = {k: v for k, v in overrides.items() if not k.startswith(("control.", "cost."))}
+    if ctrl := part("control."):
         out["control_params"] = ControlParams.create(**ctrl)
+    if cost := part("cost."):
+        default = inspect.signature(ExecParams.create).parameters["pre_distance"].default
+        cost.setdefault("approach_distance", out.get("pre_distance", default))
+        out["search"] = SearchParams.create(beta_range=BETA_RANGE, **cost)
     return out

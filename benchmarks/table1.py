@@ -235,7 +235,8 @@ def main(
         param: ``NAME=NUMBER`` for :meth:`sim.execute.ExecParams.create`, in every run (the
             main one and those compared), e.g. ``--param target_margin=0.08``;
             ``control.NAME=NUMBER`` for :meth:`sim.control.ControlParams.create`, e.g.
-            ``--param control.repel_margin=0.06``.
+            ``--param control.repel_margin=0.06``; ``cost.NAME=NUMBER`` for the planner's
+            :meth:`gaussgrasp.cost.CostParams.create`, e.g. ``--param cost.obstacle_weight=3``.
 
     """
     _select_device(device)
@@ -399,8 +400,10 @@ def main(
         d = res.to_dict()
         d["wall_time_s"] = time.perf_counter() - t0
         # the options as given (--param's control.* as the numbers, not the ControlParams)
-        d["options"] = {k: v for k, v in kw.items() if k != "control_params"}
-        d["options"].update({k: v for k, v in overrides.items() if k.startswith("control.")})
+        d["options"] = {k: v for k, v in kw.items() if k not in ("control_params", "search")}
+        d["options"].update(
+            {k: v for k, v in overrides.items() if k.startswith(("control.", "cost."))}
+        )
         # per trial, in run order (the same worlds in every run of one call): lifted and lifted
         # at the first attempt, as strings of 0 and 1 (what the paired comparison needs)
         d["per_trial"] = {

@@ -129,19 +129,27 @@ def test_table1_writes_a_control_param_as_its_number(tmp_path: Path, monkeypatch
     table1.main(
         trials=1,
         objects=("Sponge",),
-        param=("control.repel_margin=0.06", "target_margin=0.07"),
+        param=("control.repel_margin=0.06", "target_margin=0.07", "cost.obstacle_weight=3"),
         p_hidden=1.0,
         json=out,
     )
     assert float(seen["control_params"].repel_margin) == pytest.approx(0.06)
     assert seen["target_margin"] == pytest.approx(0.07)
+    # cost.*: the planner's search with that cost option, the rest ExecParams' default search
+    assert float(seen["search"].cost.obstacle_weight) == pytest.approx(3.0)
+    assert float(seen["search"].cost.approach_distance) == pytest.approx(0.13)
     assert seen["p_hidden"] == 1.0
     doc = json.loads(out.read_text())
-    assert doc["params"] == {"control.repel_margin": 0.06, "target_margin": 0.07}
+    assert doc["params"] == {
+        "control.repel_margin": 0.06,
+        "target_margin": 0.07,
+        "cost.obstacle_weight": 3.0,
+    }
     assert doc["p_hidden"] == 1.0
     assert "a hidden obstacle with probability 1," in out.with_suffix(".md").read_text()
     options = next(iter(doc["runs"].values()))["options"]
     assert options["control.repel_margin"] == 0.06 and "control_params" not in options
+    assert options["cost.obstacle_weight"] == 3.0 and "search" not in options
 
 
 def test_table1_pairs_the_runs_trial_by_trial_with_a_sign_test():
