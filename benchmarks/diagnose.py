@@ -72,7 +72,8 @@ class Args:
     param: tuple[str, ...] = ()
     """``NAME=VALUE`` for :meth:`sim.execute.ExecParams.create` (numbers), e.g.
     ``--param target_margin=0.06``; ``control.NAME=VALUE`` for
-    :meth:`sim.control.ControlParams.create`, e.g. ``--param control.repel_margin=0.06``."""
+    :meth:`sim.control.ControlParams.create`, e.g. ``--param control.repel_margin=0.06``;
+    ``cost.NAME=VALUE`` for the planner's :meth:`gaussgrasp.cost.CostParams.create`."""
 
 
 def _cm(v) -> list[float]:
