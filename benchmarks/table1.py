@@ -410,14 +410,9 @@ def main(
             key: "".join("1" if t[key] else "0" for t in d["trials"])
             for key in ("success", "first_attempt_success")
         }
-        if all("obstacle_contact_steps" in t for t in d["trials"]):
-            d["per_trial"]["clean"] = "".join(
-                "1" if t["success"] and t["obstacle_contact_steps"] == 0 else "0"
-                for t in d["trials"]
-            )
-            d["per_trial"]["obstacle_contact_steps"] = [
-                t["obstacle_contact_steps"] for t in d["trials"]
-            ]
+        if res.obstacle_contact_steps is not None:
+            d["per_trial"]["clean"] = "".join("1" if c else "0" for c in res.clean_success())
+            d["per_trial"]["obstacle_contact_steps"] = res.obstacle_contact_steps.tolist()
         del d["trials"]
         runs[label] = d
         t = d["total"]

@@ -473,6 +473,15 @@ class _State:
     key: Array
 
 
+def _penetrating(d, a, b) -> Array:
+    """``(..., contact)``: ``d``'s contacts that penetrate (distance below zero) between a geom
+    of the boolean mask ``a`` (``(..., ngeom)``: one row per set) and one of ``b`` (``(ngeom,)``),
+    either way round."""
+    cs = d._impl.contact if hasattr(d, "_impl") else d.contact
+    g1, g2 = cs.geom[:, 0], cs.geom[:, 1]
+    return ((a[..., g1] & b[g2]) | (a[..., g2] & b[g1])) & (cs.dist < 0.0)
+
+
 def _finger_torque(filt: Array) -> Array:
     """``(3,)``: each finger's larger |filtered torque| of its two joints."""
     return jnp.max(jnp.abs(filt.reshape(3, 2)), axis=1)
@@ -914,12 +923,8 @@ class Executor:
     def _touching_obstacle(self, d) -> Array:
         """``(3,)``: each finger (thumb, finger1, finger2) touches an obstacle in ``d``'s
         contacts (ExecParams.contact_oracle)."""
-        cs = d._impl.contact if hasattr(d, "_impl") else d.contact
-        g1, g2 = cs.geom[:, 0], cs.geom[:, 1]
-        obs = jnp.asarray(self.obstacle_geom)
-        fg = jnp.asarray(self.finger_geom)
-        pair = (fg[:, g1] & obs[g2][None]) | (fg[:, g2] & obs[g1][None])
-        return jnp.any(pair & (cs.dist < 0.0)[None], axis=1)
+        fg, obs = jnp.asarray(self.finger_geom), jnp.asarray(self.obstacle_geom)
+        return jnp.any(_penetrating(d, fg, obs), axis=-1)
 
     @staticmethod
     def _on_target(points, target: gg.Gaussian, margin):
@@ -1161,16 +1166,13 @@ class Executor:
                     stage == _HOLDING, jnp.maximum(sx["z_peak"], obj_z(new)), sx["z_peak"]
                 ),
             )
-            cs = new.d._impl.contact if hasattr(new.d, "_impl") else new.d.contact
-            g1, g2 = cs.geom[:, 0], cs.geom[:, 1]
             # the hand against an obstacle before the carry (the attempts, pinch, lift, hold)
-            pressed = jnp.any(((obs[g1] & hand[g2]) | (obs[g2] & hand[g1])) & (cs.dist < 0.0))
+            pressed = jnp.any(_penetrating(new.d, hand, obs))
             nsx["obstacle_steps"] = sx["obstacle_steps"] + (
                 pressed & ((stage == _ATTEMPTING) | (stage == _HOLDING))
             )
             if transport:
-                hit = ((obs[g1] & held[g2]) | (obs[g2] & held[g1])) & (cs.dist < 0.0)
-                touch = jnp.any(hit)
+                touch = jnp.any(_penetrating(new.d, held, obs))
                 plan_now = self._carry_plan(new, p)
                 nsx.update(
                     plan=jax.tree.map(lambda a, b: jnp.where(end_hold, a, b), plan_now, sx["plan"]),

@@ -172,10 +172,9 @@ class TrialResults:
         no such touch); {} where not recorded."""
         if self.obstacle_contact_steps is None:
             return {}
-        touched = self.obstacle_contact_steps > 0
         return dict(
-            obstacle_touched=int(touched[idx].sum()),
-            clean_successes=int((self.success & ~touched)[idx].sum()),
+            obstacle_touched=int((self.obstacle_contact_steps > 0)[idx].sum()),
+            clean_successes=int(self.clean_success()[idx].sum()),
         )
 
     def clean_success(self) -> np.ndarray:
