@@ -137,12 +137,29 @@ def _paired_table(runs: dict[str, dict]) -> str:
                 f"only {labels[0]} {only_main}, only {label} {only_other} (two-sided sign test "
                 f"on the {n} that differ: p = {p:.3g})"
             )
+    main = runs[labels[0]].get("per_trial", {}).get("obstacle_impulse_ns")
+    for label in labels[1:]:
+        other = runs[label].get("per_trial", {}).get("obstacle_impulse_ns")
+        if main is None or other is None or len(other) != len(main):
+            continue
+        pairs = [(a, b) for a, b in zip(main, other, strict=True) if a > 0 or b > 0]
+        less = sum(a < b for a, b in pairs)
+        more = sum(a > b for a, b in pairs)
+        n = less + more
+        p = binomtest(less, n).pvalue if n else 1.0
+        lines.append(
+            f"- **{labels[0]}** against **{label}**, the push on the obstacles (N s): of the "
+            f"{len(pairs)} trials where either touched one, {labels[0]} pushed less in {less}, "
+            f"more in {more} (sign test: p = {p:.3g}); summed {sum(a for a, _ in pairs):.1f} "
+            f"against {sum(b for _, b in pairs):.1f}"
+        )
     if not lines:
         return ""
     return "\n".join(
         [
             "Trial by trial (the same worlds; 'clean' = lifted and the hand never touched an "
-            "obstacle, seen or hidden, before the carry):",
+            "obstacle, seen or hidden, before the carry; the push: the hand-obstacle contacts' "
+            "normal forces integrated over the attempts, pinch, lift and hold):",
             "",
             *lines,
         ]
@@ -156,9 +173,15 @@ def _contact_line(runs: dict[str, dict]) -> str:
     for label, r in runs.items():
         t = r["total"]
         if "obstacle_touched" in t:
+            push = (
+                f", pushed {t['obstacle_impulse_ns']:.1f} N s in all (hardest contact "
+                f"{t['obstacle_peak_force_n']:.1f} N)"
+                if "obstacle_impulse_ns" in t
+                else ""
+            )
             parts.append(
                 f"**{label}** touched an obstacle in {t['obstacle_touched']}/{t['trials']}, "
-                f"clean successes {t['clean_successes']}/{t['trials']}"
+                f"clean successes {t['clean_successes']}/{t['trials']}{push}"
             )
     if not parts:
         return ""
@@ -413,6 +436,11 @@ def main(
         if res.obstacle_contact_steps is not None:
             d["per_trial"]["clean"] = "".join("1" if c else "0" for c in res.clean_success())
             d["per_trial"]["obstacle_contact_steps"] = res.obstacle_contact_steps.tolist()
+        if res.obstacle_impulse is not None:
+            d["per_trial"]["obstacle_impulse_ns"] = [round(float(v), 4) for v in res.obstacle_impulse]
+            d["per_trial"]["obstacle_peak_force_n"] = [
+                round(float(v), 3) for v in res.obstacle_peak_force
+            ]
         del d["trials"]
         runs[label] = d
         t = d["total"]

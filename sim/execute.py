@@ -67,7 +67,7 @@ from . import control
 from .models import FINGER_JOINTS, FINGER_KP, SITE_ORDER, hand_model_from_sites
 from .world import MODEL_FIELDS, Worlds
 
-__all__ = ["ExecConfig", "ExecParams", "Outcome", "Executor", "PHASES"]
+__all__ = ["ExecConfig", "ExecParams", "Outcome", "Executor", "PHASES", "normal_forces"]
 
 PRE, APPROACH, RETREAT, READY, WAIT, STUCK, VIA, CARRY, RELEASE = range(9)
 _ATTEMPTING, _HOLDING, _CARRYING, _DONE = range(4)
@@ -426,6 +426,12 @@ class Outcome:
     touched an obstacle, seen or not (penetration depth below zero): a blind grasp that presses
     on against an unseen obstacle counts its steps here (the obstacles are static bodies in the
     simulation, so a push that would knock a real one over costs the lift nothing)."""
+    obstacle_peak_force: Array
+    """Newtons: the largest normal force of one hand-obstacle contact in those steps (what the
+    constraint solver applied: how hard the hand pressed, :func:`normal_forces`); 0 if none."""
+    obstacle_impulse: Array
+    """Newton-seconds: the hand-obstacle contacts' normal forces summed over those steps times
+    the time step (a brush of 0.1 N for 1 s: 0.1; a finger pressing 10 N through the hold: 100)."""
     traces: dict | None
 
 
@@ -480,6 +486,26 @@ def _penetrating(d, a, b) -> Array:
     cs = d._impl.contact if hasattr(d, "_impl") else d.contact
     g1, g2 = cs.geom[:, 0], cs.geom[:, 1]
     return ((a[..., g1] & b[g2]) | (a[..., g2] & b[g1])) & (cs.dist < 0.0)
+
+
+def normal_forces(d, pyramidal: bool) -> Array:
+    """``(contact,)``: the normal force (N) of each of the MJX data ``d``'s contacts, as MuJoCo's
+    ``mj_contactForce`` gives it (the constraint solver's force of the contact's first row for
+    elliptic cones, the sum of its pyramid's edges for pyramidal ones); 0 for a contact without
+    a constraint (a padded slot, one past its margin). ``pyramidal``: the model's
+    ``opt.cone`` is ``mjCONE_PYRAMIDAL``."""
+    impl = d._impl if hasattr(d, "_impl") else d
+    cs, efc = impl.contact, impl.efc_force
+    addr = cs.efc_address
+    at = jnp.clip(addr, 0, efc.shape[-1] - 1)
+    if pyramidal:  # condim 1: one row; condim n > 1: 2 (n - 1) edges, whose sum is the normal
+        k = jnp.arange(10)
+        rows = jnp.where(cs.dim == 1, 1, 2 * (cs.dim - 1))
+        edge = efc[jnp.clip(at[:, None] + k[None], 0, efc.shape[-1] - 1)]
+        f = jnp.sum(jnp.where(k[None] < rows[:, None], edge, 0.0), axis=1)
+    else:
+        f = efc[at]
+    return jnp.where(addr >= 0, f, 0.0)
 
 
 def _finger_torque(filt: Array) -> Array:
@@ -1104,6 +1130,7 @@ class Executor:
         obs = jnp.asarray(self.obstacle_geom)
         held = jnp.asarray(self.carried_geom)
         hand = jnp.asarray(self.hand_geom)
+        pyramidal = self.model.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL
 
         sx = dict(
             stage=jnp.int32(_ATTEMPTING),
@@ -1115,6 +1142,8 @@ class Executor:
             z_peak=z0,
             grip=st.d.qpos[self.finger_qadr],
             obstacle_steps=jnp.int32(0),
+            obstacle_peak=jnp.float32(0.0),
+            obstacle_impulse=jnp.float32(0.0),
         )
         if cfg.record:
             sx["pause"] = self._paused_traces(st)
@@ -1167,10 +1196,12 @@ class Executor:
                 ),
             )
             # the hand against an obstacle before the carry (the attempts, pinch, lift, hold)
-            pressed = jnp.any(_penetrating(new.d, hand, obs))
-            nsx["obstacle_steps"] = sx["obstacle_steps"] + (
-                pressed & ((stage == _ATTEMPTING) | (stage == _HOLDING))
-            )
+            between = _penetrating(new.d, hand, obs)
+            before_carry = (stage == _ATTEMPTING) | (stage == _HOLDING)
+            nsx["obstacle_steps"] = sx["obstacle_steps"] + (jnp.any(between) & before_carry)
+            push = jnp.where(between & before_carry, normal_forces(new.d, pyramidal), 0.0)
+            nsx["obstacle_peak"] = jnp.maximum(sx["obstacle_peak"], jnp.max(push))
+            nsx["obstacle_impulse"] = sx["obstacle_impulse"] + jnp.sum(push) * self.dt
             if transport:
                 touch = jnp.any(_penetrating(new.d, held, obs))
                 plan_now = self._carry_plan(new, p)
@@ -1328,6 +1359,8 @@ class Executor:
             placed=placed,
             transport_contact_steps=contact_steps,
             obstacle_contact_steps=sx["obstacle_steps"].astype(jnp.int32),
+            obstacle_peak_force=sx["obstacle_peak"],
+            obstacle_impulse=sx["obstacle_impulse"],
             traces=traces,
         )
 

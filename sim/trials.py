@@ -101,6 +101,12 @@ class TrialResults:
     hand touched an obstacle, seen or hidden (``Outcome.obstacle_contact_steps``). A success with
     0 is a *clean* grasp: lifted without the hand ever touching anything but the target and the
     table (the obstacles are static in the simulation: a real one pushed would fall over)."""
+    obstacle_peak_force: np.ndarray | None = None
+    """Newtons: the hardest single hand-obstacle contact in those steps, over every round
+    (``Outcome.obstacle_peak_force``)."""
+    obstacle_impulse: np.ndarray | None = None
+    """Newton-seconds: the hand-obstacle contacts' normal forces integrated over those steps,
+    every round's summed (``Outcome.obstacle_impulse``): how hard and how long the hand pushed."""
     timings: dict[str, float] = dataclasses.field(default_factory=dict)
     """Seconds of the run's parts, summed over batches and rounds: 'worlds' (sampling them),
     'perception' (the simulated camera and ``perceive_frames``), 'execution' (the MJX program;
@@ -172,10 +178,17 @@ class TrialResults:
         no such touch); {} where not recorded."""
         if self.obstacle_contact_steps is None:
             return {}
-        return dict(
+        counts = dict(
             obstacle_touched=int((self.obstacle_contact_steps > 0)[idx].sum()),
             clean_successes=int(self.clean_success()[idx].sum()),
         )
+        if self.obstacle_impulse is not None:
+            peak = self.obstacle_peak_force[idx]
+            counts.update(
+                obstacle_impulse_ns=float(self.obstacle_impulse[idx].sum()),
+                obstacle_peak_force_n=float(peak.max()) if peak.size else 0.0,
+            )
+        return counts
 
     def clean_success(self) -> np.ndarray:
         """Per trial: lifted and the hand never touched an obstacle (see
@@ -232,6 +245,14 @@ class TrialResults:
                     {}
                     if self.obstacle_contact_steps is None
                     else dict(obstacle_contact_steps=int(self.obstacle_contact_steps[i]))
+                ),
+                **(
+                    {}
+                    if self.obstacle_impulse is None
+                    else dict(
+                        obstacle_peak_force_n=float(self.obstacle_peak_force[i]),
+                        obstacle_impulse_ns=float(self.obstacle_impulse[i]),
+                    )
                 ),
                 **(
                     {}
@@ -494,6 +515,8 @@ def run_trials(
                 "placed",
                 "transport_contact_steps",
                 "obstacle_contact_steps",
+                "obstacle_peak_force",
+                "obstacle_impulse",
             ):
                 collected.setdefault(name, []).append(np.asarray(getattr(out, name))[: len(chunk)])
             if config.record:
@@ -539,6 +562,8 @@ def run_trials(
             cat["transport_contact_steps"].astype(int) if task == "transport" else None
         ),
         obstacle_contact_steps=cat["obstacle_contact_steps"].astype(int),
+        obstacle_peak_force=cat["obstacle_peak_force"].astype(float),
+        obstacle_impulse=cat["obstacle_impulse"].astype(float),
     )
 
 
@@ -592,6 +617,11 @@ def _merge_round(out, new, pending: np.ndarray):
         + pending * np.asarray(new.transport_contact_steps),
         obstacle_contact_steps=np.asarray(out.obstacle_contact_steps)
         + pending * np.asarray(new.obstacle_contact_steps),
+        obstacle_peak_force=np.maximum(
+            np.asarray(out.obstacle_peak_force), pending * np.asarray(new.obstacle_peak_force)
+        ),
+        obstacle_impulse=np.asarray(out.obstacle_impulse)
+        + pending * np.asarray(new.obstacle_impulse),
     )
 
 

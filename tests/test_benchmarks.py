@@ -173,6 +173,16 @@ def test_table1_pairs_the_runs_trial_by_trial_with_a_sign_test():
     assert "on the 3 that differ: p = 0.25" in text
     text = table1._paired_table({"tof": run("11111"), "blind": run("00000")})
     assert "only tof 5, only blind 0" in text and "p = 0.0625" in text
+    # the push (N s), trial by trial where either touched: here tof less in 3 (0.2 < 1.5,
+    # 0 < 0.4, 0.1 < 9), more in 1 (2 > 0.5), the same in 1, untouched by both in 1: of the 4
+    # that differ p = 0.625 as above
+    push = {
+        "tof": {"per_trial": {"obstacle_impulse_ns": [0.2, 0.0, 2.0, 0.0, 0.1, 3.0]}},
+        "blind": {"per_trial": {"obstacle_impulse_ns": [1.5, 0.4, 0.5, 0.0, 9.0, 3.0]}},
+    }
+    text = table1._paired_table(push)
+    assert "of the 5 trials where either touched one, tof pushed less in 3, more in 1" in text
+    assert "p = 0.625); summed 5.3 against 14.4" in text
     # one run, or a run without per-trial results (an older JSON), or other worlds: nothing
     assert table1._paired_table({"tof": run("101")}) == ""
     assert table1._paired_table({"tof": run("101"), "old": {}}) == ""

@@ -50,6 +50,43 @@ def test_exact_knowledge_grasps_every_table_i_object():
     assert np.all(res.final_height[res.success] > 0.07)
 
 
+@pytest.mark.parametrize("cone", ["elliptic", "pyramidal"])
+def test_normal_forces_hold_up_resting_bodies_as_mujoco_decodes_them(cone):
+    """``sim.execute.normal_forces`` (how hard the hand presses an obstacle) on a 0.7 kg box
+    and a 0.2 kg sphere come to rest on a plane under MJX: the contacts' normal forces add up to
+    the weight, m g (Newton), and each is MuJoCo C's ``mj_contactForce`` of the same state
+    (``mjx.get_data``: C decodes the solver's rows, the pyramid's edges for pyramidal cones)."""
+    import mujoco
+    from mujoco import mjx
+
+    from sim.execute import normal_forces
+
+    xml = f"""<mujoco><option timestep="0.004" cone="{cone}"/><worldbody>
+      <geom type="plane" size="1 1 .1"/>
+      <body pos="0 0 0.05"><freejoint/><geom type="box" size=".05 .04 .03" mass="0.7"/></body>
+      <body pos="0.3 0 0.1"><freejoint/><geom type="sphere" size=".04" mass="0.2"/></body>
+    </worldbody></mujoco>"""
+    m = mujoco.MjModel.from_xml_string(xml)
+    mx = mjx.put_model(m)
+    settle = jax.jit(lambda d: jax.lax.fori_loop(0, 300, lambda i, d: mjx.step(mx, d), d))
+    with jax.numpy_dtype_promotion("standard"), jax.numpy_rank_promotion("allow"):  # MJX's
+        d = settle(mjx.make_data(mx))
+    f = np.asarray(normal_forces(d, pyramidal=cone == "pyramidal"))
+    np.testing.assert_allclose(f.sum(), 0.9 * 9.81, rtol=1e-3)
+    dc = mjx.get_data(m, d)
+    assert dc.ncon == 5  # the box's four corners and the sphere
+    ref = np.zeros(6)
+    want = []
+    for i in range(dc.ncon):
+        mujoco.mj_contactForce(m, dc, i, ref)
+        want.append(ref[0])
+    # MJX keeps a slot for every geom pair it tests (here the sphere-box pair, 1 m apart): C
+    # has only those within the margin (0), and the far slot pushes nothing
+    active = np.asarray(d._impl.contact.dist) <= 0.0
+    np.testing.assert_allclose(f[active], want, rtol=1e-4, atol=1e-6)
+    assert np.all(f[~active] == 0.0) and np.sum(~active) == 1
+
+
 def _planted(object_name: str, seed: int = 0):
     """One world of ``object_name`` (exact perception, no random obstacles), 4 noise draws: its
     outcome as it is, and the world with a small obstacle the planner does not know about,
@@ -122,6 +159,7 @@ def test_planted_obstacle_is_felt_by_finger1_and_the_retry_succeeds(object_name)
     assert np.all(out.success)
     # nothing to touch but the target and the table (parked obstacles, far off, do not count)
     assert np.all(out.obstacle_contact_steps == 0), out.obstacle_contact_steps
+    assert np.all(out.obstacle_impulse == 0) and np.all(out.obstacle_peak_force == 0)
 
     out = jax.device_get(ex(planted, params, jax.random.key(0)))
     fc = np.asarray(out.finger_collisions)
@@ -149,6 +187,11 @@ def test_planted_obstacle_is_felt_by_finger1_and_the_retry_succeeds(object_name)
     # off at the felt collision
     steps_blind = np.asarray(out_blind.obstacle_contact_steps)
     assert np.all(steps_blind > steps), (steps_blind, steps)
+    # ... and pushed harder and longer (the contacts' normal forces: the retry's brush against
+    # the blind finger pressed on): a positive push where there was a touch, none in the clear
+    push, push_blind = np.asarray(out.obstacle_impulse), np.asarray(out_blind.obstacle_impulse)
+    assert np.all(push > 0) and np.all(np.asarray(out.obstacle_peak_force) > 0), push
+    assert np.all(push_blind > push), (push_blind, push)
     # ExecParams.contact_oracle (the simulation's contacts tell the obstacle): under the default
     # rule the planted obstacle, this close to the bottle, passes for the target; the oracle
     # feels it with finger1 all the same, and never the target with the others
