@@ -437,7 +437,9 @@ def main(
             d["per_trial"]["clean"] = "".join("1" if c else "0" for c in res.clean_success())
             d["per_trial"]["obstacle_contact_steps"] = res.obstacle_contact_steps.tolist()
         if res.obstacle_impulse is not None:
-            d["per_trial"]["obstacle_impulse_ns"] = [round(float(v), 4) for v in res.obstacle_impulse]
+            d["per_trial"]["obstacle_impulse_ns"] = [
+                round(float(v), 4) for v in res.obstacle_impulse
+            ]
             d["per_trial"]["obstacle_peak_force_n"] = [
                 round(float(v), 3) for v in res.obstacle_peak_force
             ]
