@@ -292,7 +292,9 @@ def _round(args: Args, spec, ex, reach, params, worlds, rng, key, pending, r: in
             f"{res.finger_collisions[w].tolist()} hidden obstacle {hidden} perceived {bool(found[w])} "
             f"centre error {100 * err:.1f} cm reached {bool(res.reached[w])} unreachable "
             f"{bool(res.unreachable[w])} final height {100 * res.final_height[w]:.1f} cm "
-            f"obstacle contact {touch_s:.2f} s" + (f" reason: {reasons[w]}" if reasons[w] else "")
+            f"obstacle contact {touch_s:.2f} s (pushed {float(out.obstacle_impulse[w]):.1f} N s, "
+            f"hardest {float(out.obstacle_peak_force[w]):.1f} N)"
+            + (f" reason: {reasons[w]}" if reasons[w] else "")
         )
         on_target = np.isin(seen[w], target_geoms)
         lab, cnt = np.unique(labels[w][on_target], return_counts=True)
