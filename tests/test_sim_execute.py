@@ -52,39 +52,51 @@ def test_exact_knowledge_grasps_every_table_i_object():
 
 @pytest.mark.parametrize("cone", ["elliptic", "pyramidal"])
 def test_normal_forces_hold_up_resting_bodies_as_mujoco_decodes_them(cone):
-    """``sim.execute.normal_forces`` (how hard the hand presses an obstacle) on a 0.7 kg box
-    and a 0.2 kg sphere come to rest on a plane under MJX: the contacts' normal forces add up to
-    the weight, m g (Newton), and each is MuJoCo C's ``mj_contactForce`` of the same state
-    (``mjx.get_data``: C decodes the solver's rows, the pyramid's edges for pyramidal cones)."""
+    """``sim.execute.normal_forces`` (how hard the hand presses an obstacle): a 0.7 kg box and a
+    0.2 kg sphere come to rest on a plane under MJX, and each body's contacts' normal forces add
+    up to its weight, m g (Newton). On MuJoCo C's data of the same state (``mj_forward``: C's
+    own solver) the same function reads what ``mj_contactForce`` decodes, contact by contact (the
+    pyramid's edges for pyramidal cones), and C's forces hold each body up as MJX's do."""
     import mujoco
     from mujoco import mjx
 
     from sim.execute import normal_forces
 
     xml = f"""<mujoco><option timestep="0.004" cone="{cone}"/><worldbody>
-      <geom type="plane" size="1 1 .1"/>
-      <body pos="0 0 0.05"><freejoint/><geom type="box" size=".05 .04 .03" mass="0.7"/></body>
-      <body pos="0.3 0 0.1"><freejoint/><geom type="sphere" size=".04" mass="0.2"/></body>
+      <geom name="floor" type="plane" size="1 1 .1"/>
+      <body pos="0 0 0.05"><freejoint/><geom name="box" type="box" size=".05 .04 .03" mass="0.7"/></body>
+      <body pos="0.3 0 0.1"><freejoint/><geom name="ball" type="sphere" size=".04" mass="0.2"/></body>
     </worldbody></mujoco>"""
     m = mujoco.MjModel.from_xml_string(xml)
     mx = mjx.put_model(m)
     settle = jax.jit(lambda d: jax.lax.fori_loop(0, 300, lambda i, d: mjx.step(mx, d), d))
     with jax.numpy_dtype_promotion("standard"), jax.numpy_rank_promotion("allow"):  # MJX's
         d = settle(mjx.make_data(mx))
-    f = np.asarray(normal_forces(d, pyramidal=cone == "pyramidal"))
-    np.testing.assert_allclose(f.sum(), 0.9 * 9.81, rtol=1e-3)
-    dc = mjx.get_data(m, d)
-    assert dc.ncon == 5  # the box's four corners and the sphere
-    ref = np.zeros(6)
-    want = []
+    pyramidal = cone == "pyramidal"
+    f = np.asarray(normal_forces(d, pyramidal))
+    geom = np.asarray(d._impl.contact.geom)
+    weight = {m.geom("box").id: 0.7 * 9.81, m.geom("ball").id: 0.2 * 9.81}
+    for g, w in weight.items():
+        np.testing.assert_allclose(f[np.any(geom == g, axis=1)].sum(), w, rtol=1e-3)
+
+    dc = mujoco.MjData(m)
+    dc.qpos[:], dc.qvel[:] = np.asarray(d.qpos), np.asarray(d.qvel)
+    mujoco.mj_forward(m, dc)
+    assert dc.ncon == 5  # the box's four corners and the ball
+    fc = np.asarray(normal_forces(dc, pyramidal))
+    want = np.zeros(dc.ncon)
+    out = np.zeros(6)
     for i in range(dc.ncon):
-        mujoco.mj_contactForce(m, dc, i, ref)
-        want.append(ref[0])
-    # MJX keeps a slot for every geom pair it tests (here the sphere-box pair, 1 m apart): C
-    # has only those within the margin (0), and the far slot pushes nothing
-    active = np.asarray(d._impl.contact.dist) <= 0.0
-    np.testing.assert_allclose(f[active], want, rtol=1e-4, atol=1e-6)
-    assert np.all(f[~active] == 0.0) and np.sum(~active) == 1
+        mujoco.mj_contactForce(m, dc, i, out)
+        want[i] = out[0]
+    np.testing.assert_allclose(fc, want, rtol=1e-5, atol=1e-7)
+    geom_c = np.stack([dc.contact.geom1, dc.contact.geom2], axis=1)
+    for g, w in weight.items():
+        np.testing.assert_allclose(fc[np.any(geom_c == g, axis=1)].sum(), w, rtol=1e-2)
+    # MJX keeps a slot for every geom pair it tests (here the ball and the box, 30 cm apart):
+    # C has only those within the margin (0); the far slot pushes nothing
+    far = np.asarray(d._impl.contact.dist) > 0.0
+    assert np.sum(far) == 1 and np.all(f[far] == 0.0)
 
 
 def _planted(object_name: str, seed: int = 0):
