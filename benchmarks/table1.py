@@ -210,6 +210,7 @@ def main(
     top_depth: bool = True,
     p_hidden: float = 0.5,
     object_hits_obstacles: bool = False,
+    remember_contacts: bool = False,
     variants: bool = False,
     compare: tuple[str, ...] = (),
     objects: tuple[str, ...] = (),
@@ -249,6 +250,8 @@ def main(
         object_hits_obstacles: the target collides with the obstacles
             (``sim.execute.ExecConfig.object_hits_obstacles``); off: only the hand touches them, a
             target pushed into the obstacle behind it passes through.
+        remember_contacts: a later round's scene keeps the earlier rounds' felt contacts as
+            obstacles (``sim.trials.remember_felt_contacts``); off: the new perception alone.
         variants: also run the same trials with the other front_strip, level, table_edge,
             flying_jump and top_depth settings, and the old grip.
         compare: further runs by their label (those of ``ablation`` and ``variants``, e.g.
@@ -297,6 +300,7 @@ def main(
         top_depth=top_depth,
         p_hidden=p_hidden,
         object_hits_obstacles=object_hits_obstacles,
+        remember_contacts=remember_contacts,
         **exec_param_options(overrides),
     )
     tag = perception + (" blind" if no_retry else "")
@@ -361,6 +365,7 @@ def main(
             top_depth=top_depth,
             p_hidden=p_hidden,
             object_hits_obstacles=object_hits_obstacles,
+            remember_contacts=remember_contacts,
             params=overrides,
             device=info,
             hardware=hardware_name(info),
@@ -378,6 +383,7 @@ def main(
             f"{trials} trials per object, seed {seed}, "
             + (f"a hidden obstacle with probability {p_hidden:g}, " if p_hidden != 0.5 else "")
             + ("the target colliding with the obstacles, " if object_hits_obstacles else "")
+            + ("later rounds remembering the felt contacts, " if remember_contacts else "")
             + f"{doc['date']}, jax {jax.__version__}, "
             f"mujoco {mujoco.__version__}; wall time {doc['wall_time_s']:.0f} s, compile included. "
             "'tof' = the closed loop (simulated SR4000 -> perceive_frames -> plan -> execution); "

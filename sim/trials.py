@@ -404,6 +404,7 @@ def run_trials(
     unknown = (set(options) - _FIELDS_CONFIG - _FIELDS_WORLD - _FIELDS_PARAMS - _FIELDS_CAMERA) - {
         "vectorize",
         "rounds",
+        "remember_contacts",
         "task",
     }
     if unknown:
@@ -412,6 +413,9 @@ def run_trials(
     options = {"perception": "tof", **options}  # the closed loop unless told otherwise
     vectorize = options.pop("vectorize", "auto")
     rounds = options.pop("rounds", 1)
+    remember = options.pop("remember_contacts", False)
+    if not isinstance(remember, (bool, np.bool_)):
+        raise TypeError(f"remember_contacts must be True or False; got {remember!r}")
     task = options.pop("task", "grasp")
     if task not in ("grasp", "transport"):
         raise ValueError(f"task must be 'grasp' or 'transport'; got {task!r}")
@@ -447,6 +451,9 @@ def run_trials(
             worlds = make(ex.model, specs, padded, rng, wopts)
             timings["worlds"] += time.perf_counter() - t_part
             out, used = None, np.ones(bs, int)
+            felt = np.zeros(
+                (bs, 0, 3)
+            )  # every round's felt contacts (world, contact, 3), NaN: none
             for r in range(rounds):
                 if r > 0:  # the failed trials start again from where their object ended up
                     worlds = next_round_worlds(
@@ -457,6 +464,10 @@ def run_trials(
                 t_part = time.perf_counter()
                 if wopts.perception == "tof":
                     scene, found, _ = perceive_worlds(ex.model, worlds, k_cam, rng, camera_opts)
+                    if r > 0 and remember:  # what the hand felt, the camera may not see
+                        scene = remember_felt_contacts(
+                            scene, felt, float(params.contact_std), ~np.asarray(out.success)
+                        )
                     worlds = dataclasses.replace(worlds, scene=scene)
                     found = np.asarray(found)  # waits for the device
                     timings["perception"] += time.perf_counter() - t_part
@@ -479,6 +490,7 @@ def run_trials(
                         success=np.asarray(new.success) & found,
                         first_attempt_success=np.asarray(new.first_attempt_success) & found,
                     )
+                felt = np.concatenate([felt, np.asarray(new.contact_points, np.float64)], axis=1)
                 if r == 0:
                     out = new
                     first_failure = failure_reasons_of(
@@ -577,6 +589,39 @@ def _execution_options(options: dict, wopts: WorldOptions, **config):
         **{k: v for k, v in options.items() if k in _FIELDS_CAMERA},
     )
     return config, params, camera
+
+
+def remember_felt_contacts(
+    scene: gg.Scene, contacts: np.ndarray, std: float, pending: np.ndarray | None = None
+) -> gg.Scene:
+    """The batched ``scene`` with each world's felt contacts (``contacts (world, k, 3)``, world
+    frame, NaN rows: none) added as obstacle Gaussians of standard deviation ``std`` (Eq. 13) in
+    its first free obstacle slots, in order: a later round's perception sees again what the
+    camera saw, not the obstacle the hand felt behind the target. Only the ``pending`` worlds
+    (boolean, default all); a world whose slots are full keeps the contacts that fit (the slots
+    are ``Scene.create``'s, 16 by default)."""
+    c = np.asarray(contacts, np.float64)
+    mask = np.array(scene.obstacle_mask, bool)
+    n, slots = mask.shape
+    if c.ndim != 3 or c.shape[0] != n or c.shape[2] != 3:
+        raise ValueError(f"contacts must have shape ({n}, k, 3); got {c.shape}")
+    if not (np.isfinite(std) and std > 0):
+        raise ValueError(f"std must be a positive number of metres; got {std!r}")
+    pending = np.ones(n, bool) if pending is None else np.asarray(pending, bool)
+    means = np.array(scene.obstacles.mean, np.float64)
+    covs = np.array(scene.obstacles.cov, np.float64)
+    for w in np.flatnonzero(pending):
+        felt = c[w][np.all(np.isfinite(c[w]), axis=1)]
+        free = np.flatnonzero(~mask[w])[: len(felt)]
+        means[w, free] = felt[: len(free)]
+        covs[w, free] = std**2 * np.eye(3)
+        mask[w, free] = True
+    f32 = lambda a: jnp.asarray(a, jnp.float32)  # noqa: E731
+    return dataclasses.replace(
+        scene,
+        obstacles=gg.Gaussian(f32(means), f32(covs)),
+        obstacle_mask=jnp.asarray(mask),
+    )
 
 
 def run_pending(ex, worlds, params, key, last, pending: np.ndarray):

@@ -215,6 +215,48 @@ def test_planted_obstacle_is_felt_by_finger1_and_the_retry_succeeds(object_name)
     # grasp lifts it past the blocked finger (also with a 6 cm tall obstacle): 4/4, like the retry
 
 
+def test_later_rounds_remember_the_felt_contacts_in_free_slots():
+    """``sim.trials.remember_felt_contacts`` on two hand-made worlds of 4 slots: world 0 has one
+    perceived obstacle and felt two contacts (one NaN row between them), world 1 is not pending;
+    world 0's contacts fill slots 1 and 2 in order with std 1.5 cm, the rest stays as it was.
+    A world whose slots are full keeps what fits."""
+    from sim.trials import remember_felt_contacts
+
+    obs = np.zeros((2, 4, 3))
+    obs[0, 0] = [0.1, 0.0, 0.8]
+    obs[1, :2] = [[0.0, 0.1, 0.8], [0.2, 0.1, 0.8]]
+    scene = gg.Scene(
+        target=gg.Gaussian(jnp.zeros((2, 3)), jnp.broadcast_to(1e-4 * jnp.eye(3), (2, 3, 3))),
+        obstacles=gg.Gaussian(
+            jnp.asarray(obs, jnp.float32), jnp.broadcast_to(4e-4 * jnp.eye(3), (2, 4, 3, 3))
+        ),
+        obstacle_mask=jnp.asarray([[True, False, False, False], [True, True, False, False]]),
+        table_z=jnp.full((2,), 0.75),
+    )
+    nan = [np.nan] * 3
+    felt = np.array([[[0.0, 0.05, 0.8], nan, [0.03, 0.06, 0.82]], [[1.0, 1.0, 1.0], nan, nan]])
+    out = remember_felt_contacts(scene, felt, 0.015, pending=np.array([True, False]))
+    mask = np.asarray(out.obstacle_mask)
+    np.testing.assert_array_equal(mask, [[True, True, True, False], [True, True, False, False]])
+    means, covs = np.asarray(out.obstacles.mean), np.asarray(out.obstacles.cov)
+    np.testing.assert_allclose(means[0, 1:3], [[0.0, 0.05, 0.8], [0.03, 0.06, 0.82]], atol=1e-7)
+    np.testing.assert_allclose(covs[0, 1], 0.015**2 * np.eye(3), rtol=1e-6)
+    np.testing.assert_allclose(means[0, 0], obs[0, 0], atol=1e-7)  # the perceived one stays
+    np.testing.assert_allclose(means[1], obs[1], atol=1e-7)  # not pending: as it was
+    np.testing.assert_allclose(covs[1], 4e-4 * np.broadcast_to(np.eye(3), (4, 3, 3)), rtol=1e-6)
+    # full slots: world 1 (2 free) takes the first two of three contacts
+    three = np.array([[[0.0, 0.0, 0.9]] * 3, [[0.1, 0.0, 0.9], [0.2, 0.0, 0.9], [0.3, 0.0, 0.9]]])
+    full = remember_felt_contacts(out, three, 0.015)
+    np.testing.assert_array_equal(np.asarray(full.obstacle_mask), np.ones((2, 4), bool))
+    np.testing.assert_allclose(
+        np.asarray(full.obstacles.mean)[1, 2:], [[0.1, 0.0, 0.9], [0.2, 0.0, 0.9]], atol=1e-7
+    )
+    with pytest.raises(ValueError, match=r"contacts must have shape \(2, k, 3\)"):
+        remember_felt_contacts(scene, np.zeros((3, 1, 3)), 0.015)
+    with pytest.raises(ValueError, match="std must be a positive number"):
+        remember_felt_contacts(scene, felt, float("nan"))
+
+
 def test_a_stalled_transit_goes_on_in_joint_space():
     """Top-down grasps of the flat Butter box: on the way from the side-approach home the vector
     field can turn the wrist's roll into its limit and hold the hand 1-2 cm off the pre-grasp
@@ -438,6 +480,8 @@ def test_bad_arguments_are_named():
         sim.run_trials("mug", 0, seed=0)
     with pytest.raises(TypeError, match="unknown option"):
         sim.run_trials("mug", 1, seed=0, hold_tme=1.0)
+    with pytest.raises(TypeError, match="remember_contacts must be True or False"):
+        sim.run_trials("mug", 1, seed=0, remember_contacts="yes")
     with pytest.raises(ValueError, match="unknown object"):
         sim.run_trials("teapot", 1, seed=0)
     with pytest.raises(ValueError, match="batch_size"):
