@@ -491,8 +491,10 @@ def _penetrating(d, a, b) -> Array:
 def normal_forces(d, pyramidal: bool) -> Array:
     """``(contact,)``: the normal force (N) of each of the MJX data ``d``'s contacts, as MuJoCo's
     ``mj_contactForce`` gives it (the constraint solver's force of the contact's first row for
-    elliptic cones, the sum of its pyramid's edges for pyramidal ones); 0 for a contact without
-    a constraint (a padded slot, one past its margin). ``pyramidal``: the model's
+    elliptic cones, the sum of its pyramid's edges for pyramidal ones); 0 for a slot without
+    constraint rows (``efc_address < 0``; a slot MJX keeps for a pair past its margin has rows,
+    whose force is 0). Also reads MuJoCo C's ``MjData`` (its ``contact`` and ``efc_force``).
+    ``pyramidal``: the model's
     ``opt.cone`` is ``mjCONE_PYRAMIDAL``."""
     impl = d._impl if hasattr(d, "_impl") else d
     cs, efc = impl.contact, impl.efc_force

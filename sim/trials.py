@@ -391,7 +391,9 @@ def run_trials(
     :meth:`sim.execute.ExecParams.create` (torque_threshold, filter_tau, ...); ``vectorize``
     ('auto', 'vmap', 'map'); ``rounds`` (default 1): a failed trial repeats the whole action, the
     capture and perception included, from where the object ended up, up to ``rounds`` times in all
-    (the paper's suggestion; perception 'tof' or 'exact'); ``task``: 'grasp' (default, Table I)
+    (the paper's suggestion; perception 'tof' or 'exact'); ``remember_contacts`` (default
+    False; with 'tof'): a later round's perceived scene also holds the earlier rounds' felt
+    contacts as obstacles (:func:`remember_felt_contacts`); ``task``: 'grasp' (default, Table I)
     or 'transport' (Sec. VII: one or two obstacles on the way to ``drop_position``,
     :func:`sim.tasks.transport_worlds`; the grasped object is carried there, put down and let go,
     ``transport_time`` 5 s unless given; ``TrialResults.placed`` and
@@ -451,9 +453,8 @@ def run_trials(
             worlds = make(ex.model, specs, padded, rng, wopts)
             timings["worlds"] += time.perf_counter() - t_part
             out, used = None, np.ones(bs, int)
-            felt = np.zeros(
-                (bs, 0, 3)
-            )  # every round's felt contacts (world, contact, 3), NaN: none
+            # every round's felt contacts (world, contact, 3), NaN: none
+            felt = np.zeros((bs, 0, 3))
             for r in range(rounds):
                 if r > 0:  # the failed trials start again from where their object ended up
                     worlds = next_round_worlds(
@@ -597,12 +598,14 @@ def remember_felt_contacts(
     """The batched ``scene`` with each world's felt contacts (``contacts (world, k, 3)``, world
     frame, NaN rows: none) added as obstacle Gaussians of standard deviation ``std`` (Eq. 13) in
     its first free obstacle slots, in order: a later round's perception sees again what the
-    camera saw, not the obstacle the hand felt behind the target. Only the ``pending`` worlds
+    camera saw, not the obstacle the hand felt behind the target (a felt contact is what the
+    contact rule took for an obstacle: under the paper's rule also a touch of the target, which
+    may have moved since). Only the ``pending`` worlds
     (boolean, default all); a world whose slots are full keeps the contacts that fit (the slots
     are ``Scene.create``'s, 16 by default)."""
     c = np.asarray(contacts, np.float64)
     mask = np.array(scene.obstacle_mask, bool)
-    n, slots = mask.shape
+    n = mask.shape[0]
     if c.ndim != 3 or c.shape[0] != n or c.shape[2] != 3:
         raise ValueError(f"contacts must have shape ({n}, k, 3); got {c.shape}")
     if not (np.isfinite(std) and std > 0):
