@@ -137,22 +137,26 @@ def _paired_table(runs: dict[str, dict]) -> str:
                 f"only {labels[0]} {only_main}, only {label} {only_other} (two-sided sign test "
                 f"on the {n} that differ: p = {p:.3g})"
             )
-    main = runs[labels[0]].get("per_trial", {}).get("obstacle_impulse_ns")
-    for label in labels[1:]:
-        other = runs[label].get("per_trial", {}).get("obstacle_impulse_ns")
-        if main is None or other is None or len(other) != len(main):
-            continue
-        pairs = [(a, b) for a, b in zip(main, other, strict=True) if a > 0 or b > 0]
-        less = sum(a < b for a, b in pairs)
-        more = sum(a > b for a, b in pairs)
-        n = less + more
-        p = binomtest(less, n).pvalue if n else 1.0
-        lines.append(
-            f"- **{labels[0]}** against **{label}**, the push on the obstacles (N s): of the "
-            f"{len(pairs)} trials where either touched one, {labels[0]} pushed less in {less}, "
-            f"more in {more} (sign test: p = {p:.3g}); summed {sum(a for a, _ in pairs):.1f} "
-            f"against {sum(b for _, b in pairs):.1f}"
-        )
+    for key, what in (
+        ("obstacle_impulse_ns", "the push on the obstacles"),
+        ("first_round_obstacle_impulse_ns", "the first round's push"),
+    ):
+        main = runs[labels[0]].get("per_trial", {}).get(key)
+        for label in labels[1:]:
+            other = runs[label].get("per_trial", {}).get(key)
+            if main is None or other is None or len(other) != len(main):
+                continue
+            pairs = [(a, b) for a, b in zip(main, other, strict=True) if a > 0 or b > 0]
+            less = sum(a < b for a, b in pairs)
+            more = sum(a > b for a, b in pairs)
+            n = less + more
+            p = binomtest(less, n).pvalue if n else 1.0
+            lines.append(
+                f"- **{labels[0]}** against **{label}**, {what} (N s): of the "
+                f"{len(pairs)} trials where either touched one, {labels[0]} pushed less in "
+                f"{less}, more in {more} (sign test: p = {p:.3g}); summed "
+                f"{sum(a for a, _ in pairs):.1f} against {sum(b for _, b in pairs):.1f}"
+            )
     if not lines:
         return ""
     return "\n".join(
@@ -448,6 +452,10 @@ def main(
             ]
             d["per_trial"]["obstacle_peak_force_n"] = [
                 round(float(v), 3) for v in res.obstacle_peak_force
+            ]
+        if res.first_round_obstacle_impulse is not None:
+            d["per_trial"]["first_round_obstacle_impulse_ns"] = [
+                round(float(v), 4) for v in res.first_round_obstacle_impulse
             ]
         del d["trials"]
         runs[label] = d

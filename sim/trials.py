@@ -107,6 +107,9 @@ class TrialResults:
     obstacle_impulse: np.ndarray | None = None
     """Newton-seconds: the hand-obstacle contacts' normal forces integrated over those steps,
     every round's summed (``Outcome.obstacle_impulse``): how hard and how long the hand pushed."""
+    first_round_obstacle_impulse: np.ndarray | None = None
+    """The first round's part of ``obstacle_impulse`` (the blind grasp has one round: this is
+    what compares the re-plan with it, apart from the repetition)."""
     timings: dict[str, float] = dataclasses.field(default_factory=dict)
     """Seconds of the run's parts, summed over batches and rounds: 'worlds' (sampling them),
     'perception' (the simulated camera and ``perceive_frames``), 'execution' (the MJX program;
@@ -494,6 +497,7 @@ def run_trials(
                 felt = np.concatenate([felt, np.asarray(new.contact_points, np.float64)], axis=1)
                 if r == 0:
                     out = new
+                    first_push = np.asarray(new.obstacle_impulse)
                     first_failure = failure_reasons_of(
                         new.success,
                         new.finite,
@@ -509,6 +513,7 @@ def run_trials(
                 if np.all(np.asarray(out.success)[: len(chunk)]):
                     break
             collected.setdefault("rounds", []).append(used[: len(chunk)])
+            collected.setdefault("first_round_push", []).append(first_push[: len(chunk)])
             collected.setdefault("first_failure", []).append(
                 np.asarray(first_failure)[: len(chunk)]
             )
@@ -577,6 +582,7 @@ def run_trials(
         obstacle_contact_steps=cat["obstacle_contact_steps"].astype(int),
         obstacle_peak_force=cat["obstacle_peak_force"].astype(float),
         obstacle_impulse=cat["obstacle_impulse"].astype(float),
+        first_round_obstacle_impulse=cat["first_round_push"].astype(float),
     )
 
 

@@ -181,8 +181,15 @@ def test_table1_pairs_the_runs_trial_by_trial_with_a_sign_test():
         "blind": {"per_trial": {"obstacle_impulse_ns": [1.5, 0.4, 0.5, 0.0, 9.0, 3.0]}},
     }
     text = table1._paired_table(push)
-    assert "of the 5 trials where either touched one, tof pushed less in 3, more in 1" in text
-    assert "p = 0.625); summed 5.3 against 14.4" in text
+    assert "the push on the obstacles (N s): of the 5 trials where either touched one, tof " in text
+    assert "pushed less in 3, more in 1 (sign test: p = 0.625); summed 5.3 against 14.4" in text
+    assert "first round" not in text
+    # the first round's alone (the blind grasp has one round), where recorded: 1 less, 0 more
+    push["tof"]["per_trial"]["first_round_obstacle_impulse_ns"] = [0.2, 0.0, 0.0, 0.0, 0.0, 0.0]
+    push["blind"]["per_trial"]["first_round_obstacle_impulse_ns"] = [1.5, 0.0, 0.0, 0.0, 0.0, 0.0]
+    text = table1._paired_table(push)
+    assert "the first round's push (N s): of the 1 trials where either touched one, tof" in text
+    assert "pushed less in 1, more in 0 (sign test: p = 1); summed 0.2 against 1.5" in text
     # one run, or a run without per-trial results (an older JSON), or other worlds: nothing
     assert table1._paired_table({"tof": run("101")}) == ""
     assert table1._paired_table({"tof": run("101"), "old": {}}) == ""
