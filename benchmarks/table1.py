@@ -110,23 +110,31 @@ def _failure_table(runs: dict[str, dict]) -> str:
     return "\n".join(lines)
 
 
+def _series_pairs(runs: dict[str, dict], key: str):
+    """``(label, first, other)`` for each run after the first whose per-trial series ``key``
+    pairs with the first run's (both recorded, the same trials)."""
+    labels = list(runs)
+    main = runs[labels[0]].get("per_trial", {}).get(key)
+    for label in labels[1:]:
+        other = runs[label].get("per_trial", {}).get(key)
+        if main is not None and other is not None and len(other) == len(main):
+            yield label, main, other
+
+
 def _paired_table(runs: dict[str, dict]) -> str:
     """Each run against the first, trial by trial (one call's runs share their worlds): how many
     both lifted, neither, only the one or only the other, and a two-sided sign test on the trials
     where they differ (``scipy.stats.binomtest``: how likely so uneven a split is if neither run
     is better); the same for clean grasps (lifted, the hand never touching an obstacle:
-    ``TrialResults.obstacle_contact_steps``) where both runs have them. Empty with one run, or
-    without per-trial results (older JSON)."""
+    ``TrialResults.obstacle_contact_steps``) where both runs have them, and the pushes on the
+    obstacles (all rounds', the first round's): in how many touched trials each pushed less.
+    Empty with one run, or without per-trial results (older JSON)."""
     from scipy.stats import binomtest
 
     labels = list(runs)
     lines = []
     for key, what in (("success", "lifted"), ("clean", "clean")):
-        main = runs[labels[0]].get("per_trial", {}).get(key)
-        for label in labels[1:]:
-            other = runs[label].get("per_trial", {}).get(key)
-            if main is None or other is None or len(other) != len(main):
-                continue
+        for label, main, other in _series_pairs(runs, key):
             pairs = list(zip(main, other, strict=True))
             both, neither = pairs.count(("1", "1")), pairs.count(("0", "0"))
             only_main, only_other = pairs.count(("1", "0")), pairs.count(("0", "1"))
@@ -141,11 +149,7 @@ def _paired_table(runs: dict[str, dict]) -> str:
         ("obstacle_impulse_ns", "the push on the obstacles"),
         ("first_round_obstacle_impulse_ns", "the first round's push"),
     ):
-        main = runs[labels[0]].get("per_trial", {}).get(key)
-        for label in labels[1:]:
-            other = runs[label].get("per_trial", {}).get(key)
-            if main is None or other is None or len(other) != len(main):
-                continue
+        for label, main, other in _series_pairs(runs, key):
             pairs = [(a, b) for a, b in zip(main, other, strict=True) if a > 0 or b > 0]
             less = sum(a < b for a, b in pairs)
             more = sum(a > b for a, b in pairs)
