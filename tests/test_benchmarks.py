@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from benchmarks import table1
+from benchmarks import pool_pairs, table1
 
 
 def test_table1_rejects_an_unknown_object_before_running(tmp_path: Path):
@@ -194,3 +194,53 @@ def test_table1_pairs_the_runs_trial_by_trial_with_a_sign_test():
     assert table1._paired_table({"tof": run("101")}) == ""
     assert table1._paired_table({"tof": run("101"), "old": {}}) == ""
     assert table1._paired_table({"tof": run("101"), "blind": run("1011")}) == ""
+
+
+def test_pool_pairs_joins_the_files_trial_by_trial(tmp_path: Path, capsys):
+    """Two seeds' files pooled: the counts are those of the joined series, counted by hand
+    (lifted: only tof 3 + 1, only blind 1 + 0 -> p = 2 * 5 / 2**5 = 0.375; first-round push
+    less 1 + 1, more 0 + 1), a label only one file has is left out, and bad files are named."""
+
+    def doc(success: str, push_tof: list, push_blind: list, extra: bool = False) -> dict:
+        runs = {
+            "tof": {
+                "per_trial": {"success": success[0], "first_round_obstacle_impulse_ns": push_tof}
+            },
+            "blind": {
+                "per_trial": {"success": success[1], "first_round_obstacle_impulse_ns": push_blind}
+            },
+        }
+        if extra:
+            runs["exact"] = {"per_trial": {"success": success[0]}}
+        return {"runs": runs}
+
+    a = doc(("1110110", "0010011"), [0.2, 0.0, 0.0], [1.5, 0.0, 0.0], extra=True)
+    b = doc(("1011", "0011"), [0.0, 3.0, 0.1], [0.0, 1.0, 0.5])
+    pooled = pool_pairs.pool_runs([a, b])
+    assert list(pooled) == ["tof", "blind"]  # 'exact' is in one file only
+    assert pooled["tof"]["per_trial"]["success"] == "11101101011"
+    assert pooled["blind"]["per_trial"]["first_round_obstacle_impulse_ns"] == [
+        1.5, 0.0, 0.0, 0.0, 1.0, 0.5
+    ]  # fmt: skip
+    text = table1._paired_table(pooled)
+    assert "only tof 4, only blind 1 (two-sided sign test on the 5 that differ: p = 0.375)" in text
+    assert "first round's push (N s): of the 3 trials where either touched one" in text
+    assert "pushed less in 2, more in 1" in text
+    paths = []
+    for i, d in enumerate((a, b)):
+        paths.append(tmp_path / f"s{i}.json")
+        paths[-1].write_text(json.dumps(d))
+    pool_pairs.main(tuple(paths))
+    out = capsys.readouterr().out
+    assert "pooled 2 files: tof 11 trials, blind 11 trials" in out and "p = 0.375" in out
+    with pytest.raises(ValueError, match="no Table I JSON"):
+        pool_pairs.pool_runs([])
+    with pytest.raises(ValueError, match="'runs'"):
+        pool_pairs.pool_runs([a, {"total": {}}])
+    bad = doc(("1", "0"), [0.0], [0.0])
+    bad["runs"]["tof"]["per_trial"]["success"] = [1]
+    with pytest.raises(ValueError, match="'success' is of different kinds"):
+        pool_pairs.pool_runs([a, bad])
+    (tmp_path / "broken.json").write_text("{")
+    with pytest.raises(SystemExit, match="cannot read Table I JSON .*broken.json"):
+        pool_pairs.main((tmp_path / "broken.json",))
