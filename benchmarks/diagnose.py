@@ -59,7 +59,8 @@ class Args:
     timeline: bool = False
     """Print every printed trial's state every 0.25 s: phase, the palm's distance to and rotation
     from the attempt's pre-grasp pose and height, arm joints at a limit, the object's height and
-    tilt, what the arm and hand touch."""
+    tilt, what the arm and hand touch, and the fingers' filtered torques (mN m, starred above
+    the threshold) where one is above the collision threshold."""
     plans: bool = False
     """Print every printed trial's plans (each plan's candidates with their costs and IK
     errors), not only those of the trials where no candidate was reachable."""
@@ -162,8 +163,11 @@ def _print_timeline(m, d, p, qpos, out, w: int, params, centre, dt: float, hand,
     phase, distance to its attempt's pre-grasp pose, rotation from the grasp's, height above the
     target's centre, arm joints at a limit, the object's height and tilt, what the arm and hand
     (the bodies ``hand``) touch, and while they touch the object the fingertips' (the sites
-    ``tips``) heights above the object's centre."""
+    ``tips``) heights above the object's centre, and each finger's filtered torque (the larger
+    of its two joints', mN m; starred above ``params.torque_threshold``) where one is above it."""
     every = max(1, round(0.25 / dt))
+    filt = np.asarray(out.traces["filtered_torque"][w])
+    threshold = float(params.torque_threshold)
     ob = m.body("object").id
     lim = m.jnt_range[:7]
     for t in range(0, len(p), every):
@@ -183,7 +187,18 @@ def _print_timeline(m, d, p, qpos, out, w: int, params, centre, dt: float, hand,
                 if any(c.endswith("-object") for c in touch)
                 else ""
             )
+            + _torques(filt[t], threshold)
         )
+
+
+def _torques(filt_t, threshold: float) -> str:
+    """``'; torque [a, b*, c] mN m'`` (each finger's larger |filtered torque| of its joints, a
+    star above ``threshold``) when one is above it, else ''."""
+    per = np.max(np.abs(np.asarray(filt_t).reshape(3, 2)), axis=1)
+    if not np.any(per > threshold):
+        return ""
+    said = ", ".join(f"{1000 * v:.0f}" + ("*" if v > threshold else "") for v in per)
+    return f"; torque [{said}] mN m"
 
 
 def parse_params(items: tuple[str, ...]) -> ExecParams:
