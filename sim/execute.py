@@ -249,6 +249,16 @@ class ExecParams:
     113 -> 115 of 120 lifted, first attempt 102 both; seed 2: 113 both, first attempt 97 -> 100;
     `benchmarks/diagnose.py` Nivea, Salt shaker, Butter box x 16, seed 2: 41 -> 40 lifted, first
     attempt 32 -> 37)."""
+    blocked_time: Float[Array, ""]
+    """Seconds: with ``expected_contacts`` and retries on, a finger whose torque is above the
+    threshold while the approach's palm has not come 5 mm further for this long is not excused
+    by ``target_margin``: what holds the hand back that long is not the object it is to close
+    round (a finger pressed on an occluded obstacle right behind the target passed for touching
+    the target, and the hand pushed it until the attempts' time was up: diagnose.py seed 3,
+    9-13 s, on the Water bottle and the Nivea gel, which the push then knocked over). With the
+    believed target's centre between the palm and the fingertips along the approach the pinch
+    begins where the hand is (the fingers are round the target, on what stands behind it);
+    otherwise it is a collision: back off and re-plan. Large: never (before 2026-12-18)."""
     table_margin: Float[Array, ""]
     """Metres: a felt contact whose fingertip is this close above the believed table plane (past
     the phalanx's radius) is the table, not an obstacle: not a collision, the approach goes on
@@ -312,6 +322,7 @@ class ExecParams:
         stall_turn: float = 0.26,
         approach_clearance: float = 0.0,
         target_margin: float = 0.08,
+        blocked_time: float = 1e9,
         table_margin: float = 0.008,
         expected_contacts: bool = True,
         nearest_contact: bool = False,
@@ -346,6 +357,7 @@ class ExecParams:
             stall_turn=stall_turn,
             approach_clearance=approach_clearance,
             target_margin=target_margin,
+            blocked_time=blocked_time,
             drop_tolerance=drop_tolerance,
             carry_speed=carry_speed,
             carry_repel_gain=carry_repel_gain,
@@ -472,6 +484,12 @@ class _State:
     """Radians: the smallest rotation error to the goal in this phase (``stall_turn``)."""
     t_stall: Array
     """Steps since the distance last fell 5 mm below ``best_err``."""
+    t_held: Array
+    """Steps since the approach's palm last came 5 mm further along the approach axis
+    (:attr:`ExecParams.blocked_time`)."""
+    best_progress: Array
+    """Metres: the palm's furthest point along the approach axis from the pre-grasp pose in
+    this phase."""
     joint_mode: Array
     """This phase's transit has stalled and goes on in joint space (:attr:`ExecParams.stall_time`)."""
     retry: Array
@@ -726,9 +744,7 @@ class Executor:
             jnp.where(
                 ph == PRE,
                 pre,
-                jnp.where(
-                    ph == APPROACH, pre + st.s * z, jnp.where(ph == READY, st.p_grasp, st.p_hold)
-                ),
+                jnp.where(ph == APPROACH, pre + st.s * z, st.p_hold),
             ),
         )
         goal = jnp.where(closing, st.p_hold, goal)  # pinch, lift, hold: the hold point
@@ -818,11 +834,20 @@ class Executor:
         tips = d.site_xpos[self.site_ids[7:]]
         on_target = self._on_target(tips, sc.target, p.target_margin)
         on_target = on_target & ~(p.nearest_contact & self._nearer_an_obstacle(tips, sc))
-        believed = ~(p.expected_contacts & on_target)
-        believed = believed & ~self._on_table(
-            tips, sc.table_z, self.phalanx_radius + p.table_margin
-        )
-        hit = hit & jnp.where(p.contact_oracle, self._touching_obstacle(d), believed)
+        excused = p.expected_contacts & on_target
+        table = self._on_table(tips, sc.table_z, self.phalanx_radius + p.table_margin)
+        # ... unless the palm has been held back on the approach for blocked_time: what holds
+        # the hand that long is not the target it is to close around. With the target's
+        # believed centre between the palm and the fingertips (along the approach) the pinch
+        # begins where the hand is (the fingers are round the target, pressed on what stands
+        # behind it); otherwise it is a collision (back off, re-plan)
+        blocked = (ph == APPROACH) & (st.t_held * self.dt > p.blocked_time) & ~p.contact_oracle
+        pressed = hit & st.armed & excused & ~table
+        depth = jnp.dot(sc.target.mean - pos, z)
+        encloses = (depth > 0.0) & (depth < jnp.max((tips - pos[None]) @ z))
+        pinch_now = blocked & encloses & jnp.any(pressed) & st.retry
+        excused = excused & ~(blocked & ~encloses & st.retry)
+        hit = hit & jnp.where(p.contact_oracle, self._touching_obstacle(d), ~excused & ~table)
         hit = hit & st.armed
         event = jnp.any(hit) & ~st.collided
         finger = jnp.argmax(jnp.where(hit, per_finger, -1.0))
@@ -846,7 +871,9 @@ class Executor:
         near = (err < 0.02) & (rot_err < 0.1)
         new_phase = jnp.where((ph == VIA) & (near | late), PRE, new_phase)
         new_phase = jnp.where(
-            (ph == APPROACH) & (st.s >= p.pre_distance) & (err < 0.01), READY, new_phase
+            (ph == APPROACH) & (((st.s >= p.pre_distance) & (err < 0.01)) | pinch_now),
+            READY,
+            new_phase,
         )
         new_phase = jnp.where(
             (ph == RETREAT) & ((err < 0.01) | (st.t_phase * self.dt > 1.0)), WAIT, new_phase
@@ -854,7 +881,9 @@ class Executor:
         retreat = event & st.retry
         new_phase = jnp.where(retreat, RETREAT, new_phase)
         p_hold = jnp.where(retreat, pos - p.retreat_distance * z, st.p_hold)
-        p_hold = jnp.where((new_phase == READY) & (ph != READY), st.p_grasp, p_hold)
+        p_hold = jnp.where(
+            (new_phase == READY) & (ph != READY), jnp.where(pinch_now, pos, st.p_grasp), p_hold
+        )
         t_phase = jnp.where(new_phase == ph, st.t_phase + 1, 0)
         changed = new_phase != ph
         improved = err < st.best_err - 0.005
@@ -864,6 +893,13 @@ class Executor:
         # (a floor the arm cannot reach stalls it: joint mode)
         rising = (lim > 0) & ((J[:3] @ d.qvel[:7])[2] > 0.01)
         t_stall = jnp.where(changed | improved | rising, 0, st.t_stall + 1)
+        # held back: the palm has not come 5 mm further along the approach axis
+        progress = jnp.dot(pos - pre, z)
+        advanced = progress > st.best_progress + 0.005
+        best_progress = jnp.where(
+            changed, -jnp.inf, jnp.where(advanced, progress, st.best_progress)
+        )
+        t_held = jnp.where((ph == APPROACH) & ~changed & ~advanced, st.t_held + 1, 0)
         # a transit that turns away from the grasp's rotation (a wrist joint at its limit while
         # the arm moves on) is stalled too
         turned = (ph == VIA) & (rot_err > st.best_rot + p.stall_turn)
@@ -878,6 +914,8 @@ class Executor:
             best_err=best_err,
             best_rot=best_rot,
             t_stall=t_stall,
+            t_held=t_held,
+            best_progress=best_progress,
             joint_mode=joint_mode,
             s=jnp.where(new_phase == APPROACH, s, 0.0),
             p_hold=p_hold,
@@ -1003,7 +1041,11 @@ class Executor:
             stage=sel(_HOLDING, sx["stage"]).astype(jnp.int32),
             t=sel(0.0, sx["t"]),
             start=sel(pos, sx["start"]),
-            reached=sel(st.phase == READY, sx["reached"]),
+            # READY: at the grasp pose (not a pinch begun short of it, ExecParams.blocked_pinch)
+            reached=sel(
+                (st.phase == READY) & (jnp.sqrt(jnp.sum((pos - st.p_grasp) ** 2)) < 0.02),
+                sx["reached"],
+            ),
             final_start=sel(step, sx["final_start"]).astype(jnp.int32),
         )
         if "pause" in sx:  # what the traces show of the attempts' time after their end
@@ -1116,6 +1158,8 @@ class Executor:
             best_err=jnp.float32(jnp.inf),
             best_rot=jnp.float32(jnp.inf),
             t_stall=jnp.int32(0),
+            t_held=jnp.int32(0),
+            best_progress=jnp.float32(-jnp.inf),
             joint_mode=jnp.bool_(False),
             retry=jnp.asarray(retry, bool),
             key=key,
@@ -1277,6 +1321,8 @@ class Executor:
                 best_err=jnp.where(replan, jnp.inf, st.best_err),
                 best_rot=jnp.where(replan, jnp.inf, st.best_rot),
                 t_stall=jnp.where(replan, 0, st.t_stall),
+                t_held=jnp.where(replan, 0, st.t_held),
+                best_progress=jnp.where(replan, -jnp.inf, st.best_progress),
                 joint_mode=st.joint_mode & ~replan,
                 phase=jnp.where(replan, jnp.where(ok, VIA, STUCK), st.phase).astype(jnp.int32),
                 t_phase=jnp.where(replan, 0, st.t_phase),

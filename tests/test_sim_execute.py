@@ -215,6 +215,34 @@ def test_planted_obstacle_is_felt_by_finger1_and_the_retry_succeeds(object_name)
     # grasp lifts it past the blocked finger (also with a 6 cm tall obstacle): 4/4, like the retry
 
 
+def test_a_hand_held_back_by_what_passes_for_the_target_pinches_where_it_is():
+    """``ExecParams.blocked_time``: the planted obstacle at finger1's tip passes for the target
+    (default contact rule), so the finger presses on it and holds the palm back short of the
+    grasp pose until the attempts' time is up, and the late pinch drops the bottle. With
+    ``blocked_time`` 1 s the closed loop pinches where the hand is held (the bottle's believed
+    centre lies between the palm and the fingertips): lifted, and the hand touches the obstacle
+    for fewer steps (the simulation's contacts). The blind grasp ignores it."""
+    out, planted, _, spec = _planted("Water bottle")
+    key = jax.random.key(0)
+    ex = executor_for(spec, ExecConfig(retry=True, **CFG))
+    off = jax.device_get(ex(planted, ExecParams.create(blocked_time=1e9), key))
+    assert np.all(off.collisions == 0)  # excused: no collision, the approach pressed on
+    assert not np.any(off.success) and not np.any(off.reached), (off.success, off.reached)
+    on = jax.device_get(ex(planted, ExecParams.create(blocked_time=1.0), key))
+    assert np.all(on.success) and np.all(on.collisions == 0), (on.success, on.collisions)
+    assert not np.any(on.reached)  # pinched short of the grasp pose
+    steps_off, steps_on = (
+        np.asarray(off.obstacle_contact_steps),
+        np.asarray(on.obstacle_contact_steps),
+    )
+    assert np.all(steps_on < steps_off), (steps_on, steps_off)
+    assert np.all(np.asarray(on.obstacle_impulse) < np.asarray(off.obstacle_impulse))
+    blind = executor_for(spec, ExecConfig(retry=False, **CFG))
+    b = jax.device_get(blind(planted, ExecParams.create(blocked_time=1.0), key))
+    np.testing.assert_array_equal(np.asarray(b.obstacle_contact_steps), steps_off)
+    assert not np.any(b.success)
+
+
 def test_later_rounds_remember_the_felt_contacts_in_free_slots():
     """``sim.trials.remember_felt_contacts`` on two hand-made worlds of 4 slots: world 0 has one
     perceived obstacle and felt two contacts (one NaN row between them), world 1 is not pending;
