@@ -259,6 +259,10 @@ class ExecParams:
     believed target's centre between the palm and the fingertips along the approach the pinch
     begins where the hand is (the fingers are round the target, on what stands behind it);
     otherwise it is a collision: back off and re-plan. Large: never (before 2026-12-18)."""
+    blocked_margin: Float[Array, ""]
+    """Metres: with ``blocked_time``, a finger whose tip is within this of the believed target's
+    2-sigma footprint (and below its top plus this) stays the target's however long the palm is
+    held back; 0: only the footprint itself."""
     table_margin: Float[Array, ""]
     """Metres: a felt contact whose fingertip is this close above the believed table plane (past
     the phalanx's radius) is the table, not an obstacle: not a collision, the approach goes on
@@ -323,6 +327,7 @@ class ExecParams:
         approach_clearance: float = 0.0,
         target_margin: float = 0.08,
         blocked_time: float = 1e9,
+        blocked_margin: float = 0.0,
         table_margin: float = 0.008,
         expected_contacts: bool = True,
         nearest_contact: bool = False,
@@ -358,6 +363,7 @@ class ExecParams:
             approach_clearance=approach_clearance,
             target_margin=target_margin,
             blocked_time=blocked_time,
+            blocked_margin=blocked_margin,
             drop_tolerance=drop_tolerance,
             carry_speed=carry_speed,
             carry_repel_gain=carry_repel_gain,
@@ -842,11 +848,14 @@ class Executor:
         # begins where the hand is (the fingers are round the target, pressed on what stands
         # behind it); otherwise it is a collision (back off, re-plan)
         blocked = (ph == APPROACH) & (st.t_held * self.dt > p.blocked_time) & ~p.contact_oracle
-        pressed = hit & st.armed & excused & ~table
+        # (a fingertip within blocked_margin of the target's footprint is on the target)
+        doubt = (
+            hit & st.armed & excused & ~table & ~self._on_target(tips, sc.target, p.blocked_margin)
+        )
         depth = jnp.dot(sc.target.mean - pos, z)
         encloses = (depth > 0.0) & (depth < jnp.max((tips - pos[None]) @ z))
-        pinch_now = blocked & encloses & jnp.any(pressed) & st.retry
-        excused = excused & ~(blocked & ~encloses & st.retry)
+        pinch_now = blocked & encloses & jnp.any(doubt) & st.retry
+        excused = excused & ~(blocked & ~encloses & st.retry & doubt)
         hit = hit & jnp.where(p.contact_oracle, self._touching_obstacle(d), ~excused & ~table)
         hit = hit & st.armed
         event = jnp.any(hit) & ~st.collided
