@@ -258,7 +258,12 @@ class ExecParams:
     9-13 s, on the Water bottle and the Nivea gel, which the push then knocked over). With the
     believed target's centre between the palm and the fingertips along the approach the pinch
     begins where the hand is (the fingers are round the target, on what stands behind it);
-    otherwise it is a collision: back off and re-plan. Large: never (before 2026-12-18)."""
+    otherwise it is a collision: back off and re-plan. Large (the default): never. Not on by
+    default: measured on the 2-core CPU, Table I seed 1 15 x 8, closed loop, against the default's
+    118/120 lifted (first attempt 113), 2272 N s pushed on the obstacles in all: 1 s 116/120
+    (111), 1585 N s (less in 6 trials, more in 2); 2 s 116/120 (111), 1125 N s (less 5, more 2);
+    1 s with ``blocked_margin`` 1.5 cm trial by trial the same as without. A Nivea gel and a
+    Butter box (1 s) or a Salt shaker (2 s) lost: it pushes less and lifts a little less."""
     blocked_margin: Float[Array, ""]
     """Metres: with ``blocked_time``, a finger whose tip is within this of the believed target's
     2-sigma footprint (and below its top plus this) stays the target's however long the palm is
