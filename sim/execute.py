@@ -263,7 +263,9 @@ class ExecParams:
     118/120 lifted (first attempt 113), 2272 N s pushed on the obstacles in all: 1 s 116/120
     (111), 1585 N s (less in 6 trials, more in 2); 2 s 116/120 (111), 1125 N s (less 5, more 2);
     1 s with ``blocked_margin`` 1.5 cm trial by trial the same as without. A Nivea gel and a
-    Butter box (1 s) or a Salt shaker (2 s) lost: it pushes less and lifts a little less."""
+    Butter box (1 s) or a Salt shaker (2 s) lost. Seed 2, 2 s: 116/120 (111) against 117 (111),
+    2091 against 3604 N s (less in 4, more in 0), a Butter box lost that touched no obstacle (the
+    box itself held the hand). It pushes less and lifts a little less."""
     blocked_margin: Float[Array, ""]
     """Metres: with ``blocked_time``, a finger whose tip is within this of the believed target's
     2-sigma footprint (and below its top plus this) stays the target's however long the palm is
