@@ -14,7 +14,9 @@ For one world (vmapped over the batch in :func:`execute`):
    tip is where the target is believed to be (within ``target_margin`` of the target's 2-sigma
    footprint and below its top): touching the target on the way in is expected, not a collision
    (``ExecParams.expected_contacts``; off, every contact is one, as in the paper); nor is a
-   fingertip at the believed table plane (``table_margin``);
+   fingertip at the believed table plane (``table_margin``). With ``blocked_time`` (off by
+   default) a finger pressed while the palm is held back that long is not excused: the pinch
+   begins there if the hand is round the target, else it is a collision;
 4. on a collision (with retries on): back off ``retreat_distance``, add the finger tip's position
    as an obstacle Gaussian (Eq. 13, std ``contact_std``), re-plan at the next multiple of
    ``replan_interval`` after the back-off, and approach again, at most ``max_attempts`` times in
