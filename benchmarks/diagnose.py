@@ -39,7 +39,17 @@ from benchmarks.common import (  # noqa: E402
     resolve_objects_or_exit,
 )
 from sim.camera import CameraOptions, cast_worlds, perceive_worlds, world_geometry
-from sim.execute import APPROACH, PHASES, RETREAT, STUCK, VIA, WAIT, ExecConfig, ExecParams
+from sim.execute import (
+    APPROACH,
+    PHASES,
+    RETREAT,
+    STUCK,
+    VIA,
+    WAIT,
+    ExecConfig,
+    ExecParams,
+    _finger_torque,
+)
 from sim.trials import TrialResults, executor_for, next_round_worlds, run_pending
 from sim.world import WorldOptions, apply_to_model, sample_worlds
 
@@ -166,7 +176,7 @@ def _print_timeline(m, d, p, qpos, out, w: int, params, centre, dt: float, hand,
     ``tips``) heights above the object's centre, and each finger's filtered torque (the larger
     of its two joints', mN m; starred above ``params.torque_threshold``) where one is above it."""
     every = max(1, round(0.25 / dt))
-    filt = np.asarray(out.traces["filtered_torque"][w])
+    per_finger = np.asarray(_finger_torque(out.traces["filtered_torque"][w]))  # (step, 3)
     threshold = float(params.torque_threshold)
     ob = m.body("object").id
     lim = m.jnt_range[:7]
@@ -187,14 +197,13 @@ def _print_timeline(m, d, p, qpos, out, w: int, params, centre, dt: float, hand,
                 if any(c.endswith("-object") for c in touch)
                 else ""
             )
-            + _torques(filt[t], threshold)
+            + _torques(per_finger[t], threshold)
         )
 
 
-def _torques(filt_t, threshold: float) -> str:
-    """``'; torque [a, b*, c] mN m'`` (each finger's larger |filtered torque| of its joints, a
-    star above ``threshold``) when one is above it, else ''."""
-    per = np.max(np.abs(np.asarray(filt_t).reshape(3, 2)), axis=1)
+def _torques(per, threshold: float) -> str:
+    """``'; torque [a, b*, c] mN m'`` (``per``: each finger's larger |filtered torque| of its
+    joints, a star above ``threshold``) when one is above it, else ''."""
     if not np.any(per > threshold):
         return ""
     said = ", ".join(f"{1000 * v:.0f}" + ("*" if v > threshold else "") for v in per)

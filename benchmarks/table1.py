@@ -121,6 +121,15 @@ def _series_pairs(runs: dict[str, dict], key: str):
             yield label, main, other
 
 
+def _sign_test(wins: int, losses: int) -> tuple[int, float]:
+    """``(n, p)``: the ``n = wins + losses`` trials that differ and the two-sided sign test's p
+    on them (``scipy.stats.binomtest``; 1 when none differ)."""
+    from scipy.stats import binomtest
+
+    n = wins + losses
+    return n, (binomtest(wins, n).pvalue if n else 1.0)
+
+
 def _paired_table(runs: dict[str, dict]) -> str:
     """Each run against the first, trial by trial (one call's runs share their worlds): how many
     both lifted, neither, only the one or only the other, and a two-sided sign test on the trials
@@ -129,8 +138,6 @@ def _paired_table(runs: dict[str, dict]) -> str:
     ``TrialResults.obstacle_contact_steps``) where both runs have them, and the pushes on the
     obstacles (all rounds', the first round's): in how many touched trials each pushed less.
     Empty with one run, or without per-trial results (older JSON)."""
-    from scipy.stats import binomtest
-
     labels = list(runs)
     lines = []
     for key, what in (("success", "lifted"), ("clean", "clean")):
@@ -138,8 +145,7 @@ def _paired_table(runs: dict[str, dict]) -> str:
             pairs = list(zip(main, other, strict=True))
             both, neither = pairs.count(("1", "1")), pairs.count(("0", "0"))
             only_main, only_other = pairs.count(("1", "0")), pairs.count(("0", "1"))
-            n = only_main + only_other
-            p = binomtest(only_main, n).pvalue if n else 1.0
+            n, p = _sign_test(only_main, only_other)
             lines.append(
                 f"- **{labels[0]}** against **{label}**, {what}: both {both}, neither {neither}, "
                 f"only {labels[0]} {only_main}, only {label} {only_other} (two-sided sign test "
@@ -153,8 +159,7 @@ def _paired_table(runs: dict[str, dict]) -> str:
             pairs = [(a, b) for a, b in zip(main, other, strict=True) if a > 0 or b > 0]
             less = sum(a < b for a, b in pairs)
             more = sum(a > b for a, b in pairs)
-            n = less + more
-            p = binomtest(less, n).pvalue if n else 1.0
+            n, p = _sign_test(less, more)
             lines.append(
                 f"- **{labels[0]}** against **{label}**, {what} (N s): of the "
                 f"{len(pairs)} trials where either touched one, {labels[0]} pushed less in "

@@ -544,8 +544,9 @@ def normal_forces(d, pyramidal: bool) -> Array:
 
 
 def _finger_torque(filt: Array) -> Array:
-    """``(3,)``: each finger's larger |filtered torque| of its two joints."""
-    return jnp.max(jnp.abs(filt.reshape(3, 2)), axis=1)
+    """``(..., 3)``: each finger's larger |filtered torque| of its two joints (``filt``:
+    ``(..., 6)``, the finger joints in ``FINGER_JOINTS``' order)."""
+    return jnp.max(jnp.abs(filt.reshape(filt.shape[:-1] + (3, 2))), axis=-1)
 
 
 def _footprint(g: gg.Gaussian) -> tuple[Array, Array]:
