@@ -12,9 +12,11 @@ the palm was: how far from that attempt's pre-grasp pose); the true and
 perceived obstacles; where no candidate was reachable at some plan, each plan's candidates with
 IK's errors to their grasp and pre-grasp poses; each attempt's felt contact; the fingertips in
 the object's frame at the end; and the failure reason of :meth:`sim.trials.TrialResults.failure_reasons`.
-The worlds are not those of a Table I run with the same seed (that one samples them in its own
-order); each object's are this script's own, from the seed and the object's name (the same
-whichever other objects are listed).
+Each object's worlds are this script's own, from the seed and the object's name (the same
+whichever other objects are listed), not those of a Table I run with the same seed (that one
+samples them in its own order); ``--like-table1`` runs the Table I trials themselves:
+
+    python benchmarks/diagnose.py --like-table1 --objects "Nivea shower gel" --trials 8 --seed 8
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ import numpy as np
 import tyro
 
 import gaussgrasp as gg
+import sim
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script: benchmarks.*
 from benchmarks.common import (  # noqa: E402
@@ -50,7 +53,7 @@ from sim.execute import (
     ExecParams,
     _finger_torque,
 )
-from sim.trials import TrialResults, executor_for, next_round_worlds, run_pending
+from sim.trials import RoundView, TrialResults, executor_for, next_round_worlds, run_pending
 from sim.world import WorldOptions, apply_to_model, sample_worlds
 
 
@@ -74,9 +77,16 @@ class Args:
     plans: bool = False
     """Print every printed trial's plans (each plan's candidates with their costs and IK
     errors), not only those of the trials where no candidate was reachable."""
-    rounds: int = 1
+    rounds: int | None = None
     """Rounds of the whole action (as ``table1.py``'s): the trials that failed a round are
-    captured, perceived and run again from where their object ended up, and explained again."""
+    captured, perceived and run again from where their object ended up, and explained again
+    (default 1; with ``--like-table1`` 2, as ``table1.py``'s)."""
+    like_table1: bool = False
+    """Explain the trials of a Table I run itself: all 15 objects run as ``table1.py --trials
+    --seed --p-hidden --param`` (its other options at their defaults) runs them, in its order and
+    from its random stream, and the listed objects' trials are explained, each named by its
+    index in the JSON's ``per_trial`` strings (it ends by printing the run's
+    ``per_trial.success``). It runs the whole table: 15 x 8 on the 2-core CPU takes minutes."""
     p_hidden: float = 0.5
     """Probability of an occluded obstacle right behind the target
     (``sim.world.WorldOptions.p_hidden``; 1: every world), as ``table1.py --p-hidden``."""
@@ -219,12 +229,16 @@ def diagnose(args: Args) -> None:
     """Run and print (see the module docstring); bad arguments stop before any compile."""
     if args.trials < 1:
         raise SystemExit(f"--trials must be at least 1; got {args.trials}")
-    if args.rounds < 1:
+    if args.rounds is not None and args.rounds < 1:
         raise SystemExit(f"--rounds must be at least 1; got {args.rounds}")
     if not 0.0 <= args.p_hidden <= 1.0:  # also NaN
         raise SystemExit(f"--p-hidden must be in [0, 1]; got {args.p_hidden}")
     specs = resolve_objects_or_exit(args.objects)
     params = parse_params(args.param)
+    if args.like_table1:
+        _like_table1(args, specs)
+        return
+    rounds = 1 if args.rounds is None else args.rounds
     wopts = WorldOptions(perception="tof", p_hidden=args.p_hidden)
     config = ExecConfig(record=True)
     for spec in specs:
@@ -233,43 +247,109 @@ def diagnose(args: Args) -> None:
         key = jax.random.key(rng.integers(2**31))
         ex = executor_for(spec, config, "auto", wopts.num_obstacles)
         reach = jax.jit(ex.reach_seeds)  # once per executor: a jit per world would trace again
-        model = ex.model
         index = np.zeros(args.trials, int)
-        worlds = sample_worlds(model, [spec], index, rng, wopts)
+        worlds = sample_worlds(ex.model, [spec], index, rng, wopts)
         pending, out = np.ones(args.trials, bool), None
-        for r in range(args.rounds):
+        for r in range(rounds):
             if r > 0:  # the failed trials again from where their object ended up
                 worlds = next_round_worlds(worlds, out.object_qpos, [spec] * args.trials, wopts)
                 key = jax.random.fold_in(key, r)
-            success, out = _round(args, spec, ex, reach, params, worlds, rng, key, pending, r, out)
+            view = _round(spec, ex, params, worlds, rng, key, pending, r, out)
+            success = _explain(args, view, reach, pending)
+            out = view.outcome
             pending &= ~success
             if not pending.any():
                 break
 
 
-def _round(args: Args, spec, ex, reach, params, worlds, rng, key, pending, r: int, last=None):
-    """One round of the closed loop, explained for the ``pending`` worlds (those not yet
-    lifted). Every world is seen and perceived; after the first round only the pending ones
-    run (``Executor(..., only=)``, as ``run_trials``' rounds; the others keep ``last``, the
-    previous round's outcome). Returns each world's success and the round's outcome."""
-    model = ex.model
+def _like_table1(args: Args, specs) -> None:
+    """``--like-table1``: ``sim.run_trials`` of all 15 objects as ``table1.py --trials --seed
+    --p-hidden --param`` runs them (its other options at their defaults; ``--rounds``, default
+    2, as its ``--rounds``), recorded, each round of the listed objects' trials explained as it
+    ends (``run_trials(on_round=)``); then the run's lifted trials as the JSON's
+    ``per_trial.success`` string, to check them against a Table I JSON of the same options."""
+    names = {s.name for s in specs}
+    reach: dict[int, object] = {}
+
+    def explain(view: RoundView) -> None:
+        show = view.ran & (view.trial >= 0) & np.array([s.name in names for s in view.specs])
+        if not show.any():
+            return
+        ex = view.executor
+        if id(ex) not in reach:
+            reach[id(ex)] = jax.jit(ex.reach_seeds)
+        print(
+            f"\n## round {view.round + 1} of {sorted({s.name for s in np.array(view.specs)[show]})}"
+        )
+        _explain(args, view, reach[id(ex)], show)
+
+    res = sim.run_trials(
+        "table1",
+        args.trials,
+        seed=args.seed,
+        rounds=2 if args.rounds is None else args.rounds,
+        p_hidden=args.p_hidden,
+        record=True,
+        on_round=explain,
+        **exec_param_options(parse_exec_params(args.param)),
+    )
+    t = res.totals()
+    print(
+        f"\nthe run: {t['successes']}/{t['trials']} lifted, first attempt "
+        f"{t['first_attempt_successes']}; per_trial.success "
+        + "".join("1" if v else "0" for v in res.success)
+    )
+
+
+def _round(spec, ex, params, worlds, rng, key, pending, r: int, last=None) -> RoundView:
+    """One round of the closed loop: every world is seen and perceived; after the first round
+    only the ``pending`` ones (not yet lifted) run (``Executor(..., only=)``, as ``run_trials``'
+    rounds; the others keep ``last``, the previous round's outcome)."""
     k_cam, k_run = jax.random.split(key)
-    scene, found, extra = perceive_worlds(model, worlds, k_cam, rng, CameraOptions())
-    # what each pixel truly saw (the same rays from the true camera poses)
-    _, seen = cast_worlds(world_geometry(model, worlds), extra["T_true"])
-    seen, labels = np.asarray(seen), np.asarray(extra["labels"])
-    target_geoms = [model.geom("object_box").id, model.geom("object_cyl").id]
+    scene, found, extra = perceive_worlds(ex.model, worlds, k_cam, rng, CameraOptions())
     worlds = dataclasses.replace(worlds, scene=scene)
     if last is None:
         out = jax.device_get(ex(worlds, params, k_run))
     else:
         out = run_pending(ex, worlds, params, k_run, last, pending)
+    found = np.asarray(found)
+    out = dataclasses.replace(
+        out,
+        success=np.asarray(out.success) & found,
+        first_attempt_success=np.asarray(out.first_attempt_success) & found,
+    )
+    n = len(found)
+    return RoundView(
+        round=r,
+        executor=ex,
+        params=params,
+        trial=np.arange(n),
+        specs=[spec] * n,
+        worlds=worlds,
+        ran=pending.copy(),
+        outcome=out,
+        perceived=found,
+        camera=extra,
+    )
+
+
+def _explain(args: Args, view: RoundView, reach, show: np.ndarray) -> np.ndarray:
+    """Print the round's trials ``show`` (boolean per world; less those ``--failures-only`` /
+    ``--touched-only`` leave out; ``--like-table1`` names each by its Table I index, else by its
+    world); returns each world's success."""
+    ex, params, worlds, out, r = view.executor, view.params, view.worlds, view.outcome, view.round
+    model, scene, extra, found = ex.model, worlds.scene, view.camera, view.perceived
+    n = len(view.specs)
+    # what each pixel truly saw (the same rays from the true camera poses)
+    _, seen = cast_worlds(world_geometry(model, worlds), extra["T_true"])
+    seen, labels = np.asarray(seen), np.asarray(extra["labels"])
+    target_geoms = [model.geom("object_box").id, model.geom("object_cyl").id]
     res = TrialResults(
-        object=[spec.name] * args.trials,
-        size_m=[spec.size_m] * args.trials,
-        success=np.asarray(out.success) & np.asarray(found),
+        object=[s.name for s in view.specs],
+        size_m=[s.size_m for s in view.specs],
+        success=np.asarray(out.success),
         attempts=np.asarray(out.attempts),
-        first_attempt_success=np.asarray(out.first_attempt_success) & np.asarray(found),
+        first_attempt_success=np.asarray(out.first_attempt_success),
         collisions=np.asarray(out.collisions),
         finger_collisions=np.asarray(out.finger_collisions),
         final_height=np.asarray(out.object_height),
@@ -281,36 +361,40 @@ def _round(args: Args, spec, ex, reach, params, worlds, rng, key, pending, r: in
         seed=args.seed,
         wall_time_s=0.0,
         device="",
-        perceived=np.asarray(found),
+        perceived=found,
         held_up=np.asarray(out.held_up),
         object_qpos=np.asarray(out.object_qpos),
     )
     reasons = res.failure_reasons()
-    if r == 0:
-        print(
-            f"\n## {spec.name}: {int(res.success.sum())}/{args.trials} lifted, "
-            f"first attempt {int(res.first_attempt_success.sum())}"
-        )
-    else:
-        print(
-            f"\n## {spec.name}, round {r + 1}: {int(res.success[pending].sum())} of the "
-            f"{int(pending.sum())} trials not lifted before lifted, first attempt "
-            f"{int(res.first_attempt_success[pending].sum())}"
-        )
+    pending = view.ran
+    if not args.like_table1:
+        name = view.specs[0].name
+        if r == 0:
+            print(
+                f"\n## {name}: {int(res.success.sum())}/{n} lifted, "
+                f"first attempt {int(res.first_attempt_success.sum())}"
+            )
+        else:
+            print(
+                f"\n## {name}, round {r + 1}: {int(res.success[pending].sum())} of the "
+                f"{int(pending.sum())} trials not lifted before lifted, first attempt "
+                f"{int(res.first_attempt_success[pending].sum())}"
+            )
     arm_and_hand = {b for b in range(1, model.nbody) if b < model.body("object").id}
     phase = np.asarray(out.traces["phase"])
     qpos = np.asarray(out.traces["qpos"])
-    for w in range(args.trials):
+    for w in range(n):
         touch_s = float(np.asarray(out.obstacle_contact_steps)[w]) * ex.dt
-        if not pending[w] or (args.failures_only and res.first_attempt_success[w]):
+        if not (show[w] and pending[w]) or (args.failures_only and res.first_attempt_success[w]):
             continue
         if args.touched_only and touch_s == 0:
             continue
         hidden = np.flatnonzero(np.asarray(worlds.hidden[w])).tolist() or "none"
         centre = np.asarray(worlds.true_scene.target.mean[w])
         err = np.linalg.norm(np.asarray(scene.target.mean[w]) - centre)
+        who = f"trial {view.trial[w]} ({view.specs[w].name})" if args.like_table1 else f"world {w}"
         print(
-            f"- world {w}: {'OK ' if res.success[w] else 'FAIL'} "
+            f"- {who}: {'OK ' if res.success[w] else 'FAIL'} "
             f"{'first' if res.first_attempt_success[w] else '     '} attempts "
             f"{res.attempts[w]} collisions {res.collisions[w]} fingers "
             f"{res.finger_collisions[w].tolist()} hidden obstacle {hidden} perceived {bool(found[w])} "
@@ -374,7 +458,7 @@ def _round(args: Args, spec, ex, reach, params, worlds, rng, key, pending, r: in
             f"    end: fingertips in the object's frame (cm) {[_cm(t) for t in tips]}"
             f" touching {_touching(m, d, arm_and_hand) or 'nothing'}"
         )
-    return res.success, out
+    return res.success
 
 
 if __name__ == "__main__":

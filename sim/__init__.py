@@ -14,5 +14,6 @@ one execution kept for playback (``sim.playback``, what ``gaussgrasp viz`` shows
 
 from .objects import ObjectSpec as ObjectSpec
 from .objects import table_i_objects as table_i_objects
+from .trials import RoundView as RoundView
 from .trials import TrialResults as TrialResults
 from .trials import run_trials as run_trials

@@ -35,6 +35,7 @@ __all__ = [
     "executor_for",
     "next_round_worlds",
     "run_pending",
+    "RoundView",
     "FAILURE_REASONS",
 ]
 
@@ -54,6 +55,35 @@ _FIELDS_CONFIG = {f.name for f in dataclasses.fields(ExecConfig)}
 _FIELDS_WORLD = {f.name for f in dataclasses.fields(WorldOptions)}
 _FIELDS_PARAMS = set(inspect.signature(ExecParams.create).parameters)
 _FIELDS_CAMERA = {f.name for f in dataclasses.fields(CameraOptions)} - {"calibration_deg"}
+
+
+@dataclasses.dataclass(frozen=True)
+class RoundView:
+    """What ``run_trials(..., on_round=f)`` shows ``f`` after each round of each batch: enough
+    to explain any trial of it as ``benchmarks/diagnose.py --like-table1`` does (with
+    ``record=True``, ``outcome.traces`` holds the round's steps). Arrays are per world of the
+    batch (its padding included)."""
+
+    round: int
+    """0 for the first round."""
+    executor: Executor
+    params: ExecParams
+    trial: np.ndarray
+    """Each world's index in the returned :class:`TrialResults` (-1: the last batch's padding)."""
+    specs: list[ObjectSpec]
+    """Each world's object."""
+    worlds: Any
+    """The round's :class:`sim.world.Worlds`; ``scene`` is what the planner was given."""
+    ran: np.ndarray
+    """The worlds that ran this round: all in the first, the failed ones after it."""
+    outcome: Any
+    """This round's :class:`sim.execute.Outcome` (the worlds that did not run keep the
+    last one's); ``success`` and ``first_attempt_success`` need the target perceived."""
+    perceived: np.ndarray | None = None
+    """The camera found the target (perception 'tof'; None otherwise)."""
+    camera: dict | None = None
+    """``perceive_worlds``' third result (per-pixel ``labels``, the true camera poses
+    ``T_true``, ``found_objects``), perception 'tof'; None otherwise."""
 
 
 @dataclasses.dataclass
@@ -400,7 +430,8 @@ def run_trials(
     or 'transport' (Sec. VII: one or two obstacles on the way to ``drop_position``,
     :func:`sim.tasks.transport_worlds`; the grasped object is carried there, put down and let go,
     ``transport_time`` 5 s unless given; ``TrialResults.placed`` and
-    ``transport_contact_steps``).
+    ``transport_contact_steps``); ``on_round``: a function called with a :class:`RoundView`
+    after each round of each batch (the results are as without it).
     """
     if not isinstance(trials_per_object, (int, np.integer)) or trials_per_object < 1:
         raise ValueError(f"trials_per_object must be a positive integer; got {trials_per_object!r}")
@@ -411,6 +442,7 @@ def run_trials(
         "rounds",
         "remember_contacts",
         "task",
+        "on_round",
     }
     if unknown:
         raise TypeError(f"unknown option(s) {sorted(unknown)}")
@@ -421,6 +453,9 @@ def run_trials(
     remember = options.pop("remember_contacts", False)
     if not isinstance(remember, (bool, np.bool_)):
         raise TypeError(f"remember_contacts must be True or False; got {remember!r}")
+    on_round = options.pop("on_round", None)
+    if on_round is not None and not callable(on_round):
+        raise TypeError(f"on_round must be a function of a RoundView or None; got {on_round!r}")
     task = options.pop("task", "grasp")
     if task not in ("grasp", "transport"):
         raise ValueError(f"task must be 'grasp' or 'transport'; got {task!r}")
@@ -464,10 +499,10 @@ def run_trials(
                         worlds, out.object_qpos, [specs[i] for i in padded], wopts
                     )
                 key, sub, k_cam = jax.random.split(key, 3)
-                found = None
+                found, extra = None, None
                 t_part = time.perf_counter()
                 if wopts.perception == "tof":
-                    scene, found, _ = perceive_worlds(ex.model, worlds, k_cam, rng, camera_opts)
+                    scene, found, extra = perceive_worlds(ex.model, worlds, k_cam, rng, camera_opts)
                     if r > 0 and remember:  # what the hand felt, the camera may not see
                         scene = remember_felt_contacts(
                             scene, felt, float(params.contact_std), ~np.asarray(out.success)
@@ -495,6 +530,24 @@ def run_trials(
                         first_attempt_success=np.asarray(new.first_attempt_success) & found,
                     )
                 felt = np.concatenate([felt, np.asarray(new.contact_points, np.float64)], axis=1)
+                if on_round is not None:
+                    trial = np.full(bs, -1)
+                    trial[: len(chunk)] = len(order) + np.arange(len(chunk))
+                    ran = np.ones(bs, bool) if r == 0 else pending.copy()
+                    on_round(
+                        RoundView(
+                            round=r,
+                            executor=ex,
+                            params=params,
+                            trial=trial,
+                            specs=[specs[i] for i in padded],
+                            worlds=worlds,
+                            ran=ran,
+                            outcome=new,
+                            perceived=found,
+                            camera=extra,
+                        )
+                    )
                 if r == 0:
                     out = new
                     first_push = np.asarray(new.obstacle_impulse)

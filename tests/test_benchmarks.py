@@ -244,3 +244,88 @@ def test_pool_pairs_joins_the_files_trial_by_trial(tmp_path: Path, capsys):
     (tmp_path / "broken.json").write_text("{")
     with pytest.raises(SystemExit, match="cannot read Table I JSON .*broken.json"):
         pool_pairs.main((tmp_path / "broken.json",))
+
+
+def test_diagnose_like_table1_runs_the_trials_table1_runs(tmp_path: Path, monkeypatch):
+    """``diagnose.py --like-table1`` explains a Table I run's own trials only if it calls
+    ``run_trials`` as ``table1.py`` does with the same ``--trials --seed --p-hidden --param``
+    (one stream of worlds for all 15 objects: any option that differs changes every trial after
+    it). Both scripts' calls are recorded (the simulation replaced by a one-trial result) and the
+    options ``run_trials`` would resolve from each compared: the same but diagnose's recording."""
+    import jax
+    import numpy as np
+
+    import sim
+    from benchmarks import diagnose
+    from sim.trials import _FIELDS_WORLD, _execution_options
+    from sim.world import WorldOptions
+
+    calls = []
+
+    def fake_run_trials(objects, trials, **kw):
+        calls.append((objects, trials, kw))
+        return sim.TrialResults(
+            object=["Sponge"],
+            size_m=[(0.09, 0.06, 0.04)],
+            success=np.array([True]),
+            attempts=np.ones(1, int),
+            first_attempt_success=np.array([True]),
+            collisions=np.zeros(1, int),
+            finger_collisions=np.zeros((1, 3), int),
+            final_height=np.full(1, 0.1),
+            reached=np.array([True]),
+            unreachable=np.array([False]),
+            finite=np.ones(1, bool),
+            contact_points=np.full((1, 3, 3), np.nan),
+            retry=True,
+            seed=0,
+            wall_time_s=0.0,
+            device="cpu",
+            perceived=np.array([True]),
+            object_qpos=np.array([[0.5, 0.0, 0.8, 1.0, 0.0, 0.0, 0.0]]),
+            held_up=np.array([True]),
+        )
+
+    monkeypatch.setattr(sim, "run_trials", fake_run_trials)
+    param = ("target_margin=0.07", "control.repel_margin=0.06")
+    table1.main(trials=3, seed=5, p_hidden=0.7, param=param, json=tmp_path / "t.json")
+    diagnose.diagnose(
+        diagnose.Args(
+            like_table1=True,
+            objects=("Nivea shower gel",),
+            trials=3,
+            seed=5,
+            p_hidden=0.7,
+            param=param,
+        )
+    )
+    (obj_t, n_t, kw_t), (obj_d, n_d, kw_d) = calls
+    assert (obj_t, n_t, kw_t["seed"]) == (obj_d, n_d, kw_d["seed"]) == ("table1", 3, 5)
+    assert kw_d["record"] is True and callable(kw_d["on_round"])
+
+    def resolved(kw):  # as run_trials resolves its options
+        kw = {"perception": "tof", **kw}
+        rest = {
+            k: kw.pop(k, d)
+            for k, d in (
+                ("rounds", 1),
+                ("remember_contacts", False),
+                ("task", "grasp"),
+                ("vectorize", "auto"),
+                ("batch_size", None),
+                ("retry", True),
+            )
+        }
+        kw.pop("seed"), kw.pop("record", None), kw.pop("on_round", None)
+        wopts = WorldOptions(**{k: v for k, v in kw.items() if k in _FIELDS_WORLD})
+        config, params, camera = _execution_options(kw, wopts, retry=rest["retry"])
+        return rest, wopts, config, params, camera
+
+    (r_t, w_t, c_t, p_t, cam_t), (r_d, w_d, c_d, p_d, cam_d) = resolved(kw_t), resolved(kw_d)
+    assert r_t == r_d and r_t["rounds"] == 2
+    assert w_t == w_d and w_t.p_hidden == pytest.approx(0.7)
+    assert c_t == c_d and cam_t == cam_d
+    for a, b in zip(jax.tree.leaves(p_t), jax.tree.leaves(p_d), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert float(p_d.target_margin) == pytest.approx(0.07)
+    assert float(p_d.control.repel_margin) == pytest.approx(0.06)

@@ -652,7 +652,8 @@ def test_the_first_round_keeps_its_own_failure_reason():
     """``TrialResults.first_round_failure``: what went wrong in each trial's first round (the
     final ``failure_reasons`` are the last round's). Reasons against hand-made outcomes, then a
     2-round run whose fingers close with no torque (no trial can succeed): every first
-    round says why it failed, each trial took both rounds, and the JSON and totals carry it."""
+    round says why it failed, each trial took both rounds, and the JSON and totals carry it;
+    ``on_round`` is shown each round (``sim.RoundView``)."""
     from sim.trials import FAILURE_REASONS, failure_reasons_of
 
     up = [1.0, 0.0, 0.0, 0.0]
@@ -668,6 +669,7 @@ def test_the_first_round_keeps_its_own_failure_reason():
         object_qpos=q,
     )
     assert got == ["", "no reachable grasp", "knocked over", "dropped"]
+    views = []
     res = sim.run_trials(
         "Soda can",
         2,
@@ -676,8 +678,24 @@ def test_the_first_round_keeps_its_own_failure_reason():
         rounds=2,
         batch_size=BATCH,
         grip_torque=0.0,
+        on_round=views.append,
         **CFG,
     )
+    # on_round saw each round of the batch: the worlds, which ran, their outcome
+    assert [v.round for v in views] == [0, 1]
+    for v in views:
+        np.testing.assert_array_equal(v.trial, [0, 1, -1, -1])  # two trials, two padding
+        assert [s.name for s in v.specs] == ["Soda can"] * BATCH and v.ran.all()
+        assert v.perceived is None and v.camera is None  # exact perception: no camera
+    # the second round starts where the first left the object, and the attempts add up
+    np.testing.assert_allclose(
+        np.asarray(views[1].worlds.object_qpos), np.asarray(views[0].outcome.object_qpos), atol=1e-6
+    )
+    np.testing.assert_array_equal(
+        res.attempts, (np.asarray(views[0].outcome.attempts) + views[1].outcome.attempts)[:2]
+    )
+    with pytest.raises(TypeError, match="on_round"):
+        sim.run_trials("Soda can", 1, seed=0, on_round="print")
     assert res.first_round_failure is not None and len(res.first_round_failure) == 2
     assert all(r in FAILURE_REASONS for r in res.first_round_failure), res.first_round_failure
     assert not np.any(res.success) and np.all(res.rounds == 2)
