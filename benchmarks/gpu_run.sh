@@ -10,6 +10,7 @@ pip install -q --no-deps --target /tmp/pk .gpu-wheels/*.whl 2>&1 | tail -2
 export PYTHONPATH=/tmp/pk:$PWD PYTHONUNBUFFERED=1
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee $OUT/card.txt
 python -c "import jax, mujoco; print(jax.__version__, jax.devices(), mujoco.__version__)"
+python -c "import warp; print('warp', warp.__version__)" 2>&1 | tail -1  # MJX impl='warp' needs it
 nvidia-smi dmon -s um -o T > $OUT/dmon.txt 2>&1 &
 dmon=$!
 start=$(date +%s)
