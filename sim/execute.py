@@ -272,6 +272,14 @@ class ExecParams:
     """Metres: with ``blocked_time``, a finger whose tip is within this of the believed target's
     2-sigma footprint (and below its top plus this) stays the target's however long the palm is
     held back; 0: only the footprint itself."""
+    blocked_pinch: Array
+    """With ``blocked_time``: a blocked hand round the believed target's centre begins the pinch
+    where it is (True, the default), or (False) every blocked finger is a collision: back off
+    and re-plan, the felt contact an obstacle (Eq. 13), as the paper treats a contact.
+    Measured (2-core CPU, Table I 15 x 8, closed loop, ``blocked_time`` 1 s, False): seed 8
+    113/120 lifted, first attempt 104, trial by trial the default's lifts (first 108), 2493
+    against 2543 N s pushed; seed 1 114/120 (first 107) against the default's 118 (113), 552
+    against 2272 N s, three trials left with no reachable grasp after the re-plans. Not kept."""
     table_margin: Float[Array, ""]
     """Metres: a felt contact whose fingertip is this close above the believed table plane (past
     the phalanx's radius) is the table, not an obstacle: not a collision, the approach goes on
@@ -337,6 +345,7 @@ class ExecParams:
         target_margin: float = 0.08,
         blocked_time: float = 1e9,
         blocked_margin: float = 0.0,
+        blocked_pinch: bool = True,
         table_margin: float = 0.008,
         expected_contacts: bool = True,
         nearest_contact: bool = False,
@@ -405,6 +414,7 @@ class ExecParams:
             nearest_contact=jnp.asarray(bool(nearest_contact)),
             contact_oracle=jnp.asarray(bool(contact_oracle)),
             latch_grip=jnp.asarray(bool(latch_grip)),
+            blocked_pinch=jnp.asarray(bool(blocked_pinch)),
             drop_position=jnp.asarray(drop, jnp.float32),
             **{k: jnp.asarray(v, jnp.float32) for k, v in vals.items()},
         )
@@ -863,7 +873,7 @@ class Executor:
             hit & st.armed & excused & ~table & ~self._on_target(tips, sc.target, p.blocked_margin)
         )
         depth = jnp.dot(sc.target.mean - pos, z)
-        encloses = (depth > 0.0) & (depth < jnp.max((tips - pos[None]) @ z))
+        encloses = (depth > 0.0) & (depth < jnp.max((tips - pos[None]) @ z)) & p.blocked_pinch
         pinch_now = blocked & encloses & jnp.any(doubt) & st.retry
         excused = excused & ~(blocked & ~encloses & st.retry & doubt)
         hit = hit & jnp.where(p.contact_oracle, self._touching_obstacle(d), ~excused & ~table)
@@ -1060,7 +1070,7 @@ class Executor:
             stage=sel(_HOLDING, sx["stage"]).astype(jnp.int32),
             t=sel(0.0, sx["t"]),
             start=sel(pos, sx["start"]),
-            # READY: at the grasp pose (not a pinch begun short of it, ExecParams.blocked_pinch)
+            # READY: at the grasp pose (not a pinch begun short of it, ExecParams.blocked_time)
             reached=sel(
                 (st.phase == READY) & (jnp.sqrt(jnp.sum((pos - st.p_grasp) ** 2)) < 0.02),
                 sx["reached"],

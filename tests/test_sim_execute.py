@@ -221,8 +221,9 @@ def test_a_hand_held_back_by_what_passes_for_the_target_pinches_where_it_is():
     grasp pose until the attempts' time is up, and the late pinch drops the bottle. With
     ``blocked_time`` 1 s the closed loop pinches where the hand is held (the bottle's believed
     centre lies between the palm and the fingertips): lifted, and the hand touches the obstacle
-    for fewer steps (the simulation's contacts). The blind grasp ignores it."""
-    out, planted, _, spec = _planted("Water bottle")
+    for fewer steps (the simulation's contacts). The blind grasp ignores it. With
+    ``blocked_pinch`` off it is a collision instead: felt at the obstacle, re-planned."""
+    out, planted, tip, spec = _planted("Water bottle")
     key = jax.random.key(0)
     ex = executor_for(spec, ExecConfig(retry=True, **CFG))
     off = jax.device_get(ex(planted, ExecParams.create(blocked_time=1e9), key))
@@ -241,6 +242,14 @@ def test_a_hand_held_back_by_what_passes_for_the_target_pinches_where_it_is():
     b = jax.device_get(blind(planted, ExecParams.create(blocked_time=1.0), key))
     np.testing.assert_array_equal(np.asarray(b.obstacle_contact_steps), steps_off)
     assert not np.any(b.success)
+    # blocked_pinch off: the held-back finger is a collision, felt where the obstacle stands
+    # (finger1's tip), and the hand backs off and re-plans
+    back = jax.device_get(
+        ex(planted, ExecParams.create(blocked_time=1.0, blocked_pinch=False), key)
+    )
+    assert np.all(back.collisions >= 1) and np.all(back.attempts >= 2), back.attempts
+    felt = np.asarray(back.contact_points)[:, 0]
+    assert np.all(np.linalg.norm(felt - tip, axis=1) < 0.04), felt - tip
 
 
 def test_later_rounds_remember_the_felt_contacts_in_free_slots():
