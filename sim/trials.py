@@ -431,7 +431,8 @@ def run_trials(
     :func:`sim.tasks.transport_worlds`; the grasped object is carried there, put down and let go,
     ``transport_time`` 5 s unless given; ``TrialResults.placed`` and
     ``transport_contact_steps``); ``on_round``: a function called with a :class:`RoundView`
-    after each round of each batch (the results are as without it).
+    after each round of each batch (the results are as without it; its time counts in
+    ``wall_time_s``).
     """
     if not isinstance(trials_per_object, (int, np.integer)) or trials_per_object < 1:
         raise ValueError(f"trials_per_object must be a positive integer; got {trials_per_object!r}")
@@ -503,6 +504,8 @@ def run_trials(
                 t_part = time.perf_counter()
                 if wopts.perception == "tof":
                     scene, found, extra = perceive_worlds(ex.model, worlds, k_cam, rng, camera_opts)
+                    if on_round is None:  # the frames' clouds: not held on device through the run
+                        extra = None
                     if r > 0 and remember:  # what the hand felt, the camera may not see
                         scene = remember_felt_contacts(
                             scene, felt, float(params.contact_std), ~np.asarray(out.success)
