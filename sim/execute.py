@@ -279,7 +279,11 @@ class ExecParams:
     Measured (2-core CPU, Table I 15 x 8, closed loop, ``blocked_time`` 1 s, False): seed 8
     113/120 lifted, first attempt 104, trial by trial the default's lifts (first 108), 2493
     against 2543 N s pushed; seed 1 114/120 (first 107) against the default's 118 (113), 552
-    against 2272 N s, three trials left with no reachable grasp after the re-plans. Not kept."""
+    against 2272 N s, three trials left with no reachable grasp after the re-plans. With
+    ``approach_clearance`` 2 as well (the re-planned way in kept clear of the perceived
+    obstacles): seed 8 115/120 (first 106; both lost Nivea gels lifted: their re-plans had run
+    into a seen obstacle), 991 N s; seed 1 115/120 (first 108), 431 N s, three lost to "no
+    reachable grasp" (a Nivea gel, a Salt shaker, a Butter box). Net -1 of 240: not kept."""
     table_margin: Float[Array, ""]
     """Metres: a felt contact whose fingertip is this close above the believed table plane (past
     the phalanx's radius) is the table, not an obstacle: not a collision, the approach goes on
