@@ -94,7 +94,6 @@ def test_table1_writes_a_control_param_as_its_number(tmp_path: Path, monkeypatch
     """--param control.NAME reaches run_trials as ControlParams and the JSON as the number (a
     ControlParams in the run's options once made the JSON unwritable after a whole run). The
     simulation is replaced by a recorder of its arguments and a one-trial result."""
-    import numpy as np
 
     import sim
 
@@ -102,27 +101,7 @@ def test_table1_writes_a_control_param_as_its_number(tmp_path: Path, monkeypatch
 
     def fake_run_trials(objects, trials, **kw):
         seen.update(kw)
-        return sim.TrialResults(
-            object=["Sponge"],
-            size_m=[(0.09, 0.06, 0.04)],
-            success=np.array([True]),
-            attempts=np.ones(1, int),
-            first_attempt_success=np.array([True]),
-            collisions=np.zeros(1, int),
-            finger_collisions=np.zeros((1, 3), int),
-            final_height=np.full(1, 0.1),
-            reached=np.array([True]),
-            unreachable=np.array([False]),
-            finite=np.ones(1, bool),
-            contact_points=np.full((1, 3, 3), np.nan),
-            retry=True,
-            seed=0,
-            wall_time_s=0.0,
-            device="cpu",
-            perceived=np.array([True]),
-            object_qpos=np.array([[0.5, 0.0, 0.8, 1.0, 0.0, 0.0, 0.0]]),
-            held_up=np.array([True]),
-        )
+        return _one_lifted_sponge()
 
     monkeypatch.setattr(sim, "run_trials", fake_run_trials)
     out = tmp_path / "t.json"
@@ -264,27 +243,7 @@ def test_diagnose_like_table1_runs_the_trials_table1_runs(tmp_path: Path, monkey
 
     def fake_run_trials(objects, trials, **kw):
         calls.append((objects, trials, kw))
-        return sim.TrialResults(
-            object=["Sponge"],
-            size_m=[(0.09, 0.06, 0.04)],
-            success=np.array([True]),
-            attempts=np.ones(1, int),
-            first_attempt_success=np.array([True]),
-            collisions=np.zeros(1, int),
-            finger_collisions=np.zeros((1, 3), int),
-            final_height=np.full(1, 0.1),
-            reached=np.array([True]),
-            unreachable=np.array([False]),
-            finite=np.ones(1, bool),
-            contact_points=np.full((1, 3, 3), np.nan),
-            retry=True,
-            seed=0,
-            wall_time_s=0.0,
-            device="cpu",
-            perceived=np.array([True]),
-            object_qpos=np.array([[0.5, 0.0, 0.8, 1.0, 0.0, 0.0, 0.0]]),
-            held_up=np.array([True]),
-        )
+        return _one_lifted_sponge()
 
     monkeypatch.setattr(sim, "run_trials", fake_run_trials)
     param = ("target_margin=0.07", "control.repel_margin=0.06")
@@ -329,3 +288,33 @@ def test_diagnose_like_table1_runs_the_trials_table1_runs(tmp_path: Path, monkey
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     assert float(p_d.target_margin) == pytest.approx(0.07)
     assert float(p_d.control.repel_margin) == pytest.approx(0.06)
+
+
+def _one_lifted_sponge():
+    """A one-trial ``sim.TrialResults`` (a Sponge lifted at the first attempt): what the tests'
+    stand-ins for ``sim.run_trials`` return."""
+    import numpy as np
+
+    import sim
+
+    return sim.TrialResults(
+        object=["Sponge"],
+        size_m=[(0.09, 0.06, 0.04)],
+        success=np.array([True]),
+        attempts=np.ones(1, int),
+        first_attempt_success=np.array([True]),
+        collisions=np.zeros(1, int),
+        finger_collisions=np.zeros((1, 3), int),
+        final_height=np.full(1, 0.1),
+        reached=np.array([True]),
+        unreachable=np.array([False]),
+        finite=np.ones(1, bool),
+        contact_points=np.full((1, 3, 3), np.nan),
+        retry=True,
+        seed=0,
+        wall_time_s=0.0,
+        device="cpu",
+        perceived=np.array([True]),
+        object_qpos=np.array([[0.5, 0.0, 0.8, 1.0, 0.0, 0.0, 0.0]]),
+        held_up=np.array([True]),
+    )
