@@ -71,8 +71,8 @@ def main(
     variants: model variants stepped at ``variant_batch`` worlds, beside the default model
         (names in ``VARIANTS``: pyramidal cones, fewer contacts, fewer solver iterations, ...).
     variant_batch: worlds for each variant.
-    warp: batch sizes for ``mjx.step`` with ``impl='warp'`` (MuJoCo Warp through MJX; needs the
-        ``warp-lang`` and ``mujoco-warp`` packages, runs on a CPU too, slowly), the same worlds,
+    warp: batch sizes for ``mjx.step`` with ``impl='warp'`` (MuJoCo Warp through MJX, which
+        bundles it; needs the ``warp-lang`` package, runs on a CPU too, slowly), the same worlds,
         controls and steps as the default rows, with its final joints against the JAX
         implementation's at the same batch size (``max_qpos_diff_vs_jax``). 2-core CPU, 4
         worlds x 120 steps: 183 steps/s, finite, 0.096 from the JAX rows' joints (against
@@ -223,13 +223,14 @@ def main(
 
 def _measure_warp(model, ex, n, steps, finals, rows, c_rate, info):
     """``mjx.step`` with ``impl='warp'`` for n worlds (each world's model fields, placement and
-    constant joint targets as :func:`main`'s JAX rows: the same ``_world`` and ``_controls``), one vmapped batch (MuJoCo Warp steps the batch as its worlds); the final
-    joints against the JAX rows' of the same batch size where there is one."""
+    constant joint targets as :func:`main`'s JAX rows: the same ``_world`` and ``_controls``),
+    one vmapped batch (MuJoCo Warp steps the batch as its worlds); the final joints against the
+    JAX rows' of the same batch size where there is one."""
     from sim.world import MODEL_FIELDS
 
     try:
         mxw = mjx.put_model(model, impl="warp")
-    except Exception as e:  # warp-lang / mujoco-warp missing, or no device for it
+    except Exception as e:  # warp-lang missing, or no device for it
         rows.append(
             dict(
                 method="mjx.step (warp)",

@@ -877,9 +877,10 @@ class Executor:
             hit & st.armed & excused & ~table & ~self._on_target(tips, sc.target, p.blocked_margin)
         )
         depth = jnp.dot(sc.target.mean - pos, z)
-        encloses = (depth > 0.0) & (depth < jnp.max((tips - pos[None]) @ z)) & p.blocked_pinch
-        pinch_now = blocked & encloses & jnp.any(doubt) & st.retry
-        excused = excused & ~(blocked & ~encloses & st.retry & doubt)
+        encloses = (depth > 0.0) & (depth < jnp.max((tips - pos[None]) @ z))
+        pinch_here = encloses & p.blocked_pinch  # else the blocked finger is a collision
+        pinch_now = blocked & pinch_here & jnp.any(doubt) & st.retry
+        excused = excused & ~(blocked & ~pinch_here & st.retry & doubt)
         hit = hit & jnp.where(p.contact_oracle, self._touching_obstacle(d), ~excused & ~table)
         hit = hit & st.armed
         event = jnp.any(hit) & ~st.collided
