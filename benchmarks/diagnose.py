@@ -53,7 +53,13 @@ from sim.execute import (
     ExecParams,
     _finger_torque,
 )
-from sim.trials import RoundView, TrialResults, executor_for, next_round_worlds, run_pending
+from sim.trials import (
+    RoundView,
+    executor_for,
+    failure_reasons_of,
+    next_round_worlds,
+    run_pending,
+)
 from sim.world import WorldOptions, apply_to_model, sample_worlds
 
 
@@ -344,28 +350,16 @@ def _explain(args: Args, view: RoundView, reach, show: np.ndarray) -> np.ndarray
     _, seen = cast_worlds(world_geometry(model, worlds), extra["T_true"])
     seen, labels = np.asarray(seen), np.asarray(extra["labels"])
     target_geoms = [model.geom("object_box").id, model.geom("object_cyl").id]
-    res = TrialResults(
-        object=[s.name for s in view.specs],
-        size_m=[s.size_m for s in view.specs],
-        success=np.asarray(out.success),
-        attempts=np.asarray(out.attempts),
-        first_attempt_success=np.asarray(out.first_attempt_success),
-        collisions=np.asarray(out.collisions),
-        finger_collisions=np.asarray(out.finger_collisions),
-        final_height=np.asarray(out.object_height),
-        reached=np.asarray(out.reached),
-        unreachable=np.asarray(out.unreachable),
-        finite=np.asarray(out.finite),
-        contact_points=np.asarray(out.contact_points),
-        retry=True,
-        seed=args.seed,
-        wall_time_s=0.0,
-        device="",
-        perceived=found,
-        held_up=np.asarray(out.held_up),
-        object_qpos=np.asarray(out.object_qpos),
+    res = jax.device_get(out)  # the round's outcome, numpy arrays
+    reasons = failure_reasons_of(
+        res.success,
+        res.finite,
+        res.reached,
+        res.unreachable,
+        found,
+        res.held_up,
+        res.object_qpos,
     )
-    reasons = res.failure_reasons()
     pending = view.ran
     if not args.like_table1:
         name = view.specs[0].name
@@ -399,7 +393,7 @@ def _explain(args: Args, view: RoundView, reach, show: np.ndarray) -> np.ndarray
             f"{res.attempts[w]} collisions {res.collisions[w]} fingers "
             f"{res.finger_collisions[w].tolist()} hidden obstacle {hidden} perceived {bool(found[w])} "
             f"centre error {100 * err:.1f} cm reached {bool(res.reached[w])} unreachable "
-            f"{bool(res.unreachable[w])} final height {100 * res.final_height[w]:.1f} cm "
+            f"{bool(res.unreachable[w])} final height {100 * res.object_height[w]:.1f} cm "
             f"obstacle contact {touch_s:.2f} s (pushed {float(out.obstacle_impulse[w]):.1f} N s, "
             f"hardest {float(out.obstacle_peak_force[w]):.1f} N)"
             + (f" reason: {reasons[w]}" if reasons[w] else "")
