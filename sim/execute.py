@@ -284,6 +284,13 @@ class ExecParams:
     obstacles): seed 8 115/120 (first 106; both lost Nivea gels lifted: their re-plans had run
     into a seen obstacle), 991 N s; seed 1 115/120 (first 108), 431 N s, three lost to "no
     reachable grasp" (a Nivea gel, a Salt shaker, a Butter box). Net -1 of 240: not kept."""
+    blocked_pinch_within: Float[Array, ""]
+    """Metres: with ``blocked_time`` and ``blocked_pinch``, the blocked hand begins the pinch
+    where it is only while its palm is this close to the grasp pose; farther off the blocked
+    finger is a collision (back off, re-plan). Large (the default): no limit. (A pinch begun
+    4-6 cm short of a side grasp's pose knocked the Nivea gel over: diagnose.py --like-table1
+    seed 8 trial 3, seed 10 trials 3 and 5; a Butter box perceived 4 cm off held a top grasp's
+    thumb 2 cm short of its pose, and its re-plan ran out of time: seed 1 trial 114.)"""
     table_margin: Float[Array, ""]
     """Metres: a felt contact whose fingertip is this close above the believed table plane (past
     the phalanx's radius) is the table, not an obstacle: not a collision, the approach goes on
@@ -350,6 +357,7 @@ class ExecParams:
         blocked_time: float = 1e9,
         blocked_margin: float = 0.0,
         blocked_pinch: bool = True,
+        blocked_pinch_within: float = 1e9,
         table_margin: float = 0.008,
         expected_contacts: bool = True,
         nearest_contact: bool = False,
@@ -386,6 +394,7 @@ class ExecParams:
             target_margin=target_margin,
             blocked_time=blocked_time,
             blocked_margin=blocked_margin,
+            blocked_pinch_within=blocked_pinch_within,
             drop_tolerance=drop_tolerance,
             carry_speed=carry_speed,
             carry_repel_gain=carry_repel_gain,
@@ -878,7 +887,9 @@ class Executor:
         )
         depth = jnp.dot(sc.target.mean - pos, z)
         encloses = (depth > 0.0) & (depth < jnp.max((tips - pos[None]) @ z))
-        pinch_here = encloses & p.blocked_pinch  # else the blocked finger is a collision
+        near_pose = jnp.sqrt(jnp.sum((pos - st.p_grasp) ** 2)) < p.blocked_pinch_within
+        # else the blocked finger is a collision
+        pinch_here = encloses & p.blocked_pinch & near_pose
         pinch_now = blocked & pinch_here & jnp.any(doubt) & st.retry
         excused = excused & ~(blocked & ~pinch_here & st.retry & doubt)
         hit = hit & jnp.where(p.contact_oracle, self._touching_obstacle(d), ~excused & ~table)

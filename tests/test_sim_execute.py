@@ -222,7 +222,8 @@ def test_a_hand_held_back_by_what_passes_for_the_target_pinches_where_it_is():
     ``blocked_time`` 1 s the closed loop pinches where the hand is held (the bottle's believed
     centre lies between the palm and the fingertips): lifted, and the hand touches the obstacle
     for fewer steps (the simulation's contacts). The blind grasp ignores it. With
-    ``blocked_pinch`` off it is a collision instead: felt at the obstacle, re-planned."""
+    ``blocked_pinch`` off it is a collision instead: felt at the obstacle, re-planned; so it is
+    with ``blocked_pinch_within`` 0, and with 20 cm the pinch where the hand is."""
     out, planted, tip, spec = _planted("Water bottle")
     key = jax.random.key(0)
     ex = executor_for(spec, ExecConfig(retry=True, **CFG))
@@ -250,6 +251,14 @@ def test_a_hand_held_back_by_what_passes_for_the_target_pinches_where_it_is():
     assert np.all(back.collisions >= 1) and np.all(back.attempts >= 2), back.attempts
     felt = np.asarray(back.contact_points)[:, 0]
     assert np.all(np.linalg.norm(felt - tip, axis=1) < 0.04), felt - tip
+    # blocked_pinch_within: held back farther than this from the grasp pose, it is a collision
+    # as with blocked_pinch off (0: always); 20 cm takes in where the hand was held (pinched)
+    for within, like in ((0.0, back), (0.2, on)):
+        w = jax.device_get(
+            ex(planted, ExecParams.create(blocked_time=1.0, blocked_pinch_within=within), key)
+        )
+        for f in ("success", "collisions", "attempts", "contact_points"):
+            np.testing.assert_array_equal(np.asarray(getattr(w, f)), np.asarray(getattr(like, f)))
 
 
 def test_later_rounds_remember_the_felt_contacts_in_free_slots():
