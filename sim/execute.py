@@ -290,7 +290,11 @@ class ExecParams:
     finger is a collision (back off, re-plan). Large (the default): no limit. (A pinch begun
     4-6 cm short of a side grasp's pose knocked the Nivea gel over: diagnose.py --like-table1
     seed 8 trial 3, seed 10 trials 3 and 5; a Butter box perceived 4 cm off held a top grasp's
-    thumb 2 cm short of its pose, and its re-plan ran out of time: seed 1 trial 114.)"""
+    thumb 2 cm short of its pose, and its re-plan ran out of time: seed 1 trial 114.) Measured
+    at 3 cm with ``blocked_time`` 1 s and ``approach_clearance`` 2 (2-core CPU, Table I 15 x 8,
+    closed loop): seed 8 115/120, trial by trial and push for push as with ``blocked_pinch`` off
+    (no blocked hand was that close); seed 1 115/120 (first attempt 109 against 108), the same
+    three trials lost, 517 against 431 N s. No gain: not kept."""
     table_margin: Float[Array, ""]
     """Metres: a felt contact whose fingertip is this close above the believed table plane (past
     the phalanx's radius) is the table, not an obstacle: not a collision, the approach goes on
