@@ -112,8 +112,12 @@ class TrialResults:
     traces: dict[str, np.ndarray] | None = None
     threshold: float = 0.0
     perceived: np.ndarray | None = None
-    """With perception='tof': the target was found in the camera's frame (a trial where it was
-    not is a failure). None for the other perception modes."""
+    """With perception='tof': the target was found in the first round's camera frame (a round
+    where it was not is a failure; ``totals()['not_perceived']`` counts these). None for the
+    other perception modes."""
+    last_perceived: np.ndarray | None = None
+    """With perception='tof': the target was found in the frame of the last round the trial
+    ran (what :meth:`failure_reasons`, the last round's, looks at). None: as ``perceived``."""
     perception: str = "front_view"
     rounds: np.ndarray | None = None
     """Rounds of the whole action (capture, perceive, plan, execute) each trial took: the round
@@ -164,7 +168,7 @@ class TrialResults:
             self.finite,
             self.reached,
             self.unreachable,
-            self.perceived,
+            self.perceived if self.last_perceived is None else self.last_perceived,
             self.held_up,
             self.object_qpos,
         )
@@ -526,6 +530,9 @@ def run_trials(
                 if found is not None:
                     if r == 0:
                         collected.setdefault("perceived", []).append(found[: len(chunk)])
+                        last_found = found.copy()
+                    else:  # the worlds that ran this round: this frame's
+                        last_found = np.where(pending, found, last_found)
                     # a target the camera did not find cannot be grasped on purpose
                     new = dataclasses.replace(
                         new,
@@ -569,6 +576,8 @@ def run_trials(
                 if np.all(np.asarray(out.success)[: len(chunk)]):
                     break
             collected.setdefault("rounds", []).append(used[: len(chunk)])
+            if found is not None:
+                collected.setdefault("last_perceived", []).append(last_found[: len(chunk)])
             collected.setdefault("first_round_push", []).append(first_push[: len(chunk)])
             collected.setdefault("first_failure", []).append(
                 np.asarray(first_failure)[: len(chunk)]
@@ -626,6 +635,7 @@ def run_trials(
         traces=traces,
         threshold=float(params.torque_threshold),
         perceived=cat["perceived"].astype(bool) if "perceived" in cat else None,
+        last_perceived=cat["last_perceived"].astype(bool) if "last_perceived" in cat else None,
         perception=wopts.perception,
         rounds=cat["rounds"].astype(int),
         first_round_failure=[str(r) for r in cat["first_failure"]],

@@ -726,6 +726,32 @@ def test_the_first_round_keeps_its_own_failure_reason():
     assert t["execution_round_1"] + t["execution_round_2"] == pytest.approx(t["execution"])
 
 
+def test_the_last_round_tells_whether_its_target_was_perceived(monkeypatch):
+    """``TrialResults.failure_reasons`` are the last round's, so 'not perceived' is whether the
+    last round's frame showed the target (``last_perceived``), not the first's
+    (``perceived``, which ``totals()['not_perceived']`` counts). The camera is a stand-in that
+    finds trial 0's target only in round 1 and trial 1's only in round 2; the fingers close with
+    no torque, so both fail both rounds."""
+    import sim.trials as trials
+
+    rounds_found = iter([[True, False, True, True], [False, True, True, True]])
+
+    def camera(model, worlds, key, rng, opts):
+        return worlds.scene, jnp.asarray(next(rounds_found)), None
+
+    monkeypatch.setattr(trials, "perceive_worlds", camera)
+    res = sim.run_trials(
+        "Soda can", 2, seed=0, perception="tof", rounds=2, batch_size=BATCH, grip_torque=0.0, **CFG
+    )
+    np.testing.assert_array_equal(res.perceived, [True, False])
+    np.testing.assert_array_equal(res.last_perceived, [False, True])
+    reasons = res.failure_reasons()
+    assert reasons[0] == "not perceived" and reasons[1] not in ("", "not perceived"), reasons
+    assert res.first_round_failure[1] == "not perceived"  # the first round's own
+    assert res.first_round_failure[0] != "not perceived", res.first_round_failure
+    assert res.totals()["not_perceived"] == 1
+
+
 def test_a_new_round_starts_where_the_object_ended():
     """rounds > 1: the next round's world holds the object at the last round's final pose, and
     exact perception is told the Gaussian of the object at that pose (sample_worlds' own
