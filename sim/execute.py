@@ -279,11 +279,13 @@ class ExecParams:
     Measured (2-core CPU, Table I 15 x 8, closed loop, ``blocked_time`` 1 s, False): seed 8
     113/120 lifted, first attempt 104, trial by trial the default's lifts (first 108), 2493
     against 2543 N s pushed; seed 1 114/120 (first 107) against the default's 118 (113), 552
-    against 2272 N s, three trials left with no reachable grasp after the re-plans. With
-    ``approach_clearance`` 2 as well (the re-planned way in kept clear of the perceived
-    obstacles): seed 8 115/120 (first 106; both lost Nivea gels lifted: their re-plans had run
-    into a seen obstacle), 991 N s; seed 1 115/120 (first 108), 431 N s, three lost to "no
-    reachable grasp" (a Nivea gel, a Salt shaker, a Butter box). Net -1 of 240: not kept."""
+    against 2272 N s (lost besides the default's two: two Nivea gels, a Salt shaker, a Butter
+    box). With ``approach_clearance`` 2 as well (the re-planned way in kept clear of the
+    perceived obstacles): seed 8 115/120 (first 106; both lost Nivea gels lifted: their re-plans had run
+    into a seen obstacle), 991 N s; seed 1 115/120 (first 108), 431 N s, lost besides the
+    default's two (diagnose.py --like-table1): a Nivea gel that never reached a grasp pose and
+    then lay fallen, a Salt shaker knocked over, a Butter box perceived 3.9 cm off whose re-plan
+    came too late. Net -1 of 240: not kept."""
     blocked_pinch_within: Float[Array, ""]
     """Metres: with ``blocked_time`` and ``blocked_pinch``, the blocked hand begins the pinch
     where it is only while its palm is this close to the grasp pose; farther off the blocked
