@@ -65,13 +65,14 @@ def resolve_objects_or_exit(objects):
         raise SystemExit(str(e.args[0] if e.args else e)) from None
 
 
-def parse_exec_params(items) -> dict[str, float]:
+def parse_exec_params(items) -> dict[str, float | tuple[float, ...]]:
     """``NAME=NUMBER`` overrides of :meth:`sim.execute.ExecParams.create`'s numbers,
     ``control.NAME=NUMBER`` of :meth:`sim.control.ControlParams.create`'s (the vector field and
     the IK: ``control.repel_margin``, ...) and ``cost.NAME=NUMBER`` of the planner's
-    :meth:`gaussgrasp.cost.CostParams.create` (``cost.obstacle_weight``, ...), checked by them (a SystemExit that names a bad one,
-    before anything runs). :func:`exec_param_options` turns them into ``ExecParams.create``'s
-    arguments."""
+    :meth:`gaussgrasp.cost.CostParams.create` (``cost.obstacle_weight``, ...), checked by them (a
+    SystemExit that names a bad one, before anything runs). A pair is written with a comma:
+    ``cost.delta_range=0.02,0.1``. :func:`exec_param_options` turns them into
+    ``ExecParams.create``'s arguments."""
     import inspect
 
     from gaussgrasp.cost import CostParams
@@ -81,7 +82,12 @@ def parse_exec_params(items) -> dict[str, float]:
     known = set(inspect.signature(ExecParams.create).parameters) - {"control_params", "search"}
     known |= {"control." + k for k in inspect.signature(ControlParams.create).parameters}
     known |= {"cost." + k for k in inspect.signature(CostParams.create).parameters}
-    overrides: dict[str, float] = {}
+    pairs = {  # the options whose default is a tuple of numbers (cost.delta_range, ...)
+        "cost." + k
+        for k, v in inspect.signature(CostParams.create).parameters.items()
+        if isinstance(v.default, tuple)
+    }
+    overrides: dict[str, float | tuple[float, ...]] = {}
     for item in items:
         name, eq, value = item.partition("=")
         if not eq or name not in known:
@@ -89,9 +95,15 @@ def parse_exec_params(items) -> dict[str, float]:
                 f"--param {item!r}: expected NAME=NUMBER with NAME one of {sorted(known)}"
             )
         try:
-            overrides[name] = float(value)
+            numbers = tuple(float(v) for v in value.split(","))
         except ValueError:
-            raise SystemExit(f"--param {item!r}: {value!r} is not a number") from None
+            raise SystemExit(
+                f"--param {item!r}: {value!r} is not a number (or numbers joined by commas)"
+            ) from None
+        if (len(numbers) > 1) != (name in pairs):
+            want = "numbers joined by commas" if name in pairs else "one number"
+            raise SystemExit(f"--param {item!r}: {name} takes {want}")
+        overrides[name] = numbers if name in pairs else numbers[0]
     try:
         ExecParams.create(**exec_param_options(overrides))
     except (TypeError, ValueError) as e:

@@ -412,7 +412,7 @@ def main(
             "trial repeats the whole action, perception included. Options of each run are in the "
             "JSON."
             + (
-                f" Every run with ExecParams {', '.join(f'{k}={v:g}' for k, v in overrides.items())}."
+                f" Every run with ExecParams {', '.join(f'{k}={_num(v)}' for k, v in overrides.items())}."
                 if overrides
                 else ""
             ),
@@ -484,6 +484,11 @@ def main(
     if paired := _paired_table(runs):
         print(paired)
     print(f"wrote {json}, {json.with_suffix('.md')}, {json.with_suffix('.png')}")
+
+
+def _num(v) -> str:
+    """A ``--param`` value as written: a number, or numbers joined by commas."""
+    return ",".join(f"{x:g}" for x in v) if isinstance(v, tuple) else f"{v:g}"
 
 
 def _json_dumps(doc) -> str:

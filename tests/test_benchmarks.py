@@ -61,6 +61,17 @@ def test_diagnose_overrides_reach_the_execution_parameters():
         diagnose.parse_params(("control.repel_margn=0.06",))
     with pytest.raises(SystemExit, match="repel_margin"):
         diagnose.parse_params(("control.repel_margin=-1",))
+    # a pair with a comma (cost.delta_range), the other cost options at their defaults
+    d = diagnose.parse_params(("cost.delta_range=0.03,0.1",))
+    assert float(d.search.cost.delta_min) == pytest.approx(0.03)
+    assert float(d.search.cost.delta_max) == pytest.approx(0.1)
+    assert float(d.search.cost.delta_charge) == pytest.approx(float(default.search.cost.delta_charge))
+    with pytest.raises(SystemExit, match="cost.delta_range takes numbers joined by commas"):
+        diagnose.parse_params(("cost.delta_range=0.1",))
+    with pytest.raises(SystemExit, match="torque_threshold takes one number"):
+        diagnose.parse_params(("torque_threshold=0.05,0.1",))
+    with pytest.raises(SystemExit, match="delta_range must satisfy"):
+        diagnose.parse_params(("cost.delta_range=0.2,0.1",))
 
 
 def test_table1_rejects_a_bad_param_before_running(tmp_path: Path):
