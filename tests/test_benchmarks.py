@@ -65,7 +65,9 @@ def test_diagnose_overrides_reach_the_execution_parameters():
     d = diagnose.parse_params(("cost.delta_range=0.03,0.1",))
     assert float(d.search.cost.delta_min) == pytest.approx(0.03)
     assert float(d.search.cost.delta_max) == pytest.approx(0.1)
-    assert float(d.search.cost.delta_charge) == pytest.approx(float(default.search.cost.delta_charge))
+    assert float(d.search.cost.delta_charge) == pytest.approx(
+        float(default.search.cost.delta_charge)
+    )
     with pytest.raises(SystemExit, match="cost.delta_range takes numbers joined by commas"):
         diagnose.parse_params(("cost.delta_range=0.1",))
     with pytest.raises(SystemExit, match="torque_threshold takes one number"):
