@@ -9,23 +9,68 @@ import platform
 import jax
 
 
+def cpu_facts(cpuinfo: str) -> dict:
+    """Model name, family / model numbers and the widest vector instructions of the first CPU in
+    ``/proc/cpuinfo``'s text (keys missing from it are left out). XLA compiles for the host's
+    instructions, so the same seed's float results, and with them a few chaotic contact steps,
+    can differ between two machines of the same "model name" (Table I seed 13 on a 2-core "AMD
+    EPYC" in two sessions of 2026-12-19: 9 of 120 trials' contact steps differed, 0 outcomes;
+    with the re-plan-only blocked rule 1 outcome; on the one machine, three runs, alone and two
+    at once, were identical to the bit): these keys tell such machines apart."""
+    fields: dict[str, str] = {}
+    for line in cpuinfo.splitlines():
+        if not line.strip():
+            if fields:
+                break  # the first processor's block only
+            continue
+        key, sep, value = line.partition(":")
+        if sep:
+            fields.setdefault(key.strip(), value.strip())
+    out: dict = {}
+    if "model name" in fields:
+        out["cpu"] = fields["model name"]
+    for key, name in (("cpu family", "cpu_family"), ("model", "cpu_model")):
+        if fields.get(key, "").isdigit():
+            out[name] = int(fields[key])
+    flags = set(fields.get("flags", "").split())
+    for flag, simd in (("avx512f", "AVX-512"), ("avx2", "AVX2"), ("avx", "AVX"), ("sse2", "SSE2")):
+        if flag in flags:
+            out["simd"] = simd
+            break
+    return out
+
+
 def device_info() -> dict:
-    """The default JAX device and the host CPU: platform, device kind, CPU model, core count."""
-    cpu = platform.processor()
+    """The default JAX device and the host CPU: platform, device kind, CPU model (with
+    :func:`cpu_facts`' family, model and vector instructions where ``/proc/cpuinfo`` has
+    them), core count."""
+    facts: dict = {}
     try:
         with open("/proc/cpuinfo") as f:
-            cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
-    except (OSError, StopIteration):
+            facts = cpu_facts(f.read())
+    except OSError:
         pass
     dev = jax.devices()[0]
-    return dict(platform=dev.platform, kind=dev.device_kind, cpu=cpu, cpu_count=os.cpu_count())
+    return dict(
+        platform=dev.platform,
+        kind=dev.device_kind,
+        cpu=facts.pop("cpu", platform.processor()),
+        cpu_count=os.cpu_count(),
+        **facts,
+    )
 
 
 def hardware_name(info: dict) -> str:
-    """The card for a GPU run, the CPU and its cores for a CPU run."""
-    return (
-        info["kind"] if info["platform"] != "cpu" else f"{info['cpu']} ({info['cpu_count']} cores)"
-    )
+    """The card for a GPU run; for a CPU run the CPU and its cores, with its family / model and
+    vector instructions where they are known (see :func:`cpu_facts`)."""
+    if info["platform"] != "cpu":
+        return info["kind"]
+    extra = [f"{info['cpu_count']} cores"]
+    if "cpu_family" in info and "cpu_model" in info:
+        extra.append(f"family {info['cpu_family']} model {info['cpu_model']}")
+    if "simd" in info:
+        extra.append(info["simd"])
+    return f"{info['cpu']} ({', '.join(extra)})"
 
 
 def run_facts(info: dict) -> dict:

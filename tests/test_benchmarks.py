@@ -331,3 +331,29 @@ def _one_lifted_sponge():
         object_qpos=np.array([[0.5, 0.0, 0.8, 1.0, 0.0, 0.0, 0.0]]),
         held_up=np.array([True]),
     )
+
+
+def test_cpu_facts_read_the_first_processor_of_proc_cpuinfo():
+    """``benchmarks.common.cpu_facts`` on hand-written ``/proc/cpuinfo`` texts: the first
+    processor's model name, family, model and widest vector instructions; a second processor's
+    block is not read; missing or non-numeric fields are left out, not guessed."""
+    from benchmarks.common import cpu_facts, hardware_name
+
+    text = (
+        "processor\t: 0\nvendor_id\t: AuthenticAMD\ncpu family\t: 26\nmodel\t\t: 2\n"
+        "model name\t: AMD EPYC\nflags\t\t: fpu sse sse2 avx avx2 avx512f avx512bw\n\n"
+        "processor\t: 1\ncpu family\t: 25\nmodel name\t: Other\nflags\t\t: sse2\n"
+    )
+    facts = cpu_facts(text)
+    assert facts == dict(cpu="AMD EPYC", cpu_family=26, cpu_model=2, simd="AVX-512")
+    info = dict(platform="cpu", kind="cpu", cpu_count=2, **facts)
+    assert hardware_name(info) == "AMD EPYC (2 cores, family 26 model 2, AVX-512)"
+    assert cpu_facts("model name : Some CPU\nflags : sse sse2 avx avx2\n") == dict(
+        cpu="Some CPU", simd="AVX2"
+    )
+    assert cpu_facts("cpu family : ?\nmodel : x\n") == {}
+    assert cpu_facts("") == {}
+    assert hardware_name(dict(platform="cpu", kind="cpu", cpu="X", cpu_count=4)) == "X (4 cores)"
+    assert hardware_name(dict(platform="gpu", kind="NVIDIA H100 80GB HBM3")) == (
+        "NVIDIA H100 80GB HBM3"
+    )
