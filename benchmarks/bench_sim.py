@@ -21,7 +21,7 @@ from mujoco import mjx
 from mujoco import rollout as mj_rollout
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from benchmarks.common import device_info, hardware_name  # noqa: E402
+from benchmarks.common import device_info, hardware_name, sim_versions  # noqa: E402
 from sim.execute import ExecConfig, ExecParams, Executor  # noqa: E402
 from sim.models import arm_hand_model  # noqa: E402
 from sim.objects import table_i_objects  # noqa: E402
@@ -287,7 +287,7 @@ def _write(json_path, info, model, steps, rows, echo=False):
         device=info,
         hardware=hardware_name(info),
         date=time.strftime("%Y-%m-%d %H:%M:%S %Z"),
-        versions=dict(jax=jax.__version__, mujoco=mujoco.__version__),
+        versions=sim_versions(),
         model=dict(
             nq=model.nq, nv=model.nv, nu=model.nu, ngeom=model.ngeom, timestep=model.opt.timestep
         ),

@@ -17,6 +17,7 @@ import tyro
 from mujoco import mjx
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from benchmarks.common import sim_versions  # noqa: E402
 from sim.tof import (  # noqa: E402
     SR4000,
     TableObject,
@@ -100,7 +101,7 @@ def main(
     out = dict(
         device=dict(platform=dev.platform, kind=dev.device_kind),
         date=time.strftime("%Y-%m-%d %H:%M:%S %Z"),
-        versions=dict(jax=jax.__version__, mujoco=mujoco.__version__),
+        versions=sim_versions(),
         image=[SR4000.width, SR4000.height],
         rows=rows,
     )

@@ -11,12 +11,10 @@ import jax
 
 def cpu_facts(cpuinfo: str) -> dict:
     """Model name, family / model numbers and the widest vector instructions of the first CPU in
-    ``/proc/cpuinfo``'s text (keys missing from it are left out). XLA compiles for the host's
-    instructions, so the same seed's float results, and with them a few chaotic contact steps,
-    can differ between two machines of the same "model name" (Table I seed 13 on a 2-core "AMD
-    EPYC" in two sessions of 2026-12-19: 9 of 120 trials' contact steps differed, 0 outcomes;
-    with the re-plan-only blocked rule 1 outcome; on the one machine, three runs, alone and two
-    at once, were identical to the bit): these keys tell such machines apart."""
+    ``/proc/cpuinfo``'s text (keys missing from it are left out): machines of one "model name"
+    (the shared 2-core "AMD EPYC") can differ in these, and XLA compiles for the host's
+    instructions (capping them, ``XLA_FLAGS=--xla_cpu_max_isa=AVX``, moved 8 of 120 Table I seed
+    13 trials' contact steps; ``AVX2`` against AVX-512 none)."""
     fields: dict[str, str] = {}
     for line in cpuinfo.splitlines():
         if not line.strip():
@@ -73,16 +71,30 @@ def hardware_name(info: dict) -> str:
     return f"{info['cpu']} ({', '.join(extra)})"
 
 
+def sim_versions() -> dict[str, str]:
+    """The versions a simulated result depends on: jax, jaxlib, mujoco, mujoco-mjx, numpy
+    (``"missing"`` for one not installed). A MuJoCo upgrade alone (4.1.0 to 4.2.0, 2026-12-19)
+    moved 9 of 120 Table I seed 13 trials' contact steps, so a rerun that does not reproduce a
+    JSON is first compared here."""
+    from importlib import metadata
+
+    out = {}
+    for name in ("jax", "jaxlib", "mujoco", "mujoco-mjx", "numpy"):
+        try:
+            out[name.replace("-", "_")] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name.replace("-", "_")] = "missing"
+    return out
+
+
 def run_facts(info: dict) -> dict:
     """Where and when a benchmark ran: hardware, device, versions, date."""
     import time
 
-    import mujoco
-
     return dict(
         hardware=hardware_name(info),
         device=info,
-        versions=dict(jax=jax.__version__, mujoco=mujoco.__version__),
+        versions=sim_versions(),
         date=time.strftime("%Y-%m-%d %H:%M:%S %Z"),
     )
 

@@ -290,6 +290,7 @@ def main(
         hardware_name,
         parse_exec_params,
         resolve_objects_or_exit,
+        sim_versions,
     )
 
     cache = Path(__file__).resolve().parents[1] / ".jax_cache"
@@ -382,7 +383,7 @@ def main(
             params=overrides,
             device=info,
             hardware=hardware_name(info),
-            versions=dict(jax=jax.__version__, mujoco=mujoco.__version__),
+            versions=sim_versions(),
             date=time.strftime("%Y-%m-%d %H:%M:%S %Z"),
             wall_time_s=time.perf_counter() - t_all,
             paper=dict(per_object={k: list(v) for k, v in PAPER.items()}, total=list(PAPER_TOTAL)),

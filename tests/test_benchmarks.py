@@ -357,3 +357,22 @@ def test_cpu_facts_read_the_first_processor_of_proc_cpuinfo():
     assert hardware_name(dict(platform="gpu", kind="NVIDIA H100 80GB HBM3")) == (
         "NVIDIA H100 80GB HBM3"
     )
+
+
+def test_sim_versions_name_what_is_installed():
+    """``benchmarks.common.sim_versions`` against the modules' own ``__version__``; the MJX
+    package by its distribution name."""
+    import jax
+    import mujoco
+    import numpy
+
+    from benchmarks.common import sim_versions
+
+    v = sim_versions()
+    assert set(v) == {"jax", "jaxlib", "mujoco", "mujoco_mjx", "numpy"}
+    assert (v["jax"], v["mujoco"], v["numpy"]) == (
+        jax.__version__,
+        mujoco.__version__,
+        numpy.__version__,
+    )
+    assert v["jaxlib"] != "missing" and v["mujoco_mjx"] != "missing"
