@@ -73,9 +73,10 @@ def hardware_name(info: dict) -> str:
 
 def sim_versions() -> dict[str, str]:
     """The versions a simulated result depends on: jax, jaxlib, mujoco, mujoco-mjx, numpy
-    (``"missing"`` for one not installed). A MuJoCo upgrade alone (4.1.0 to 4.2.0, 2026-12-19)
-    moved 9 of 120 Table I seed 13 trials' contact steps, so a rerun that does not reproduce a
-    JSON is first compared here."""
+    (``"missing"`` for one not installed): with :func:`cpu_facts`, what to compare first when a
+    rerun does not reproduce a JSON. (Table I seed 13 on one machine: MuJoCo 4.1.0 and 4.2.0
+    gave the same results to the bit; another session's machine moved 9 of 120 trials' contact
+    steps.)"""
     from importlib import metadata
 
     out = {}
