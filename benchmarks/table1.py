@@ -65,7 +65,7 @@ def _row_table(runs: dict[str, dict]) -> str:
     return "\n".join(lines)
 
 
-def _plot(runs: dict[str, dict], path: Path) -> None:
+def _plot(runs: dict[str, dict], path: Path, title: str | None = None) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -85,8 +85,10 @@ def _plot(runs: dict[str, dict], path: Path) -> None:
     ax.set_xticks(x, names, rotation=40, ha="right", fontsize=8)
     ax.set_ylabel("success rate")
     ax.set_ylim(0, 1.05)
-    ax.set_title("Table I in simulation (paper: only the Nivea gel's row and the total known)")
-    ax.legend(fontsize=8, loc="upper left")
+    ax.set_title(
+        title or "Table I in simulation (paper: only the Nivea gel's row and the total known)"
+    )
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.0, 1.0))
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -30,7 +30,7 @@ import gaussgrasp as gg
 from .camera import CameraOptions, perceive_worlds
 from .execute import ExecConfig, ExecParams
 from .objects import ObjectSpec, resolve_objects
-from .trials import executor_for, next_round_worlds
+from .trials import check_seed, executor_for, next_round_worlds
 from .world import (
     TABLE_Z,
     WorldOptions,
@@ -109,6 +109,7 @@ def run_sim_demo(
     :class:`sim.execute.ExecConfig` (hold_time, max_attempts, ...)."""
     if not isinstance(rounds, int) or rounds < 1:
         raise ValueError(f"rounds must be a positive integer; got {rounds!r}")
+    check_seed(seed)
     t0 = time.perf_counter()
     specs = resolve_objects(list(objects))
     cfg = ExecConfig(retry=retry, **config)

@@ -304,9 +304,11 @@ def clear_tables(
         _FIELDS_CONFIG,
         _FIELDS_PARAMS,
         _execution_options,
+        check_seed,
         executor_for,
     )
 
+    check_seed(seed)
     if not isinstance(num_scenes, (int, np.integer)) or num_scenes < 1:
         raise ValueError(f"num_scenes must be a positive integer; got {num_scenes!r}")
     if not isinstance(objects_per_scene, (int, np.integer)) or objects_per_scene < 2:

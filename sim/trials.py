@@ -406,6 +406,13 @@ def executor_for(
     return _EXECUTORS[key]
 
 
+def check_seed(seed) -> None:
+    """A ``ValueError`` naming the seed unless it is a non-negative integer (NumPy's and JAX's
+    generators both take it)."""
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer; got {seed!r}")
+
+
 def run_trials(
     objects: str | ObjectSpec | Sequence[str | ObjectSpec],
     trials_per_object: int,
@@ -442,6 +449,7 @@ def run_trials(
         raise ValueError(f"trials_per_object must be a positive integer; got {trials_per_object!r}")
     if batch_size is not None and (not isinstance(batch_size, (int, np.integer)) or batch_size < 1):
         raise ValueError(f"batch_size must be a positive integer or None; got {batch_size!r}")
+    check_seed(seed)
     unknown = (set(options) - _FIELDS_CONFIG - _FIELDS_WORLD - _FIELDS_PARAMS - _FIELDS_CAMERA) - {
         "vectorize",
         "rounds",

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from benchmarks import pool_pairs, table1
+from benchmarks import pool_pairs, summary, table1
 
 
 def test_table1_rejects_an_unknown_object_before_running(tmp_path: Path):
@@ -376,3 +376,74 @@ def test_sim_versions_name_what_is_installed():
         numpy.__version__,
     )
     assert v["jaxlib"] != "missing" and v["mujoco_mjx"] != "missing"
+
+
+def _table1_doc(seed, runs):
+    """A table1.py JSON as it writes one: ``runs`` {label: (successes, first, nivea or None)}
+    over 15 trials (the Nivea's 2 of them)."""
+    out = {}
+    for label, (succ, first, nivea) in runs.items():
+        objects = [{"name": "Milk carton", "trials": 13, "successes": succ - (nivea or 0)}]
+        if nivea is not None:
+            objects.append({"name": "Nivea shower gel", "trials": 2, "successes": nivea})
+        out[label] = {
+            "objects": objects,
+            "total": {"trials": 15, "successes": succ, "first_attempt_successes": first},
+        }
+    return {"seed": seed, "hardware": "test CPU", "date": "2026-12-19 08:00 UTC", "runs": out}
+
+
+def test_summary_sums_the_files_per_run_and_checks_the_targets(tmp_path: Path, capsys):
+    a = _table1_doc(1, {"tof": (15, 14, 2), "blind": (13, 13, 1)})
+    b = _table1_doc(2, {"tof": (14, 13, 1)})  # no blind run in this file
+    s = summary.summarize([("a.json", a), ("b.json", b)])
+    # by hand: closed loop 29/30 lifted, 27/30 first, the Nivea 3/4; blind one file, 13/15
+    tof, blind = s["totals"]["tof"], s["totals"]["blind"]
+    assert (tof["files"], tof["trials"], tof["successes"]) == (2, 30, 29)
+    assert (tof["first_attempt_successes"], tof["nivea"]) == (27, [3, 4])
+    assert (blind["files"], blind["trials"], blind["successes"], blind["nivea"]) == (
+        1,
+        15,
+        13,
+        [1, 2],
+    )
+    assert [(r["file"], r["label"]) for r in s["rows"]] == [
+        ("a.json", "tof"),
+        ("a.json", "blind"),
+        ("b.json", "tof"),
+    ]
+    t = s["targets"]
+    assert t["overall"]["met"] and t["first_attempt"]["met"]  # 96.7% >= 95, 90% >= 88
+    assert t["nivea"]["rate"] == pytest.approx(0.75) and not t["nivea"]["met"]  # not above 75%
+    # 95% exactly is met (at least), 88% exactly too
+    edge = _table1_doc(3, {"tof": (19, 0, None)})
+    edge["runs"]["tof"]["total"].update(trials=20, first_attempt_successes=0)
+    e = summary.summarize([("e.json", edge)])["targets"]
+    assert e["overall"]["met"] and not e["first_attempt"]["met"] and "nivea" not in e
+    paths = []
+    for name, doc in (("a.json", a), ("b.json", b)):
+        paths.append(tmp_path / name)
+        paths[-1].write_text(json.dumps(doc))
+    summary.main(
+        tuple(paths), json_path=tmp_path / "s.json", plot_path=tmp_path / "p.png", per_object=True
+    )
+    text = capsys.readouterr().out
+    # the objects pooled: the Nivea 2 + 1 of 4 beside the paper's 1/8; first attempts not given
+    assert "| Nivea shower gel | 1/8 | 3/4 (75.0%) | 0/4 (0.0%) | 1/2 (50.0%) |" in text
+    assert "| Milk carton | | 26/26 (100.0%) |" in text.replace("|  |", "| |")
+    assert (tmp_path / "p.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (
+        "| **total, 2 files** | | | | **tof** | **29/30 (96.7%)** | **27/30 (90.0%)** | **3/4** |"
+        in text
+    )
+    assert "| **total, 1 file** | | | | **blind** |" in text
+    assert "the Nivea gel 75.0% (> 75%: NOT met)" in text
+    assert json.loads((tmp_path / "s.json").read_text())["totals"]["tof"]["successes"] == 29
+    with pytest.raises(ValueError, match="no Table I JSON"):
+        summary.summarize([])
+    with pytest.raises(ValueError, match="x.json: not a table1.py JSON"):
+        summary.summarize([("x.json", {"total": {}})])
+    with pytest.raises(ValueError, match="run 'tof' has no total"):
+        summary.summarize([("y.json", {"runs": {"tof": {"objects": []}}})])
+    with pytest.raises(SystemExit, match="cannot read Table I JSON"):
+        summary.main((tmp_path / "missing.json",))

@@ -68,6 +68,8 @@ def test_sim_demo_grasps_each_object_of_the_clutter_and_saves_a_picture(
     execution tests so that CI compiles less."""
     from sim.demo import DEFAULT_OBJECTS, run_sim_demo
 
+    with pytest.raises(ValueError, match="seed must be a non-negative integer"):
+        run_sim_demo(tmp_path, seed=-1)
     rows = run_sim_demo(
         tmp_path, seed=0, progress=False, max_attempts=3, attempt_time=4.5, hold_time=1.0
     )

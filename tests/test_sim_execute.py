@@ -532,6 +532,9 @@ def test_bad_arguments_are_named():
         sim.run_trials("teapot", 1, seed=0)
     with pytest.raises(ValueError, match="batch_size"):
         sim.run_trials("mug", 1, seed=0, batch_size=0)
+    for seed in (float("nan"), -1, 1.5, True):
+        with pytest.raises(ValueError, match="seed must be a non-negative integer"):
+            sim.run_trials("mug", 1, seed=seed)
     with pytest.raises(ValueError, match="torque_threshold"):
         ExecParams.create(torque_threshold=0.0)
 

@@ -218,6 +218,8 @@ def test_clearing_a_small_table_keeps_its_books():
         clear_tables(1, 1, seed=0)
     with pytest.raises(TypeError, match="unknown"):
         clear_tables(1, 2, seed=0, not_an_option=1)
+    with pytest.raises(ValueError, match="seed must be a non-negative integer"):
+        clear_tables(1, 2, seed=-3)
 
 
 def test_transport_task_options_are_checked():
