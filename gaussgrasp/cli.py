@@ -1,11 +1,47 @@
-"""Command line: ``gaussgrasp demo`` (also ``python -m gaussgrasp demo``)."""
+"""Command line: ``gaussgrasp demo`` (also ``python -m gaussgrasp demo``) and ``gaussgrasp viz``.
+
+Both keep JAX's compiled programs in a persistent cache (:func:`compilation_cache`), so that only
+the first run on a machine pays for compiling the simulation (a minute or two on a small CPU)."""
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
 import tyro
+
+
+def compilation_cache(environ=os.environ) -> Path | None:
+    """Turn on JAX's persistent compilation cache for this process and return its folder:
+    ``$JAX_COMPILATION_CACHE_DIR`` if set (JAX reads it itself), else ``$GAUSSGRASP_CACHE``,
+    else ``$XDG_CACHE_HOME/gaussgrasp/jax`` (``~/.cache/gaussgrasp/jax``). ``GAUSSGRASP_CACHE=off``
+    (or ``0``, ``none``, empty) leaves it off; so does a folder that cannot be created (with a
+    warning on stderr). Returns None when off. The library itself never changes JAX's
+    configuration: only the command line calls this."""
+    import jax
+
+    if environ.get("JAX_COMPILATION_CACHE_DIR"):
+        path = Path(environ["JAX_COMPILATION_CACHE_DIR"])
+        jax.config.update("jax_compilation_cache_dir", str(path))
+        return path
+    choice = environ.get("GAUSSGRASP_CACHE")
+    if choice is not None and choice.strip().lower() in ("", "0", "off", "none", "false"):
+        return None
+    if choice:
+        path = Path(choice).expanduser()
+    else:
+        base = environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+        path = Path(base) / "gaussgrasp" / "jax"
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        print(f"gaussgrasp: no compilation cache ({path}: {e})", file=sys.stderr)
+        return None
+    jax.config.update("jax_compilation_cache_dir", str(path))
+    # the small programs compile faster than they load; the simulation's take a minute or more
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    return path
 
 
 def demo(
@@ -20,8 +56,9 @@ def demo(
 ) -> None:
     """The paper's loop on one cluttered table in simulation: the simulated ToF camera sees it,
     the objects are perceived, and each in turn is grasped by the MJX arm and hand with
-    torque-sensed retries; prints each outcome and saves a picture (2-4 minutes on a
-    2-core CPU, compile included). With --plan-only, plan a grasp for each of 15 kitchen
+    torque-sensed retries; prints each outcome and saves a picture (1.5-2 minutes on a
+    2-core CPU the first time, most of it compiling the simulation; later runs read the compiled
+    program from the cache, ``compilation_cache``). With --plan-only, plan a grasp for each of 15 kitchen
     objects and save a picture (seconds); with --cloud, perceive a point cloud file (.pcd, .ply,
     .npy, .npz) and plan for its objects.
 
@@ -40,6 +77,9 @@ def demo(
     from .demo import run_cloud_demo, run_demo
     from .io import CloudError, load_cloud
 
+    cache = compilation_cache()
+    if cache is not None:
+        print(f"compiled programs are cached in {cache}")
     if cloud is None and plan_only:
         run_demo(out, seed)
         return
@@ -77,6 +117,7 @@ def viz(
     """
     from .viz import GraspViewer
 
+    compilation_cache()
     viewer = GraspViewer(cloud, port=port, host=host, seed=seed, verbose=True)
     print(f"gaussgrasp viz: open http://{host}:{port} in a browser (Ctrl-C stops)")
     try:

@@ -128,3 +128,46 @@ def test_cli_demo_on_a_real_cloud(tmp_path):
         text=True,
     )
     assert bad.returncode == 2 and "no point cloud file" in bad.stderr
+
+
+def test_compilation_cache_follows_the_environment(tmp_path, capsys):
+    """The CLI's persistent compilation cache: JAX's own variable first, then GAUSSGRASP_CACHE
+    (off turns it off), then the XDG cache folder; a folder that cannot be made turns it off
+    with a warning instead of failing the demo."""
+    import jax
+
+    from gaussgrasp.cli import compilation_cache
+
+    saved = (
+        jax.config.jax_compilation_cache_dir,
+        jax.config.jax_persistent_cache_min_compile_time_secs,
+    )
+    try:
+        jax_dir = tmp_path / "jaxdir"
+        got = compilation_cache(
+            {"JAX_COMPILATION_CACHE_DIR": str(jax_dir), "GAUSSGRASP_CACHE": "x"}
+        )
+        assert got == jax_dir and jax.config.jax_compilation_cache_dir == str(jax_dir)
+
+        mine = tmp_path / "mine"
+        assert compilation_cache({"GAUSSGRASP_CACHE": str(mine)}) == mine
+        assert mine.is_dir() and jax.config.jax_compilation_cache_dir == str(mine)
+        assert jax.config.jax_persistent_cache_min_compile_time_secs == 1.0
+
+        xdg = tmp_path / "xdg"
+        assert compilation_cache({"XDG_CACHE_HOME": str(xdg)}) == xdg / "gaussgrasp" / "jax"
+        assert (xdg / "gaussgrasp" / "jax").is_dir()
+
+        before = jax.config.jax_compilation_cache_dir
+        for off in ("off", "0", "None", "", " false "):
+            assert compilation_cache({"GAUSSGRASP_CACHE": off}) is None
+        assert jax.config.jax_compilation_cache_dir == before
+
+        blocker = tmp_path / "a_file"
+        blocker.write_text("not a folder")
+        assert compilation_cache({"GAUSSGRASP_CACHE": str(blocker / "jax")}) is None
+        assert "no compilation cache" in capsys.readouterr().err
+        assert jax.config.jax_compilation_cache_dir == before
+    finally:
+        jax.config.update("jax_compilation_cache_dir", saved[0])
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", saved[1])
