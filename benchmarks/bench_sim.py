@@ -17,11 +17,11 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 import tyro
-from mujoco import mjx
 from mujoco import rollout as mj_rollout
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from benchmarks.common import device_info, hardware_name, sim_versions  # noqa: E402
+from sim._mjx import mjx  # noqa: E402  (MJX without its Warp notice)
 from sim.execute import ExecConfig, ExecParams, Executor  # noqa: E402
 from sim.models import arm_hand_model  # noqa: E402
 from sim.objects import table_i_objects  # noqa: E402

@@ -14,10 +14,10 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 import tyro
-from mujoco import mjx
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from benchmarks.common import sim_versions  # noqa: E402
+from sim._mjx import mjx  # noqa: E402  (MJX without its Warp notice)
 from sim.tof import (  # noqa: E402
     SR4000,
     TableObject,

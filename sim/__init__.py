@@ -12,6 +12,7 @@ one execution kept for playback (``sim.playback``, what ``gaussgrasp viz`` shows
     print(results.to_markdown())
 """
 
+from ._mjx import mjx as _mjx  # noqa: F401  (first: MJX without its Warp notice, sim._mjx)
 from .objects import ObjectSpec as ObjectSpec
 from .objects import table_i_objects as table_i_objects
 from .trials import RoundView as RoundView

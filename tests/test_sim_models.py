@@ -63,3 +63,23 @@ def test_mjx_rollout_matches_mujoco_c():
 def test_bad_hand_dims(bad):
     with pytest.raises(ValueError, match="palm_width"):
         HandDims(**bad).hand_model()
+
+
+def test_importing_sim_prints_nothing():
+    """MJX prints a notice on standard output when the optional Warp backend is absent; sim
+    imports it without that notice (sim._mjx), and keeps any other line it prints."""
+    import subprocess
+    import sys
+
+    from sim._mjx import _is_warp_absent_notice
+
+    res = subprocess.run(
+        [sys.executable, "-c", "import sim, gaussgrasp; from mujoco import mjx; mjx.Model"],
+        capture_output=True,
+        text=True,
+    )
+    assert res.returncode == 0, res.stderr
+    assert res.stdout == ""
+    assert _is_warp_absent_notice("Failed to import warp: No module named 'warp'")
+    assert _is_warp_absent_notice("Failed to import mujoco_warp: No module named 'warp'")
+    assert not _is_warp_absent_notice("Failed to import warp: CUDA driver version is too old")
