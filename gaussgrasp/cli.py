@@ -58,9 +58,10 @@ def demo(
     the objects are perceived, and each in turn is grasped by the MJX arm and hand with
     torque-sensed retries; prints each outcome and saves a picture (1.5-2 minutes on a
     2-core CPU the first time, most of it compiling the simulation; later runs read the compiled
-    program from the cache, ``compilation_cache``). With --plan-only, plan a grasp for each of 15 kitchen
-    objects and save a picture (seconds); with --cloud, perceive a point cloud file (.pcd, .ply,
-    .npy, .npz) and plan for its objects.
+    program from a cache, ~/.cache/gaussgrasp/jax: set GAUSSGRASP_CACHE to another folder, or to
+    off). With --plan-only, plan a grasp for each of 15 kitchen objects and save a picture
+    (seconds); with --cloud, perceive a point cloud file (.pcd, .ply, .npy, .npz) and plan for its
+    objects.
 
     Args:
         out: folder for the outputs (created if missing).
