@@ -226,6 +226,7 @@ def main(
     p_hidden: float = 0.5,
     object_hits_obstacles: bool = False,
     remember_contacts: bool = False,
+    hold_step_factor: int = 1,
     variants: bool = False,
     compare: tuple[str, ...] = (),
     objects: tuple[str, ...] = (),
@@ -267,6 +268,8 @@ def main(
             target pushed into the obstacle behind it passes through.
         remember_contacts: a later round's scene keeps the earlier rounds' felt contacts as
             obstacles (``sim.trials.remember_felt_contacts``); off: the new perception alone.
+        hold_step_factor: the 10 s hold in physics steps this many times 1/240 s
+            (``sim.execute.ExecConfig.hold_step_factor``; 2: 1200 steps instead of 2400).
         variants: also run the same trials with the other front_strip, level, table_edge,
             flying_jump and top_depth settings, and the old grip.
         compare: further runs by their label (those of ``ablation`` and ``variants``, e.g.
@@ -317,6 +320,7 @@ def main(
         p_hidden=p_hidden,
         object_hits_obstacles=object_hits_obstacles,
         remember_contacts=remember_contacts,
+        hold_step_factor=hold_step_factor,
         **exec_param_options(overrides),
     )
     tag = perception + (" blind" if no_retry else "")
@@ -351,6 +355,10 @@ def main(
         ),
         # the pinch before the balanced thumb and the latched grip (sim.execute.ExecParams)
         ("old grip", dict(base, thumb_grip_ratio=1.0, latch_grip=False)),
+        (
+            "hold at 240 Hz" if hold_step_factor > 1 else "hold at 120 Hz",
+            dict(base, hold_step_factor=1 if hold_step_factor > 1 else 2),
+        ),
     ]
     known = dict(ablations + others)
     plan = [(tag, base)]
@@ -382,6 +390,7 @@ def main(
             p_hidden=p_hidden,
             object_hits_obstacles=object_hits_obstacles,
             remember_contacts=remember_contacts,
+            hold_step_factor=hold_step_factor,
             params=overrides,
             device=info,
             hardware=hardware_name(info),
@@ -400,6 +409,7 @@ def main(
             + (f"a hidden obstacle with probability {p_hidden:g}, " if p_hidden != 0.5 else "")
             + ("the target colliding with the obstacles, " if object_hits_obstacles else "")
             + ("later rounds remembering the felt contacts, " if remember_contacts else "")
+            + (f"the hold in steps of {hold_step_factor}/240 s, " if hold_step_factor > 1 else "")
             + f"{doc['date']}, jax {jax.__version__}, "
             f"mujoco {mujoco.__version__}; wall time {doc['wall_time_s']:.0f} s, compile included. "
             "'tof' = the closed loop (simulated SR4000 -> perceive_frames -> plan -> execution); "
@@ -411,7 +421,8 @@ def main(
             "far edge runs along x (its pose known); 'flying pixels' = the ToF camera's mixed "
             "pixels at edges (dropped by default); 'top depth' = the object's depth from its top "
             "face (off: as deep as wide); 'old grip' = the thumb closing with the fingers' torque "
-            "and the fingers' servo targets following the joints during the hold; 'N rounds' = a failed "
+            "and the fingers' servo targets following the joints during the hold; 'hold at 120 Hz' = the "
+            "10 s hold (after the lift) in physics steps of 1/120 s; 'N rounds' = a failed "
             "trial repeats the whole action, perception included. Options of each run are in the "
             "JSON."
             + (

@@ -127,10 +127,28 @@ class ExecConfig:
     obstacle's solid is a capsule inside its cylinder: MJX has no box-cylinder collision). Off
     (Table I's default so far): a target pushed by the hand passes through an obstacle behind it,
     which only the hand touches."""
+    hold_step_factor: int = 1
+    """The hold's physics steps (after the lift, until ``hold_time`` is over) are this many times
+    the model's 1/240 s: 2 simulates the 10 s hold in 1200 steps of 1/120 s instead of 2400 (a
+    vmapped batch's program is as long as its slowest world's steps). 1: every step 1/240 s.
+    The hand holds still then (no sensing, no re-plan); the servo targets and the contacts are
+    what a longer step could change. Not with ``record`` (its traces are one per 1/240 s).
+    Measured (Table I, 15 x 8, 2-core CPU, compile included): seed 1, 2 lifted the same 118
+    trials as 1, execution 270 s instead of 355; seed 2, 116 against 117 (one Salt shaker lost in
+    the second round, which starts where the first round's hold left things), 197 s instead of
+    276, and a finger pressing an obstacle through the hold pushed it up to a third less; 4 lost
+    two 20 g Sponges on seed 1 (116/120). The default stays 1."""
 
     def __post_init__(self):
         if not (isinstance(self.max_attempts, int) and self.max_attempts >= 1):
             raise ValueError(f"max_attempts must be an integer >= 1; got {self.max_attempts!r}")
+        f = self.hold_step_factor
+        if not (isinstance(f, int) and not isinstance(f, bool) and 1 <= f <= 4):
+            raise ValueError(f"hold_step_factor must be an integer from 1 to 4; got {f!r}")
+        if f > 1 and self.record:
+            raise ValueError(
+                "hold_step_factor > 1 cannot be recorded: the traces are one per model step"
+            )
         for name in ("attempt_time", "replan_interval"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
@@ -488,6 +506,12 @@ class Outcome:
     obstacle_impulse: Array
     """Newton-seconds: the hand-obstacle contacts' normal forces summed over those steps times
     the time step (a brush of 0.1 N for 1 s: 0.1; a finger pressing 10 N through the hold: 100)."""
+    steps: Array
+    """Physics steps the world ran until it was done (a vmapped batch runs as many as its
+    slowest world: the largest of these)."""
+    sim_time: Array
+    """Seconds of simulated time at the end (``mjx.Data.time``): ``steps`` / 240 unless
+    ``ExecConfig.hold_step_factor`` made the hold's steps longer."""
     traces: dict | None
 
 
@@ -1241,6 +1265,7 @@ class Executor:
             obstacle_steps=jnp.int32(0),
             obstacle_peak=jnp.float32(0.0),
             obstacle_impulse=jnp.float32(0.0),
+            steps=jnp.int32(0),
         )
         if cfg.record:
             sx["pause"] = self._paused_traces(st)
@@ -1275,10 +1300,17 @@ class Executor:
             sensing = stage == _ATTEMPTING
             # from the lift on (and while carrying) the fingers hold the pinch's posture
             latched = ((stage == _HOLDING) & (t >= n_close)) | (stage == _CARRYING)
+            m_step, dt_step, advance = m, self.dt, 1.0
+            if cfg.hold_step_factor > 1:  # the hold after the lift in longer steps
+                f = cfg.hold_step_factor
+                coarse = (stage == _HOLDING) & (t >= n_close + n_lift)
+                advance = jnp.where(coarse, float(f), 1.0)
+                dt_step = self.dt * advance
+                m_step = m.tree_replace({"opt.timestep": m.opt.timestep * advance})
             new, tr = self._control(
-                st_in, p, m, sensing, ~sensing, close, carrying, carry, (sx["grip"], latched)
+                st_in, p, m_step, sensing, ~sensing, close, carrying, carry, (sx["grip"], latched)
             )
-            t1 = t + 1.0
+            t1 = t + advance
             end_hold = (stage == _HOLDING) & (t1 >= n_final)
             nsx = dict(
                 sx,
@@ -1295,10 +1327,14 @@ class Executor:
             # the hand against an obstacle before the carry (the attempts, pinch, lift, hold)
             between = _penetrating(new.d, hand, obs)
             before_carry = (stage == _ATTEMPTING) | (stage == _HOLDING)
-            nsx["obstacle_steps"] = sx["obstacle_steps"] + (jnp.any(between) & before_carry)
+            touching = jnp.any(between) & before_carry  # counted in 1/240 s steps
+            nsx["obstacle_steps"] = sx["obstacle_steps"] + jnp.where(touching, advance, 0).astype(
+                jnp.int32
+            )
             push = jnp.where(between & before_carry, normal_forces(new.d, pyramidal), 0.0)
             nsx["obstacle_peak"] = jnp.maximum(sx["obstacle_peak"], jnp.max(push))
-            nsx["obstacle_impulse"] = sx["obstacle_impulse"] + jnp.sum(push) * self.dt
+            nsx["obstacle_impulse"] = sx["obstacle_impulse"] + jnp.sum(push) * dt_step
+            nsx["steps"] = sx["steps"] + 1
             if transport:
                 touch = jnp.any(_penetrating(new.d, held, obs))
                 plan_now = self._carry_plan(new, p)
@@ -1460,6 +1496,8 @@ class Executor:
             obstacle_contact_steps=sx["obstacle_steps"].astype(jnp.int32),
             obstacle_peak_force=sx["obstacle_peak"],
             obstacle_impulse=sx["obstacle_impulse"],
+            steps=sx["steps"],
+            sim_time=st.d.time,
             traces=traces,
         )
 

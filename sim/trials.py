@@ -724,7 +724,8 @@ def run_pending(ex, worlds, params, key, last, pending: np.ndarray):
 
 def _merge_round(out, new, pending: np.ndarray):
     """The outcome after another round: the pending (failed so far) worlds take the new round's
-    result, their attempts and collisions add up; the first attempt stays the first round's."""
+    result, their attempts, collisions, steps and simulated time add up; the first attempt stays
+    the first round's."""
     pick = lambda a, b: np.where(pending.reshape((-1,) + (1,) * (np.ndim(a) - 1)), b, a)  # noqa: E731
     return dataclasses.replace(
         out,
@@ -750,6 +751,8 @@ def _merge_round(out, new, pending: np.ndarray):
         ),
         obstacle_impulse=np.asarray(out.obstacle_impulse)
         + pending * np.asarray(new.obstacle_impulse),
+        steps=np.asarray(out.steps) + pending * np.asarray(new.steps),
+        sim_time=np.asarray(out.sim_time) + pending * np.asarray(new.sim_time),
     )
 
 

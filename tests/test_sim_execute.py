@@ -417,6 +417,29 @@ def test_the_balanced_pinch_keeps_a_light_object_where_it_was():
     assert np.mean(shift["old"]) > np.mean(shift["balanced"]) + 0.01, shift
 
 
+def test_a_hold_in_longer_steps_ends_as_the_240_hz_hold():
+    """ExecConfig.hold_step_factor=2 (the hold after the lift in 1/120 s steps) against the
+    default program (every step 1/240 s) on the same worlds: the same worlds lifted, the object
+    where the 240 Hz hold leaves it (the 0.55 kg Coffee can, which slides down in the hand)."""
+    spec = resolve_objects("Coffee can")[0]
+    opts = WorldOptions(perception="exact", p_hidden=0.0, max_visible=0)
+    out = {}
+    for factor in (1, 2):
+        ex = executor_for(spec, ExecConfig(retry=True, hold_step_factor=factor, **CFG))
+        w = sample_worlds(ex.model, [spec], np.zeros(BATCH, int), np.random.default_rng(3), opts)
+        out[factor] = jax.device_get(ex(w, ExecParams.create(), jax.random.key(0)))
+    fine, coarse = out[1], out[2]
+    assert np.all(fine.success) and np.all(coarse.success), (fine.success, coarse.success)
+    assert np.all(coarse.finite)
+    np.testing.assert_allclose(coarse.object_height, fine.object_height, atol=3e-3)
+    np.testing.assert_allclose(coarse.object_qpos[:, :3], fine.object_qpos[:, :3], atol=3e-3)
+    # the same attempts; the 1 s hold in 120 steps instead of 240, the same simulated time
+    np.testing.assert_array_equal(coarse.attempts, fine.attempts)
+    np.testing.assert_array_equal(fine.steps - coarse.steps, 120)
+    np.testing.assert_allclose(fine.sim_time, fine.steps / 240.0, atol=1e-3)
+    np.testing.assert_allclose(coarse.sim_time, fine.sim_time, atol=1e-3)
+
+
 def test_random_batch_stays_finite_and_consistent():
     res = sim.run_trials(
         ["Sponge", "pringles_can", "Mug", "Iced Tea box"], 2, seed=3, batch_size=BATCH, **CFG
@@ -537,6 +560,11 @@ def test_bad_arguments_are_named():
             sim.run_trials("mug", 1, seed=seed)
     with pytest.raises(ValueError, match="torque_threshold"):
         ExecParams.create(torque_threshold=0.0)
+    for factor in (0, 5, 1.5, True):
+        with pytest.raises(ValueError, match="hold_step_factor must be an integer from 1 to 4"):
+            ExecConfig(hold_step_factor=factor)
+    with pytest.raises(ValueError, match="cannot be recorded"):
+        ExecConfig(hold_step_factor=2, record=True)
 
 
 def test_closed_loop_with_the_simulated_camera():
