@@ -23,6 +23,10 @@ Per world (Sec. VI-B, steps 1-3 of the paper's high-level controller):
    target is (the true centre; within ``target_radius``); the other clusters are obstacles; the
    table height is the fitted plane's height under the target. A world where no cluster lies
    within ``target_radius`` has ``found = False``: its trial fails as a perception failure.
+   Where the target was not clustered but another object's cluster lies within the radius,
+   that cluster is taken for the target and grasped (as a real robot would); the ray cast's
+   geom ids tell it afterwards (``extra['target_pixels'] == 0``: the failure reason 'wrong
+   object' of ``sim.trials``).
 """
 
 from __future__ import annotations
@@ -296,7 +300,11 @@ def perceive_worlds(
 ):
     """Capture and perceive every world; returns ``(scene, found, extra)``: the planner's scenes
     (world frame, obstacles padded to the worlds' slot count), ``found (world,)`` and a dict with
-    the frames' clouds, labels and camera poses (device arrays)."""
+    the frames' clouds, labels (-1 none, 0 table, k: cluster k - 1), camera poses, the
+    target's cluster slot (``target_slot``, -1 where none was found), how many of that
+    cluster's pixels the camera truly saw on the target (``target_pixels``, 0 where none was
+    found: a found target with 0 is another object taken for it) and how many pixels saw the
+    target in all (``target_pixels_seen``); device arrays."""
     n = worlds.object_qpos.shape[0]
     T_true, T_nom = camera_poses(n, rng, opts.calibration_deg)
     slots = worlds.scene.obstacle_mask.shape[-1]
@@ -567,6 +575,10 @@ def _perceive(
     d_h = jnp.where(per.object_mask, d_h, jnp.inf)
     ti = jnp.argmin(d_h, -1)
     found = per.plane_found & (jnp.min(d_h, -1) <= opts["target_radius"])
+    # what the chosen cluster truly is: its pixels that the ray cast saw on the target
+    on_target = (gid == geometry.geom_ids[1]) | (gid == geometry.geom_ids[2])
+    in_chosen = on_target & (per.labels == (ti + 1)[:, None, None])
+    target_pixels = jnp.where(found, jnp.sum(in_chosen, (-2, -1)), 0)
     t_mean = jnp.take_along_axis(mean, ti[:, None, None], 1)[:, 0]
     t_cov = jnp.take_along_axis(cov, ti[:, None, None, None], 1)[:, 0]
     # obstacles: every other found cluster, in order, into the first slots
@@ -596,5 +608,8 @@ def _perceive(
         T_true=T_true,
         found_objects=per.object_mask,
         edge_found=yaw_found,
+        target_slot=jnp.where(found, ti, -1),
+        target_pixels=target_pixels,
+        target_pixels_seen=jnp.sum(on_target, (-2, -1)),
     )
     return scene, found, extra

@@ -41,6 +41,7 @@ __all__ = [
 
 FAILURE_REASONS = (
     "not perceived",  # the camera's frame showed no target (perception 'tof')
+    "wrong object",  # ... it took another object's cluster for the target (none of its pixels)
     "non-finite",  # NaN or inf in the simulation
     "no reachable grasp",  # the last approach never reached a grasp pose; no candidate was
     "grasp pose not reached",  # ... reachable / the attempts' time ran out first
@@ -118,6 +119,11 @@ class TrialResults:
     last_perceived: np.ndarray | None = None
     """With perception='tof': the target was found in the frame of the last round the trial
     ran (what :meth:`failure_reasons`, the last round's, looks at). None: as ``perceived``."""
+    wrong_object: np.ndarray | None = None
+    """With perception='tof': in the last round the trial ran, the cluster taken for the target
+    held none of the pixels that truly saw it (the target was not clustered and another object's
+    cluster lay within ``CameraOptions.target_radius``: the hand went for that object). None:
+    not known (the other perception modes)."""
     perception: str = "front_view"
     rounds: np.ndarray | None = None
     """Rounds of the whole action (capture, perceive, plan, execute) each trial took: the round
@@ -171,6 +177,7 @@ class TrialResults:
             self.perceived if self.last_perceived is None else self.last_perceived,
             self.held_up,
             self.object_qpos,
+            self.wrong_object,
         )
 
     def __len__(self) -> int:
@@ -353,11 +360,19 @@ def _model_key(spec: ObjectSpec):
 
 
 def failure_reasons_of(
-    success, finite, reached, unreachable, perceived=None, held_up=None, object_qpos=None
+    success,
+    finite,
+    reached,
+    unreachable,
+    perceived=None,
+    held_up=None,
+    object_qpos=None,
+    wrong_object=None,
 ) -> list[str]:
     """Why each trial failed ('' for a success), the first of :data:`FAILURE_REASONS` that
     applies, from its outcome's arrays (``perceived`` None: every target found; ``held_up``
-    None: never held up; ``object_qpos`` None: no tilt known)."""
+    None: never held up; ``object_qpos`` None: no tilt known; ``wrong_object`` None: the
+    target found was the target)."""
     success = np.asarray(success, bool)
     n = len(success)
     tilt = np.zeros(n)
@@ -367,10 +382,12 @@ def failure_reasons_of(
         tilt = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
     perceived = np.ones(n, bool) if perceived is None else np.asarray(perceived, bool)
     held_up = np.zeros(n, bool) if held_up is None else np.asarray(held_up, bool)
+    wrong = np.zeros(n, bool) if wrong_object is None else np.asarray(wrong_object, bool)
     reached, unreachable = np.asarray(reached, bool), np.asarray(unreachable, bool)
     conditions = [  # in the order of FAILURE_REASONS, after the success
         success,
         ~perceived,
+        wrong,
         ~np.asarray(finite, bool),
         ~reached & unreachable,
         ~reached,
@@ -512,10 +529,12 @@ def run_trials(
                         worlds, out.object_qpos, [specs[i] for i in padded], wopts
                     )
                 key, sub, k_cam = jax.random.split(key, 3)
-                found, extra = None, None
+                found, extra, wrong = None, None, None
                 t_part = time.perf_counter()
                 if wopts.perception == "tof":
                     scene, found, extra = perceive_worlds(ex.model, worlds, k_cam, rng, camera_opts)
+                    if extra is not None:  # another object's cluster taken for the target
+                        wrong = np.asarray(found) & (np.asarray(extra["target_pixels"]) == 0)
                     if on_round is None:  # the frames' clouds: not held on device through the run
                         extra = None
                     if r > 0 and remember:  # what the hand felt, the camera may not see
@@ -536,11 +555,14 @@ def run_trials(
                 per_round = f"execution_round_{r + 1}"
                 timings[per_round] = timings.get(per_round, 0.0) + dt
                 if found is not None:
+                    if wrong is None:
+                        wrong = np.zeros(len(found), bool)
                     if r == 0:
                         collected.setdefault("perceived", []).append(found[: len(chunk)])
-                        last_found = found.copy()
+                        last_found, last_wrong = found.copy(), wrong.copy()
                     else:  # the worlds that ran this round: this frame's
                         last_found = np.where(pending, found, last_found)
+                        last_wrong = np.where(pending, wrong, last_wrong)
                     # a target the camera did not find cannot be grasped on purpose
                     new = dataclasses.replace(
                         new,
@@ -577,6 +599,7 @@ def run_trials(
                         found,
                         new.held_up,
                         new.object_qpos,
+                        wrong,
                     )
                 else:
                     used = used + pending
@@ -586,6 +609,7 @@ def run_trials(
             collected.setdefault("rounds", []).append(used[: len(chunk)])
             if found is not None:
                 collected.setdefault("last_perceived", []).append(last_found[: len(chunk)])
+                collected.setdefault("last_wrong", []).append(last_wrong[: len(chunk)])
             collected.setdefault("first_round_push", []).append(first_push[: len(chunk)])
             collected.setdefault("first_failure", []).append(
                 np.asarray(first_failure)[: len(chunk)]
@@ -644,6 +668,7 @@ def run_trials(
         threshold=float(params.torque_threshold),
         perceived=cat["perceived"].astype(bool) if "perceived" in cat else None,
         last_perceived=cat["last_perceived"].astype(bool) if "last_perceived" in cat else None,
+        wrong_object=cat["last_wrong"].astype(bool) if "last_wrong" in cat else None,
         perception=wopts.perception,
         rounds=cat["rounds"].astype(int),
         first_round_failure=[str(r) for r in cat["first_failure"]],

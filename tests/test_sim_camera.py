@@ -2,6 +2,8 @@
 mj_multiRay, the device front-view correction against the host one, and on-device perception
 of simulated SR4000 frames against the worlds' true objects."""
 
+import dataclasses
+
 import jax
 import mujoco
 import numpy as np
@@ -115,6 +117,61 @@ def test_perceive_worlds_finds_the_targets(setup):
     # and the front face + half the width fix the depth: the whole error shrinks
     err1 = np.linalg.norm(np.asarray(scene1.target.mean - worlds.true_scene.target.mean), axis=-1)
     assert err1.mean() < 0.7 * err0.mean(), (err0, err1)
+
+
+def test_a_cluster_taken_for_an_unseen_target_is_the_wrong_object(setup):
+    """``extra['target_pixels']`` (the chosen cluster's pixels that truly saw the target) against
+    MuJoCo C's ``mj_multiRay`` geom ids from the same camera poses; then the same world with its
+    object sunk under the table and an obstacle 5 cm beside where it was: the obstacle's cluster
+    is taken for the target (within ``target_radius``) with none of the target's pixels, the
+    'wrong object' of ``sim.trials.failure_reasons_of``."""
+    from sim.trials import failure_reasons_of
+    from sim.world import TABLE_Z, place_obstacle
+
+    model, _, worlds, _ = setup
+    obj_ids = [model.geom("object_box").id, model.geom("object_cyl").id]
+    rng = np.random.default_rng(5)
+    _, found, extra = camera.perceive_worlds(model, worlds, jax.random.key(1), rng)
+    labels, slot = np.asarray(extra["labels"]), np.asarray(extra["target_slot"])
+    T_true = np.asarray(extra["T_true"])
+    assert np.asarray(found).all()
+    for w in range(3):
+        _, g_ref = _reference_cast(model, worlds, w, T_true[w])
+        on = np.isin(g_ref, obj_ids)
+        ref = int(np.sum(on & (labels[w] == slot[w] + 1)))
+        assert ref > 40, ref  # the target's cluster holds what the camera saw of it
+        assert abs(int(extra["target_pixels"][w]) - ref) <= 3, (extra["target_pixels"][w], ref)
+        assert abs(int(extra["target_pixels_seen"][w]) - int(on.sum())) <= 3
+    # world 0 again: its object under the table, an obstacle beside where it stood
+    qpos = np.array(worlds.object_qpos)
+    mocap, size, rbound = (
+        np.array(a) for a in (worlds.mocap_pos, worlds.geom_size, worlds.geom_rbound)
+    )
+    xy = qpos[0, :2].copy()
+    qpos[0, 2] = TABLE_Z - 0.3
+    place_obstacle(
+        mocap[0], size[0], rbound[0], model.geom("obstacle0").id, 0, xy + [0.05, 0.0], 0.03, 0.12
+    )
+    moved = dataclasses.replace(
+        worlds, object_qpos=qpos, mocap_pos=mocap, geom_size=size, geom_rbound=rbound
+    )
+    scene, found2, extra2 = camera.perceive_worlds(model, moved, jax.random.key(1), rng)
+    assert bool(found2[0]) and int(extra2["target_pixels_seen"][0]) == 0
+    assert int(extra2["target_pixels"][0]) == 0
+    d = np.linalg.norm(np.asarray(scene.target.mean)[0, :2] - (xy + [0.05, 0.0]))
+    assert d < 0.03, d  # the "target" is the obstacle
+    assert np.asarray(extra2["target_pixels"])[1:].min() > 40  # the other worlds as before
+    wrong = np.asarray(found2) & (np.asarray(extra2["target_pixels"]) == 0)
+    n = len(wrong)
+    reasons = failure_reasons_of(
+        np.zeros(n, bool),
+        np.ones(n, bool),
+        np.zeros(n, bool),
+        np.ones(n, bool),
+        np.asarray(found2),
+        wrong_object=wrong,
+    )
+    assert reasons[0] == "wrong object" and "wrong object" not in reasons[1:], reasons
 
 
 def test_mesh_objects_are_refused(tmp_path):
