@@ -783,6 +783,28 @@ def test_the_last_round_tells_whether_its_target_was_perceived(monkeypatch):
     assert res.totals()["not_perceived"] == 1
 
 
+def test_a_target_taken_from_another_objects_cluster_fails_as_the_wrong_object(monkeypatch):
+    """A camera stand-in that finds both trials' targets, but trial 0's chosen cluster holds none
+    of the target's pixels (``extra['target_pixels']``) in both rounds: trial 0 fails as
+    'wrong object' (its first round too), trial 1 (the fingers close with no torque) as
+    something else; ``TrialResults.wrong_object`` says which."""
+    import sim.trials as trials
+
+    def camera(model, worlds, key, rng, opts):
+        found = jnp.ones(BATCH, bool)
+        return worlds.scene, found, dict(target_pixels=jnp.asarray([0, 50, 50, 50]))
+
+    monkeypatch.setattr(trials, "perceive_worlds", camera)
+    res = sim.run_trials(
+        "Soda can", 2, seed=0, perception="tof", rounds=2, batch_size=BATCH, grip_torque=0.0, **CFG
+    )
+    np.testing.assert_array_equal(res.wrong_object, [True, False])
+    reasons = res.failure_reasons()
+    assert reasons[0] == "wrong object" and reasons[1] not in ("", "wrong object"), reasons
+    assert res.first_round_failure[0] == "wrong object", res.first_round_failure
+    assert res.totals()["failures"].get("wrong object") == 1
+
+
 def test_a_new_round_starts_where_the_object_ended():
     """rounds > 1: the next round's world holds the object at the last round's final pose, and
     exact perception is told the Gaussian of the object at that pose (sample_worlds' own
