@@ -359,7 +359,7 @@ def _explain(args: Args, view: RoundView, reach, show: np.ndarray) -> np.ndarray
         found,
         res.held_up,
         res.object_qpos,
-        np.asarray(found) & (np.asarray(extra["target_pixels"]) == 0),
+        np.asarray(extra["wrong_object"]),
     )
     pending = view.ran
     if not args.like_table1:

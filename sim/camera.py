@@ -25,8 +25,8 @@ Per world (Sec. VI-B, steps 1-3 of the paper's high-level controller):
    within ``target_radius`` has ``found = False``: its trial fails as a perception failure.
    Where the target was not clustered but another object's cluster lies within the radius,
    that cluster is taken for the target and grasped (as a real robot would); the ray cast's
-   geom ids tell it afterwards (``extra['target_pixels'] == 0``: the failure reason 'wrong
-   object' of ``sim.trials``).
+   geom ids tell it afterwards (``extra['wrong_object']``: the failure reason 'wrong object'
+   of ``sim.trials``).
 """
 
 from __future__ import annotations
@@ -303,8 +303,9 @@ def perceive_worlds(
     the frames' clouds, labels (-1 none, 0 table, k: cluster k - 1), camera poses, the
     target's cluster slot (``target_slot``, -1 where none was found), how many of that
     cluster's pixels the camera truly saw on the target (``target_pixels``, 0 where none was
-    found: a found target with 0 is another object taken for it) and how many pixels saw the
-    target in all (``target_pixels_seen``); device arrays."""
+    found), whether a found target is another object taken for it (``wrong_object``: none of
+    its cluster's pixels saw the target) and how many pixels saw the target in all
+    (``target_pixels_seen``); device arrays."""
     n = worlds.object_qpos.shape[0]
     T_true, T_nom = camera_poses(n, rng, opts.calibration_deg)
     slots = worlds.scene.obstacle_mask.shape[-1]
@@ -611,5 +612,6 @@ def _perceive(
         target_slot=jnp.where(found, ti, -1),
         target_pixels=target_pixels,
         target_pixels_seen=jnp.sum(on_target, (-2, -1)),
+        wrong_object=found & (target_pixels == 0),
     )
     return scene, found, extra

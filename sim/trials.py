@@ -533,8 +533,12 @@ def run_trials(
                 t_part = time.perf_counter()
                 if wopts.perception == "tof":
                     scene, found, extra = perceive_worlds(ex.model, worlds, k_cam, rng, camera_opts)
-                    if extra is not None:  # another object's cluster taken for the target
-                        wrong = np.asarray(found) & (np.asarray(extra["target_pixels"]) == 0)
+                    # another object's cluster taken for the target (a stand-in camera: never)
+                    wrong = (
+                        np.zeros(len(found), bool)
+                        if extra is None
+                        else np.asarray(extra["wrong_object"])
+                    )
                     if on_round is None:  # the frames' clouds: not held on device through the run
                         extra = None
                     if r > 0 and remember:  # what the hand felt, the camera may not see
@@ -555,8 +559,6 @@ def run_trials(
                 per_round = f"execution_round_{r + 1}"
                 timings[per_round] = timings.get(per_round, 0.0) + dt
                 if found is not None:
-                    if wrong is None:
-                        wrong = np.zeros(len(found), bool)
                     if r == 0:
                         collected.setdefault("perceived", []).append(found[: len(chunk)])
                         last_found, last_wrong = found.copy(), wrong.copy()

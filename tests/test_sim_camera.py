@@ -162,6 +162,7 @@ def test_a_cluster_taken_for_an_unseen_target_is_the_wrong_object(setup):
     assert d < 0.03, d  # the "target" is the obstacle
     assert np.asarray(extra2["target_pixels"])[1:].min() > 40  # the other worlds as before
     wrong = np.asarray(found2) & (np.asarray(extra2["target_pixels"]) == 0)
+    np.testing.assert_array_equal(np.asarray(extra2["wrong_object"]), wrong)
     n = len(wrong)
     reasons = failure_reasons_of(
         np.zeros(n, bool),

@@ -785,14 +785,14 @@ def test_the_last_round_tells_whether_its_target_was_perceived(monkeypatch):
 
 def test_a_target_taken_from_another_objects_cluster_fails_as_the_wrong_object(monkeypatch):
     """A camera stand-in that finds both trials' targets, but trial 0's chosen cluster holds none
-    of the target's pixels (``extra['target_pixels']``) in both rounds: trial 0 fails as
+    of the target's pixels (``extra['wrong_object']``) in both rounds: trial 0 fails as
     'wrong object' (its first round too), trial 1 (the fingers close with no torque) as
     something else; ``TrialResults.wrong_object`` says which."""
     import sim.trials as trials
 
     def camera(model, worlds, key, rng, opts):
         found = jnp.ones(BATCH, bool)
-        return worlds.scene, found, dict(target_pixels=jnp.asarray([0, 50, 50, 50]))
+        return worlds.scene, found, dict(wrong_object=jnp.asarray([True, False, False, False]))
 
     monkeypatch.setattr(trials, "perceive_worlds", camera)
     res = sim.run_trials(
