@@ -137,7 +137,8 @@ class ExecConfig:
     trials as 1, execution 270 s instead of 355; seed 2, 116 against 117 (one Salt shaker lost in
     the second round, which starts where the first round's hold left things), 197 s instead of
     276, and a finger pressing an obstacle through the hold pushed it up to a third less; 4 lost
-    two 20 g Sponges on seed 1 (116/120). The default stays 1."""
+    two 20 g Sponges on seed 1 (116/120). The default stays 1. The factor is an argument of the
+    compiled program, as ``retry`` is: executors that differ only in it share one compile."""
 
     def __post_init__(self):
         if not (isinstance(self.max_attempts, int) and self.max_attempts >= 1):
@@ -671,8 +672,9 @@ class Executor:
         )
         self.q_starts = start_configurations(self.kin)
         self.q_home = self.q_starts[0] if q_home is None else np.asarray(q_home, np.float32)
-        # ExecConfig.retry is an argument, not a constant: a closed-loop and a blind executor of
-        # the same config compile to the same program (JAX's persistent cache shares it)
+        # ExecConfig.retry and hold_step_factor are arguments, not constants: a closed-loop and a
+        # blind executor of the same config, and its holds in longer steps, compile to the same
+        # program (JAX's persistent cache shares it)
         self._jit = jax.jit(self._run)
         self._jit_one = jax.jit(self._run_one)
 
@@ -1196,7 +1198,7 @@ class Executor:
         phase = jnp.where(c["stuck"], STUCK, jnp.where(t < n_carry, CARRY, RELEASE))
         return goal, phase, opening, risen, t_open
 
-    def _episode(self, w: Worlds, p: ExecParams, key, retry):
+    def _episode(self, w: Worlds, p: ExecParams, key, retry, hold_factor):
         cfg = self.config
         m = self._world_model(w)
         d = self.initial_data(m, w)
@@ -1300,13 +1302,12 @@ class Executor:
             sensing = stage == _ATTEMPTING
             # from the lift on (and while carrying) the fingers hold the pinch's posture
             latched = ((stage == _HOLDING) & (t >= n_close)) | (stage == _CARRYING)
-            m_step, dt_step, advance = m, self.dt, 1.0
-            if cfg.hold_step_factor > 1:  # the hold after the lift in longer steps
-                f = cfg.hold_step_factor
-                coarse = (stage == _HOLDING) & (t >= n_close + n_lift)
-                advance = jnp.where(coarse, float(f), 1.0)
-                dt_step = self.dt * advance
-                m_step = m.tree_replace({"opt.timestep": m.opt.timestep * advance})
+            # the hold after the lift in steps of hold_factor (ExecConfig.hold_step_factor, an
+            # argument: 1 multiplies the time step by exactly 1, the 240 Hz hold)
+            coarse = (stage == _HOLDING) & (t >= n_close + n_lift)
+            advance = jnp.where(coarse, hold_factor, jnp.float32(1.0))
+            dt_step = self.dt * advance
+            m_step = m.tree_replace({"opt.timestep": m.opt.timestep * advance})
             new, tr = self._control(
                 st_in, p, m_step, sensing, ~sensing, close, carrying, carry, (sx["grip"], latched)
             )
@@ -1501,16 +1502,18 @@ class Executor:
             traces=traces,
         )
 
-    def _run(self, worlds: Worlds, p: ExecParams, key, retry):
+    def _run(self, worlds: Worlds, p: ExecParams, key, retry, hold_factor):
         """The vmapped batch: one program for the batch's size."""
         keys = jax.random.split(key, worlds.object_qpos.shape[0])
         with jax.numpy_dtype_promotion("standard"), jax.numpy_rank_promotion("allow"):
-            return jax.vmap(self._episode, in_axes=(0, None, 0, None))(worlds, p, keys, retry)
+            return jax.vmap(self._episode, in_axes=(0, None, 0, None, None))(
+                worlds, p, keys, retry, hold_factor
+            )
 
-    def _run_one(self, w: Worlds, p: ExecParams, key, retry):
+    def _run_one(self, w: Worlds, p: ExecParams, key, retry, hold_factor):
         """One world: one program for any batch (the CPU's way)."""
         with jax.numpy_dtype_promotion("standard"), jax.numpy_rank_promotion("allow"):
-            return self._episode(w, p, key, retry)
+            return self._episode(w, p, key, retry, hold_factor)
 
     def __call__(self, worlds: Worlds, params: ExecParams, key, only=None) -> Outcome:
         """Run every world's episode; returns their outcomes (leading axis: world).
@@ -1521,6 +1524,7 @@ class Executor:
         failed trials of a round again; a vmapped batch runs them all (its program has the
         batch's size) and takes those."""
         retry = jnp.bool_(self.config.retry)
+        hold_factor = jnp.float32(self.config.hold_step_factor)
         n = worlds.object_qpos.shape[0]
         index = np.arange(n) if only is None else np.asarray(only, dtype=int).reshape(-1)
         if only is not None and not index.size:
@@ -1533,13 +1537,15 @@ class Executor:
             jax.default_matmul_precision("highest"),
         ):
             if self.vectorize == "vmap":
-                out = self._jit(worlds, params, key, retry)
+                out = self._jit(worlds, params, key, retry, hold_factor)
                 return out if only is None else jax.tree.map(lambda x: x[index], out)
             # one world after the other through the one-world program: the batch's size does
             # not recompile (the demo's single worlds and the tests' batches of 4 share it)
             keys = jax.random.split(key, n)
             outs = [
-                self._jit_one(jax.tree.map(lambda x, i=i: x[i], worlds), params, keys[i], retry)
+                self._jit_one(
+                    jax.tree.map(lambda x, i=i: x[i], worlds), params, keys[i], retry, hold_factor
+                )
                 for i in index
             ]
             return jax.tree.map(lambda *xs: jnp.stack(xs), *outs)

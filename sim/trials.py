@@ -402,11 +402,12 @@ def executor_for(
     spec: ObjectSpec, config: ExecConfig, vectorize: str = "auto", num_obstacles: int = 3
 ) -> Executor:
     """The compiled program for this object's model and config (cached: built once a process).
-    Configs that differ only in ``retry`` share one model and one compiled program (``retry`` is
-    an argument of it): the blind executor is a copy of the closed loop's with its config."""
+    Configs that differ only in ``retry`` or ``hold_step_factor`` share one model and one
+    compiled program (both are arguments of it): the blind executor, or one whose hold takes
+    longer steps, is a copy of the closed loop's with its config."""
     key = (_model_key(spec), config, vectorize, num_obstacles)
     if key not in _EXECUTORS:
-        closed = dataclasses.replace(config, retry=True)
+        closed = dataclasses.replace(config, retry=True, hold_step_factor=1)
         base = (_model_key(spec), closed, vectorize, num_obstacles)
         if base not in _EXECUTORS:
             model = arm_hand_model(

@@ -420,14 +420,21 @@ def test_the_balanced_pinch_keeps_a_light_object_where_it_was():
 def test_a_hold_in_longer_steps_ends_as_the_240_hz_hold():
     """ExecConfig.hold_step_factor=2 (the hold after the lift in 1/120 s steps) against the
     default program (every step 1/240 s) on the same worlds: the same worlds lifted, the object
-    where the 240 Hz hold leaves it (the 0.55 kg Coffee can, which slides down in the hand)."""
+    where the 240 Hz hold leaves it (the 0.55 kg Coffee can, which slides down in the hand).
+    The factor is an argument of the program: both run the one compiled program."""
     spec = resolve_objects("Coffee can")[0]
     opts = WorldOptions(perception="exact", p_hidden=0.0, max_visible=0)
-    out = {}
+    out, exs, traced = {}, {}, {}
     for factor in (1, 2):
-        ex = executor_for(spec, ExecConfig(retry=True, hold_step_factor=factor, **CFG))
+        ex = exs[factor] = executor_for(
+            spec, ExecConfig(retry=True, hold_step_factor=factor, **CFG)
+        )
         w = sample_worlds(ex.model, [spec], np.zeros(BATCH, int), np.random.default_rng(3), opts)
         out[factor] = jax.device_get(ex(w, ExecParams.create(), jax.random.key(0)))
+        traced[factor] = ex._jit_one._cache_size()
+    assert exs[2].config.hold_step_factor == 2 and exs[1].config.hold_step_factor == 1
+    assert exs[2]._jit_one is exs[1]._jit_one and exs[2].model is exs[1].model
+    assert traced[2] == traced[1], traced  # factor 2 ran the program that factor 1 compiled
     fine, coarse = out[1], out[2]
     assert np.all(fine.success) and np.all(coarse.success), (fine.success, coarse.success)
     assert np.all(coarse.finite)
