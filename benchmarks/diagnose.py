@@ -92,7 +92,11 @@ class Args:
     --seed --p-hidden --param`` (its other options at their defaults) runs them, in its order and
     from its random stream, and the listed objects' trials are explained, each named by its
     index in the JSON's ``per_trial`` strings (it ends by printing the run's
-    ``per_trial.success``). It runs the whole table: 15 x 8 on the 2-core CPU takes minutes."""
+    ``per_trial.success``). It runs the whole table: 15 x 8 on the 2-core CPU takes minutes.
+    The hold is the 240 Hz one (the recorded traces are one per 1/240 s step), as ``table1.py
+    --hold-step-factor 1`` runs it; ``table1.py``'s default hold in 1/120 s steps can end a
+    trial otherwise (8 of the H100's 1500 worlds of seed 0 were lifted by one hold only; a
+    first round is the same up to the end of its lift)."""
     p_hidden: float = 0.5
     """Probability of an occluded obstacle right behind the target
     (``sim.world.WorldOptions.p_hidden``; 1: every world), as ``table1.py --p-hidden``."""

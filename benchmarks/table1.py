@@ -226,7 +226,7 @@ def main(
     p_hidden: float = 0.5,
     object_hits_obstacles: bool = False,
     remember_contacts: bool = False,
-    hold_step_factor: int = 1,
+    hold_step_factor: int = 2,
     variants: bool = False,
     compare: tuple[str, ...] = (),
     objects: tuple[str, ...] = (),
@@ -269,7 +269,10 @@ def main(
         remember_contacts: a later round's scene keeps the earlier rounds' felt contacts as
             obstacles (``sim.trials.remember_felt_contacts``); off: the new perception alone.
         hold_step_factor: the 10 s hold in physics steps this many times 1/240 s
-            (``sim.execute.ExecConfig.hold_step_factor``; 2: 1200 steps instead of 2400).
+            (``sim.execute.ExecConfig.hold_step_factor``; 2, the default since 2026-12-22 by
+            ``benchmarks/results/preregistration_gpu_hold120.md``: 1200 steps of 1/120 s
+            instead of 2400; 1: the 240 Hz hold of every run before, and of ``diagnose.py
+            --like-table1``, whose recorded traces need it).
         variants: also run the same trials with the other front_strip, level, table_edge,
             flying_jump and top_depth settings, and the old grip.
         compare: further runs by their label (those of ``ablation`` and ``variants``, e.g.

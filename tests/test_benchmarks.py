@@ -1,6 +1,7 @@
 """The benchmark scripts' argument checks: a misspelt object or run label stops before any run
 (and before any compile), with a message that names it."""
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -296,7 +297,9 @@ def test_diagnose_like_table1_runs_the_trials_table1_runs(tmp_path: Path, monkey
     (r_t, w_t, c_t, p_t, cam_t), (r_d, w_d, c_d, p_d, cam_d) = resolved(kw_t), resolved(kw_d)
     assert r_t == r_d and r_t["rounds"] == 2
     assert w_t == w_d and w_t.p_hidden == pytest.approx(0.7)
-    assert c_t == c_d and cam_t == cam_d
+    # the same config but for the hold: table1.py's in 1/120 s steps, the recorded one 1/240 s
+    assert (c_t.hold_step_factor, c_d.hold_step_factor) == (2, 1)
+    assert dataclasses.replace(c_t, hold_step_factor=1) == c_d and cam_t == cam_d
     for a, b in zip(jax.tree.leaves(p_t), jax.tree.leaves(p_d), strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     assert float(p_d.target_margin) == pytest.approx(0.07)
