@@ -95,7 +95,8 @@ PHASES = (
 
 @dataclasses.dataclass(frozen=True)
 class ExecConfig:
-    """What changes the program's shape (static: a new value recompiles)."""
+    """What changes the program's shape (static: a new value recompiles), but for ``retry`` and
+    ``hold_step_factor``, which are arguments of the one compiled program."""
 
     max_attempts: int = 3
     attempt_time: float = 4.5
@@ -137,8 +138,11 @@ class ExecConfig:
     trials as 1, execution 270 s instead of 355; seed 2, 116 against 117 (one Salt shaker lost in
     the second round, which starts where the first round's hold left things), 197 s instead of
     276, and a finger pressing an obstacle through the hold pushed it up to a third less; 4 lost
-    two 20 g Sponges on seed 1 (116/120). The default stays 1. The factor is an argument of the
-    compiled program, as ``retry`` is: executors that differ only in it share one compile."""
+    two 20 g Sponges on seed 1 (116/120). On an H100, Table I 15 x 100 seed 0 (pre-registered,
+    2026-12-22): 1449 against 1447 of 1500 lifted, the second round 52.0 s against 62.7 s, so
+    ``benchmarks/table1.py`` holds in 1/120 s steps by default; this default stays 1, which
+    ``record`` needs. The factor is an argument of the compiled program, as ``retry`` is:
+    executors that differ only in it share one compile."""
 
     def __post_init__(self):
         if not (isinstance(self.max_attempts, int) and self.max_attempts >= 1):
