@@ -412,7 +412,7 @@ def main(
             + (f"a hidden obstacle with probability {p_hidden:g}, " if p_hidden != 0.5 else "")
             + ("the target colliding with the obstacles, " if object_hits_obstacles else "")
             + ("later rounds remembering the felt contacts, " if remember_contacts else "")
-            + (f"the hold in steps of {hold_step_factor}/240 s, " if hold_step_factor > 1 else "")
+            + f"the hold in steps of {hold_step_factor}/240 s, "
             + f"{doc['date']}, jax {jax.__version__}, "
             f"mujoco {mujoco.__version__}; wall time {doc['wall_time_s']:.0f} s, compile included. "
             "'tof' = the closed loop (simulated SR4000 -> perceive_frames -> plan -> execution); "
