@@ -30,3 +30,11 @@ def free_port():
             return s.getsockname()[1]
 
     return pick
+
+
+def pytest_collection_modifyitems(config, items):
+    """test_demo.py's tests go last: the demo runs the execution program of the tests' config,
+    which test_sim_execute.py compiles first thing. Scheduled near the start (pytest-xdist gives
+    each worker whole files in collection order), both workers compiled it at the same time;
+    last, the demo loads it from the persistent cache."""
+    items.sort(key=lambda item: item.path.name == "test_demo.py")  # stable: the rest keep order
