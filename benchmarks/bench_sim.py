@@ -1,7 +1,7 @@
 """Benchmark the grasping world (arm + hand + object + obstacles + table) in MJX: environment
 steps per second of ``mjx.step`` under joint-target controls, batched over worlds on the default
 JAX device, beside ``mujoco.rollout`` (MuJoCo C, one thread per CPU core) on the same model and
-machine in the same run; and the whole trial program (``sim.execute``: planning, control, torque
+machine in the same run; and the whole trial program (``sim.episode``: planning, control, torque
 sensing, re-planning, pinch, lift, hold) in world-steps per second. Compile time apart."""
 
 from __future__ import annotations
@@ -22,7 +22,8 @@ from mujoco import rollout as mj_rollout
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from benchmarks.common import device_info, hardware_name, sim_versions  # noqa: E402
 from sim._mjx import mjx  # noqa: E402  (MJX without its Warp notice)
-from sim.execute import ExecConfig, ExecParams, Executor  # noqa: E402
+from sim.episode import EpisodeConfig, EpisodeParams, Executor  # noqa: E402
+from sim.episode.start import initial_data  # noqa: E402
 from sim.models import arm_hand_model  # noqa: E402
 from sim.objects import table_i_objects  # noqa: E402
 from sim.world import apply_to_model, sample_worlds  # noqa: E402
@@ -85,7 +86,7 @@ def main(
         backend = "gpu" if jax.default_backend() == "gpu" else "cpu"
         json_path = Path(f"benchmarks/results/sim_{backend}.json")
     model = arm_hand_model()
-    ex = Executor(model, ExecConfig(hold_time=10.0), vectorize="auto")
+    ex = Executor(model, EpisodeConfig(hold_time=10.0), vectorize="auto")
     rng = np.random.default_rng(0)
     rows = []
 
@@ -96,7 +97,7 @@ def main(
     spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
     # the C baseline steps one model: world 0's sizes and placement, every world its own controls
     apply_to_model(model, worlds, 0)
-    data.qpos[:7] = ex.q_home
+    data.qpos[:7] = ex.rig.q_home
     adr = model.jnt_qposadr[model.joint("object").id]
     data.qpos[adr : adr + 7] = np.asarray(worlds.object_qpos[0])
     data.mocap_pos[:] = np.asarray(worlds.mocap_pos[0])
@@ -105,7 +106,7 @@ def main(
     mujoco.mj_getState(model, data, st, spec)
     states = [st] * cpu_batch
     states = np.array(states)
-    ctrl_c = _controls(model, ex.q_home, cpu_batch, rng).astype(np.float64)
+    ctrl_c = _controls(model, ex.rig.q_home, cpu_batch, rng).astype(np.float64)
     ctrl_c = np.repeat(ctrl_c[:, None], steps, axis=1)
     datas = [mujoco.MjData(model) for _ in range(nthread)]
     mj_rollout.rollout(model, datas, states, ctrl_c[:, :10], persistent_pool=False)  # warm up
@@ -130,8 +131,8 @@ def main(
         """mjx.step under constant joint targets for n worlds of ``exe``'s model."""
 
         def rollout_one(w, ctrl):
-            m = exe._world_model(w)
-            d = exe.initial_data(m, w)
+            m = exe.world_model(w)
+            d = initial_data(exe.mx, m, w, exe.rig)
 
             def f(d, _):
                 return mjx.step(m, d.replace(ctrl=ctrl)), None
@@ -141,7 +142,7 @@ def main(
 
         worlds = _world(exe.model, n)
         # each batch size's own controls (the warp rows step the same ones)
-        ctrl = jnp.asarray(_controls(exe.model, exe.q_home, n, np.random.default_rng(n)))
+        ctrl = jnp.asarray(_controls(exe.model, exe.rig.q_home, n, np.random.default_rng(n)))
         if vectorize == "vmap":
             fn = jax.jit(jax.vmap(rollout_one))
         else:
@@ -183,12 +184,12 @@ def main(
         if name not in VARIANTS:
             raise SystemExit(f"unknown variant {name!r}; known: {sorted(VARIANTS)}")
         kwargs, precision = VARIANTS[name]
-        exv = Executor(arm_hand_model(**kwargs), ExecConfig(hold_time=10.0), vectorize=vectorize)
+        exv = Executor(arm_hand_model(**kwargs), EpisodeConfig(hold_time=10.0), vectorize=vectorize)
         n = variant_batch if info["platform"] != "cpu" else 8
         measure_mjx(exv, n, f" [{name}]", precision)
 
     # the whole trial program
-    params = ExecParams.create()
+    params = EpisodeParams()
     cfg = ex.config
     # the most steps a trial takes (a world whose attempts are over goes on to the pinch at the
     # next re-plan slot: steps_per_s counts a trial as this many steps)
@@ -245,11 +246,11 @@ def _measure_warp(model, ex, n, steps, finals, rows, c_rate, info):
     # contacts are one pool over all worlds in MuJoCo Warp: room for every pair of every world
     d0 = mjx.make_data(model, impl="warp", naconmax=64 * n, njmax=256)
     worlds = _world(model, n)
-    ctrl = jnp.asarray(_controls(model, ex.q_home, n, np.random.default_rng(n)))
+    ctrl = jnp.asarray(_controls(model, ex.rig.q_home, n, np.random.default_rng(n)))
 
     def rollout_one(w, c):
         m = mxw.tree_replace({name: getattr(w, name) for name in MODEL_FIELDS})
-        qpos = d0.qpos.at[:7].set(jnp.asarray(ex.q_home))
+        qpos = d0.qpos.at[:7].set(jnp.asarray(ex.rig.q_home))
         qpos = qpos.at[ex.obj_qadr : ex.obj_qadr + 7].set(w.object_qpos)
         d = d0.replace(qpos=qpos, mocap_pos=w.mocap_pos, ctrl=c)
 

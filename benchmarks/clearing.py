@@ -41,16 +41,17 @@ def main(
     import jax
     import mujoco
 
+    import sim
     from benchmarks.common import device_info, run_facts, write_results
+    from sim.episode import EpisodeConfig
     from sim.tasks import clear_tables
 
     jax.config.update(
         "jax_compilation_cache_dir", str(Path(__file__).resolve().parents[1] / ".jax_cache")
     )
     info = device_info()
-    res = clear_tables(
-        scenes, objects, seed=seed, passes=passes, hold_time=hold_time, progress=True
-    )
+    config = sim.TrialConfig(episode=EpisodeConfig(hold_time=hold_time))
+    res = clear_tables(scenes, objects, seed=seed, passes=passes, progress=True, config=config)
     d = res.to_dict()
     d.update(run_facts(info))
     table = res.to_markdown()

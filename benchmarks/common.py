@@ -123,24 +123,45 @@ def resolve_objects_or_exit(objects):
         raise SystemExit(str(e.args[0] if e.args else e)) from None
 
 
+def param_paths() -> dict[str, object]:
+    """The dotted paths of :class:`sim.episode.EpisodeParams`' numbers (``contact.target_margin``,
+    ``grip.hold_step_factor``, ...) with their defaults."""
+    import dataclasses
+
+    from sim.episode import EpisodeParams
+
+    out: dict[str, object] = {}
+
+    def walk(obj, prefix):
+        for f in dataclasses.fields(obj):
+            v = getattr(obj, f.name)
+            if f.name in ("control", "search"):
+                continue
+            if dataclasses.is_dataclass(v):
+                walk(v, prefix + f.name + ".")
+            else:
+                out[prefix + f.name] = v
+
+    walk(EpisodeParams(), "")
+    return out
+
+
 def parse_exec_params(items) -> dict[str, float | tuple[float, ...]]:
-    """``NAME=NUMBER`` overrides of :meth:`sim.execute.ExecParams.create`'s numbers,
-    ``control.NAME=NUMBER`` of :meth:`sim.control.ControlParams.create`'s (the vector field and
-    the IK: ``control.repel_margin``, ...) and ``cost.NAME=NUMBER`` of the planner's
-    :meth:`gaussgrasp.cost.CostParams.create` (``cost.obstacle_weight``, ...), checked by them (a
-    SystemExit that names a bad one, before anything runs). A pair is written with a comma:
-    ``cost.delta_range=0.02,0.1``. :func:`exec_param_options` turns them into
-    ``ExecParams.create``'s arguments."""
-    import inspect
+    """``PATH=NUMBER`` overrides of :class:`sim.episode.EpisodeParams`' numbers by their dotted
+    paths (``contact.target_margin=0.1``; :func:`param_paths`), ``control.NAME=NUMBER`` of
+    :meth:`sim.control.ControlParams.create`'s (the vector field and the IK) and
+    ``cost.NAME=NUMBER`` of the planner's :meth:`gaussgrasp.cost.CostParams.create`, checked by
+    them (a SystemExit that names a bad one, before anything runs). A pair or a triple is written
+    with commas: ``cost.delta_range=0.02,0.1``. :func:`apply_params` applies them."""
 
     from gaussgrasp.cost import CostParams
     from sim.control import ControlParams
-    from sim.execute import ExecParams
 
-    known = set(inspect.signature(ExecParams.create).parameters) - {"control_params", "search"}
+    paths = param_paths()
+    known = set(paths)
     known |= {"control." + k for k in inspect.signature(ControlParams.create).parameters}
     known |= {"cost." + k for k in inspect.signature(CostParams.create).parameters}
-    pairs = {  # the options whose default is a tuple of numbers (cost.delta_range, ...)
+    tuples = {k for k, v in paths.items() if isinstance(v, tuple)} | {
         "cost." + k
         for k, v in inspect.signature(CostParams.create).parameters.items()
         if isinstance(v.default, tuple)
@@ -149,42 +170,61 @@ def parse_exec_params(items) -> dict[str, float | tuple[float, ...]]:
     for item in items:
         name, eq, value = item.partition("=")
         if not eq or name not in known:
-            raise SystemExit(
-                f"--param {item!r}: expected NAME=NUMBER with NAME one of {sorted(known)}"
-            )
+            raise SystemExit(f"--param {item!r}: expected PATH=NUMBER{_did_you_mean(name, known)}")
         try:
             numbers = tuple(float(v) for v in value.split(","))
         except ValueError:
             raise SystemExit(
                 f"--param {item!r}: {value!r} is not a number (or numbers joined by commas)"
             ) from None
-        if (len(numbers) > 1) != (name in pairs):
-            want = "numbers joined by commas" if name in pairs else "one number"
+        if (len(numbers) > 1) != (name in tuples):
+            want = "numbers joined by commas" if name in tuples else "one number"
             raise SystemExit(f"--param {item!r}: {name} takes {want}")
-        overrides[name] = numbers if name in pairs else numbers[0]
+        value = numbers if name in tuples else numbers[0]
+        default = paths.get(name)
+        if isinstance(default, bool):  # a switch: 0 or 1
+            value = bool(value)
+        elif isinstance(default, int):
+            value = int(value)
+        overrides[name] = value
     try:
-        ExecParams.create(**exec_param_options(overrides))
+        apply_params(overrides)
     except (TypeError, ValueError) as e:
         raise SystemExit(f"--param: {e}") from None
     return overrides
 
 
-def exec_param_options(overrides: dict[str, float]) -> dict:
-    """:func:`parse_exec_params`' overrides as ``ExecParams.create``'s (and ``run_trials``')
-    keyword arguments: the ``control.`` ones become one ``control_params``, the ``cost.`` ones
-    one ``search`` (``ExecParams``' default search with those cost options)."""
+def _did_you_mean(name: str, known: set[str]) -> str:
+    """'; did you mean ...?' for a misspelt or unprefixed path (its leaf's name, or close ones),
+    else the list of paths."""
+    import difflib
+
+    near = sorted(k for k in known if k.rsplit(".", 1)[-1] == name)
+    near = near or difflib.get_close_matches(name, sorted(known), n=3)
+    if near:
+        return f"; did you mean {' or '.join(near)}?"
+    return f" with PATH one of {sorted(known)}"
+
+
+def apply_params(overrides: dict, params=None):
+    """``params`` (default :class:`sim.episode.EpisodeParams`' defaults) with
+    :func:`parse_exec_params`' overrides: the ``control.`` ones make one ``ControlParams``, the
+    ``cost.`` ones one search (the default search with those cost options)."""
     from gaussgrasp.plan import SearchParams
     from sim.control import ControlParams
-    from sim.execute import BETA_RANGE, ExecParams
+    from sim.episode import BETA_RANGE, EpisodeParams
+
+    params = EpisodeParams() if params is None else params
 
     def part(prefix):
         return {k[len(prefix) :]: v for k, v in overrides.items() if k.startswith(prefix)}
 
-    out = {k: v for k, v in overrides.items() if not k.startswith(("control.", "cost."))}
+    plain = {k: v for k, v in overrides.items() if not k.startswith(("control.", "cost."))}
+    params = params.replace(**plain)
     if ctrl := part("control."):
-        out["control_params"] = ControlParams.create(**ctrl)
-    if cost := part("cost."):
-        default = inspect.signature(ExecParams.create).parameters["pre_distance"].default
-        cost.setdefault("approach_distance", out.get("pre_distance", default))
-        out["search"] = SearchParams.create(beta_range=BETA_RANGE, **cost)
-    return out
+        params = params.replace(control=ControlParams.create(**ctrl))
+    cost = part("cost.")
+    if cost or "approach.pre_distance" in plain:  # the cost's approach from the pre-grasp pose
+        cost.setdefault("approach_distance", params.approach.pre_distance)
+        params = params.replace(search=SearchParams.create(beta_range=BETA_RANGE, **cost))
+    return params

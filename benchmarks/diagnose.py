@@ -11,7 +11,7 @@ what the arm and hand touched where each approach ended and each back-off began 
 the palm was: how far from that attempt's pre-grasp pose); the true and
 perceived obstacles; where no candidate was reachable at some plan, each plan's candidates with
 IK's errors to their grasp and pre-grasp poses; each attempt's felt contact; the fingertips in
-the object's frame at the end; and the failure reason of :meth:`sim.trials.TrialResults.failure_reasons`.
+the object's frame at the end; and the failure reason of :meth:`sim.TrialResults.failure_reasons`.
 Each object's worlds are this script's own, from the seed and the object's name (the same
 whichever other objects are listed), not those of a Table I run with the same seed (that one
 samples them in its own order); ``--like-table1`` runs the Table I trials themselves:
@@ -37,29 +37,18 @@ import sim
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script: benchmarks.*
 from benchmarks.common import (  # noqa: E402
-    exec_param_options,
+    apply_params,
     parse_exec_params,
     resolve_objects_or_exit,
 )
 from sim.camera import CameraOptions, cast_worlds, perceive_worlds, world_geometry
-from sim.execute import (
-    APPROACH,
-    PHASES,
-    RETREAT,
-    STUCK,
-    VIA,
-    WAIT,
-    ExecConfig,
-    ExecParams,
-    _finger_torque,
-)
-from sim.trials import (
-    RoundView,
-    executor_for,
-    failure_reasons_of,
-    next_round_worlds,
-    run_pending,
-)
+from sim.config import executor_for
+from sim.episode import PHASE_NAMES, EpisodeConfig, EpisodeParams, Phase
+from sim.episode.contact import finger_torque
+from sim.episode.params import as_arrays
+from sim.episode.replan import reach_seeds
+from sim.results import RoundView, failure_reasons_of
+from sim.rounds import next_round_worlds, run_pending
 from sim.world import WorldOptions, apply_to_model, sample_worlds
 
 
@@ -101,8 +90,8 @@ class Args:
     """Probability of an occluded obstacle right behind the target
     (``sim.world.WorldOptions.p_hidden``; 1: every world), as ``table1.py --p-hidden``."""
     param: tuple[str, ...] = ()
-    """``NAME=VALUE`` for :meth:`sim.execute.ExecParams.create` (numbers), e.g.
-    ``--param target_margin=0.06``; ``control.NAME=VALUE`` for
+    """``PATH=VALUE`` for :class:`sim.episode.EpisodeParams` by its dotted path, e.g.
+    ``--param contact.target_margin=0.06``; ``control.NAME=VALUE`` for
     :meth:`sim.control.ControlParams.create`, e.g. ``--param control.repel_margin=0.06``;
     ``cost.NAME=VALUE`` for the planner's :meth:`gaussgrasp.cost.CostParams.create`."""
 
@@ -134,9 +123,9 @@ def _plans(ex, scene, w: int, phase, qpos, contacts, contact_std: float):
     the perceived scene, then one per re-plan (a back-off's end: WAIT -> VIA / STUCK) with the
     felt contacts so far added as obstacles, as ``Executor``'s slot end does (Eq. 13)."""
     one = jax.tree.map(lambda a: np.asarray(a[w]), scene)
-    out = [(0.0, np.asarray(ex.q_home), one)]
+    out = [(0.0, np.asarray(ex.rig.q_home), one)]
     p = phase[w]
-    steps = np.flatnonzero((p[:-1] == WAIT) & np.isin(p[1:], (VIA, STUCK)))
+    steps = np.flatnonzero((p[:-1] == Phase.WAIT) & np.isin(p[1:], (Phase.VIA, Phase.STUCK)))
     felt = [c for c in contacts[w] if np.all(np.isfinite(c))]
     mean, cov, mask = one.obstacles.mean.copy(), one.obstacles.cov.copy(), one.obstacle_mask.copy()
     for t, c in zip(steps, felt[: len(steps)], strict=False):
@@ -179,9 +168,9 @@ def _palm_at(m, d, p, t: int, qpos_t, out, w: int, params):
     grasp's in degrees)``; the attempt is one more for each re-plan (back-off's end) before t."""
     d.qpos[:] = qpos_t
     mujoco.mj_forward(m, d)
-    a = int(np.sum((p[:t] == WAIT) & np.isin(p[1 : t + 1], (VIA, STUCK))))
+    a = int(np.sum((p[:t] == Phase.WAIT) & np.isin(p[1 : t + 1], (Phase.VIA, Phase.STUCK))))
     g_pos, g_rot = np.asarray(out.grasp_position[w, a]), np.asarray(out.grasp_rotation[w, a])
-    pre = g_pos - float(params.pre_distance) * g_rot[:, 2]
+    pre = g_pos - float(params.approach.pre_distance) * g_rot[:, 2]
     palm = m.site("P0").id
     x, R = d.site_xpos[palm].copy(), d.site_xmat[palm].reshape(3, 3)
     turn = np.degrees(np.arccos(np.clip((np.trace(g_rot.T @ R) - 1) / 2, -1, 1)))
@@ -194,10 +183,10 @@ def _print_timeline(m, d, p, qpos, out, w: int, params, centre, dt: float, hand,
     target's centre, arm joints at a limit, the object's height and tilt, what the arm and hand
     (the bodies ``hand``) touch, and while they touch the object the fingertips' (the sites
     ``tips``) heights above the object's centre, and each finger's filtered torque (the larger
-    of its two joints', mN m; starred above ``params.torque_threshold``) where one is above it."""
+    of its two joints', mN m; starred above ``params.sensing.torque_threshold``) where one is above it."""
     every = max(1, round(0.25 / dt))
-    per_finger = np.asarray(_finger_torque(out.traces["filtered_torque"][w]))  # (step, 3)
-    threshold = float(params.torque_threshold)
+    per_finger = np.asarray(finger_torque(out.traces["filtered_torque"][w]))  # (step, 3)
+    threshold = float(params.sensing.torque_threshold)
     ob = m.body("object").id
     lim = m.jnt_range[:7]
     for t in range(0, len(p), every):
@@ -206,7 +195,7 @@ def _print_timeline(m, d, p, qpos, out, w: int, params, centre, dt: float, hand,
         at = [j + 1 for j in range(7) if min(q[j] - lim[j, 0], lim[j, 1] - q[j]) < 0.05]
         tilt = np.degrees(np.arccos(np.clip(d.xmat[ob][8], -1, 1)))
         print(
-            f"      {t * dt:5.2f} s {PHASES[p[t]]:>9} attempt {a + 1}: palm "
+            f"      {t * dt:5.2f} s {PHASE_NAMES[p[t]]:>9} attempt {a + 1}: palm "
             f"{100 * np.linalg.norm(x - pre):5.1f} cm from pre-grasp, {turn:3.0f} deg, "
             f"height {100 * (x[2] - centre[2]):5.1f} cm; object up "
             f"{100 * (d.xpos[ob][2] - centre[2]):4.1f} cm, tilt {tilt:3.0f} deg"
@@ -230,9 +219,15 @@ def _torques(per, threshold: float) -> str:
     return f"; torque [{said}] mN m"
 
 
-def parse_params(items: tuple[str, ...]) -> ExecParams:
-    """``ExecParams`` with the ``NAME=VALUE`` overrides (SystemExit naming a bad one)."""
-    return ExecParams.create(**exec_param_options(parse_exec_params(items)))
+def parse_params(items: tuple[str, ...]) -> EpisodeParams:
+    """``EpisodeParams`` with the ``PATH=VALUE`` overrides (SystemExit naming a bad one)."""
+    return apply_params(parse_exec_params(items))
+
+
+def _reach(ex):
+    """``reach_seeds`` of ``ex``'s rig, jitted: ``(params, scene, q) -> (seeds, info)``."""
+    jitted = jax.jit(lambda p, sc, q: reach_seeds(p, ex.rig, sc, q))
+    return lambda p, sc, q: jitted(as_arrays(p), sc, q)
 
 
 def diagnose(args: Args) -> None:
@@ -250,13 +245,13 @@ def diagnose(args: Args) -> None:
         return
     rounds = 1 if args.rounds is None else args.rounds
     wopts = WorldOptions(perception="tof", p_hidden=args.p_hidden)
-    config = ExecConfig(record=True)
+    config = EpisodeConfig(record=True)
     for spec in specs:
         # each object's worlds from its own stream: the same whichever objects are listed
         rng = np.random.default_rng([args.seed, zlib.crc32(spec.name.encode())])
         key = jax.random.key(rng.integers(2**31))
         ex = executor_for(spec, config, "auto", wopts.num_obstacles)
-        reach = jax.jit(ex.reach_seeds)  # once per executor: a jit per world would trace again
+        reach = _reach(ex)  # once per executor: a jit per world would trace again
         index = np.zeros(args.trials, int)
         worlds = sample_worlds(ex.model, [spec], index, rng, wopts)
         pending, out = np.ones(args.trials, bool), None
@@ -287,7 +282,7 @@ def _like_table1(args: Args, specs) -> None:
             return
         ex = view.executor
         if id(ex) not in reach:
-            reach[id(ex)] = jax.jit(ex.reach_seeds)
+            reach[id(ex)] = _reach(ex)
         print(
             f"\n## round {view.round + 1} of {sorted({s.name for s in np.array(view.specs)[show]})}"
         )
@@ -297,11 +292,13 @@ def _like_table1(args: Args, specs) -> None:
         "table1",
         args.trials,
         seed=args.seed,
-        rounds=2 if args.rounds is None else args.rounds,
-        p_hidden=args.p_hidden,
-        record=True,
+        config=sim.TrialConfig(
+            world=WorldOptions(perception="tof", p_hidden=args.p_hidden),
+            episode=EpisodeConfig(record=True),
+            params=parse_params(args.param),
+            rounds=2 if args.rounds is None else args.rounds,
+        ),
         on_round=explain,
-        **exec_param_options(parse_exec_params(args.param)),
     )
     t = res.totals()
     print(
@@ -413,7 +410,7 @@ def _explain(args: Args, view: RoundView, reach, show: np.ndarray) -> np.ndarray
         p = phase[w]
         cut = np.flatnonzero(np.diff(p)) + 1
         runs = [
-            (PHASES[p[a]], (b - a) * ex.dt)
+            (PHASE_NAMES[p[a]], (b - a) * ex.dt)
             for a, b in zip(np.r_[0, cut], np.r_[cut, len(p)], strict=True)
         ]
         print("    phases: " + ", ".join(f"{n} {s:.2f} s" for n, s in runs))
@@ -421,11 +418,13 @@ def _explain(args: Args, view: RoundView, reach, show: np.ndarray) -> np.ndarray
         d = mujoco.MjData(m)
         d.mocap_pos[:] = np.asarray(worlds.mocap_pos[w])
         # the steps that end an approach or start a back-off (a felt collision)
-        ends = np.flatnonzero(((p[:-1] == APPROACH) | (p[1:] == RETREAT)) & (p[1:] != p[:-1]))
+        ends = np.flatnonzero(
+            ((p[:-1] == Phase.APPROACH) | (p[1:] == Phase.RETREAT)) & (p[1:] != p[:-1])
+        )
         for t in ends:
             _, g_rot, pre, x, turn = _palm_at(m, d, p, t, qpos[w, t], out, w, params)
             print(
-                f"    step {t} ({t * ex.dt:.2f} s) {PHASES[p[t]]} -> {PHASES[p[t + 1]]}: "
+                f"    step {t} ({t * ex.dt:.2f} s) {PHASE_NAMES[p[t]]} -> {PHASE_NAMES[p[t + 1]]}: "
                 f"touching {_touching(m, d, arm_and_hand) or 'nothing'}; palm at "
                 f"{_cm(x - centre)} cm, {100 * np.linalg.norm(x - pre):.1f} cm from the "
                 f"pre-grasp pose {_cm(pre - centre)} cm (approach axis "
@@ -433,7 +432,7 @@ def _explain(args: Args, view: RoundView, reach, show: np.ndarray) -> np.ndarray
             )
         if args.timeline:
             _print_timeline(
-                m, d, p, qpos[w], out, w, params, centre, ex.dt, arm_and_hand, ex.site_ids[7:]
+                m, d, p, qpos[w], out, w, params, centre, ex.dt, arm_and_hand, ex.rig.site_ids[7:]
             )
         for label, sc in (("true", worlds.true_scene), ("perceived", scene)):
             for k in np.flatnonzero(np.asarray(sc.obstacle_mask[w])):
@@ -441,7 +440,9 @@ def _explain(args: Args, view: RoundView, reach, show: np.ndarray) -> np.ndarray
                 std = np.sqrt(np.diag(np.asarray(sc.obstacles.cov[w, k])))
                 print(f"    {label} obstacle {k}: at {_cm(rel)} cm, std {_cm(std)} cm")
         if res.unreachable[w] or args.plans:
-            plans = _plans(ex, scene, w, phase, qpos, res.contact_points, float(params.contact_std))
+            plans = _plans(
+                ex, scene, w, phase, qpos, res.contact_points, float(params.sensing.contact_std)
+            )
             _print_reach(reach, params, plans, centre)
         for k, c in enumerate(np.asarray(res.contact_points[w])):
             if np.all(np.isfinite(c)):
@@ -452,7 +453,7 @@ def _explain(args: Args, view: RoundView, reach, show: np.ndarray) -> np.ndarray
         mujoco.mj_forward(m, d)
         ob = m.body("object").id
         R, x = d.xmat[ob].reshape(3, 3), d.xpos[ob]
-        tips = (d.site_xpos[ex.site_ids[7:]] - x) @ R
+        tips = (d.site_xpos[ex.rig.site_ids[7:]] - x) @ R
         print(
             f"    end: fingertips in the object's frame (cm) {[_cm(t) for t in tips]}"
             f" touching {_touching(m, d, arm_and_hand) or 'nothing'}"

@@ -96,7 +96,7 @@ def _plot(runs: dict[str, dict], path: Path, title: str | None = None) -> None:
 
 def _failure_table(runs: dict[str, dict]) -> str:
     """Why the failed trials failed (``sim.TrialResults.failure_reasons``), per run and object."""
-    lines = ["Failures by reason (the last round's; `sim.trials.FAILURE_REASONS`):", ""]
+    lines = ["Failures by reason (the last round's; `sim.results.FAILURE_REASONS`):", ""]
     for label, r in runs.items():
         parts = [
             f"{o['name']}: " + ", ".join(f"{k} {v}" for k, v in o.get("failures", {}).items())
@@ -203,6 +203,36 @@ def _contact_line(runs: dict[str, dict]) -> str:
     return "Obstacle contact (the hand against an obstacle, seen or hidden): " + "; ".join(parts)
 
 
+def trial_config(o: dict, overrides: dict):
+    """The :class:`sim.TrialConfig` of one run: its options ``o`` (the flags of :func:`main`)
+    and the ``--param`` overrides (``benchmarks.common.apply_params``)."""
+    import sim
+    from benchmarks.common import apply_params
+    from sim.camera import CameraOptions
+    from sim.episode import EpisodeConfig, GripParams
+    from sim.world import WorldOptions
+
+    grip = GripParams()
+    params = apply_params(overrides).replace(
+        **{
+            "retry": o["retry"],
+            "contact.expected_contacts": o["expected_contacts"],
+            "grip.hold_step_factor": o["hold_step_factor"],
+            "grip.thumb_ratio": o.get("thumb_ratio", grip.thumb_ratio),
+            "grip.latch": o.get("latch", grip.latch),
+        }
+    )
+    camera = CameraOptions(**{k: o[k] for k in _CAMERA_FLAGS})
+    return sim.TrialConfig(
+        world=WorldOptions(perception=o["perception"], p_hidden=o["p_hidden"]),
+        camera=camera,
+        episode=EpisodeConfig(object_hits_obstacles=o["object_hits_obstacles"]),
+        params=params,
+        rounds=o["rounds"],
+        remember_contacts=o["remember_contacts"],
+    )
+
+
 _CAMERA_FLAGS = ("support", "front_strip", "level", "table_edge", "flying_jump", "top_depth")
 
 
@@ -248,7 +278,7 @@ def main(
         batch_size: worlds per compiled batch (default: all trials of the run at once).
         support: the perception's standing-object model (``sim.camera.CameraOptions.support``).
         expected_contacts: a finger touching the believed target is not a collision
-            (``sim.execute.ExecParams.expected_contacts``); off: the paper's rule.
+            (``sim.episode.ContactRules.expected_contacts``); off: the paper's rule.
         rounds: a failed trial repeats the whole action, perception included, up to this many
             times in all (the paper's suggestion; 1: no repetition).
         front_strip: the support model's front face from the median depth of the cluster's
@@ -264,12 +294,12 @@ def main(
             fingers meet unexpectedly (``sim.world.WorldOptions.p_hidden``; 1: every world, the
             worlds where the re-plan has work to do).
         object_hits_obstacles: the target collides with the obstacles
-            (``sim.execute.ExecConfig.object_hits_obstacles``); off: only the hand touches them, a
+            (``sim.episode.EpisodeConfig.object_hits_obstacles``); off: only the hand touches them, a
             target pushed into the obstacle behind it passes through.
         remember_contacts: a later round's scene keeps the earlier rounds' felt contacts as
-            obstacles (``sim.trials.remember_felt_contacts``); off: the new perception alone.
+            obstacles (``sim.rounds.remember_felt_contacts``); off: the new perception alone.
         hold_step_factor: the 10 s hold in physics steps this many times 1/240 s
-            (``sim.execute.ExecConfig.hold_step_factor``; 2, the default since 2026-12-22 by
+            (``sim.episode.GripParams.hold_step_factor``; 2, the default since 2026-12-22 by
             ``benchmarks/results/preregistration_gpu_hold120.md``: 1200 steps of 1/120 s
             instead of 2400; 1: the 240 Hz hold of every run before, and of ``diagnose.py
             --like-table1``, whose recorded traces need it).
@@ -279,8 +309,9 @@ def main(
             'blind', 'old perception'), after the main run.
         objects: Table I names to run (default: all 15), e.g. ``--objects "Salt shaker" Sponge``;
             the same seed gives the same worlds as in a run of the same objects.
-        param: ``NAME=NUMBER`` for :meth:`sim.execute.ExecParams.create`, in every run (the
-            main one and those compared), e.g. ``--param target_margin=0.08``;
+        param: ``PATH=NUMBER`` for :class:`sim.episode.EpisodeParams` by its dotted path, in
+            every run (the main one and those compared), e.g. ``--param
+            contact.target_margin=0.08`` (``benchmarks.common.param_paths``);
             ``control.NAME=NUMBER`` for :meth:`sim.control.ControlParams.create`, e.g.
             ``--param control.repel_margin=0.06``; ``cost.NAME=NUMBER`` for the planner's
             :meth:`gaussgrasp.cost.CostParams.create`, e.g. ``--param cost.obstacle_weight=3``.
@@ -294,7 +325,6 @@ def main(
     import sim
     from benchmarks.common import (
         device_info,
-        exec_param_options,
         hardware_name,
         parse_exec_params,
         resolve_objects_or_exit,
@@ -324,7 +354,6 @@ def main(
         object_hits_obstacles=object_hits_obstacles,
         remember_contacts=remember_contacts,
         hold_step_factor=hold_step_factor,
-        **exec_param_options(overrides),
     )
     tag = perception + (" blind" if no_retry else "")
     other_rounds = 1 if rounds > 1 else 2
@@ -356,8 +385,8 @@ def main(
             "old perception" if flying_jump > 0 and top_depth else "new perception",
             dict(base, flying_jump=0.0 if flying_jump > 0 else 0.01, top_depth=not top_depth),
         ),
-        # the pinch before the balanced thumb and the latched grip (sim.execute.ExecParams)
-        ("old grip", dict(base, thumb_grip_ratio=1.0, latch_grip=False)),
+        # the pinch before the balanced thumb and the latched grip (sim.episode.GripParams)
+        ("old grip", dict(base, thumb_ratio=1.0, latch=False)),
         (
             "hold at 240 Hz" if hold_step_factor > 1 else "hold at 120 Hz",
             dict(base, hold_step_factor=1 if hold_step_factor > 1 else 2),
@@ -429,7 +458,7 @@ def main(
             "trial repeats the whole action, perception included. Options of each run are in the "
             "JSON."
             + (
-                f" Every run with ExecParams {', '.join(f'{k}={_num(v)}' for k, v in overrides.items())}."
+                f" Every run with EpisodeParams {', '.join(f'{k}={_num(v)}' for k, v in overrides.items())}."
                 if overrides
                 else ""
             ),
@@ -451,18 +480,17 @@ def main(
     t_all = time.perf_counter()
     for label, kw in plan:
         t0 = time.perf_counter()
-        if kw["perception"] != "tof":  # the camera's options
-            kw = {k: v for k, v in kw.items() if k not in _CAMERA_FLAGS}
         res = sim.run_trials(
-            list(objects) or "table1", trials, seed=seed, batch_size=batch_size, **kw
+            list(objects) or "table1",
+            trials,
+            seed=seed,
+            batch_size=batch_size,
+            config=trial_config(kw, overrides),
         )
         d = res.to_dict()
         d["wall_time_s"] = time.perf_counter() - t0
         # the options as given (--param's control.* as the numbers, not the ControlParams)
-        d["options"] = {k: v for k, v in kw.items() if k not in ("control_params", "search")}
-        d["options"].update(
-            {k: v for k, v in overrides.items() if k.startswith(("control.", "cost."))}
-        )
+        d["options"] = dict(kw, **overrides)
         # per trial, in run order (the same worlds in every run of one call): lifted and lifted
         # at the first attempt, as strings of 0 and 1 (what the paired comparison needs)
         d["per_trial"] = {

@@ -73,7 +73,8 @@ def main(
 
     import sim
     from benchmarks.common import device_info, run_facts, write_results
-    from sim.tasks import DROP_POSITION
+    from sim.episode import EpisodeConfig
+    from sim.tasks import DROP_POSITION, transport_config
 
     jax.config.update(
         "jax_compilation_cache_dir", str(Path(__file__).resolve().parents[1] / ".jax_cache")
@@ -85,10 +86,10 @@ def main(
         names,
         trials,
         seed=seed,
-        task="transport",
-        rounds=rounds,
-        hold_time=hold_time,
-        transport_time=transport_time,
+        config=transport_config(
+            rounds=rounds,
+            episode=EpisodeConfig(hold_time=hold_time, transport_time=transport_time),
+        ),
         batch_size=batch_size,
     )
     d = res.to_dict()

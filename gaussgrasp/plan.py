@@ -20,10 +20,12 @@ import optax
 from jaxtyping import Array, Float
 
 from .cost import CostParams, candidate_cost, is_inclined, row_costs, vertical_tilt
+from .gaussian import whitening
 from .hand import hand_points, hand_position, hand_rotation
-from .types import Grasp, HandModel, Scene, pytree_dataclass
+from .types import Gaussian, Grasp, HandModel, Scene, pytree_dataclass
 
 __all__ = [
+    "way_in_clear",
     "plan",
     "plan_batch",
     "grasp_cost",
@@ -239,6 +241,26 @@ def plan_seeds(scene: Scene, hand: HandModel, params: SearchParams, grid: GridCo
     return jax.vmap(_grasp_at, in_axes=(None, None, None, 0, 0, 0))(
         scene, hand, params, seed_a[order], x[order, 0], x[order, 1]
     )
+
+
+def way_in_clear(seeds: Grasp, scene: Scene, clearance) -> Array:
+    """``(seed,)``: the approach to each candidate of ``seeds`` (a Grasp with a leading seed axis,
+    as :func:`plan_seeds` gives) keeps its hand points at least ``clearance`` (Mahalanobis) from
+    every perceived obstacle: the hand points moved back 3, 6, 9 and 12 cm along the approach
+    axis, where the approach passes (the paper's cost looks at the grasp pose only). 0: all
+    clear."""
+    ob = scene.obstacles
+    mask = scene.obstacle_mask
+    cov = jnp.where(mask[:, None, None], ob.cov, jnp.eye(3, dtype=ob.cov.dtype))
+    W = whitening(Gaussian(ob.mean, cov))  # (K, 3, 3)
+    back = jnp.array([0.03, 0.06, 0.09, 0.12], jnp.float32)
+    z = seeds.rotation[:, :, 2]  # (S, 3)
+    pts = seeds.finger_points[:, None] - back[None, :, None, None] * z[:, None, None]
+    d = pts[:, :, :, None, :] - ob.mean[None, None, None]  # (S, B, P, K, 3)
+    u = jnp.einsum("kij,sbpkj->sbpki", W, d)
+    dist = jnp.sqrt(jnp.sum(u * u, -1))
+    near = jnp.any((dist < clearance) & mask[None, None, None], axis=(1, 2, 3))
+    return ~near
 
 
 def _plan_one(scene: Scene, hand: HandModel, params: SearchParams, grid: GridConfig) -> Grasp:

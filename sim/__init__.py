@@ -1,7 +1,8 @@
 """MuJoCo / MJX side of gaussgrasp: the simulated time-of-flight camera (``sim.tof``), the arm,
 hand and object models (``sim.models``, ``sim.objects``), the Sec. VI grasp execution with torque
-sensing and re-planning (``sim.control``, ``sim.execute``), randomized trials
-(:func:`run_trials`; ``task='transport'`` carries the object to a place past obstacles), the
+sensing and re-planning (``sim.control``, ``sim.episode``), randomized trials
+(:func:`run_trials` with a :class:`TrialConfig`; ``sim.tasks.transport_config()`` carries the
+object to a place past obstacles), the
 closed loop's camera (``sim.camera``), clearing a cluttered table (``sim.tasks.clear_tables``),
 one execution kept for playback (``sim.playback``, what ``gaussgrasp viz`` shows) and the demo
 (``sim.demo``). ``sim`` imports
@@ -13,8 +14,11 @@ one execution kept for playback (``sim.playback``, what ``gaussgrasp viz`` shows
 """
 
 from ._mjx import mjx as _mjx  # noqa: F401  (first: MJX without its Warp notice, sim._mjx)
+from .config import TrialConfig as TrialConfig
+from .episode import EpisodeConfig as EpisodeConfig
+from .episode import EpisodeParams as EpisodeParams
 from .objects import ObjectSpec as ObjectSpec
 from .objects import table_i_objects as table_i_objects
-from .trials import RoundView as RoundView
-from .trials import TrialResults as TrialResults
+from .results import RoundView as RoundView
+from .results import TrialResults as TrialResults
 from .trials import run_trials as run_trials

@@ -1,7 +1,7 @@
 """Sec. VI-B motion control, for one world: the arm's forward kinematics and Jacobian, the vector
 field (a point attractor to the goal pose, a planar repeller for the table, spherical repellers
 for obstacle Gaussians) and damped least squares inverse kinematics that also keeps the joints away
-from their limits. Pure JAX functions of arrays; ``sim.execute`` vmaps them over worlds.
+from their limits. Pure JAX functions of arrays; ``sim.episode`` runs them for each world.
 
 Frames: world z up. The hand frame is the planner's (origin at the palm centre P0, x the closing
 axis, z the approach).
@@ -9,12 +9,15 @@ axis, z the approach).
 
 from __future__ import annotations
 
+import math
+
 import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
 from jaxtyping import Array, Float
 
+from gaussgrasp.hand import hand_rotation
 from gaussgrasp.types import check_non_negative, pytree_dataclass
 
 __all__ = [
@@ -27,6 +30,8 @@ __all__ = [
     "detour",
     "dls_velocity",
     "solve_ik",
+    "clip_norm",
+    "start_configurations",
 ]
 
 
@@ -178,7 +183,8 @@ def orientation_error(R_world_goal, R_world_hand) -> Float[Array, "3"]:
     return 2.0 * jnp.where(w < 0, -1.0, 1.0) * v
 
 
-def _clip_norm(v, limit):
+def clip_norm(v, limit):
+    """``v`` scaled down to norm ``limit`` where it is longer (NaN-free at 0)."""
     n = jnp.sqrt(jnp.sum(v * v) + 1e-12)
     return v * jnp.minimum(1.0, limit / n)
 
@@ -197,7 +203,7 @@ def vector_field(
     table repeller (pushes up when the hand's lowest point is within ``table_margin`` of the
     table) plus the obstacles' repellers (:func:`repulsion`), scaled down within 10 cm of the goal
     (the planner has checked the goal itself; without this the hand can settle short of it)."""
-    v = _clip_norm(params.pos_gain * (p_world_goal - p_world_palm), params.max_speed)
+    v = clip_norm(params.pos_gain * (p_world_goal - p_world_palm), params.max_speed)
     gap = p_world_lowest - table_z
     v = v + jnp.array([0.0, 0.0, 1.0]) * params.table_gain * jnp.maximum(
         params.table_margin - gap, 0.0
@@ -276,8 +282,8 @@ def dls_from_jacobian(
 
 def pose_twist(p, R, p_goal, R_goal, params: ControlParams):
     """The attractor's twist (no repellers), clipped."""
-    v = _clip_norm(params.pos_gain * (p_goal - p), params.max_speed)
-    w = _clip_norm(params.rot_gain * orientation_error(R_goal, R), params.max_turn)
+    v = clip_norm(params.pos_gain * (p_goal - p), params.max_speed)
+    w = clip_norm(params.rot_gain * orientation_error(R_goal, R), params.max_turn)
     return jnp.concatenate([v, w])
 
 
@@ -296,7 +302,7 @@ def solve_ik(
     def body(q, _):
         p, R, anchors, axes = forward_kinematics(kin, q)
         e = jnp.concatenate([p_world_goal - p, orientation_error(R_world_goal, R)])
-        e = jnp.concatenate([_clip_norm(e[:3], 0.1), _clip_norm(e[3:], 0.5)])
+        e = jnp.concatenate([clip_norm(e[:3], 0.1), clip_norm(e[3:], 0.5)])
         J = jacobian(p, anchors, axes)
         A = J @ J.T + params.damping**2 * jnp.eye(6)
         dq = J.T @ jnp.linalg.solve(A, e)
@@ -307,3 +313,44 @@ def solve_ik(
     err_p = jnp.sqrt(jnp.sum((p - p_world_goal) ** 2))
     err_r = jnp.sqrt(jnp.sum(orientation_error(R_world_goal, R) ** 2))
     return q, err_p, err_r
+
+
+_STARTS: dict[bytes, np.ndarray] = {}
+
+
+def start_configurations(kin: ArmKinematics) -> np.ndarray:
+    """``(2, 7)``: the arm's home and a second seed for the reachability IK, both found by IK
+    once per arm geometry in a process (2-4 s on the 2-core CPU; every episode program and
+    ``sim.world.home_qpos`` ask for them). The home holds the palm 22 cm left of the table's
+    centre, 20 cm in front (y = -0.2 m), 10 cm above the table, approaching +y (the LWR-4's elbow
+    cannot fold enough to hold it higher or closer to its base): from there the vector field
+    reaches every pre-grasp that IK reaches (from a pose above the table, pointing down, it
+    stalled at the elbow's limit for about 1 in 5). The second seed points down 45 cm above the
+    table."""
+    key = b"".join(np.asarray(a).tobytes() for a in jax.tree.leaves(kin))
+    if key not in _STARTS:
+        _STARTS[key] = _solve_start_configurations(kin)
+    return _STARTS[key].copy()
+
+
+def _solve_start_configurations(kin: ArmKinematics) -> np.ndarray:
+    with jax.numpy_dtype_promotion("standard"), jax.numpy_rank_promotion("allow"):
+        base = np.asarray(kin.p_parent_body[0]) - np.array([0.0, 0.0, 0.1])
+        cp = ControlParams.create()
+        q0 = jnp.asarray([math.pi / 2, 0.6, 0.0, -1.4, 0.0, 0.9, 0.0], jnp.float32)
+        out = []
+        goals = [
+            (base + np.array([0.0, 0.4, 0.45]), math.pi / 2),
+            (np.array([0.0, -0.14, base[2] + 0.10]), 0.0),
+            (np.array([-0.22, -0.2, base[2] + 0.10]), 0.0),
+        ]
+        for pos, alpha in goals:
+            R = hand_rotation(jnp.float32(alpha), jnp.float32(0.0))
+            q, ep, er = solve_ik(kin, q0, jnp.asarray(pos, jnp.float32), R, cp, 100)
+            if float(ep) > 1e-3 or float(er) > 1e-2:
+                raise RuntimeError(
+                    f"start pose not reachable (error {float(ep):.3g} m, {float(er):.3g} rad)"
+                )
+            out.append(np.asarray(q))
+            q0 = q
+    return np.stack([out[2], out[0]]).astype(np.float32)

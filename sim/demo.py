@@ -28,9 +28,10 @@ import numpy as np
 import gaussgrasp as gg
 
 from .camera import CameraOptions, perceive_worlds
-from .execute import ExecConfig, ExecParams
+from .config import check_seed, executor_for
+from .episode import EpisodeConfig, EpisodeParams
 from .objects import ObjectSpec, resolve_objects
-from .trials import check_seed, executor_for, next_round_worlds
+from .rounds import next_round_worlds
 from .world import (
     TABLE_Z,
     WorldOptions,
@@ -106,20 +107,20 @@ def run_sim_demo(
     success, attempts, collisions, perceived, rounds) and writes ``out/sim_demo.png``. A failed
     object is tried again, the whole action (capture, perception, plan, execution) from where it
     ended up, up to ``rounds`` times in all. ``config``: fields of
-    :class:`sim.execute.ExecConfig` (hold_time, max_attempts, ...)."""
+    :class:`sim.episode.EpisodeConfig` (hold_time, max_attempts, ...)."""
     if not isinstance(rounds, int) or rounds < 1:
         raise ValueError(f"rounds must be a positive integer; got {rounds!r}")
     check_seed(seed)
     t0 = time.perf_counter()
     specs = resolve_objects(list(objects))
-    cfg = ExecConfig(retry=retry, **config)
+    cfg = EpisodeConfig(**config)
     K = max(3, len(specs) - 1)
     wopts = WorldOptions(perception="tof", num_obstacles=K)
     ex = executor_for(specs[0], cfg, "auto", K)
     rng = np.random.default_rng(seed)
     worlds = clutter_worlds(ex.model, specs, layout, rng, wopts)
     n = len(specs)
-    params = ExecParams.create()
+    params = EpisodeParams(retry=retry)
     key = jax.random.key(seed + 1)
     rows: list[dict] = [{} for _ in range(n)]
     outs: list = [None] * n

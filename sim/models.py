@@ -132,6 +132,77 @@ def _arm_chain(arm: LWR4, tip: str) -> str:
     return xml
 
 
+def _hand_body(hand: HandDims, arm: LWR4) -> str:
+    """The hand's body: the palm capsule, its site P0 and the three two-phalanx fingers."""
+    pts = np.asarray(hand.hand_model().points, np.float64)
+    thumb = _finger("thumb", pts[1], pts[4], pts[7], "0 1 0", hand.phalanx_radius)
+    f1 = _finger("finger1", pts[2], pts[5], pts[8], "0 -1 0", hand.phalanx_radius)
+    f2 = _finger("finger2", pts[3], pts[6], pts[9], "0 -1 0", hand.phalanx_radius)
+    palm_half = hand.palm_width / 2
+    return f"""
+<body name="hand" pos="0 0 {arm.flange / 2 + arm.palm_offset:g}" gravcomp="1">
+  <geom name="palm" type="capsule" fromto="{-palm_half:g} 0 -0.022 {palm_half:g} 0 -0.022" size="0.022"
+        class="robot"/>
+  <site name="P0" pos="{_f(pts[0])}" size="0.003" rgba="1 0 0 0.5"/>
+  {thumb}{f1}{f2}
+</body>"""
+
+
+def _object_xml(object_mesh, obj_bits: str) -> tuple[str, str]:
+    """``(asset, geoms)`` of the free object: the primitive pair, or one mesh geom."""
+    if object_mesh is None:
+        return (
+            "",
+            f"""
+      <geom name="object_box" type="box" size="0.03 0.03 0.1" class="env"{obj_bits} rgba="0.2 0.5 0.8 1"/>
+      <geom name="object_cyl" type="cylinder" size="0.001 0.001" class="env"{obj_bits} rgba="0.2 0.5 0.8 1"/>""",
+        )
+    verts, faces = (np.asarray(a) for a in object_mesh)
+    asset = (
+        f'<mesh name="object_mesh" vertex="{_f(verts.reshape(-1))}" '
+        f'face="{" ".join(str(int(i)) for i in faces.reshape(-1))}"/>'
+    )
+    return (
+        asset,
+        f"""
+      <geom name="object_mesh" type="mesh" mesh="object_mesh" class="env"{obj_bits} rgba="0.2 0.5 0.8 1"/>""",
+    )
+
+
+def _obstacles_xml(num_obstacles: int, table_height: float, solid: bool) -> str:
+    """The mocap obstacle bodies, parked off the table (with ``solid``, each also a capsule that
+    the object collides with)."""
+
+    def capsule(k: int) -> str:
+        if not solid:
+            return ""
+        return f"""
+      <geom name="obstacle{k}_solid" type="capsule" size="0.03 0.07" contype="0" conaffinity="8"
+            group="3" rgba="0.8 0.4 0.2 0"/>"""
+
+    return "\n".join(
+        f"""    <body name="obstacle{k}" mocap="true" pos="{5 + k:g} 0 {table_height + 0.1:g}">
+      <geom name="obstacle{k}" type="cylinder" size="0.03 0.1" class="obstacle" rgba="0.8 0.4 0.2 1"/>{capsule(k)}
+    </body>"""
+        for k in range(num_obstacles)
+    )
+
+
+def _actuators_xml(arm: LWR4) -> tuple[str, str, str]:
+    """The arm's and fingers' position servos and the finger joints' torque sensors."""
+    lim = [np.radians(v) for v in arm.limits_deg]
+    arm_act = "\n".join(
+        f'<position name="a{i + 1}" joint="j{i + 1}" kp="{ARM_KP:g}" kv="{ARM_KV:g}" ctrlrange="{-lim[i]:.4f} {lim[i]:.4f}"/>'
+        for i in range(7)
+    )
+    hand_act = "\n".join(
+        f'<position name="{j}" joint="{j}" kp="{FINGER_KP:g}" kv="{FINGER_KV:g}" ctrlrange="-0.3 1.6"/>'
+        for j in FINGER_JOINTS
+    )
+    sensors = "\n".join(f'<jointactuatorfrc name="{j}_torque" joint="{j}"/>' for j in FINGER_JOINTS)
+    return arm_act, hand_act, sensors
+
+
 def arm_hand_xml(
     hand: HandDims = HandDims(),
     arm: LWR4 = LWR4(),
@@ -171,56 +242,10 @@ def arm_hand_xml(
     obj_bits = ' contype="9"' if object_hits_obstacles else ""
     if cone not in ("elliptic", "pyramidal"):
         raise ValueError(f"cone must be 'elliptic' or 'pyramidal'; got {cone!r}")
-    pts = np.asarray(hand.hand_model().points, np.float64)
-    thumb = _finger("thumb", pts[1], pts[4], pts[7], "0 1 0", hand.phalanx_radius)
-    f1 = _finger("finger1", pts[2], pts[5], pts[8], "0 -1 0", hand.phalanx_radius)
-    f2 = _finger("finger2", pts[3], pts[6], pts[9], "0 -1 0", hand.phalanx_radius)
-    lim = [np.radians(v) for v in arm.limits_deg]
-    arm_act = "\n".join(
-        f'<position name="a{i + 1}" joint="j{i + 1}" kp="{ARM_KP:g}" kv="{ARM_KV:g}" ctrlrange="{-lim[i]:.4f} {lim[i]:.4f}"/>'
-        for i in range(7)
-    )
-    hand_act = "\n".join(
-        f'<position name="{j}" joint="{j}" kp="{FINGER_KP:g}" kv="{FINGER_KV:g}" ctrlrange="-0.3 1.6"/>'
-        for j in FINGER_JOINTS
-    )
-    sensors = "\n".join(f'<jointactuatorfrc name="{j}_torque" joint="{j}"/>' for j in FINGER_JOINTS)
-    palm_half = hand.palm_width / 2
-    hand_body = f"""
-<body name="hand" pos="0 0 {arm.flange / 2 + arm.palm_offset:g}" gravcomp="1">
-  <geom name="palm" type="capsule" fromto="{-palm_half:g} 0 -0.022 {palm_half:g} 0 -0.022" size="0.022"
-        class="robot"/>
-  <site name="P0" pos="{_f(pts[0])}" size="0.003" rgba="1 0 0 0.5"/>
-  {thumb}{f1}{f2}
-</body>"""
-    arm_chain = _arm_chain(arm, hand_body)
-    if object_mesh is None:
-        object_geoms = f"""
-      <geom name="object_box" type="box" size="0.03 0.03 0.1" class="env"{obj_bits} rgba="0.2 0.5 0.8 1"/>
-      <geom name="object_cyl" type="cylinder" size="0.001 0.001" class="env"{obj_bits} rgba="0.2 0.5 0.8 1"/>"""
-        asset = ""
-    else:
-        verts, faces = (np.asarray(a) for a in object_mesh)
-        asset = (
-            f'<mesh name="object_mesh" vertex="{_f(verts.reshape(-1))}" '
-            f'face="{" ".join(str(int(i)) for i in faces.reshape(-1))}"/>'
-        )
-        object_geoms = f"""
-      <geom name="object_mesh" type="mesh" mesh="object_mesh" class="env"{obj_bits} rgba="0.2 0.5 0.8 1"/>"""
-
-    def solid(k: int) -> str:
-        if not object_hits_obstacles:
-            return ""
-        return f"""
-      <geom name="obstacle{k}_solid" type="capsule" size="0.03 0.07" contype="0" conaffinity="8"
-            group="3" rgba="0.8 0.4 0.2 0"/>"""
-
-    obstacles = "\n".join(
-        f"""    <body name="obstacle{k}" mocap="true" pos="{5 + k:g} 0 {table_height + 0.1:g}">
-      <geom name="obstacle{k}" type="cylinder" size="0.03 0.1" class="obstacle" rgba="0.8 0.4 0.2 1"/>{solid(k)}
-    </body>"""
-        for k in range(num_obstacles)
-    )
+    arm_chain = _arm_chain(arm, _hand_body(hand, arm))
+    asset, object_geoms = _object_xml(object_mesh, obj_bits)
+    obstacles = _obstacles_xml(num_obstacles, table_height, object_hits_obstacles)
+    arm_act, hand_act, sensors = _actuators_xml(arm)
     return f"""
 <mujoco model="lwr4_pinch_hand">
   <compiler autolimits="true" angle="radian"/>

@@ -8,7 +8,7 @@ the execution with its traces, and every drawn geom's pose at each frame.
 The simulated world is built from what the planner believes (:func:`world_from_scene`): the
 target becomes a solid of its Gaussian's size standing on the table (a cylinder when its footprint
 is round, a box otherwise), each obstacle an immovable cylinder. The execution is
-:class:`sim.execute.Executor`'s (``record=True``); frames are computed on the host by MuJoCo C's
+:class:`sim.episode.Executor`'s (``record=True``); frames are computed on the host by MuJoCo C's
 kinematics from the recorded joint positions. The wait at the grasp pose until the attempts' time is
 up is cut from the timeline; ``cut_s`` says how much.
 """
@@ -25,9 +25,9 @@ import numpy as np
 
 import gaussgrasp as gg
 
-from .execute import PHASES, READY, ExecConfig, ExecParams
+from .config import executor_for
+from .episode import PHASE_NAMES, EpisodeConfig, EpisodeParams, Phase
 from .objects import ObjectSpec
-from .trials import executor_for
 from .world import (
     PARKED_X,
     TABLE_Z,
@@ -162,7 +162,7 @@ class Playback:
     finger_torque: np.ndarray
     """``(S, 3)``: thumb, finger1, finger2: the larger |filtered torque| of each finger's joints."""
     phase: np.ndarray
-    """``(S,)`` indices into :data:`sim.execute.PHASES`."""
+    """``(S,)`` indices into :data:`sim.episode.PHASE_NAMES`."""
     threshold: float
     sensing_phases: tuple[str, ...]
     success: bool
@@ -194,12 +194,12 @@ class Playback:
         return self.geom_pos[i], self.geom_wxyz[i]
 
     def phase_at(self, t: float) -> str:
-        """The execution's phase at ``t`` seconds: one of :data:`sim.execute.PHASES`, or 'pinch,
+        """The execution's phase at ``t`` seconds: one of :data:`sim.episode.PHASE_NAMES`, or 'pinch,
         lift, hold' after the attempts."""
         if t >= self.final_start_s:
             return "pinch, lift, hold"
         i = int(np.clip(np.searchsorted(self.step_time, t), 0, len(self.step_time) - 1))
-        return PHASES[int(self.phase[i])]
+        return PHASE_NAMES[int(self.phase[i])]
 
 
 def execute_scene(
@@ -207,8 +207,8 @@ def execute_scene(
     *,
     seed: int = 0,
     fps: float = 30.0,
-    config: ExecConfig | None = None,
-    params: ExecParams | None = None,
+    config: EpisodeConfig | None = None,
+    params: EpisodeParams | None = None,
 ) -> Playback:
     """Execute the grasp of ``scene``'s target in MJX (plan, approach with torque sensing,
     re-plans, pinch, lift, hold) in the world :func:`world_from_scene` builds, and keep it for
@@ -216,8 +216,8 @@ def execute_scene(
     execution program (minutes on a small CPU; cached in the process)."""
     if not fps > 0:
         raise ValueError(f"fps must be positive; got {fps}")
-    cfg = dataclasses.replace(config or ExecConfig(), record=True)
-    params = params or ExecParams.create()
+    cfg = dataclasses.replace(config or EpisodeConfig(), record=True)
+    params = params or EpisodeParams()
     _check_scene(scene)
     spec, yaw = _target_spec(scene.target, TABLE_Z)
     K = obstacle_slots(scene)
@@ -229,7 +229,7 @@ def execute_scene(
     n_att = ex.attempt_steps()
     used = int(out.attempts[0])
     keep = np.ones(tr["qpos"].shape[1], bool)
-    ready = np.flatnonzero(np.asarray(tr["phase"][0])[:n_att] == READY)
+    ready = np.flatnonzero(np.asarray(tr["phase"][0])[:n_att] == Phase.READY)
     if len(ready):  # the hand waits at the grasp pose until the pinch
         keep[ready[0] + 1 : n_att] = False
     # a world whose attempts ended early is paused (its state repeated) until the attempts'
@@ -280,7 +280,7 @@ def execute_scene(
         step_time=step_time,
         finger_torque=np.max(np.abs(filt.reshape(-1, 3, 2)), axis=2),
         phase=phase,
-        threshold=float(params.torque_threshold),
+        threshold=float(params.sensing.torque_threshold),
         sensing_phases=("via", "pre-grasp", "approach"),
         success=bool(out.success[0]),
         attempts=used,

@@ -1,7 +1,7 @@
 """Sec. VII's other scenes: the transport task's worlds and clearing a cluttered table.
 
 Transport (``run_trials(..., task='transport')``, ``benchmarks/transport.py``): the object is
-grasped as in Table I, then carried to a predefined place (``ExecParams.drop_position``) and put
+grasped as in Table I, then carried to a predefined place (``TransportParams.drop_position``) and put
 down; one or two obstacle cylinders stand on the way between the object and the place
 (:func:`transport_worlds`). The camera sees them; the vector field steers the palm, the fingers
 and the carried object around them. Reported: put down at the place, and contact with an obstacle
@@ -27,6 +27,8 @@ import numpy as np
 
 import gaussgrasp as gg
 
+from .config import TrialConfig, check_seed, executor_for
+from .episode import EpisodeConfig, EpisodeParams
 from .objects import ObjectSpec
 from .world import (
     TABLE_Z,
@@ -53,6 +55,16 @@ __all__ = [
 DROP_POSITION = (-0.25, -0.05, TABLE_Z)
 """The transport task's place, metres, world frame: left of the objects' region, toward the arm's
 home (the arm reaches it holding a side grasp)."""
+
+
+def transport_config(**changes: Any) -> TrialConfig:
+    """The transport task's :class:`sim.TrialConfig`: 5 s of carrying to :data:`DROP_POSITION`
+    (unless ``changes``, fields of the config, say otherwise)."""
+    params = changes.pop("params", EpisodeParams())
+    if params.transport.drop_position == EpisodeParams().transport.drop_position:
+        params = params.replace(**{"transport.drop_position": tuple(DROP_POSITION)})
+    episode = changes.pop("episode", EpisodeConfig(transport_time=5.0))
+    return TrialConfig(task="transport", episode=episode, params=params, **changes)
 
 
 def transport_worlds(
@@ -275,38 +287,9 @@ def _clearing_worlds(model, specs, target, poses, present, rng, opts) -> Worlds:
     return with_layout(w, q, mocap, size, rbound, gg.Scene.stack(scenes))
 
 
-def clear_tables(
-    num_scenes: int,
-    objects_per_scene: int = 4,
-    *,
-    seed: int,
-    passes: int = 2,
-    objects: Sequence[str] = CLEARING_OBJECTS,
-    progress: bool = False,
-    **options: Any,
-) -> ClearingResults:
-    """Clear ``num_scenes`` random cluttered tables of ``objects_per_scene`` objects each (drawn
-    from ``objects``, cylinders only), all scenes at once on the device.
-
-    Each step, every scene picks its front-most object (nearest the robot) that is still on the
-    table and has been tried fewer than ``passes`` times: the head camera captures the table,
-    ``perceive_frames`` finds the objects, the one at that object's place is the target and the
-    rest obstacles, the planner plans and the arm executes (Sec. VI, with felt-contact re-plans).
-    A held object leaves the table; a failed one stays where it ended up (a knocked-over object
-    is, while another is picked, an upright cylinder of its footprint there). Steps go on until no
-    scene has an object left to try. ``options``: fields of :class:`sim.execute.ExecConfig`,
-    :meth:`sim.execute.ExecParams.create` and :class:`sim.camera.CameraOptions` (as
-    ``run_trials`` takes them)."""
-    from .camera import perceive_worlds
+def _clearing_args(num_scenes, objects_per_scene, seed, passes, objects, config):
+    """:func:`clear_tables`' arguments checked: ``(pool of ObjectSpec, TrialConfig)``."""
     from .objects import resolve_objects
-    from .trials import (
-        _FIELDS_CAMERA,
-        _FIELDS_CONFIG,
-        _FIELDS_PARAMS,
-        _execution_options,
-        check_seed,
-        executor_for,
-    )
 
     check_seed(seed)
     if not isinstance(num_scenes, (int, np.integer)) or num_scenes < 1:
@@ -323,17 +306,45 @@ def clear_tables(
         raise ValueError(
             f"objects_per_scene={objects_per_scene} > {len(pool)} objects to draw from"
         )
-    unknown = set(options) - _FIELDS_CONFIG - _FIELDS_PARAMS - _FIELDS_CAMERA - {"vectorize"}
-    if unknown:
-        raise TypeError(f"unknown option(s) {sorted(unknown)}")
+    cfg = TrialConfig() if config is None else config
+    if not isinstance(cfg, TrialConfig):
+        raise TypeError(f"config must be a sim.TrialConfig; got {type(cfg).__name__}")
+    return pool, cfg
+
+
+def clear_tables(
+    num_scenes: int,
+    objects_per_scene: int = 4,
+    *,
+    seed: int,
+    passes: int = 2,
+    objects: Sequence[str] = CLEARING_OBJECTS,
+    progress: bool = False,
+    config: TrialConfig | None = None,
+) -> ClearingResults:
+    """Clear ``num_scenes`` random cluttered tables of ``objects_per_scene`` objects each (drawn
+    from ``objects``, cylinders only), all scenes at once on the device.
+
+    Each step, every scene picks its front-most object (nearest the robot) that is still on the
+    table and has been tried fewer than ``passes`` times: the head camera captures the table,
+    ``perceive_frames`` finds the objects, the one at that object's place is the target and the
+    rest obstacles, the planner plans and the arm executes (Sec. VI, with felt-contact re-plans).
+    A held object leaves the table; a failed one stays where it ended up (a knocked-over object
+    is, while another is picked, an upright cylinder of its footprint there). Steps go on until no
+    scene has an object left to try. ``config``: the episode's shape and numbers, the camera
+    and ``vectorize`` of a :class:`sim.TrialConfig` (its world options are the clearing's own:
+    the closed loop, an obstacle slot for every other object)."""
+    from .camera import perceive_worlds
+
+    pool, cfg = _clearing_args(num_scenes, objects_per_scene, seed, passes, objects, config)
     t0 = time.perf_counter()
     rng = np.random.default_rng(seed)
     key = jax.random.key(seed)
-    vectorize = options.pop("vectorize", "auto")
     K = max(3, objects_per_scene - 1)
     wopts = WorldOptions(perception="tof", num_obstacles=K)
-    config, params, camera_opts = _execution_options(options, wopts)
-    ex = executor_for(pool[0], config, vectorize, K)
+    camera_opts = dataclasses.replace(cfg.camera, calibration_deg=wopts.calibration_deg)
+    params = cfg.params
+    ex = executor_for(pool[0], cfg.episode, cfg.vectorize, K)
     n, m = int(num_scenes), int(objects_per_scene)
     specs = [[pool[j] for j in rng.choice(len(pool), m, replace=False)] for _ in range(n)]
     poses = np.zeros((n, m, 7))
@@ -390,5 +401,5 @@ def clear_tables(
         seed=int(seed),
         wall_time_s=time.perf_counter() - t0,
         device=str(jax.devices()[0].device_kind),
-        options={k: v for k, v in options.items() if isinstance(v, (int, float, bool, str))},
+        options=dataclasses.asdict(cfg.episode),
     )

@@ -33,6 +33,7 @@ from jaxtyping import Array, Bool, Float
 import gaussgrasp as gg
 from gaussgrasp.types import pytree_dataclass
 
+from . import control
 from .objects import ObjectSpec
 
 __all__ = [
@@ -232,12 +233,9 @@ def _place(rng, centre, r_target, r_obs, direction_range, gap, others, free=None
 
 
 def home_qpos(model: mujoco.MjModel) -> np.ndarray:
-    """The arm's 7 home joints (``sim.execute.start_configurations``'s first: where every trial
-    starts)."""
-    from . import control
-    from .execute import start_configurations
-
-    return start_configurations(control.ArmKinematics.from_model(model))[0]
+    """The arm's 7 home joints (:func:`sim.control.start_configurations`' first: where every
+    trial starts)."""
+    return control.start_configurations(control.ArmKinematics.from_model(model))[0]
 
 
 class HomeClearance:
@@ -271,6 +269,101 @@ class HomeClearance:
         return all(mujoco.mj_geomDistance(m, d, g, r, c, None) >= c for r in self.robot)
 
 
+def _object_geoms(model: mujoco.MjModel, K: int) -> dict[str, int]:
+    """The object's geoms by name; a model with fewer than ``K`` obstacle geoms is an error."""
+    have = sum(
+        mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"obstacle{k}") >= 0 for k in range(K)
+    )
+    if have < K:
+        raise ValueError(
+            f"WorldOptions.num_obstacles={K} but the model has {have} obstacle geoms: "
+            f"build it with arm_hand_model(num_obstacles={K})"
+        )
+    return {
+        name: model.geom(name).id
+        for name in ["object_box", "object_cyl", "object_mesh"]
+        if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name) >= 0
+    }
+
+
+def _size_object(spec: ObjectSpec, gid: dict[str, int], size, rbound) -> None:
+    """One world's object geoms sized as ``spec`` (``size``, ``rbound``: that world's rows; the
+    primitive model's unused twin shrunk inside it)."""
+    wd, dp, h = spec.size_m
+    if spec.shape == "box":
+        size[gid["object_box"]] = [wd / 2, dp / 2, h / 2]
+        size[gid["object_cyl"]] = [0.001, 0.001, 0.0]
+        rbound[gid["object_box"]] = math.sqrt(wd * wd + dp * dp + h * h) / 2
+        rbound[gid["object_cyl"]] = 0.0015
+    elif spec.shape == "cylinder":
+        size[gid["object_cyl"]] = [wd / 2, h / 2, 0.0]
+        size[gid["object_box"]] = [0.001, 0.001, 0.001]
+        rbound[gid["object_cyl"]] = math.sqrt(wd * wd / 4 + h * h / 4)
+        rbound[gid["object_box"]] = 0.0018
+
+
+def _draw_obstacles(
+    rng, opts: WorldOptions, obs_gid, check, mocap, size, rbound, centre, r_t, R_cal
+):
+    """One world's obstacles (written into ``mocap``, ``size``, ``rbound``): one hidden behind
+    the target (maybe), then visible ones around it. Returns their true and estimated Gaussians,
+    which are hidden, and whether a draw was made again (``check``: :class:`HomeClearance` or
+    None)."""
+    K = opts.num_obstacles
+    view = centre[:2] - CAMERA_POS[:2]
+    view_ang = math.atan2(view[1], view[0])
+    placed: list[tuple[np.ndarray, float]] = []
+    true_m, true_c, est_m, est_c, hid = [], [], [], [], np.zeros(K, bool)
+    redrawn = False
+    n_vis = int(rng.integers(0, opts.max_visible + 1))
+    want_hidden = rng.uniform() < opts.p_hidden
+    for k in range(K):
+        is_hidden = k == 0 and want_hidden
+        active = is_hidden or (1 <= k <= n_vis)
+        park_obstacle(mocap, size, rbound, obs_gid[k], k)
+        if not active:
+            continue
+        r_o = rng.uniform(0.025, 0.045)
+        h_o = rng.uniform(0.08, 0.22)
+        if is_hidden:
+            rng_dir = (view_ang - 0.9, view_ang + 0.9)
+            gap = (0.005, 0.04)
+        else:
+            rng_dir = (view_ang + 1.0, view_ang + 2 * math.pi - 1.0)
+            gap = (0.02, 0.10)
+        p = _place(rng, centre, r_t, r_o, rng_dir, gap, placed)
+        if p is not None and check is not None and not check(p, r_o, h_o):
+            redrawn = True  # from a stream of its own (see sample_worlds)
+            sub = np.random.default_rng(zlib.crc32(np.asarray(p).tobytes()))
+            free = lambda xy, r_o=r_o, h_o=h_o: check(xy, r_o, h_o)  # noqa: E731
+            p = _place(sub, centre, r_t, r_o, rng_dir, gap, placed, free)
+        if p is None:
+            continue  # stays parked
+        placed.append((p, r_o))
+        place_obstacle(mocap, size, rbound, obs_gid[k], k, p, r_o, h_o)
+        m_true = mocap[k].copy()
+        c_true = np.diag([r_o * r_o / 4, r_o * r_o / 4, h_o * h_o / 12])
+        true_m.append(m_true)
+        true_c.append(c_true)
+        if is_hidden:
+            hid[k] = True
+        else:
+            m_est, c_est = front_view_estimate(m_true, c_true, rng, opts, R_cal)
+            est_m.append(m_est)
+            est_c.append(c_est)
+    return true_m, true_c, est_m, est_c, hid, redrawn
+
+
+def _stack_scenes(targets, obstacles) -> gg.Scene:
+    """``Scene.create`` of each world's ``(mean, cov)`` target and obstacle lists, stacked."""
+    return gg.Scene.stack(
+        [
+            gg.Scene.create(tm, tc, np.reshape(om, (-1, 3)), np.reshape(oc, (-1, 3, 3)), TABLE_Z)
+            for (tm, tc), (om, oc) in zip(targets, obstacles, strict=True)
+        ]
+    )
+
+
 def sample_worlds(
     model: mujoco.MjModel,
     specs: list[ObjectSpec],
@@ -281,29 +374,18 @@ def sample_worlds(
     """One randomized world per entry of ``object_index`` (indices into ``specs``)."""
     n = len(object_index)
     K = opts.num_obstacles
-    have = sum(
-        mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"obstacle{k}") >= 0 for k in range(K)
-    )
-    if have < K:
-        raise ValueError(
-            f"WorldOptions.num_obstacles={K} but the model has {have} obstacle geoms: "
-            f"build it with arm_hand_model(num_obstacles={K})"
-        )
-    gid = {
-        name: model.geom(name).id
-        for name in ["object_box", "object_cyl", "object_mesh"]
-        if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name) >= 0
-    }
+    gid = _object_geoms(model, K)
     obs_gid = [obstacle_geoms(model, k) for k in range(K)]
     home = HomeClearance(model, opts.home_clearance) if opts.home_clearance >= 0 else None
     bid = model.body("object").id
-    geom_size = np.repeat(model.geom_size[None], n, 0).astype(np.float64)
-    geom_rbound = np.repeat(model.geom_rbound[None], n, 0).astype(np.float64)
-    geom_friction = np.repeat(model.geom_friction[None], n, 0).astype(np.float64)
-    body_mass = np.repeat(model.body_mass[None], n, 0).astype(np.float64)
-    body_inertia = np.repeat(model.body_inertia[None], n, 0).astype(np.float64)
-    body_invweight0 = np.repeat(model.body_invweight0[None], n, 0).astype(np.float64)
-    dof_invweight0 = np.repeat(model.dof_invweight0[None], n, 0).astype(np.float64)
+    per_world = lambda a: np.repeat(a[None], n, 0).astype(np.float64)  # noqa: E731
+    geom_size, geom_rbound = per_world(model.geom_size), per_world(model.geom_rbound)
+    geom_friction, body_mass = per_world(model.geom_friction), per_world(model.body_mass)
+    body_inertia = per_world(model.body_inertia)
+    body_invweight0, dof_invweight0 = (
+        per_world(model.body_invweight0),
+        per_world(model.dof_invweight0),
+    )
     const_cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
     object_qpos = np.zeros((n, 7))
     mocap_pos = np.zeros((n, K, 3))
@@ -315,22 +397,13 @@ def sample_worlds(
             raise ValueError(f"{spec.name}: a mesh object needs a model built with its mesh")
         if spec.shape != "mesh" and "object_box" not in gid:
             raise ValueError(f"{spec.name}: a primitive object needs the primitive model")
-        wd, dp, h = spec.size_m
+        h = spec.size_m[2]
         x, y = rng.uniform(*opts.region_x), rng.uniform(*opts.region_y)
         yaw = rng.uniform(-math.pi, math.pi) if spec.shape != "cylinder" else 0.0
         centre = np.array([x, y, TABLE_Z + h / 2 + 0.0005])
         object_qpos[w] = [*centre, math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
         fr = spec.friction * rng.uniform(*opts.friction_scale)
-        if spec.shape == "box":
-            geom_size[w, gid["object_box"]] = [wd / 2, dp / 2, h / 2]
-            geom_size[w, gid["object_cyl"]] = [0.001, 0.001, 0.0]
-            geom_rbound[w, gid["object_box"]] = math.sqrt(wd * wd + dp * dp + h * h) / 2
-            geom_rbound[w, gid["object_cyl"]] = 0.0015
-        elif spec.shape == "cylinder":
-            geom_size[w, gid["object_cyl"]] = [wd / 2, h / 2, 0.0]
-            geom_size[w, gid["object_box"]] = [0.001, 0.001, 0.001]
-            geom_rbound[w, gid["object_cyl"]] = math.sqrt(wd * wd / 4 + h * h / 4)
-            geom_rbound[w, gid["object_box"]] = 0.0018
+        _size_object(spec, gid, geom_size[w], geom_rbound[w])
         for g in gid.values():
             geom_friction[w, g, 0] = fr
         body_mass[w, bid] = spec.mass
@@ -345,81 +418,23 @@ def sample_worlds(
         body_invweight0[w], dof_invweight0[w] = const_cache[si]
         true_cov = spec.covariance(yaw)
         R_cal = random_rotation(rng, opts.calibration_deg)
-        # obstacles: one hidden behind the target (maybe), then visible ones around it
-
-        def obstacles(check, mocap, size, rbound, centre=centre, r_t=spec.radius, R_cal=R_cal):
-            """The world's obstacles (written into ``mocap``, ``size``, ``rbound``): their true
-            and estimated Gaussians, which are hidden, and whether a draw was made again
-            (``check``: :class:`HomeClearance` or None)."""
-            view = centre[:2] - CAMERA_POS[:2]
-            view_ang = math.atan2(view[1], view[0])
-            placed: list[tuple[np.ndarray, float]] = []
-            true_m, true_c, est_m, est_c, hid = [], [], [], [], np.zeros(K, bool)
-            redrawn = False
-            n_vis = int(rng.integers(0, opts.max_visible + 1))
-            want_hidden = rng.uniform() < opts.p_hidden
-            for k in range(K):
-                is_hidden = k == 0 and want_hidden
-                active = is_hidden or (1 <= k <= n_vis)
-                park_obstacle(mocap, size, rbound, obs_gid[k], k)
-                if not active:
-                    continue
-                r_o = rng.uniform(0.025, 0.045)
-                h_o = rng.uniform(0.08, 0.22)
-                if is_hidden:
-                    rng_dir = (view_ang - 0.9, view_ang + 0.9)
-                    gap = (0.005, 0.04)
-                else:
-                    rng_dir = (view_ang + 1.0, view_ang + 2 * math.pi - 1.0)
-                    gap = (0.02, 0.10)
-                p = _place(rng, centre, r_t, r_o, rng_dir, gap, placed)
-                if p is not None and check is not None and not check(p, r_o, h_o):
-                    redrawn = True  # from a stream of its own (see below)
-                    sub = np.random.default_rng(zlib.crc32(np.asarray(p).tobytes()))
-                    free = lambda xy, r_o=r_o, h_o=h_o: check(xy, r_o, h_o)  # noqa: E731
-                    p = _place(sub, centre, r_t, r_o, rng_dir, gap, placed, free)
-                if p is None:
-                    continue  # stays parked
-                placed.append((p, r_o))
-                place_obstacle(mocap, size, rbound, obs_gid[k], k, p, r_o, h_o)
-                m_true = mocap[k].copy()
-                c_true = np.diag([r_o * r_o / 4, r_o * r_o / 4, h_o * h_o / 12])
-                true_m.append(m_true)
-                true_c.append(c_true)
-                if is_hidden:
-                    hid[k] = True
-                else:
-                    m_est, c_est = front_view_estimate(m_true, c_true, rng, opts, R_cal)
-                    est_m.append(m_est)
-                    est_c.append(c_est)
-            return true_m, true_c, est_m, est_c, hid, redrawn
-
+        where = (centre, spec.radius, R_cal)
         state = copy.deepcopy(rng.bit_generator.state)
-        obs_true_m, obs_true_c, obs_means, obs_covs, hidden[w], redrawn = obstacles(
-            home, mocap_pos[w], geom_size[w], geom_rbound[w]
+        obs_true_m, obs_true_c, obs_means, obs_covs, hidden[w], redrawn = _draw_obstacles(
+            rng, opts, obs_gid, home, mocap_pos[w], geom_size[w], geom_rbound[w], *where
         )
         if redrawn:  # the stream goes on as if drawn unchecked: the other worlds stay the same
             rng.bit_generator.state = state
-            obstacles(None, mocap_pos[w].copy(), geom_size[w].copy(), geom_rbound[w].copy())
+            unchecked = (mocap_pos[w].copy(), geom_size[w].copy(), geom_rbound[w].copy())
+            _draw_obstacles(rng, opts, obs_gid, None, *unchecked, *where)
         m_est, c_est = front_view_estimate(centre, true_cov, rng, opts, R_cal)
         est_t.append((m_est, c_est))
         true_t.append((centre, true_cov))
         est_o.append((obs_means, obs_covs))
         true_o.append((obs_true_m, obs_true_c))
-
-    def scenes(targets, obstacles):
-        return gg.Scene.stack(
-            [
-                gg.Scene.create(
-                    tm, tc, np.reshape(om, (-1, 3)), np.reshape(oc, (-1, 3, 3)), TABLE_Z
-                )
-                for (tm, tc), (om, oc) in zip(targets, obstacles, strict=True)
-            ]
-        )
-
-    true_scene = scenes(true_t, true_o)
+    true_scene = _stack_scenes(true_t, true_o)
     # 'exact' perception knows every object, the occluded one included
-    scene = true_scene if opts.perception == "exact" else scenes(est_t, est_o)  # 'tof': see above
+    scene = true_scene if opts.perception == "exact" else _stack_scenes(est_t, est_o)
     f32 = lambda a: jnp.asarray(a, jnp.float32)  # noqa: E731
     return Worlds(
         geom_size=f32(geom_size),

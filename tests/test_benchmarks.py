@@ -28,12 +28,15 @@ def test_diagnose_rejects_bad_arguments_before_running(capsys):
     capsys.readouterr()  # what importing printed (mujoco.mjx's note on the missing warp)
     with pytest.raises(SystemExit, match="unknown object 'Salt shakr'"):
         diagnose.diagnose(diagnose.Args(objects=("Salt shakr",)))
-    with pytest.raises(SystemExit, match="'torque_treshold=0.1'.*NAME=NUMBER.*torque_threshold"):
-        diagnose.diagnose(diagnose.Args(param=("torque_treshold=0.1",)))
+    with pytest.raises(SystemExit, match="'sensing.torque_treshold=0.1'.*did you mean sensing.t"):
+        diagnose.diagnose(diagnose.Args(param=("sensing.torque_treshold=0.1",)))
+    # a name without its group: the path it means
+    with pytest.raises(SystemExit, match="did you mean sensing.torque_threshold\\?"):
+        diagnose.diagnose(diagnose.Args(param=("torque_threshold=0.1",)))
     with pytest.raises(SystemExit, match="'abc' is not a number"):
-        diagnose.diagnose(diagnose.Args(param=("torque_threshold=abc",)))
+        diagnose.diagnose(diagnose.Args(param=("sensing.torque_threshold=abc",)))
     with pytest.raises(SystemExit, match="torque_threshold must be positive"):
-        diagnose.diagnose(diagnose.Args(param=("torque_threshold=0",)))
+        diagnose.diagnose(diagnose.Args(param=("sensing.torque_threshold=0",)))
     with pytest.raises(SystemExit, match="--trials must be at least 1"):
         diagnose.diagnose(diagnose.Args(trials=0))
     with pytest.raises(SystemExit, match="--rounds must be at least 1"):
@@ -46,22 +49,20 @@ def test_diagnose_rejects_bad_arguments_before_running(capsys):
 def test_diagnose_overrides_reach_the_execution_parameters():
     from benchmarks import diagnose
 
-    p = diagnose.parse_params(("torque_threshold=0.05", "via_height=0.08"))
-    assert float(p.torque_threshold) == pytest.approx(0.05)
-    assert float(p.via_height) == pytest.approx(0.08)
-    assert float(diagnose.parse_params(()).torque_threshold) == pytest.approx(
-        float(diagnose.ExecParams.create().torque_threshold)
-    )
+    p = diagnose.parse_params(("sensing.torque_threshold=0.05", "transit.via_height=0.08"))
+    assert p.sensing.torque_threshold == pytest.approx(0.05)
+    assert p.transit.via_height == pytest.approx(0.08)
+    default = diagnose.EpisodeParams()
+    assert diagnose.parse_params(()) == default
+    # a switch by 0 or 1, an integer as an integer
+    q = diagnose.parse_params(("contact.expected_contacts=0", "grip.hold_step_factor=2", "retry=0"))
+    assert q.contact.expected_contacts is False and q.retry is False
+    assert q.grip.hold_step_factor == 2 and isinstance(q.grip.hold_step_factor, int)
     # control.NAME: the vector field's numbers, the others at their defaults
-    c = diagnose.parse_params(("control.repel_margin=0.06", "target_margin=0.05"))
-    default = diagnose.ExecParams.create()
+    c = diagnose.parse_params(("control.repel_margin=0.06", "contact.target_margin=0.05"))
     assert float(c.control.repel_margin) == pytest.approx(0.06)
-    assert float(c.target_margin) == pytest.approx(0.05)
+    assert c.contact.target_margin == pytest.approx(0.05)
     assert float(c.control.repel_gain) == pytest.approx(float(default.control.repel_gain))
-    with pytest.raises(SystemExit, match="control.repel_margn"):
-        diagnose.parse_params(("control.repel_margn=0.06",))
-    with pytest.raises(SystemExit, match="repel_margin"):
-        diagnose.parse_params(("control.repel_margin=-1",))
     # a pair with a comma (cost.delta_range), the other cost options at their defaults
     d = diagnose.parse_params(("cost.delta_range=0.03,0.1",))
     assert float(d.search.cost.delta_min) == pytest.approx(0.03)
@@ -69,18 +70,29 @@ def test_diagnose_overrides_reach_the_execution_parameters():
     assert float(d.search.cost.delta_charge) == pytest.approx(
         float(default.search.cost.delta_charge)
     )
-    with pytest.raises(SystemExit, match="cost.delta_range takes numbers joined by commas"):
-        diagnose.parse_params(("cost.delta_range=0.1",))
-    with pytest.raises(SystemExit, match="torque_threshold takes one number"):
-        diagnose.parse_params(("torque_threshold=0.05,0.1",))
-    with pytest.raises(SystemExit, match="delta_range must satisfy"):
-        diagnose.parse_params(("cost.delta_range=0.2,0.1",))
+    # the pre-grasp distance moves the cost's approach with it
+    a = diagnose.parse_params(("approach.pre_distance=0.1",))
+    assert float(a.search.cost.approach_distance) == pytest.approx(0.1)
+    # each bad one is a SystemExit that names it
+    for item, match in (
+        ("control.repel_margn=0.06", "control.repel_margn"),
+        ("control.repel_margin=-1", "repel_margin"),
+        ("cost.delta_range=0.1", "cost.delta_range takes numbers joined by commas"),
+        ("sensing.torque_threshold=0.05,0.1", "torque_threshold takes one number"),
+        ("sensing.torque_threshold=0", "torque_threshold must be positive"),
+        ("cost.delta_range=0.2,0.1", "delta_range must satisfy"),
+    ):
+        with pytest.raises(SystemExit, match=match):
+            diagnose.parse_params((item,))
 
 
 def test_table1_rejects_a_bad_param_before_running(tmp_path: Path):
-    with pytest.raises(SystemExit, match="'target_margn=0.08'.*NAME=NUMBER"):
+    with pytest.raises(SystemExit, match="'contact.target_margn=0.08'.*PATH=NUMBER"):
         table1.main(
-            trials=1, objects=("Sponge",), param=("target_margn=0.08",), json=tmp_path / "t.json"
+            trials=1,
+            objects=("Sponge",),
+            param=("contact.target_margn=0.08",),
+            json=tmp_path / "t.json",
         )
     with pytest.raises(SystemExit, match="--p-hidden must be in"):
         table1.main(trials=1, objects=("Sponge",), p_hidden=1.5, json=tmp_path / "t.json")
@@ -122,20 +134,25 @@ def test_table1_writes_a_control_param_as_its_number(tmp_path: Path, monkeypatch
     table1.main(
         trials=1,
         objects=("Sponge",),
-        param=("control.repel_margin=0.06", "target_margin=0.07", "cost.obstacle_weight=3"),
+        param=(
+            "control.repel_margin=0.06",
+            "contact.target_margin=0.07",
+            "cost.obstacle_weight=3",
+        ),
         p_hidden=1.0,
         json=out,
     )
-    assert float(seen["control_params"].repel_margin) == pytest.approx(0.06)
-    assert seen["target_margin"] == pytest.approx(0.07)
-    # cost.*: the planner's search with that cost option, the rest ExecParams' default search
-    assert float(seen["search"].cost.obstacle_weight) == pytest.approx(3.0)
-    assert float(seen["search"].cost.approach_distance) == pytest.approx(0.13)
-    assert seen["p_hidden"] == 1.0
+    p = seen["config"].params
+    assert float(p.control.repel_margin) == pytest.approx(0.06)
+    assert p.contact.target_margin == pytest.approx(0.07)
+    # cost.*: the planner's search with that cost option, the rest the default search's
+    assert float(p.search.cost.obstacle_weight) == pytest.approx(3.0)
+    assert float(p.search.cost.approach_distance) == pytest.approx(0.13)
+    assert seen["config"].world.p_hidden == 1.0
     doc = json.loads(out.read_text())
     assert doc["params"] == {
         "control.repel_margin": 0.06,
-        "target_margin": 0.07,
+        "contact.target_margin": 0.07,
         "cost.obstacle_weight": 3.0,
     }
     assert doc["p_hidden"] == 1.0
@@ -250,8 +267,6 @@ def test_diagnose_like_table1_runs_the_trials_table1_runs(tmp_path: Path, monkey
 
     import sim
     from benchmarks import diagnose
-    from sim.trials import _FIELDS_WORLD, _execution_options
-    from sim.world import WorldOptions
 
     calls = []
 
@@ -260,7 +275,7 @@ def test_diagnose_like_table1_runs_the_trials_table1_runs(tmp_path: Path, monkey
         return _one_lifted_sponge()
 
     monkeypatch.setattr(sim, "run_trials", fake_run_trials)
-    param = ("target_margin=0.07", "control.repel_margin=0.06")
+    param = ("contact.target_margin=0.07", "control.repel_margin=0.06")
     table1.main(trials=3, seed=5, p_hidden=0.7, param=param, json=tmp_path / "t.json")
     diagnose.diagnose(
         diagnose.Args(
@@ -274,36 +289,27 @@ def test_diagnose_like_table1_runs_the_trials_table1_runs(tmp_path: Path, monkey
     )
     (obj_t, n_t, kw_t), (obj_d, n_d, kw_d) = calls
     assert (obj_t, n_t, kw_t["seed"]) == (obj_d, n_d, kw_d["seed"]) == ("table1", 3, 5)
-    assert kw_d["record"] is True and callable(kw_d["on_round"])
-
-    def resolved(kw):  # as run_trials resolves its options
-        kw = {"perception": "tof", **kw}
-        rest = {
-            k: kw.pop(k, d)
-            for k, d in (
-                ("rounds", 1),
-                ("remember_contacts", False),
-                ("task", "grasp"),
-                ("vectorize", "auto"),
-                ("batch_size", None),
-                ("retry", True),
-            )
-        }
-        kw.pop("seed"), kw.pop("record", None), kw.pop("on_round", None)
-        wopts = WorldOptions(**{k: v for k, v in kw.items() if k in _FIELDS_WORLD})
-        config, params, camera = _execution_options(kw, wopts, retry=rest["retry"])
-        return rest, wopts, config, params, camera
-
-    (r_t, w_t, c_t, p_t, cam_t), (r_d, w_d, c_d, p_d, cam_d) = resolved(kw_t), resolved(kw_d)
-    assert r_t == r_d and r_t["rounds"] == 2
-    assert w_t == w_d and w_t.p_hidden == pytest.approx(0.7)
-    # the same config but for the hold: table1.py's in 1/120 s steps, the recorded one 1/240 s
-    assert (c_t.hold_step_factor, c_d.hold_step_factor) == (2, 1)
-    assert dataclasses.replace(c_t, hold_step_factor=1) == c_d and cam_t == cam_d
-    for a, b in zip(jax.tree.leaves(p_t), jax.tree.leaves(p_d), strict=True):
+    c_t, c_d = kw_t["config"], kw_d["config"]
+    assert c_d.episode.record is True and callable(kw_d["on_round"])
+    assert c_t.rounds == c_d.rounds == 2
+    assert (c_t.remember_contacts, c_t.task, c_t.vectorize) == (
+        c_d.remember_contacts,
+        c_d.task,
+        c_d.vectorize,
+    )
+    assert c_t.world == c_d.world and c_t.world.p_hidden == pytest.approx(0.7)
+    assert c_t.camera == c_d.camera
+    assert kw_t.get("batch_size") == kw_d.get("batch_size")
+    # the same episode but for the recording, and the hold: table1.py's in 1/120 s steps, the
+    # recorded one in 1/240 s
+    assert dataclasses.replace(c_t.episode, record=True) == c_d.episode
+    hold = lambda c: c.params.grip.hold_step_factor  # noqa: E731
+    assert (hold(c_t), hold(c_d)) == (2, 1)
+    p_t = c_t.params.replace(**{"grip.hold_step_factor": 1})
+    for a, b in zip(jax.tree.leaves(p_t), jax.tree.leaves(c_d.params), strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
-    assert float(p_d.target_margin) == pytest.approx(0.07)
-    assert float(p_d.control.repel_margin) == pytest.approx(0.06)
+    assert c_d.params.contact.target_margin == pytest.approx(0.07)
+    assert float(c_d.params.control.repel_margin) == pytest.approx(0.06)
 
 
 def _one_lifted_sponge():

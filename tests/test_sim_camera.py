@@ -9,6 +9,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from gaussgrasp import single_view as sv
 from gaussgrasp.perception import correct_front_view as correct_np
 from sim import camera, tof
 from sim.models import arm_hand_model
@@ -74,7 +75,7 @@ def test_front_view_correction_matches_host():
     cov[4] += np.diag([0.0, 1e-3, 0.0])
     sensor, up = np.array([0.0, -0.95, 1.55]), np.array([0.01, 0.02, 1.0])
     m_ref, c_ref = correct_np(mean, cov, sensor, up)
-    m, c = camera.correct_front_view(mean, cov, sensor, up)
+    m, c = sv.correct_front_view(mean, cov, sensor, up)
     np.testing.assert_allclose(np.asarray(m), m_ref, atol=1e-6)
     np.testing.assert_allclose(np.asarray(c), c_ref, atol=1e-8)
     assert not np.allclose(m_ref[:4], mean[:4])  # the correction did something
@@ -124,8 +125,8 @@ def test_a_cluster_taken_for_an_unseen_target_is_the_wrong_object(setup):
     MuJoCo C's ``mj_multiRay`` geom ids from the same camera poses; then the same world with its
     object sunk under the table and an obstacle 5 cm beside where it was: the obstacle's cluster
     is taken for the target (within ``target_radius``) with none of the target's pixels, the
-    'wrong object' of ``sim.trials.failure_reasons_of``."""
-    from sim.trials import failure_reasons_of
+    'wrong object' of ``sim.results.failure_reasons_of``."""
+    from sim.results import failure_reasons_of
     from sim.world import TABLE_Z, place_obstacle
 
     model, _, worlds, _ = setup
@@ -211,9 +212,7 @@ def test_levelling_undoes_a_tilt_about_the_camera():
         off_t = -n_t @ p0
         f32 = lambda a: jax.numpy.asarray(a, jax.numpy.float32)  # noqa: E731
         with jax.numpy_rank_promotion("allow"):
-            m2, c2, n2, o2 = camera._level(
-                f32(mean_t), f32(cov_t), f32(n_t[None]), f32([off_t]), f32(t)
-            )
+            m2, c2, n2, o2 = sv.level(f32(mean_t), f32(cov_t), f32(n_t[None]), f32([off_t]), f32(t))
         np.testing.assert_allclose(np.asarray(m2), mean, atol=2e-5)
         np.testing.assert_allclose(np.asarray(c2), cov, atol=1e-6)
         np.testing.assert_allclose(np.asarray(n2[0]), n0, atol=1e-5)
@@ -259,11 +258,11 @@ def test_edge_yaw_recovers_a_turned_table_edge():
     for yaw in (-0.03, 0.0, 0.02, 0.035):
         Rz = np.array([[np.cos(yaw), -np.sin(yaw), 0], [np.sin(yaw), np.cos(yaw), 0], [0, 0, 1]])
         Q = c + (P - c) @ Rz.T
-        got, ok = camera._edge_yaw(jax.numpy.asarray(Q, jax.numpy.float32), jax.numpy.asarray(on))
+        got, ok = sv.edge_yaw(jax.numpy.asarray(Q, jax.numpy.float32), jax.numpy.asarray(on))
         assert bool(ok)
         assert abs(float(got) - yaw) < np.radians(0.25), (yaw, float(got))
     narrow = on & (np.abs(X) < 0.1)
-    _, ok = camera._edge_yaw(jax.numpy.asarray(P, jax.numpy.float32), jax.numpy.asarray(narrow))
+    _, ok = sv.edge_yaw(jax.numpy.asarray(P, jax.numpy.float32), jax.numpy.asarray(narrow))
     assert not bool(ok)
 
 

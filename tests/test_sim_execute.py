@@ -1,10 +1,11 @@
-"""Grasp execution in MJX (sim.execute, sim.run_trials): exact knowledge grasps every Table I
+"""Grasp execution in MJX (sim.episode, sim.run_trials): exact knowledge grasps every Table I
 object, a planted obstacle is felt by the finger that hits it and only then and the retry
 succeeds, a stalled transit (or one that turns away from the grasp) goes on in joint space (one
 stalled at the pre-grasp pose goes on to the approach), and
 long random batches stay finite.
 
-CPU-sized: every test uses the same two compiled programs (retry on / off) and batches of 4."""
+CPU-sized: every test uses the same compiled program (retry and every number are its
+arguments) and batches of 4."""
 
 import dataclasses
 import json
@@ -17,13 +18,32 @@ import pytest
 
 import gaussgrasp as gg
 import sim
-from sim.execute import ExecConfig, ExecParams
+from gaussgrasp.plan import way_in_clear
+from sim.config import executor_for
+from sim.episode import (
+    ContactRules,
+    EpisodeConfig,
+    EpisodeParams,
+    GripParams,
+    SensingParams,
+    TransitParams,
+)
+from sim.episode.contact import nearer_an_obstacle, on_table, on_target
+from sim.episode.params import as_arrays
+from sim.episode.replan import reach_seeds
+from sim.episode.transit import hand_floor, transit_floor
 from sim.objects import resolve_objects
-from sim.trials import executor_for, run_pending
+from sim.rounds import run_pending
 from sim.world import WorldOptions, sample_worlds
 
-CFG = dict(max_attempts=3, attempt_time=4.5, hold_time=1.0)
+CFG = EpisodeConfig(max_attempts=3, attempt_time=4.5, hold_time=1.0)
+P = EpisodeParams()
 BATCH = 4
+
+
+def _config(world: WorldOptions | None = None, **changes) -> sim.TrialConfig:
+    """The tests' run: ``CFG``'s episode, the closed loop unless ``world`` says otherwise."""
+    return sim.TrialConfig(world=world or WorldOptions(perception="tof"), episode=CFG, **changes)
 
 
 def test_exact_knowledge_grasps_every_table_i_object():
@@ -31,11 +51,8 @@ def test_exact_knowledge_grasps_every_table_i_object():
         "table1",
         1,
         seed=0,
-        perception="exact",
-        p_hidden=0.0,
-        max_visible=0,
         batch_size=BATCH,
-        **CFG,
+        config=_config(WorldOptions(perception="exact", p_hidden=0.0, max_visible=0)),
     )
     assert len(res) == 15
     failed = [o for o, s in zip(res.object, res.success, strict=True) if not s]
@@ -52,7 +69,7 @@ def test_exact_knowledge_grasps_every_table_i_object():
 
 @pytest.mark.parametrize("cone", ["elliptic", "pyramidal"])
 def test_normal_forces_hold_up_resting_bodies_as_mujoco_decodes_them(cone):
-    """``sim.execute.normal_forces`` (how hard the hand presses an obstacle): a 0.7 kg box and a
+    """``sim.episode.normal_forces`` (how hard the hand presses an obstacle): a 0.7 kg box and a
     0.2 kg sphere come to rest on a plane under MJX, and each body's contacts' normal forces add
     up to its weight, m g (Newton). On MuJoCo C's data of the same state (``mj_forward``: C's
     own solver) the same function reads what ``mj_contactForce`` decodes, contact by contact (the
@@ -60,7 +77,7 @@ def test_normal_forces_hold_up_resting_bodies_as_mujoco_decodes_them(cone):
     import mujoco
     from mujoco import mjx
 
-    from sim.execute import normal_forces
+    from sim.episode import normal_forces
 
     xml = f"""<mujoco><option timestep="0.004" cone="{cone}"/><worldbody>
       <geom name="floor" type="plane" size="1 1 .1"/>
@@ -104,15 +121,17 @@ def _planted(object_name: str, seed: int = 0):
     outcome as it is, and the world with a small obstacle the planner does not know about,
     centred where finger1's tip ends up. Returns ``(clear_outcome, planted, tip, spec)``."""
     spec = resolve_objects(object_name)[0]
-    ex = executor_for(spec, ExecConfig(retry=True, **CFG))
+    ex = executor_for(spec, CFG)
     opts = WorldOptions(perception="exact", p_hidden=0.0, max_visible=0)
     w = sample_worlds(ex.model, [spec], np.zeros(1, int), np.random.default_rng(seed), opts)
     w = jax.tree.map(lambda x: jnp.repeat(x, BATCH, axis=0), w)  # one world, 4 noise draws
     # finger1's tip at the grasp the executor chooses (its beta range and reach check) in the
     # clear world
-    out = jax.device_get(ex(w, ExecParams.create(expected_contacts=False), jax.random.key(0)))
+    out = jax.device_get(
+        ex(w, P.replace(**{"contact.expected_contacts": False}), jax.random.key(0))
+    )
     pos, R = np.asarray(out.grasp_position)[0, 0], np.asarray(out.grasp_rotation)[0, 0]
-    tip = pos + R @ np.asarray(ex.hand.points[8])
+    tip = pos + R @ np.asarray(ex.rig.hand.points[8])
     mocap = np.asarray(w.mocap_pos).copy()
     size = np.asarray(w.geom_size).copy()
     rb = np.asarray(w.geom_rbound).copy()
@@ -137,10 +156,10 @@ def test_only_the_chosen_worlds_run_each_as_in_the_whole_batch():
     in the order asked, equal the whole batch's for them (each world keeps its own key of the
     batch's); a bad choice is refused."""
     spec = resolve_objects("Soda can")[0]
-    ex = executor_for(spec, ExecConfig(retry=True, **CFG))
+    ex = executor_for(spec, CFG)
     opts = WorldOptions(perception="exact")
     w = sample_worlds(ex.model, [spec], np.zeros(3, int), np.random.default_rng(7), opts)
-    p, key = ExecParams.create(), jax.random.key(3)
+    p, key = P, jax.random.key(3)
     whole = jax.device_get(ex(w, p, key))
     part = jax.device_get(ex(w, p, key, only=[2, 0]))
     for name in ("success", "attempts", "collisions", "object_qpos", "grasp_position"):
@@ -164,9 +183,9 @@ def test_only_the_chosen_worlds_run_each_as_in_the_whole_batch():
 def test_planted_obstacle_is_felt_by_finger1_and_the_retry_succeeds(object_name):
     # the paper's rule (every felt contact is an obstacle): the planted obstacle stands where
     # finger1's tip ends, close enough to the target to pass for it under expected_contacts
-    params = ExecParams.create(expected_contacts=False)
+    params = P.replace(**{"contact.expected_contacts": False})
     out, planted, tip, spec = _planted(object_name)
-    ex = executor_for(spec, ExecConfig(retry=True, **CFG))
+    ex = executor_for(spec, CFG)
     assert np.all(out.collisions == 0), "a collision felt with nothing in the way"
     assert np.all(out.success)
     # nothing to touch but the target and the table (parked obstacles, far off, do not count)
@@ -191,8 +210,7 @@ def test_planted_obstacle_is_felt_by_finger1_and_the_retry_succeeds(object_name)
 
     # the blind grasp: the same config less the retries (the same compiled program: retry is an
     # argument of it; the blind world goes on to the pinch when it reaches the grasp pose)
-    blind = executor_for(spec, ExecConfig(retry=False, **CFG))
-    out_blind = jax.device_get(blind(planted, params, jax.random.key(0)))
+    out_blind = jax.device_get(ex(planted, params.replace(retry=False), jax.random.key(0)))
     assert np.all(out_blind.attempts == 1)
     assert np.all(out_blind.collisions >= 1)  # felt, but ignored
     # ... and pressed on: the blind hand touches the obstacle for longer than the one that backs
@@ -204,10 +222,10 @@ def test_planted_obstacle_is_felt_by_finger1_and_the_retry_succeeds(object_name)
     push, push_blind = np.asarray(out.obstacle_impulse), np.asarray(out_blind.obstacle_impulse)
     assert np.all(push > 0) and np.all(np.asarray(out.obstacle_peak_force) > 0), push
     assert np.all(push_blind > push), (push_blind, push)
-    # ExecParams.contact_oracle (the simulation's contacts tell the obstacle): under the default
+    # ContactRules.oracle (the simulation's contacts tell the obstacle): under the default
     # rule the planted obstacle, this close to the bottle, passes for the target; the oracle
     # feels it with finger1 all the same, and never the target with the others
-    oracle = jax.device_get(ex(planted, ExecParams.create(contact_oracle=True), jax.random.key(0)))
+    oracle = jax.device_get(ex(planted, P.replace(**{"contact.oracle": True}), jax.random.key(0)))
     fo = np.asarray(oracle.finger_collisions)
     assert np.all(fo[:, 1] >= 1) and np.all(fo[:, [0, 2]] == 0), fo
     # NOT asserted any more: that the blind grasp fails here. Since the delta charge scales with
@@ -215,8 +233,12 @@ def test_planted_obstacle_is_felt_by_finger1_and_the_retry_succeeds(object_name)
     # grasp lifts it past the blocked finger (also with a 6 cm tall obstacle): 4/4, like the retry
 
 
+def _blocked(seconds: float, **rules) -> EpisodeParams:
+    return P.replace(contact=ContactRules(blocked_time=seconds, **rules))
+
+
 def test_a_hand_held_back_by_what_passes_for_the_target_pinches_where_it_is():
-    """``ExecParams.blocked_time``: the planted obstacle at finger1's tip passes for the target
+    """``ContactRules.blocked_time``: the planted obstacle at finger1's tip passes for the target
     (default contact rule), so the finger presses on it and holds the palm back short of the
     grasp pose until the attempts' time is up, and the late pinch drops the bottle. With
     ``blocked_time`` 1 s the closed loop pinches where the hand is held (the bottle's believed
@@ -226,11 +248,11 @@ def test_a_hand_held_back_by_what_passes_for_the_target_pinches_where_it_is():
     with ``blocked_pinch_within`` 0, and with 20 cm the pinch where the hand is."""
     out, planted, tip, spec = _planted("Water bottle")
     key = jax.random.key(0)
-    ex = executor_for(spec, ExecConfig(retry=True, **CFG))
-    off = jax.device_get(ex(planted, ExecParams.create(blocked_time=1e9), key))
+    ex = executor_for(spec, CFG)
+    off = jax.device_get(ex(planted, _blocked(1e9), key))
     assert np.all(off.collisions == 0)  # excused: no collision, the approach pressed on
     assert not np.any(off.success) and not np.any(off.reached), (off.success, off.reached)
-    on = jax.device_get(ex(planted, ExecParams.create(blocked_time=1.0), key))
+    on = jax.device_get(ex(planted, _blocked(1.0), key))
     assert np.all(on.success) and np.all(on.collisions == 0), (on.success, on.collisions)
     assert not np.any(on.reached)  # pinched short of the grasp pose
     steps_off, steps_on = (
@@ -239,34 +261,29 @@ def test_a_hand_held_back_by_what_passes_for_the_target_pinches_where_it_is():
     )
     assert np.all(steps_on < steps_off), (steps_on, steps_off)
     assert np.all(np.asarray(on.obstacle_impulse) < np.asarray(off.obstacle_impulse))
-    blind = executor_for(spec, ExecConfig(retry=False, **CFG))
-    b = jax.device_get(blind(planted, ExecParams.create(blocked_time=1.0), key))
+    b = jax.device_get(ex(planted, _blocked(1.0).replace(retry=False), key))
     np.testing.assert_array_equal(np.asarray(b.obstacle_contact_steps), steps_off)
     assert not np.any(b.success)
     # blocked_pinch off: the held-back finger is a collision, felt where the obstacle stands
     # (finger1's tip), and the hand backs off and re-plans
-    back = jax.device_get(
-        ex(planted, ExecParams.create(blocked_time=1.0, blocked_pinch=False), key)
-    )
+    back = jax.device_get(ex(planted, _blocked(1.0, blocked_pinch=False), key))
     assert np.all(back.collisions >= 1) and np.all(back.attempts >= 2), back.attempts
     felt = np.asarray(back.contact_points)[:, 0]
     assert np.all(np.linalg.norm(felt - tip, axis=1) < 0.04), felt - tip
     # blocked_pinch_within: held back farther than this from the grasp pose, it is a collision
     # as with blocked_pinch off (0: always); 20 cm takes in where the hand was held (pinched)
     for within, like in ((0.0, back), (0.2, on)):
-        w = jax.device_get(
-            ex(planted, ExecParams.create(blocked_time=1.0, blocked_pinch_within=within), key)
-        )
+        w = jax.device_get(ex(planted, _blocked(1.0, blocked_pinch_within=within), key))
         for f in ("success", "collisions", "attempts", "contact_points"):
             np.testing.assert_array_equal(np.asarray(getattr(w, f)), np.asarray(getattr(like, f)))
 
 
 def test_later_rounds_remember_the_felt_contacts_in_free_slots():
-    """``sim.trials.remember_felt_contacts`` on two hand-made worlds of 4 slots: world 0 has one
+    """``sim.rounds.remember_felt_contacts`` on two hand-made worlds of 4 slots: world 0 has one
     perceived obstacle and felt two contacts (one NaN row between them), world 1 is not pending;
     world 0's contacts fill slots 1 and 2 in order with std 1.5 cm, the rest stays as it was.
     A world whose slots are full keeps what fits."""
-    from sim.trials import remember_felt_contacts
+    from sim.rounds import remember_felt_contacts
 
     obs = np.zeros((2, 4, 3))
     obs[0, 0] = [0.1, 0.0, 0.8]
@@ -311,7 +328,7 @@ def test_a_stalled_transit_goes_on_in_joint_space():
     pre-grasp pose); without it (never) those worlds never close. The batch: four worlds (of
     seeds 0, 0, 1, 2) whose transit stalled without it."""
     spec = resolve_objects("Butter box")[0]
-    ex = executor_for(spec, ExecConfig(retry=True, **CFG))
+    ex = executor_for(spec, CFG)
     opts = WorldOptions(perception="exact", p_hidden=0.0, max_visible=0)
     pool = {
         seed: sample_worlds(
@@ -325,7 +342,9 @@ def test_a_stalled_transit_goes_on_in_joint_space():
     )
     reached = {}
     for stall in (1000.0, 0.75):
-        p = ExecParams.create(stall_time=stall, stall_approach=0.0)  # joint space, also near
+        p = P.replace(
+            transit=TransitParams(stall_time=stall, stall_approach=0.0)
+        )  # joint space, also near
         out = jax.device_get(ex(w, p, jax.random.key(0)))
         assert np.all(out.finite)
         reached[stall] = int(np.sum(out.reached))
@@ -333,7 +352,7 @@ def test_a_stalled_transit_goes_on_in_joint_space():
     # the default (stall_approach 3 cm): those held 1-2 cm off go on to the approach from there
     # instead; they end a little off the planned grasp pose (1 of 4 reached it, measured) but
     # every world lifts the box
-    out = jax.device_get(ex(w, ExecParams.create(), jax.random.key(0)))
+    out = jax.device_get(ex(w, P, jax.random.key(0)))
     assert np.all(out.success), out.object_height
 
 
@@ -342,7 +361,7 @@ def _diagnose_worlds(name: str, seed: int, trials: int, picks: list[int]):
     stream), the planner told the true scene, those of ``picks`` in that order; with the
     retrying executor of the tests' config."""
     spec = resolve_objects(name)[0]
-    ex = executor_for(spec, ExecConfig(retry=True, **CFG))
+    ex = executor_for(spec, CFG)
     rng = np.random.default_rng([seed, zlib.crc32(name.encode())])
     rng.integers(2**31)  # diagnose.py's key
     opts = WorldOptions(perception="tof")
@@ -361,7 +380,7 @@ def test_a_transit_that_turns_away_from_the_grasp_goes_on_in_joint_space():
     grasp without a felt contact and lift the Sponge; without it (never) neither reaches it."""
     ex, w = _diagnose_worlds("Sponge", seed=2, trials=8, picks=[3, 7, 3, 7])
     out = {
-        turn: jax.device_get(ex(w, ExecParams.create(stall_turn=turn), jax.random.key(0)))
+        turn: jax.device_get(ex(w, P.replace(**{"transit.stall_turn": turn}), jax.random.key(0)))
         for turn in (100.0, 0.26)
     }
     never, turned = out[100.0], out[0.26]
@@ -382,7 +401,7 @@ def test_a_stall_at_the_pre_grasp_pose_goes_on_to_the_approach():
     there (the default) lifts it without a felt contact."""
     ex, w = _diagnose_worlds("Butter box", seed=1, trials=16, picks=[6, 1, 6, 1])
     out = {
-        sa: jax.device_get(ex(w, ExecParams.create(stall_approach=sa), jax.random.key(0)))
+        sa: jax.device_get(ex(w, P.replace(**{"transit.stall_approach": sa}), jax.random.key(0)))
         for sa in (0.0, 0.03)
     }
     joint, approach = out[0.0], out[0.03]
@@ -400,14 +419,14 @@ def test_the_balanced_pinch_keeps_a_light_object_where_it_was():
     toward the thumb: in these worlds up to 5 cm off, one not lifted (measured on the 2-core CPU:
     0.5-1.8 cm vs 0.4-5.2 cm). The latched grip (``latch_grip``) acts in longer holds than the
     tests' 1 s (the 10 s hold: 13/24 Sponges lifted with the thumb's ratio alone, 23/24 with the
-    latch too, see ExecParams)."""
+    latch too, see GripParams)."""
     spec = resolve_objects("Sponge")[0]
-    ex = executor_for(spec, ExecConfig(retry=True, **CFG))
+    ex = executor_for(spec, CFG)
     opts = WorldOptions(perception="exact", p_hidden=0.0, max_visible=0)
     w = sample_worlds(ex.model, [spec], np.zeros(BATCH, int), np.random.default_rng(0), opts)
     shift = {}
-    for label, kw in (("balanced", {}), ("old", dict(thumb_grip_ratio=1.0, latch_grip=False))):
-        out = jax.device_get(ex(w, ExecParams.create(**kw), jax.random.key(0)))
+    for label, kw in (("balanced", {}), ("old", dict(thumb_ratio=1.0, latch=False))):
+        out = jax.device_get(ex(w, P.replace(grip=GripParams(**kw)), jax.random.key(0)))
         assert np.all(out.finite)
         moved = np.asarray(out.object_qpos)[:, :2] - np.asarray(w.object_qpos)[:, :2]
         shift[label] = np.linalg.norm(moved, axis=1)
@@ -418,22 +437,19 @@ def test_the_balanced_pinch_keeps_a_light_object_where_it_was():
 
 
 def test_a_hold_in_longer_steps_ends_as_the_240_hz_hold():
-    """ExecConfig.hold_step_factor=2 (the hold after the lift in 1/120 s steps) against the
+    """GripParams.hold_step_factor=2 (the hold after the lift in 1/120 s steps) against the
     default program (every step 1/240 s) on the same worlds: the same worlds lifted, the object
     where the 240 Hz hold leaves it (the 0.55 kg Coffee can, which slides down in the hand).
     The factor is an argument of the program: both run the one compiled program."""
     spec = resolve_objects("Coffee can")[0]
     opts = WorldOptions(perception="exact", p_hidden=0.0, max_visible=0)
-    out, exs, traced = {}, {}, {}
+    out, traced = {}, {}
+    ex = executor_for(spec, CFG)
+    w = sample_worlds(ex.model, [spec], np.zeros(BATCH, int), np.random.default_rng(3), opts)
     for factor in (1, 2):
-        ex = exs[factor] = executor_for(
-            spec, ExecConfig(retry=True, hold_step_factor=factor, **CFG)
-        )
-        w = sample_worlds(ex.model, [spec], np.zeros(BATCH, int), np.random.default_rng(3), opts)
-        out[factor] = jax.device_get(ex(w, ExecParams.create(), jax.random.key(0)))
+        params = P.replace(**{"grip.hold_step_factor": factor})
+        out[factor] = jax.device_get(ex(w, params, jax.random.key(0)))
         traced[factor] = ex._jit_one._cache_size()
-    assert exs[2].config.hold_step_factor == 2 and exs[1].config.hold_step_factor == 1
-    assert exs[2]._jit_one is exs[1]._jit_one and exs[2].model is exs[1].model
     assert traced[2] == traced[1], traced  # factor 2 ran the program that factor 1 compiled
     fine, coarse = out[1], out[2]
     assert np.all(fine.success) and np.all(coarse.success), (fine.success, coarse.success)
@@ -449,7 +465,11 @@ def test_a_hold_in_longer_steps_ends_as_the_240_hz_hold():
 
 def test_random_batch_stays_finite_and_consistent():
     res = sim.run_trials(
-        ["Sponge", "pringles_can", "Mug", "Iced Tea box"], 2, seed=3, batch_size=BATCH, **CFG
+        ["Sponge", "pringles_can", "Mug", "Iced Tea box"],
+        2,
+        seed=3,
+        batch_size=BATCH,
+        config=_config(),
     )
     assert np.all(res.finite)
     assert np.all(np.abs(res.final_height) < 0.5)
@@ -463,7 +483,7 @@ def test_random_batch_stays_finite_and_consistent():
     assert d["total"]["trials"] == 8 and len(d["trials"]) == 8
     reasons = res.failure_reasons()
     assert [r == "" for r in reasons] == list(res.success)
-    assert set(reasons) - {""} <= set(sim.trials.FAILURE_REASONS)
+    assert set(reasons) - {""} <= set(sim.results.FAILURE_REASONS)
     assert sum(d["total"]["failures"].values()) == 8 - d["total"]["successes"]
     assert "| **total** |" in res.to_markdown()
 
@@ -516,18 +536,18 @@ def test_failure_reasons_follow_the_outcome():
 
 
 def test_reach_report_agrees_with_the_arms_kinematics():
-    """Executor.reach_seeds (what _choose picks from; diagnose.py prints it): a candidate counts as
+    """``sim.episode.replan.reach_seeds`` (what ``choose`` picks from; diagnose.py prints it): a candidate counts as
     reachable exactly when IK's best errors to its grasp and pre-grasp poses are within the
     tolerances, and the joints it returns put the hand there (MuJoCo C's forward kinematics)."""
     import mujoco
 
     spec = resolve_objects("Soda can")[0]
-    ex = executor_for(spec, ExecConfig(retry=True, **CFG))
+    ex = executor_for(spec, CFG)
     w = sample_worlds(ex.model, [spec], np.zeros(1, int), np.random.default_rng(3), WorldOptions())
     scene = jax.tree.map(lambda x: x[0], w.scene)
-    p = ExecParams.create()
-    seeds, info = jax.device_get(jax.jit(ex.reach_seeds)(p, scene, jnp.asarray(ex.q_home)))
-    tol = float(p.reach_tolerance)
+    reach = jax.jit(lambda p, sc, q: reach_seeds(p, ex.rig, sc, q))
+    seeds, info = jax.device_get(reach(as_arrays(P), scene, jnp.asarray(ex.rig.q_home)))
+    tol = P.approach.reach_tolerance
     within = (info["grasp_err"] < tol) & (info["grasp_rot_err"] < 0.05)
     within &= (info["pre_err"] < tol) & (info["pre_rot_err"] < 0.05)
     # "ok" needs both poses from one start; the best errors may come from different starts
@@ -541,7 +561,10 @@ def test_reach_report_agrees_with_the_arms_kinematics():
     for i in np.flatnonzero(info["ok"]):
         for q, target in (
             (info["q_goal"][i], seeds.position[i]),
-            (info["q_pre"][i], seeds.position[i] - float(p.pre_distance) * seeds.rotation[i][:, 2]),
+            (
+                info["q_pre"][i],
+                seeds.position[i] - P.approach.pre_distance * seeds.rotation[i][:, 2],
+            ),
         ):
             d.qpos[:7] = q
             mujoco.mj_kinematics(m, d)
@@ -554,10 +577,12 @@ def test_reach_report_agrees_with_the_arms_kinematics():
 def test_bad_arguments_are_named():
     with pytest.raises(ValueError, match="trials_per_object"):
         sim.run_trials("mug", 0, seed=0)
-    with pytest.raises(TypeError, match="unknown option"):
-        sim.run_trials("mug", 1, seed=0, hold_tme=1.0)
+    with pytest.raises(TypeError, match="unknown parameter 'contact.target_margn'"):
+        P.replace(**{"contact.target_margn": 0.1})
+    with pytest.raises(TypeError, match="config must be a sim.TrialConfig"):
+        sim.run_trials("mug", 1, seed=0, config=CFG)
     with pytest.raises(TypeError, match="remember_contacts must be True or False"):
-        sim.run_trials("mug", 1, seed=0, remember_contacts="yes")
+        sim.TrialConfig(remember_contacts="yes")
     with pytest.raises(ValueError, match="unknown object"):
         sim.run_trials("teapot", 1, seed=0)
     with pytest.raises(ValueError, match="batch_size"):
@@ -565,19 +590,22 @@ def test_bad_arguments_are_named():
     for seed in (float("nan"), -1, 1.5, True):
         with pytest.raises(ValueError, match="seed must be a non-negative integer"):
             sim.run_trials("mug", 1, seed=seed)
-    with pytest.raises(ValueError, match="torque_threshold"):
-        ExecParams.create(torque_threshold=0.0)
+    with pytest.raises(ValueError, match="torque_threshold must be positive"):
+        SensingParams(torque_threshold=0.0)
     for factor in (0, 5, 1.5, True):
         with pytest.raises(ValueError, match="hold_step_factor must be an integer from 1 to 4"):
-            ExecConfig(hold_step_factor=factor)
-    with pytest.raises(ValueError, match="cannot be recorded"):
-        ExecConfig(hold_step_factor=2, record=True)
+            GripParams(hold_step_factor=factor)
+    recording = executor_for(resolve_objects("mug")[0], dataclasses.replace(CFG, record=True))
+    with pytest.raises(ValueError, match="cannot be recorded"):  # before anything runs
+        recording(None, P.replace(**{"grip.hold_step_factor": 2}), jax.random.key(0))
+    with pytest.raises(TypeError, match="params must be a sim.episode.EpisodeParams"):
+        recording(None, CFG, jax.random.key(0))
 
 
 def test_closed_loop_with_the_simulated_camera():
     """perception='tof': the scenes come from simulated SR4000 frames through perceive_frames."""
     res = sim.run_trials(
-        ["Water bottle", "Butter box"], 2, seed=5, perception="tof", batch_size=BATCH, **CFG
+        ["Water bottle", "Butter box"], 2, seed=5, batch_size=BATCH, config=_config()
     )
     assert res.perception == "tof" and res.perceived is not None
     # the target is found in nearly every frame (about 1 world in 120 loses it: it merges with
@@ -593,8 +621,6 @@ def test_closed_loop_with_the_simulated_camera():
 def test_expected_contacts_are_the_targets_footprint():
     """A contact counts as the target's exactly inside its 2-sigma footprint + margin (a circle
     of the horizontal stds' mean) and below its 2-sigma top + margin; hand-computed points."""
-    from sim.execute import Executor
-
     target = gg.Gaussian(
         jnp.array([0.1, 0.2, 0.85]), jnp.diag(jnp.array([0.02**2, 0.01**2, 0.05**2]))
     )
@@ -609,17 +635,15 @@ def test_expected_contacts_are_the_targets_footprint():
             [0.1, 0.2, 0.85 + 0.10 + m + 0.002],  # above the top + margin
         ]
     )
-    got = np.asarray(Executor._on_target(pts, target, jnp.float32(m)))
+    got = np.asarray(on_target(pts, target, jnp.float32(m)))
     np.testing.assert_array_equal(got, [True, True, False, True, False])
 
 
 def test_a_contact_nearer_a_believed_obstacle_is_the_obstacles():
-    """ExecParams.nearest_contact: hand-computed footprints (2-sigma circles of the horizontal
+    """ContactRules.nearest_contact: hand-computed footprints (2-sigma circles of the horizontal
     stds' mean) of a target at the origin and an obstacle 10 cm along x; a point counts for the
     obstacle when nearer its circle than the target's and below its top + 2 cm; a masked-out
     obstacle never does."""
-    from sim.execute import Executor
-
     target = gg.Gaussian(jnp.array([0.0, 0.0, 0.85]), jnp.diag(jnp.array([1e-4, 1e-4, 0.0025])))
     # the target's footprint radius 2 cm; the obstacle's 4 cm, its 2-sigma top 0.85 + 0.06
     obs = gg.Gaussian(
@@ -637,30 +661,26 @@ def test_a_contact_nearer_a_believed_obstacle_is_the_obstacles():
             [0.0, 0.05, 0.85],  # 3 cm from the target's circle, 7.2 from the obstacle's
         ]
     )
-    got = np.asarray(Executor._nearer_an_obstacle(pts, sc))
+    got = np.asarray(nearer_an_obstacle(pts, sc))
     np.testing.assert_array_equal(got, [False, True, False, False])
 
 
 def test_a_fingertip_at_the_table_is_not_a_collision():
     """A contact counts as the table's when the tip's site is less than the phalanx radius plus
-    ``table_margin`` above the believed table plane; ``ExecParams`` checks the margin."""
-    from sim.execute import Executor
-
+    ``table_margin`` above the believed table plane; ``ContactRules`` checks the margin."""
     radius, margin, table_z = 0.009, 0.008, 0.75
     z = table_z + radius + margin + np.array([-0.012, -0.001, 0.001, 0.05])
     pts = jnp.asarray(np.stack([np.zeros(4), np.zeros(4), z], axis=1), jnp.float32)
-    got = np.asarray(Executor._on_table(pts, jnp.float32(table_z), jnp.float32(radius + margin)))
+    got = np.asarray(on_table(pts, jnp.float32(table_z), jnp.float32(radius + margin)))
     np.testing.assert_array_equal(got, [True, True, False, False])
     with pytest.raises(ValueError, match="table_margin"):
-        ExecParams.create(table_margin=float("nan"))
+        ContactRules(table_margin=float("nan"))
 
 
 def test_the_transit_floor_counts_only_the_obstacles_near_the_way():
-    """``Executor._transit_floor``: the clearance above the 2-sigma top of the highest perceived
+    """``sim.episode.transit.transit_floor``: the clearance above the 2-sigma top of the highest perceived
     obstacle whose 2-sigma footprint comes within 6 cm of the horizontal line from the palm to
     the goal; off the line, masked out or none: -inf. Reference: the numbers by hand."""
-    from sim.execute import Executor
-
     pos, goal = jnp.array([0.0, -0.3, 0.9]), jnp.array([0.0, 0.0, 1.0])  # along +y at x = 0
     # std 2 cm horizontally (footprint radius 4 cm), 5 cm vertically (2-sigma top: +10 cm)
     cov = np.diag([0.02**2, 0.02**2, 0.05**2])
@@ -681,7 +701,7 @@ def test_the_transit_floor_counts_only_the_obstacles_near_the_way():
             obstacle_mask=jnp.asarray(mask),
             table_z=jnp.float32(0.75),
         )
-        return float(Executor._transit_floor(pos, goal, sc, jnp.float32(clearance)))
+        return float(transit_floor(pos, goal, sc, jnp.float32(clearance)))
 
     assert floor(mask) == pytest.approx(0.80 + 0.10 + 0.03, abs=1e-6)
     assert floor(np.array([False, True, False, True])) == pytest.approx(0.99 + 0.13, abs=1e-6)
@@ -696,12 +716,10 @@ def test_the_transit_floor_counts_only_the_obstacles_near_the_way():
     )
     side = jnp.array([[0.12, 0.0, 0.0]])
     c = jnp.float32(0.03)
-    assert float(Executor._hand_floor(pos, pos[None] + side, goal, sc, c)) == pytest.approx(
-        1.03, abs=1e-6
-    )
-    assert float(Executor._hand_floor(pos, pos[None] - side, goal, sc, c)) == -np.inf
-    with pytest.raises(ValueError, match="transit_clearance"):
-        ExecParams.create(transit_clearance=float("nan"))
+    assert float(hand_floor(pos, pos[None] + side, goal, sc, c)) == pytest.approx(1.03, abs=1e-6)
+    assert float(hand_floor(pos, pos[None] - side, goal, sc, c)) == -np.inf
+    with pytest.raises(ValueError, match="TransitParams.clearance must be a finite number"):
+        TransitParams(clearance=float("nan"))
 
 
 def test_the_first_round_keeps_its_own_failure_reason():
@@ -710,7 +728,7 @@ def test_the_first_round_keeps_its_own_failure_reason():
     2-round run whose fingers close with no torque (no trial can succeed): every first
     round says why it failed, each trial took both rounds, and the JSON and totals carry it;
     ``on_round`` is shown each round (``sim.RoundView``)."""
-    from sim.trials import FAILURE_REASONS, failure_reasons_of
+    from sim.results import FAILURE_REASONS, failure_reasons_of
 
     up = [1.0, 0.0, 0.0, 0.0]
     tipped = [np.cos(np.pi / 4), np.sin(np.pi / 4), 0.0, 0.0]  # 90 degrees about x
@@ -730,12 +748,11 @@ def test_the_first_round_keeps_its_own_failure_reason():
         "Soda can",
         2,
         seed=0,
-        perception="exact",
-        rounds=2,
         batch_size=BATCH,
-        grip_torque=0.0,
+        config=_config(
+            WorldOptions(perception="exact"), rounds=2, params=P.replace(**{"grip.torque": 0.0})
+        ),
         on_round=views.append,
-        **CFG,
     )
     # on_round saw each round of the batch: the worlds, which ran, their outcome
     assert [v.round for v in views] == [0, 1]
@@ -764,23 +781,24 @@ def test_the_first_round_keeps_its_own_failure_reason():
     assert t["execution_round_1"] + t["execution_round_2"] == pytest.approx(t["execution"])
 
 
+_NO_GRIP_TWO_ROUNDS = _config(rounds=2, params=P.replace(**{"grip.torque": 0.0}))
+
+
 def test_the_last_round_tells_whether_its_target_was_perceived(monkeypatch):
     """``TrialResults.failure_reasons`` are the last round's, so 'not perceived' is whether the
     last round's frame showed the target (``last_perceived``), not the first's
     (``perceived``, which ``totals()['not_perceived']`` counts). The camera is a stand-in that
     finds trial 0's target only in round 1 and trial 1's only in round 2; the fingers close with
     no torque, so both fail both rounds."""
-    import sim.trials as trials
+    import sim.rounds as rounds
 
     rounds_found = iter([[True, False, True, True], [False, True, True, True]])
 
     def camera(model, worlds, key, rng, opts):
         return worlds.scene, jnp.asarray(next(rounds_found)), None
 
-    monkeypatch.setattr(trials, "perceive_worlds", camera)
-    res = sim.run_trials(
-        "Soda can", 2, seed=0, perception="tof", rounds=2, batch_size=BATCH, grip_torque=0.0, **CFG
-    )
+    monkeypatch.setattr(rounds, "perceive_worlds", camera)
+    res = sim.run_trials("Soda can", 2, seed=0, batch_size=BATCH, config=_NO_GRIP_TWO_ROUNDS)
     np.testing.assert_array_equal(res.perceived, [True, False])
     np.testing.assert_array_equal(res.last_perceived, [False, True])
     reasons = res.failure_reasons()
@@ -795,16 +813,14 @@ def test_a_target_taken_from_another_objects_cluster_fails_as_the_wrong_object(m
     of the target's pixels (``extra['wrong_object']``) in both rounds: trial 0 fails as
     'wrong object' (its first round too), trial 1 (the fingers close with no torque) as
     something else; ``TrialResults.wrong_object`` says which."""
-    import sim.trials as trials
+    import sim.rounds as rounds
 
     def camera(model, worlds, key, rng, opts):
         found = jnp.ones(BATCH, bool)
         return worlds.scene, found, dict(wrong_object=jnp.asarray([True, False, False, False]))
 
-    monkeypatch.setattr(trials, "perceive_worlds", camera)
-    res = sim.run_trials(
-        "Soda can", 2, seed=0, perception="tof", rounds=2, batch_size=BATCH, grip_torque=0.0, **CFG
-    )
+    monkeypatch.setattr(rounds, "perceive_worlds", camera)
+    res = sim.run_trials("Soda can", 2, seed=0, batch_size=BATCH, config=_NO_GRIP_TWO_ROUNDS)
     np.testing.assert_array_equal(res.wrong_object, [True, False])
     reasons = res.failure_reasons()
     assert reasons[0] == "wrong object" and reasons[1] not in ("", "wrong object"), reasons
@@ -816,10 +832,10 @@ def test_a_new_round_starts_where_the_object_ended():
     """rounds > 1: the next round's world holds the object at the last round's final pose, and
     exact perception is told the Gaussian of the object at that pose (sample_worlds' own
     covariance for a yaw-only pose is the reference)."""
-    from sim.trials import next_round_worlds
+    from sim.rounds import next_round_worlds
 
     specs = resolve_objects(["Iced Tea box", "Mug"])
-    ex = executor_for(specs[0], ExecConfig(retry=True, **CFG))
+    ex = executor_for(specs[0], CFG)
     opts = WorldOptions(perception="exact")
     w = sample_worlds(ex.model, specs, np.array([0, 1]), np.random.default_rng(1), opts)
     q = np.asarray(w.object_qpos).copy()
@@ -837,19 +853,17 @@ def test_a_new_round_starts_where_the_object_ended():
     )
     np.testing.assert_array_equal(np.asarray(nxt.mocap_pos), np.asarray(w.mocap_pos))
     with pytest.raises(ValueError, match="rounds"):
-        sim.run_trials("mug", 1, seed=0, rounds=2, perception="front_view")
+        sim.TrialConfig(world=WorldOptions(perception="front_view"), rounds=2)
     with pytest.raises(ValueError, match="rounds"):
-        sim.run_trials("mug", 1, seed=0, rounds=0)
+        sim.TrialConfig(rounds=0)
 
 
 def test_a_candidate_whose_way_in_passes_an_obstacle_is_blocked():
-    """``Executor._way_in_clear`` against a numpy reference: each candidate's hand points moved
+    """``gaussgrasp.plan.way_in_clear`` against a numpy reference: each candidate's hand points moved
     back 3-12 cm along its approach axis, their Mahalanobis distances to the real obstacles. A
     top-down candidate whose way in passes through an obstacle above it is blocked, a side one
     beside it is clear, a padded slot (even a degenerate one) blocks nothing, and 0 is off."""
     import types
-
-    from sim.execute import Executor
 
     rng = np.random.default_rng(0)
     pts = rng.normal(0.0, 0.02, (10, 3))
@@ -882,12 +896,12 @@ def test_a_candidate_whose_way_in_passes_an_obstacle_is_blocked():
         return out
 
     for c in (2.0, 0.5, 0.0):
-        got = np.asarray(Executor._way_in_clear(seeds, scene, jnp.float32(c)))
+        got = np.asarray(way_in_clear(seeds, scene, jnp.float32(c)))
         assert got.tolist() == reference(c), (c, got)
-    assert np.asarray(Executor._way_in_clear(seeds, scene, jnp.float32(2.0))).tolist() == [
+    assert np.asarray(way_in_clear(seeds, scene, jnp.float32(2.0))).tolist() == [
         False,
         True,
     ]
     mask[1] = True  # now the obstacle beside blocks the side candidate's way in too
     scene = dataclasses.replace(scene, obstacle_mask=jnp.asarray(mask))
-    assert not np.any(np.asarray(Executor._way_in_clear(seeds, scene, jnp.float32(2.0))))
+    assert not np.any(np.asarray(way_in_clear(seeds, scene, jnp.float32(2.0))))

@@ -11,7 +11,8 @@ import pytest
 
 import gaussgrasp as gg
 import sim
-from sim.execute import CARRY, ExecConfig, ExecParams
+from sim.config import executor_for
+from sim.episode import EpisodeConfig, EpisodeParams, Phase, TransportParams
 from sim.models import arm_hand_model
 from sim.objects import resolve_objects
 from sim.tasks import (
@@ -19,9 +20,9 @@ from sim.tasks import (
     _clearing_worlds,
     clear_tables,
     random_layouts,
+    transport_config,
     transport_worlds,
 )
-from sim.trials import executor_for
 from sim.world import (
     TABLE_Z,
     WorldOptions,
@@ -95,7 +96,7 @@ def test_transport_places_the_object_and_its_contacts_match_mujoco_c():
     believes 6 cm tall (no higher carry, no carry repellers: the carried can runs into it). MJX's per-step
     obstacle contact flag agrees with MuJoCo C's contacts on the recorded states."""
     spec = resolve_objects(["Soda can"])
-    cfg = ExecConfig(max_attempts=1, hold_time=0.5, transport_time=4.0, record=True)
+    cfg = EpisodeConfig(max_attempts=1, hold_time=0.5, transport_time=4.0, record=True)
     ex = executor_for(spec[0], cfg)
     rng = np.random.default_rng(3)
     opts = WorldOptions(perception="exact")
@@ -121,7 +122,7 @@ def test_transport_places_the_object_and_its_contacts_match_mujoco_c():
     w = dataclasses.replace(
         w, mocap_pos=f32(mocap), geom_size=f32(size), geom_rbound=f32(rbound), scene=scene
     )
-    params = ExecParams.create(drop_position=DROP_POSITION, carry_repel_gain=0.0)
+    params = EpisodeParams(transport=TransportParams(drop_position=DROP_POSITION, repel_gain=0.0))
     out = jax.device_get(ex(w, params, jax.random.key(0)))
     # world 0 must grasp and place; world 1 must reach its grasp and carry into the obstacle
     # (its lift is not asserted: once, in a full CI-like run with MuJoCo 4.1 on an AMD EPYC, its
@@ -139,7 +140,7 @@ def test_transport_places_the_object_and_its_contacts_match_mujoco_c():
     touch = np.asarray(out.traces["obstacle_contact"][1])
     phase = np.asarray(out.traces["phase"][1])
     qpos = np.asarray(out.traces["qpos"][1])
-    first = int(np.argmax(phase >= CARRY))
+    first = int(np.argmax(phase >= Phase.CARRY))
     assert touch.shape[0] == len(phase) - first
     model = apply_to_model(ex.model, w, 1)
     d = mujoco.MjData(model)
@@ -202,7 +203,8 @@ def test_clearing_a_small_table_keeps_its_books():
     """One table of two objects, one pass: every object is picked at most once, a cleared object
     is never picked again, and the counts add up. The execution config is the demo test's (the
     compiled program is shared)."""
-    res = clear_tables(1, 2, seed=2, passes=1, max_attempts=3, attempt_time=4.5, hold_time=1.0)
+    episode = EpisodeConfig(max_attempts=3, attempt_time=4.5, hold_time=1.0)
+    res = clear_tables(1, 2, seed=2, passes=1, config=sim.TrialConfig(episode=episode))
     assert res.cleared.shape == (1, 2) and np.all(res.picks <= 1)
     assert np.all(res.cleared <= (res.picks == 1)) and not np.any(res.cleared & res.lost)
     order = res.pick_order[0]
@@ -216,16 +218,20 @@ def test_clearing_a_small_table_keeps_its_books():
         clear_tables(1, 2, seed=0, objects=["Sponge", "Mug"])
     with pytest.raises(ValueError, match="objects_per_scene"):
         clear_tables(1, 1, seed=0)
-    with pytest.raises(TypeError, match="unknown"):
-        clear_tables(1, 2, seed=0, not_an_option=1)
+    with pytest.raises(TypeError, match="config must be a sim.TrialConfig"):
+        clear_tables(1, 2, seed=0, config=episode)
     with pytest.raises(ValueError, match="seed must be a non-negative integer"):
         clear_tables(1, 2, seed=-3)
 
 
 def test_transport_task_options_are_checked():
     with pytest.raises(ValueError, match="task"):
-        sim.run_trials("mug", 1, seed=0, task="juggle")
+        sim.TrialConfig(task="juggle")
     with pytest.raises(ValueError, match="transport_time"):
-        sim.run_trials("mug", 1, seed=0, task="transport", transport_time=0.0)
+        sim.TrialConfig(task="transport")
     with pytest.raises(ValueError, match="drop_position"):
-        ExecParams.create(drop_position=(0.0, float("nan"), 0.75))
+        TransportParams(drop_position=(0.0, float("nan"), 0.75))
+    # the transport's config: 5 s of carrying to the task's place
+    cfg = transport_config(rounds=2)
+    assert cfg.task == "transport" and cfg.episode.transport_time == 5.0 and cfg.rounds == 2
+    assert cfg.params.transport.drop_position == tuple(DROP_POSITION)

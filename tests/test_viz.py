@@ -34,16 +34,16 @@ def test_the_grasp_shown_is_the_one_plan_returns(viewer):
     np.testing.assert_allclose(
         np.asarray(viewer.grasp.finger_points), np.asarray(ref.finger_points), atol=1e-5
     )
-    shown = np.array([viewer._hand_handles[i].position for i in range(10)])
+    shown = np.array([viewer.planner.hand_handles[i].position for i in range(10)])
     np.testing.assert_allclose(shown, np.asarray(ref.finger_points), atol=1e-5)
     # the best candidates of the landscape are no worse than a random feasible candidate
-    assert len(viewer.top_candidates) > 0
-    assert viewer.landscape.image.shape[0] > 100
+    assert len(viewer.planner.top_candidates) > 0
+    assert viewer.planner.landscape.image.shape[0] > 100
 
 
 def test_ellipsoids_match_the_gaussians(viewer):
     for k in range(viewer.perception.num_objects):
-        cov = viewer.covs[k]
+        cov = viewer.cloud.covs[k]
         wxyz, std = ellipsoid_pose(cov)
         w, x, y, z = wxyz
         R = np.array(
@@ -58,55 +58,56 @@ def test_ellipsoids_match_the_gaussians(viewer):
 
 
 def test_changing_the_target_replans(viewer):
-    before = viewer.replans
-    viewer.target_dd.value = "object 2"  # what the dropdown does
-    assert viewer.target == 1 and viewer.replans == before + 1
+    before = viewer.planner.replans
+    viewer.planner.target_dd.value = "object 2"  # what the dropdown does
+    assert viewer.planner.target == 1 and viewer.planner.replans == before + 1
     ref = gg.plan(viewer.perception.scene(1), num_candidates=20_000, delta_charge=600.0)
     np.testing.assert_allclose(
         np.asarray(viewer.grasp.position), np.asarray(ref.position), atol=1e-5
     )
-    viewer.target_dd.value = "object 1"
-    assert viewer.target == 0
+    viewer.planner.target_dd.value = "object 1"
+    assert viewer.planner.target == 0
 
 
 def test_an_obstacle_at_the_fingers_moves_the_grasp(viewer):
     g0 = viewer.grasp
     tip = np.asarray(g0.finger_points)[8]  # finger1's tip
-    name = viewer.add_obstacle(tip)
+    name = viewer.planner.add_obstacle(tip)
     g1 = viewer.grasp
     assert float(g1.cost) != pytest.approx(float(g0.cost))
     assert np.linalg.norm(np.asarray(g1.finger_points)[8] - tip) > 0.01
-    ref = gg.plan(viewer.current_scene(), num_candidates=20_000, delta_charge=600.0)
+    ref = gg.plan(viewer.planner.current_scene(), num_candidates=20_000, delta_charge=600.0)
     np.testing.assert_allclose(np.asarray(g1.position), np.asarray(ref.position), atol=1e-5)
     # dragged far away, it no longer matters
-    viewer.move_obstacle(name, (2.0, 2.0, 0.1))
+    viewer.planner.move_obstacle(name, (2.0, 2.0, 0.1))
     np.testing.assert_allclose(
         np.asarray(viewer.grasp.position), np.asarray(g0.position), atol=1e-5
     )
-    viewer.clear_obstacles()
-    assert not viewer.obstacles
+    viewer.planner.clear_obstacles()
+    assert not viewer.planner.obstacles
 
 
 def test_delta_charge_and_candidates_from_the_panel(viewer):
-    viewer.charge_num.value = 2000.0
-    viewer.candidates_sl.value = 5000
-    g = viewer.press_replan()  # what the Re-plan button runs
-    ref = gg.plan(viewer.current_scene(), num_candidates=5000, delta_charge=2000.0)
+    viewer.planner.charge_num.value = 2000.0
+    viewer.planner.candidates_sl.value = 5000
+    g = viewer.planner.press_replan()  # what the Re-plan button runs
+    ref = gg.plan(viewer.planner.current_scene(), num_candidates=5000, delta_charge=2000.0)
     np.testing.assert_allclose(np.asarray(g.delta), np.asarray(ref.delta), atol=1e-6)
-    viewer.charge_num.value = 600.0
-    viewer.candidates_sl.value = 20_000
-    viewer.press_replan()
-    assert viewer.num_candidates == 20_000
+    viewer.planner.charge_num.value = 600.0
+    viewer.planner.candidates_sl.value = 20_000
+    viewer.planner.press_replan()
+    assert viewer.planner.num_candidates == 20_000
 
 
 def test_bad_inputs_become_messages(tmp_path, free_port):
     v = GraspViewer(tmp_path / "missing.pcd", port=free_port())
     try:
         assert v.error is not None and "missing.pcd" in v.error
-        assert "Error" in v.status_md.content and v.grasp is None
+        assert "Error" in v.page.status_md.content and v.grasp is None
         assert v.replan() is None  # nothing to plan, no crash
         assert v.execute() is None and "nothing to execute" in v.error  # nor to execute
-        assert v.playback is None and v.time_sl.disabled
+        assert v.planner.add_obstacle() is None and "no scene" in v.error  # nor to add to
+        assert v.player.playback is None and v.player.time_sl.disabled
     finally:
         v.server.stop()
     rng = np.random.default_rng(0)
@@ -123,26 +124,26 @@ def test_execution_plays_back_on_a_timeline(viewer):
     report of the lift matches the object's height on the timeline (MuJoCo C kinematics of the
     recorded joints), the hand reaches the target, the torque plot shows the sensing, and the
     slider moves the meshes."""
-    from sim.execute import ExecConfig
+    from sim.episode import EpisodeConfig
 
     # object 2 of the default clutter: its grasp is reached (object 1's way in is blocked by
     # its neighbours: the hand feels them in transit three times and gives up)
-    viewer.set_target(1)
-    viewer.exec_config = ExecConfig(hold_time=1.0)
+    viewer.planner.set_target(1)
+    viewer.player.exec_config = EpisodeConfig(hold_time=1.0)
     pb = viewer.execute()
     assert viewer.error is None and pb is not None, viewer.error
     assert pb.duration > 3.0 and len(pb.time) == len(pb.geom_pos)
-    T = np.linalg.inv(viewer.T_sim_table)  # the simulation's world -> the table frame
+    T = np.linalg.inv(viewer.player.T_sim_table)  # the simulation's world -> the table frame
 
     def table(p):
         return p @ T[:3, :3].T + T[:3, 3]
 
     obj = table(pb.geom_pos[:, pb.object_geom])
-    np.testing.assert_allclose(obj[0, :2], viewer.means[1][:2], atol=1e-3)
+    np.testing.assert_allclose(obj[0, :2], viewer.cloud.means[1][:2], atol=1e-3)
     # the other objects stand as cylinders at their Gaussians' footprints
     obstacles = [j for j, n in enumerate(pb.geom_names) if n.startswith("obstacle")]
     assert len(obstacles) == viewer.perception.num_objects - 1
-    others = np.delete(viewer.means, 1, axis=0)
+    others = np.delete(viewer.cloud.means, 1, axis=0)
     for j in obstacles:
         p = table(pb.geom_pos[0, j])
         assert np.min(np.linalg.norm(others[:, :2] - p[:2], axis=1)) < 1e-3
@@ -153,16 +154,19 @@ def test_execution_plays_back_on_a_timeline(viewer):
     if pb.collisions:  # a felt collision is a torque above the threshold while sensing
         sensing = pb.step_time < pb.final_start_s
         assert (pb.finger_torque[sensing] > pb.threshold).any()
-    t, thumb, f1, f2, thr = viewer.torque_data
+    t, thumb, f1, f2, thr = viewer.player.torque_data
     assert np.all(thr == pb.threshold) and len(t) == len(thumb) == len(f2) > 100
-    assert viewer.time_sl.max == pytest.approx(pb.duration) and not viewer.time_sl.disabled
-    viewer.time_sl.value = 0.5 * pb.duration  # what dragging the slider does
+    assert (
+        viewer.player.time_sl.max == pytest.approx(pb.duration)
+        and not viewer.player.time_sl.disabled
+    )
+    viewer.player.time_sl.value = 0.5 * pb.duration  # what dragging the slider does
     pos, _ = pb.frame(0.5 * pb.duration)
-    h = viewer._rollout_handles[pb.object_geom]
+    h = viewer.player.rollout_handles[pb.object_geom]
     np.testing.assert_allclose(np.asarray(h.position), pos[pb.object_geom], atol=1e-6)
-    from sim.execute import PHASES
+    from sim.episode import PHASE_NAMES
 
-    assert viewer.shown_phase in (*PHASES, "pinch, lift, hold")
+    assert viewer.player.shown_phase in (*PHASE_NAMES, "pinch, lift, hold")
 
 
 @pytest.mark.skipif(
@@ -204,22 +208,22 @@ def test_browser_renders_the_scene_and_replans(viewer, tmp_path):
             assert len(viewer.server.get_clients()) == 2
             second.close()
             page.bring_to_front()
-            before = viewer.replans
+            before = viewer.planner.replans
             page.get_by_role("button", name="Re-plan").click()
             deadline = time.time() + 60
-            while viewer.replans == before and time.time() < deadline:
+            while viewer.planner.replans == before and time.time() < deadline:
                 time.sleep(0.2)
-            assert viewer.replans == before + 1
+            assert viewer.planner.replans == before + 1
             # the execution through the page: the button, the progress, then the timeline
-            pb_before = viewer.playback
+            pb_before = viewer.player.playback
             page.get_by_role("button", name="Execute in MJX").click()
             deadline = time.time() + 600
-            while viewer.playback is pb_before and time.time() < deadline:
+            while viewer.player.playback is pb_before and time.time() < deadline:
                 time.sleep(0.5)
-            assert viewer.playback is not pb_before, viewer.error
-            pb = viewer.playback
+            assert viewer.player.playback is not pb_before, viewer.error
+            pb = viewer.player.playback
             # the moment the fingers close, on the timeline
-            viewer.time_sl.value = min(pb.duration, pb.final_start_s + 0.5)
+            viewer.player.time_sl.value = min(pb.duration, pb.final_start_s + 0.5)
             page.wait_for_selector(".uplot", timeout=30_000)  # the torque plot
             # SwiftShader is software WebGL: viser says so in a notice (proof that WebGL runs);
             # close it for the screenshot
@@ -243,4 +247,4 @@ def test_browser_renders_the_scene_and_replans(viewer, tmp_path):
     assert not any(
         "WebGL" in m and ("error" in m.lower() or "not supported" in m.lower()) for m in messages
     ), messages
-    assert math.isfinite(viewer.last_plan_ms)
+    assert math.isfinite(viewer.planner.last_plan_ms)

@@ -1,0 +1,104 @@
+"""One config tree for a run of trials: :class:`TrialConfig` (the worlds, the camera, the
+episode's shape and numbers, the rounds and the task), and the cache of compiled episode
+programs (:func:`executor_for`)."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Literal
+
+import numpy as np
+
+from .camera import CameraOptions
+from .episode import EpisodeConfig, EpisodeParams, Executor
+from .models import arm_hand_model
+from .objects import ObjectSpec
+from .world import WorldOptions
+
+__all__ = ["TrialConfig", "executor_for", "check_seed", "model_key"]
+
+
+@dataclasses.dataclass(frozen=True)
+class TrialConfig:
+    """Everything a run of trials is told, as one nested dataclass (tyro parses it as nested
+    options, ``--world.p-hidden 1``, ``--params.contact.target-margin 0.1``)."""
+
+    world: WorldOptions = WorldOptions(perception="tof")
+    """How the worlds are randomized and what the planner is given (default: the closed loop,
+    the simulated SR4000 and ``perceive_frames``)."""
+    camera: CameraOptions = CameraOptions()
+    """The simulated capture and the perception (its calibration error is ``world``'s)."""
+    episode: EpisodeConfig = EpisodeConfig()
+    """The episode's shape: attempts, times, planner grid, recording, transport."""
+    params: EpisodeParams = dataclasses.field(default_factory=EpisodeParams)
+    """The episode's numbers, ``retry`` among them (arguments of the compiled program)."""
+    rounds: int = 1
+    """A failed trial repeats the whole action, the capture and perception included, from where
+    the object ended up, up to this many times in all (perception 'tof' or 'exact')."""
+    remember_contacts: bool = False
+    """With 'tof': a later round's scene also holds the earlier rounds' felt contacts as
+    obstacles (:func:`sim.rounds.remember_felt_contacts`)."""
+    task: Literal["grasp", "transport"] = "grasp"
+    """'grasp' (Table I) or 'transport' (Sec. VII: carry the object past obstacles to
+    ``TransportParams.drop_position``; needs ``episode.transport_time > 0``:
+    :func:`sim.tasks.transport_config`)."""
+    vectorize: Literal["auto", "vmap", "map"] = "auto"
+    """How the worlds run (:class:`sim.episode.Executor`)."""
+
+    def __post_init__(self):
+        if not isinstance(self.rounds, (int, np.integer)) or self.rounds < 1:
+            raise ValueError(f"rounds must be a positive integer; got {self.rounds!r}")
+        if not isinstance(self.remember_contacts, (bool, np.bool_)):
+            raise TypeError(
+                f"remember_contacts must be True or False; got {self.remember_contacts!r}"
+            )
+        if self.task not in ("grasp", "transport"):
+            raise ValueError(f"task must be 'grasp' or 'transport'; got {self.task!r}")
+        if self.task == "transport" and self.episode.transport_time <= 0:
+            raise ValueError("the transport task needs episode.transport_time > 0")
+        if self.rounds > 1 and self.world.perception == "front_view":
+            raise ValueError(
+                "rounds > 1 needs perception 'tof' or 'exact' (a new view of the object)"
+            )
+        if self.vectorize not in ("auto", "vmap", "map"):
+            raise ValueError(f"vectorize must be 'auto', 'vmap' or 'map'; got {self.vectorize!r}")
+
+    def camera_options(self) -> CameraOptions:
+        """``camera`` with the world's calibration error (one source of it)."""
+        return dataclasses.replace(self.camera, calibration_deg=self.world.calibration_deg)
+
+
+_EXECUTORS: dict[Any, Executor] = {}
+
+
+def model_key(spec: ObjectSpec):
+    """Objects with one key share a MuJoCo model (primitives are sized per world)."""
+    return ("mesh", id(spec.mesh)) if spec.shape == "mesh" else ("primitive",)
+
+
+def executor_for(
+    spec: ObjectSpec,
+    config: EpisodeConfig,
+    vectorize: str = "auto",
+    num_obstacles: int = 3,
+) -> Executor:
+    """The compiled program for this object's model and episode config (cached: built once a
+    process). The params (``retry``, the hold's step factor, every number) are its arguments:
+    the closed loop and the blind grasp share it."""
+    key = (model_key(spec), config, vectorize, num_obstacles)
+    if key not in _EXECUTORS:
+        model = arm_hand_model(
+            object_mesh=spec.mesh,
+            num_obstacles=num_obstacles,
+            # the carried object must not pass through an obstacle
+            object_hits_obstacles=config.transport_time > 0 or config.object_hits_obstacles,
+        )
+        _EXECUTORS[key] = Executor(model, config, vectorize=vectorize)
+    return _EXECUTORS[key]
+
+
+def check_seed(seed) -> None:
+    """A ``ValueError`` naming the seed unless it is a non-negative integer (NumPy's and JAX's
+    generators both take it)."""
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer; got {seed!r}")

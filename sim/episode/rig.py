@@ -1,0 +1,102 @@
+"""What the episode reads off the MuJoCo model once: the arm's kinematics, the planner's hand,
+the sites, joints and geom sets, and the steps of each stage (:class:`Rig`)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import mujoco
+import numpy as np
+
+import gaussgrasp as gg
+from gaussgrasp.plan import GridConfig, make_grid
+
+from .. import control
+from ..models import FINGER_JOINTS, SITE_ORDER, hand_model_from_sites
+from .params import EpisodeConfig
+
+__all__ = ["Rig"]
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Rig:
+    """The model's constants for one episode program (host-side: numpy and Python numbers)."""
+
+    config: EpisodeConfig
+    kin: control.ArmKinematics
+    hand: gg.HandModel
+    grid: GridConfig
+    dt: float
+    """Seconds: the model's time step."""
+    site_ids: np.ndarray
+    """The planner's hand points P0..P9 as sites (``sim.models.SITE_ORDER``)."""
+    phalanx_radius: float
+    obj_qadr: int
+    """The object's free joint in ``qpos``."""
+    finger_qadr: np.ndarray
+    obstacle_geom: np.ndarray
+    """``(ngeom,)`` the obstacles' geoms."""
+    carried_geom: np.ndarray
+    """The hand's and the object's geoms (the transport's contacts)."""
+    hand_geom: np.ndarray
+    """The palm's and the phalanges' geoms."""
+    finger_geom: np.ndarray
+    """``(3, ngeom)`` each finger's (thumb, finger1, finger2) phalanges."""
+    q_starts: np.ndarray
+    """``(2, 7)`` :func:`sim.control.start_configurations`."""
+    q_home: np.ndarray
+    pyramidal: bool
+    """The model's friction cones are pyramidal (how :func:`normal_forces` reads them)."""
+
+    @staticmethod
+    def from_model(model: mujoco.MjModel, config: EpisodeConfig, q_home=None) -> Rig:
+        kin = control.ArmKinematics.from_model(model)
+        names = [model.geom(g).name for g in range(model.ngeom)]
+        obj_body = int(model.body("object").id)
+        contype = model.geom_contype
+        q_starts = control.start_configurations(kin)
+        return Rig(
+            config=config,
+            kin=kin,
+            hand=hand_model_from_sites(model),
+            grid=make_grid(config.num_candidates, continuous=False),
+            dt=float(model.opt.timestep),
+            site_ids=np.array([model.site(n).id for n in SITE_ORDER]),
+            phalanx_radius=float(model.geom_size[model.geom("thumb_distal").id, 0]),
+            obj_qadr=int(model.jnt_qposadr[model.joint("object").id]),
+            finger_qadr=np.array([model.jnt_qposadr[model.joint(j).id] for j in FINGER_JOINTS]),
+            obstacle_geom=np.array([n.startswith("obstacle") for n in names]),
+            carried_geom=np.array(
+                [contype[g] == 2 or model.geom_bodyid[g] == obj_body for g in range(model.ngeom)]
+            ),
+            hand_geom=np.array([contype[g] == 2 for g in range(model.ngeom)]),
+            finger_geom=np.array(
+                [[n.startswith(f + "_") for n in names] for f in ("thumb", "finger1", "finger2")]
+            ),
+            q_starts=q_starts,
+            q_home=q_starts[0] if q_home is None else np.asarray(q_home, np.float32),
+            pyramidal=model.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL,
+        )
+
+    def slots(self) -> tuple[int, int]:
+        """``(steps, slots)``: the attempts' time as ``slots`` scans of ``steps`` steps (the same
+        for the blind grasp)."""
+        cfg = self.config
+        total = cfg.max_attempts * cfg.steps(cfg.attempt_time, self.dt)
+        n = min(cfg.steps(cfg.replan_interval, self.dt), total)
+        return n, -(-total // n)
+
+    def lengths(self) -> tuple[int, int, int, int, int]:
+        """Steps of the pinch, lift, hold, carry and release (the last two 0 without
+        transport)."""
+        cfg = self.config
+        n = [cfg.steps(t, self.dt) for t in (cfg.close_time, cfg.lift_time, cfg.hold_time)]
+        if cfg.transport_time > 0:
+            n += [cfg.steps(cfg.transport_time, self.dt), cfg.steps(cfg.release_time, self.dt)]
+        else:
+            n += [0, 0]
+        return tuple(n)
+
+    @property
+    def transport(self) -> bool:
+        return self.config.transport_time > 0

@@ -1,0 +1,227 @@
+"""One batch of worlds through the rounds of the whole action (capture, perceive, plan,
+execute): :func:`run_batch`. A failed trial repeats from where its object ended up; only the
+failed trials run again (:func:`run_pending`), and each outcome field combines over the rounds
+by its own rule (:func:`sim.episode.outcome.combine_rounds`)."""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import gaussgrasp as gg
+from gaussgrasp.types import pytree_dataclass
+
+from .camera import perceive_worlds
+from .config import TrialConfig
+from .episode import Executor, Outcome
+from .episode.outcome import combine_rounds
+from .objects import ObjectSpec
+from .results import RoundView, failure_reasons_of
+from .world import WorldOptions, Worlds, posed_covariance
+
+__all__ = [
+    "BatchResult",
+    "run_batch",
+    "run_pending",
+    "next_round_worlds",
+    "remember_felt_contacts",
+]
+
+
+@pytree_dataclass
+class BatchResult:
+    """One batch's trials after their rounds (leading axis: trial; the padding cut)."""
+
+    outcome: Outcome
+    """Every round's, combined (:func:`sim.episode.outcome.combine_rounds`)."""
+    rounds: np.ndarray
+    """Rounds each trial took."""
+    first_round_failure: np.ndarray
+    """Why the first round failed ('' where it succeeded)."""
+    first_round_obstacle_impulse: np.ndarray
+    perceived: np.ndarray | None
+    """The camera found the target in the first round (perception 'tof'; else None)."""
+    last_perceived: np.ndarray | None
+    """... in the last round the trial ran."""
+    wrong_object: np.ndarray | None
+    """... in that round, the cluster taken for the target held none of its pixels."""
+
+
+def _perceive(ex: Executor, worlds: Worlds, key, rng, cfg: TrialConfig):
+    """The round's camera frame through the perception: ``(worlds, found, wrong, extra)``."""
+    scene, found, extra = perceive_worlds(ex.model, worlds, key, rng, cfg.camera_options())
+    # another object's cluster taken for the target (a stand-in camera: never)
+    wrong = np.zeros(len(found), bool) if extra is None else np.asarray(extra["wrong_object"])
+    return dataclasses.replace(worlds, scene=scene), np.asarray(found), wrong, extra
+
+
+def run_batch(
+    ex: Executor,
+    worlds: Worlds,
+    specs: list[ObjectSpec],
+    n_real: int,
+    cfg: TrialConfig,
+    key,
+    rng: np.random.Generator,
+    timings: dict[str, float],
+    on_round: Callable[[RoundView], None] | None = None,
+    trial_offset: int = 0,
+) -> tuple[BatchResult, jax.Array]:
+    """The rounds of one batch of worlds (``specs``: each world's object; the first ``n_real``
+    are trials, the rest padding). Adds the parts' seconds to ``timings``; returns the result
+    and the key left for the next batch."""
+    params, wopts = cfg.params, cfg.world
+    bs = len(specs)
+    tof = wopts.perception == "tof"
+    out, used = None, np.ones(bs, int)
+    felt = np.zeros((bs, 0, 3))  # every round's felt contacts (world, contact, 3), NaN: none
+    found = wrong = last_found = last_wrong = first_found = None
+    for r in range(cfg.rounds):
+        if r > 0:  # the failed trials start again from where their object ended up
+            worlds = next_round_worlds(worlds, out.object_qpos, specs, wopts)
+        key, sub, k_cam = jax.random.split(key, 3)
+        extra = None
+        pending = np.ones(bs, bool) if r == 0 else ~np.asarray(out.success)
+        t_part = time.perf_counter()
+        if tof:
+            worlds, found, wrong, extra = _perceive(ex, worlds, k_cam, rng, cfg)
+            if r > 0 and cfg.remember_contacts:  # what the hand felt, the camera may not see
+                scene = remember_felt_contacts(
+                    worlds.scene, felt, float(params.sensing.contact_std), pending
+                )
+                worlds = dataclasses.replace(worlds, scene=scene)
+            timings["perception"] += time.perf_counter() - t_part
+            if on_round is None:  # the frames' clouds: not held on device through the run
+                extra = None
+        t_part = time.perf_counter()
+        if r == 0:
+            new = jax.device_get(ex(worlds, params, sub))
+        else:  # only the failed trials run again (one world at a time: only they run)
+            new = run_pending(ex, worlds, params, sub, out, pending)
+        dt = time.perf_counter() - t_part
+        timings["execution"] += dt
+        timings[f"execution_round_{r + 1}"] = timings.get(f"execution_round_{r + 1}", 0.0) + dt
+        if tof:
+            if r == 0:
+                first_found, last_found, last_wrong = found, found.copy(), wrong.copy()
+            else:  # the worlds that ran this round: this frame's
+                last_found = np.where(pending, found, last_found)
+                last_wrong = np.where(pending, wrong, last_wrong)
+            # a target the camera did not find cannot be grasped on purpose
+            new = dataclasses.replace(
+                new,
+                success=np.asarray(new.success) & found,
+                first_attempt_success=np.asarray(new.first_attempt_success) & found,
+            )
+        felt = np.concatenate([felt, np.asarray(new.contact_points, np.float64)], axis=1)
+        if on_round is not None:
+            trial = np.full(bs, -1)
+            trial[:n_real] = trial_offset + np.arange(n_real)
+            view = RoundView(r, ex, params, trial, specs, worlds, pending.copy(), new, found, extra)
+            on_round(view)
+        if r == 0:
+            out = new
+            first_push = np.asarray(new.obstacle_impulse)
+            first_failure = failure_reasons_of(
+                new.success,
+                new.finite,
+                new.reached,
+                new.unreachable,
+                found,
+                new.held_up,
+                new.object_qpos,
+                wrong,
+            )
+        else:
+            used = used + pending
+            out = combine_rounds(out, new, pending)
+        if np.all(np.asarray(out.success)[:n_real]):
+            break
+    cut = lambda a: None if a is None else np.asarray(a)[:n_real]  # noqa: E731
+    result = BatchResult(
+        outcome=jax.tree.map(cut, out),
+        rounds=cut(used),
+        first_round_failure=cut(np.asarray(first_failure)),
+        first_round_obstacle_impulse=cut(first_push),
+        perceived=cut(first_found),
+        last_perceived=cut(last_found),
+        wrong_object=cut(last_wrong),
+    )
+    return result, key
+
+
+def remember_felt_contacts(
+    scene: gg.Scene, contacts: np.ndarray, std: float, pending: np.ndarray | None = None
+) -> gg.Scene:
+    """The batched ``scene`` with each world's felt contacts (``contacts (world, k, 3)``, world
+    frame, NaN rows: none) added as obstacle Gaussians of standard deviation ``std`` (Eq. 13) in
+    its first free obstacle slots, in order: a later round's perception sees again what the
+    camera saw, not the obstacle the hand felt behind the target (a felt contact is what the
+    contact rule took for an obstacle: under the paper's rule also a touch of the target, which
+    may have moved since). Only the ``pending`` worlds
+    (boolean, default all); a world whose slots are full keeps the contacts that fit (the slots
+    are ``Scene.create``'s, 16 by default)."""
+    c = np.asarray(contacts, np.float64)
+    mask = np.array(scene.obstacle_mask, bool)
+    n = mask.shape[0]
+    if c.ndim != 3 or c.shape[0] != n or c.shape[2] != 3:
+        raise ValueError(f"contacts must have shape ({n}, k, 3); got {c.shape}")
+    if not (np.isfinite(std) and std > 0):
+        raise ValueError(f"std must be a positive number of metres; got {std!r}")
+    pending = np.ones(n, bool) if pending is None else np.asarray(pending, bool)
+    means = np.array(scene.obstacles.mean, np.float64)
+    covs = np.array(scene.obstacles.cov, np.float64)
+    for w in np.flatnonzero(pending):
+        felt = c[w][np.all(np.isfinite(c[w]), axis=1)]
+        free = np.flatnonzero(~mask[w])[: len(felt)]
+        means[w, free] = felt[: len(free)]
+        covs[w, free] = std**2 * np.eye(3)
+        mask[w, free] = True
+    f32 = lambda a: jnp.asarray(a, jnp.float32)  # noqa: E731
+    return dataclasses.replace(
+        scene,
+        obstacles=gg.Gaussian(f32(means), f32(covs)),
+        obstacle_mask=jnp.asarray(mask),
+    )
+
+
+def run_pending(ex, worlds, params, key, last, pending: np.ndarray):
+    """A later round of the whole action: only the ``pending`` worlds (boolean, one per world)
+    run again (``Executor(..., only=)``); the others keep ``last``, the previous round's outcome
+    (on the host). Returns the outcome of every world, as ``ex`` would."""
+    index = np.flatnonzero(pending)
+    part = jax.device_get(ex(worlds, params, key, only=index))
+
+    def put(a, b):
+        a = np.array(a)
+        a[index] = np.asarray(b)
+        return a
+
+    return jax.tree.map(put, last, part)
+
+
+def next_round_worlds(worlds, object_qpos, specs: list[ObjectSpec], wopts: WorldOptions):
+    """The worlds of the next round: the object at ``object_qpos`` ``(world, 7)``, where the last
+    round left it (the arm starts at home again; a non-finite pose keeps the old one). With
+    'exact' perception the planner is told the object's new Gaussian."""
+    q = np.asarray(object_qpos, np.float64)
+    ok = np.all(np.isfinite(q), axis=1)
+    q = np.where(ok[:, None], q, np.asarray(worlds.object_qpos))
+    true_t = worlds.true_scene.target
+    means, covs = np.array(true_t.mean), np.array(true_t.cov)
+    for w, spec in enumerate(specs):
+        means[w], covs[w] = q[w, :3], posed_covariance(spec, q[w, 3:])
+    target = gg.Gaussian(jnp.asarray(means, jnp.float32), jnp.asarray(covs, jnp.float32))
+    true_scene = dataclasses.replace(worlds.true_scene, target=target)
+    scene = true_scene if wopts.perception == "exact" else worlds.scene
+    return dataclasses.replace(
+        worlds,
+        object_qpos=jnp.asarray(q, jnp.float32),
+        true_scene=true_scene,
+        scene=scene,
+    )
