@@ -78,17 +78,17 @@ class Args:
     (default 1; with ``--like-table1`` 2, as ``table1.py``'s)."""
     like_table1: bool = False
     """Explain the trials of a Table I run itself: all 15 objects run as ``table1.py --trials
-    --seed --p-hidden --param`` (its other options at their defaults) runs them, in its order and
+    --seed --world.p-hidden --param`` (its other options at their defaults) runs them, in its order and
     from its random stream, and the listed objects' trials are explained, each named by its
     index in the JSON's ``per_trial`` strings (it ends by printing the run's
     ``per_trial.success``). It runs the whole table: 15 x 8 on the 2-core CPU takes minutes.
     The hold is the 240 Hz one (the recorded traces are one per 1/240 s step), as ``table1.py
-    --hold-step-factor 1`` runs it; ``table1.py``'s default hold in 1/120 s steps can end a
+    --params.grip.hold-step-factor 1`` runs it; ``table1.py``'s default hold in 1/120 s steps can end a
     trial otherwise (8 of the H100's 1500 worlds of seed 0 were lifted by one hold only; a
     first round is the same up to the end of its lift)."""
     p_hidden: float = 0.5
     """Probability of an occluded obstacle right behind the target
-    (``sim.world.WorldOptions.p_hidden``; 1: every world), as ``table1.py --p-hidden``."""
+    (``sim.world.WorldOptions.p_hidden``; 1: every world), as ``table1.py --world.p-hidden``."""
     param: tuple[str, ...] = ()
     """``PATH=VALUE`` for :class:`sim.episode.EpisodeParams` by its dotted path, e.g.
     ``--param contact.target_margin=0.06``; ``control.NAME=VALUE`` for
@@ -269,7 +269,7 @@ def diagnose(args: Args) -> None:
 
 def _like_table1(args: Args, specs) -> None:
     """``--like-table1``: ``sim.run_trials`` of all 15 objects as ``table1.py --trials --seed
-    --p-hidden --param`` runs them (its other options at their defaults; ``--rounds``, default
+    --world.p-hidden --param`` runs them (its other options at their defaults; ``--rounds``, default
     2, as its ``--rounds``), recorded, each round of the listed objects' trials explained as it
     ends (``run_trials(on_round=)``); then the run's lifted trials as the JSON's
     ``per_trial.success`` string, to check them against a Table I JSON of the same options."""

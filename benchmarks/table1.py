@@ -4,6 +4,7 @@ in the paper's format beside the paper's column, written as JSON, markdown and a
 
     python benchmarks/table1.py --trials 20 --seed 0 --json benchmarks/results/table1_cpu.json
     python benchmarks/table1.py --trials 100 --ablation --device gpu   # + blind and exact rows
+    python benchmarks/table1.py --trials 8 --world.p-hidden 1 --params.contact.target-margin 0.06
 
 The paper's per-object results were not available to this project except the Nivea shower gel
 (1/8) and the total (48/59 on the real robot); other rows of the paper column read 'n/a'.
@@ -11,24 +12,39 @@ The paper's per-object results were not available to this project except the Niv
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import sys
 import time
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Literal
 
 import tyro
 
-PAPER = {"Nivea shower gel": (1, 8)}
-PAPER_TOTAL = (48, 59)
-
 
 def _select_device(device: str | None) -> None:
+    """The JAX platform; it takes effect only before JAX starts (a script sets it from its
+    arguments before importing ``sim``)."""
     if device == "cpu":
         os.environ["JAX_PLATFORMS"] = "cpu"
     elif device == "gpu":
         os.environ["JAX_PLATFORMS"] = "cuda"
+
+
+if __name__ == "__main__":  # --device before JAX starts; benchmarks.* importable as a script
+    _argv = sys.argv[1:]
+    if "--device" in _argv[:-1]:
+        _select_device(_argv[_argv.index("--device") + 1])
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import sim  # noqa: E402
+from sim.config import TrialConfig  # noqa: E402
+from sim.episode import EpisodeParams, GripParams  # noqa: E402
+from sim.world import WorldOptions  # noqa: E402
+
+PAPER = {"Nivea shower gel": (1, 8)}
+PAPER_TOTAL = (48, 59)
 
 
 def _row_table(runs: dict[str, dict]) -> str:
@@ -203,127 +219,161 @@ def _contact_line(runs: dict[str, dict]) -> str:
     return "Obstacle contact (the hand against an obstacle, seen or hidden): " + "; ".join(parts)
 
 
-def trial_config(o: dict, overrides: dict):
-    """The :class:`sim.TrialConfig` of one run: its options ``o`` (the flags of :func:`main`)
-    and the ``--param`` overrides (``benchmarks.common.apply_params``)."""
-    import sim
-    from benchmarks.common import apply_params
-    from sim.camera import CameraOptions
-    from sim.episode import EpisodeConfig, GripParams
-    from sim.world import WorldOptions
+def table1_config() -> TrialConfig:
+    """Table I's run: the closed loop (simulated SR4000 -> perceive_frames -> plan -> MJX), two
+    rounds, the hold after the lift in 1/120 s steps (adopted by
+    ``benchmarks/results/preregistration_gpu_hold120.md``; ``--params.grip.hold-step-factor 1``:
+    the 240 Hz hold of the runs before 2026-12-22)."""
+    return TrialConfig(
+        world=WorldOptions(perception="tof"),
+        rounds=2,
+        params=EpisodeParams(grip=GripParams(hold_step_factor=2)),
+    )
 
-    grip = GripParams()
-    params = apply_params(overrides).replace(
-        **{
-            "retry": o["retry"],
-            "contact.expected_contacts": o["expected_contacts"],
-            "grip.hold_step_factor": o["hold_step_factor"],
-            "grip.thumb_ratio": o.get("thumb_ratio", grip.thumb_ratio),
-            "grip.latch": o.get("latch", grip.latch),
+
+TABLE1 = table1_config()
+
+
+def _flip(cfg: TrialConfig, **camera) -> TrialConfig:
+    return dataclasses.replace(cfg, camera=dataclasses.replace(cfg.camera, **camera))
+
+
+def comparisons(base: TrialConfig) -> tuple[list, list]:
+    """``(ablations, variants)``: each ``(label, config)`` run on the same worlds as ``base``.
+    The ablations, the most telling first (a run cut short by a time limit keeps these): the
+    blind grasp (no re-plan, one round), exact Gaussians, the paper's contact rule, the other
+    round count, the standing-object model switched; the variants: each perception switch, the
+    old perception, the old grip and the other hold."""
+    p, cam = base.params, base.camera
+    other_rounds = 1 if base.rounds > 1 else 2
+    ablations = [
+        ("blind", dataclasses.replace(base, params=p.replace(retry=False), rounds=1)),
+        (
+            "exact",
+            dataclasses.replace(base, world=dataclasses.replace(base.world, perception="exact")),
+        ),
+        (
+            "paper contacts",
+            dataclasses.replace(
+                base,
+                params=p.replace(**{"contact.expected_contacts": not p.contact.expected_contacts}),
+            ),
+        ),
+        (
+            f"{other_rounds} round{'s' * (other_rounds > 1)}",
+            dataclasses.replace(base, rounds=other_rounds),
+        ),
+    ]
+    if base.world.perception == "tof":  # the support model is the camera's
+        ablations.append(
+            ("no support" if cam.support else "support", _flip(base, support=not cam.support))
+        )
+    flying = 0.0 if cam.flying_jump > 0 else 0.01
+    factor = p.grip.hold_step_factor
+    variants = [
+        (
+            "no front strip" if cam.front_strip else "front strip",
+            _flip(base, front_strip=not cam.front_strip),
+        ),
+        ("no level" if cam.level else "level", _flip(base, level=not cam.level)),
+        (
+            "no table edge" if cam.table_edge else "table edge",
+            _flip(base, table_edge=not cam.table_edge, level=True),
+        ),
+        (
+            "flying pixels kept" if cam.flying_jump > 0 else "flying pixels dropped",
+            _flip(base, flying_jump=flying),
+        ),
+        (
+            "no top depth" if cam.top_depth else "top depth",
+            _flip(base, top_depth=not cam.top_depth),
+        ),
+        (
+            "old perception" if cam.flying_jump > 0 and cam.top_depth else "new perception",
+            _flip(base, flying_jump=flying, top_depth=not cam.top_depth),
+        ),
+        # the pinch before the balanced thumb and the latched grip (sim.episode.GripParams)
+        (
+            "old grip",
+            dataclasses.replace(
+                base, params=p.replace(**{"grip.thumb_ratio": 1.0, "grip.latch": False})
+            ),
+        ),
+        (
+            "hold at 240 Hz" if factor > 1 else "hold at 120 Hz",
+            dataclasses.replace(
+                base, params=p.replace(**{"grip.hold_step_factor": 1 if factor > 1 else 2})
+            ),
+        ),
+    ]
+    return ablations, variants
+
+
+def config_dict(obj):
+    """A config tree as JSON-ready nested dicts (tuples as lists; the control and search
+    parameter arrays are named by ``--param`` alone, not written)."""
+    if dataclasses.is_dataclass(obj):
+        return {
+            f.name: config_dict(getattr(obj, f.name))
+            for f in dataclasses.fields(obj)
+            if f.name not in ("control", "search")
         }
-    )
-    camera = CameraOptions(**{k: o[k] for k in _CAMERA_FLAGS})
-    return sim.TrialConfig(
-        world=WorldOptions(perception=o["perception"], p_hidden=o["p_hidden"]),
-        camera=camera,
-        episode=EpisodeConfig(object_hits_obstacles=o["object_hits_obstacles"]),
-        params=params,
-        rounds=o["rounds"],
-        remember_contacts=o["remember_contacts"],
-    )
-
-
-_CAMERA_FLAGS = ("support", "front_strip", "level", "table_edge", "flying_jump", "top_depth")
+    if isinstance(obj, tuple):
+        return [config_dict(v) for v in obj]
+    return obj
 
 
 def main(
     trials: int = 20,
     seed: int = 0,
     json: Path = Path("benchmarks/results/table1.json"),
-    no_retry: bool = False,
     device: Literal["cpu", "gpu"] | None = None,
-    perception: Literal["tof", "front_view", "exact"] = "tof",
+    config: Annotated[TrialConfig, tyro.conf.arg(name="")] = TABLE1,
     ablation: bool = False,
-    batch_size: int | None = None,
-    support: bool = True,
-    expected_contacts: bool = True,
-    rounds: int = 2,
-    front_strip: bool = True,
-    level: bool = True,
-    table_edge: bool = True,
-    flying_jump: float = 0.01,
-    top_depth: bool = True,
-    p_hidden: float = 0.5,
-    object_hits_obstacles: bool = False,
-    remember_contacts: bool = False,
-    hold_step_factor: int = 2,
     variants: bool = False,
     compare: tuple[str, ...] = (),
     objects: tuple[str, ...] = (),
     param: tuple[str, ...] = (),
+    batch_size: int | None = None,
 ) -> None:
     """Run Table I in simulation and write its JSON, markdown and plot.
 
     Args:
         trials: randomized trials per object.
-        seed: seed of the worlds, noise and camera errors (the same for every run of an ablation).
+        seed: seed of the worlds, noise and camera errors (the same for every run compared).
         json: JSON output; the markdown and the bar plot (PNG) are written beside it.
-        no_retry: a blind grasp (a felt collision does not trigger a re-plan).
-        device: JAX platform (default: JAX's choice).
-        perception: the planner's input: the simulated ToF camera + perceive_frames (the closed loop),
-            the front-view degradation model, or the exact Gaussians.
+        device: JAX platform (default: JAX's choice; as a script it is set before JAX starts).
+        config: the run (``sim.TrialConfig``; default :func:`table1_config`): ``--world.p-hidden
+            1`` (an occluded obstacle in every world), ``--world.perception exact``,
+            ``--params.no-retry`` (the blind grasp), ``--params.contact.no-expected-contacts``
+            (the paper's contact rule), ``--camera.no-support``, ``--rounds 1``, ...
         ablation: also run the same trials blind (no retry, one round), with exact perception,
-            with the paper's contact rule (every felt contact an obstacle), with one round (or
-            two), and without the standing-object model (or with it).
-        batch_size: worlds per compiled batch (default: all trials of the run at once).
-        support: the perception's standing-object model (``sim.camera.CameraOptions.support``).
-        expected_contacts: a finger touching the believed target is not a collision
-            (``sim.episode.ContactRules.expected_contacts``); off: the paper's rule.
-        rounds: a failed trial repeats the whole action, perception included, up to this many
-            times in all (the paper's suggestion; 1: no repetition).
-        front_strip: the support model's front face from the median depth of the cluster's
-            middle (``sim.camera.CameraOptions.front_strip``); off: its 5% depth quantile.
-        level: level the perceived scene by the fitted table plane (``CameraOptions.level``).
-        table_edge: with level, also undo the yaw of the table's far edge
-            (``CameraOptions.table_edge``: the table's pose is known).
-        flying_jump: metres: the perception drops the ToF camera's flying pixels
-            (``sim.camera.CameraOptions.flying_jump``); 0: keeps them.
-        top_depth: the support model measures the object's depth from its top face
-            (``CameraOptions.top_depth``); off: as deep as it is wide.
-        p_hidden: probability of an occluded obstacle right behind the target, which the
-            fingers meet unexpectedly (``sim.world.WorldOptions.p_hidden``; 1: every world, the
-            worlds where the re-plan has work to do).
-        object_hits_obstacles: the target collides with the obstacles
-            (``sim.episode.EpisodeConfig.object_hits_obstacles``); off: only the hand touches them, a
-            target pushed into the obstacle behind it passes through.
-        remember_contacts: a later round's scene keeps the earlier rounds' felt contacts as
-            obstacles (``sim.rounds.remember_felt_contacts``); off: the new perception alone.
-        hold_step_factor: the 10 s hold in physics steps this many times 1/240 s
-            (``sim.episode.GripParams.hold_step_factor``; 2, the default since 2026-12-22 by
-            ``benchmarks/results/preregistration_gpu_hold120.md``: 1200 steps of 1/120 s
-            instead of 2400; 1: the 240 Hz hold of every run before, and of ``diagnose.py
-            --like-table1``, whose recorded traces need it).
-        variants: also run the same trials with the other front_strip, level, table_edge,
-            flying_jump and top_depth settings, and the old grip.
+            with the paper's contact rule, with the other round count, and with the
+            standing-object model switched (:func:`comparisons`).
+        variants: also run the same trials with each perception switch flipped, the old
+            perception, the old grip and the other hold.
         compare: further runs by their label (those of ``ablation`` and ``variants``, e.g.
             'blind', 'old perception'), after the main run.
         objects: Table I names to run (default: all 15), e.g. ``--objects "Salt shaker" Sponge``;
             the same seed gives the same worlds as in a run of the same objects.
-        param: ``PATH=NUMBER`` for :class:`sim.episode.EpisodeParams` by its dotted path, in
-            every run (the main one and those compared), e.g. ``--param
-            contact.target_margin=0.08`` (``benchmarks.common.param_paths``);
-            ``control.NAME=NUMBER`` for :meth:`sim.control.ControlParams.create`, e.g.
-            ``--param control.repel_margin=0.06``; ``cost.NAME=NUMBER`` for the planner's
+        param: ``PATH=NUMBER`` overrides of ``config.params`` in every run (the main one and
+            those compared): a dotted path (``contact.target_margin=0.08``,
+            ``benchmarks.common.param_paths``), ``control.NAME=NUMBER`` for
+            :meth:`sim.control.ControlParams.create` or ``cost.NAME=NUMBER`` for the planner's
             :meth:`gaussgrasp.cost.CostParams.create`, e.g. ``--param cost.obstacle_weight=3``.
-
+        batch_size: worlds per compiled batch (default: all trials of the run at once).
     """
-    _select_device(device)
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
     import jax
     import mujoco
 
-    import sim
+    if device is not None and jax.default_backend() != device:
+        raise SystemExit(
+            f"--device {device}: JAX runs on {jax.default_backend()} (the platform is chosen "
+            "before JAX starts: run table1.py as a script, or set JAX_PLATFORMS)"
+        )
+
     from benchmarks.common import (
+        apply_params,
         device_info,
         hardware_name,
         parse_exec_params,
@@ -336,62 +386,10 @@ def main(
     if objects:  # a misspelt name stops here, before any run
         resolve_objects_or_exit(objects)
     overrides = parse_exec_params(param)  # a bad one stops here, before any run
-    if not 0.0 <= p_hidden <= 1.0:  # also NaN
-        raise SystemExit(f"--p-hidden must be in [0, 1]; got {p_hidden}")
+    base = dataclasses.replace(config, params=apply_params(overrides, config.params))
     info = device_info()
-    base = dict(
-        retry=not no_retry,
-        perception=perception,
-        expected_contacts=expected_contacts,
-        rounds=rounds,
-        support=support,
-        front_strip=front_strip,
-        level=level,
-        table_edge=table_edge,
-        flying_jump=flying_jump,
-        top_depth=top_depth,
-        p_hidden=p_hidden,
-        object_hits_obstacles=object_hits_obstacles,
-        remember_contacts=remember_contacts,
-        hold_step_factor=hold_step_factor,
-    )
-    tag = perception + (" blind" if no_retry else "")
-    other_rounds = 1 if rounds > 1 else 2
-    ablations = [  # the most telling first: a run cut short by a time limit keeps these
-        ("blind", dict(base, retry=False, rounds=1)),
-        ("exact", dict(base, perception="exact")),
-        ("paper contacts", dict(base, expected_contacts=not expected_contacts)),
-        (f"{other_rounds} round{'s' * (other_rounds > 1)}", dict(base, rounds=other_rounds)),
-        ("no support" if support else "support", dict(base, support=not support)),
-    ]
-    if perception != "tof":  # the support model is the camera's
-        ablations = [p for p in ablations if "support" not in p[0]]
-    others = [
-        (
-            "no front strip" if front_strip else "front strip",
-            dict(base, front_strip=not front_strip),
-        ),
-        ("no level" if level else "level", dict(base, level=not level)),
-        (
-            "no table edge" if table_edge else "table edge",
-            dict(base, table_edge=not table_edge, level=True),
-        ),
-        (
-            "flying pixels kept" if flying_jump > 0 else "flying pixels dropped",
-            dict(base, flying_jump=0.0 if flying_jump > 0 else 0.01),
-        ),
-        ("no top depth" if top_depth else "top depth", dict(base, top_depth=not top_depth)),
-        (
-            "old perception" if flying_jump > 0 and top_depth else "new perception",
-            dict(base, flying_jump=0.0 if flying_jump > 0 else 0.01, top_depth=not top_depth),
-        ),
-        # the pinch before the balanced thumb and the latched grip (sim.episode.GripParams)
-        ("old grip", dict(base, thumb_ratio=1.0, latch=False)),
-        (
-            "hold at 240 Hz" if hold_step_factor > 1 else "hold at 120 Hz",
-            dict(base, hold_step_factor=1 if hold_step_factor > 1 else 2),
-        ),
-    ]
+    tag = base.world.perception + ("" if base.params.retry else " blind")
+    ablations, others = comparisons(base)
     known = dict(ablations + others)
     plan = [(tag, base)]
     if ablation:
@@ -403,132 +401,152 @@ def main(
             raise SystemExit(f"unknown --compare run {label!r}; known: {sorted(known)}")
         plan.append((label, known[label]))
     plan = list(dict(plan).items())
-
-    def write() -> str:
-        """JSON, markdown and plot of the runs so far (after every run: a run cut short by a
-        time limit keeps what it measured)."""
-        table = _row_table(runs)
-        doc = dict(
-            trials_per_object=trials,
-            seed=seed,
-            support=support,
-            expected_contacts=expected_contacts,
-            rounds=rounds,
-            front_strip=front_strip,
-            level=level,
-            table_edge=table_edge,
-            flying_jump=flying_jump,
-            top_depth=top_depth,
-            p_hidden=p_hidden,
-            object_hits_obstacles=object_hits_obstacles,
-            remember_contacts=remember_contacts,
-            hold_step_factor=hold_step_factor,
-            params=overrides,
-            device=info,
-            hardware=hardware_name(info),
-            versions=sim_versions(),
-            date=time.strftime("%Y-%m-%d %H:%M:%S %Z"),
-            wall_time_s=time.perf_counter() - t_all,
-            paper=dict(per_object={k: list(v) for k, v in PAPER.items()}, total=list(PAPER_TOTAL)),
-            runs=runs,
-        )
-        json.parent.mkdir(parents=True, exist_ok=True)
-        json.write_text(_json_dumps(doc))
-        md = [
-            f"# Table I in simulation on {hardware_name(info)}",
-            "",
-            f"{trials} trials per object, seed {seed}, "
-            + (f"a hidden obstacle with probability {p_hidden:g}, " if p_hidden != 0.5 else "")
-            + ("the target colliding with the obstacles, " if object_hits_obstacles else "")
-            + ("later rounds remembering the felt contacts, " if remember_contacts else "")
-            + f"the hold in steps of {hold_step_factor}/240 s, "
-            + f"{doc['date']}, jax {jax.__version__}, "
-            f"mujoco {mujoco.__version__}; wall time {doc['wall_time_s']:.0f} s, compile included. "
-            "'tof' = the closed loop (simulated SR4000 -> perceive_frames -> plan -> execution); "
-            "'blind' = no re-plan after a felt collision; 'exact' = the true Gaussians; "
-            "'paper contacts' = every felt contact is an obstacle (also a finger touching the "
-            "target); 'support' = the standing-object perception model; 'front strip' = its "
-            "front face from the median depth of the cluster's middle; 'level' = the scene "
-            "levelled by the fitted table plane; 'table edge' = also turned so that the table's "
-            "far edge runs along x (its pose known); 'flying pixels' = the ToF camera's mixed "
-            "pixels at edges (dropped by default); 'top depth' = the object's depth from its top "
-            "face (off: as deep as wide); 'old grip' = the thumb closing with the fingers' torque "
-            "and the fingers' servo targets following the joints during the hold; 'hold at 120 Hz' = the "
-            "10 s hold (after the lift) in physics steps of 1/120 s; 'N rounds' = a failed "
-            "trial repeats the whole action, perception included. Options of each run are in the "
-            "JSON."
-            + (
-                f" Every run with EpisodeParams {', '.join(f'{k}={_num(v)}' for k, v in overrides.items())}."
-                if overrides
-                else ""
-            ),
-            "",
-            table,
-            "",
-            _failure_table(runs),
-            "",
-        ]
-        if contact := _contact_line(runs):
-            md += [contact, ""]
-        if paired := _paired_table(runs):
-            md += [paired, ""]
-        json.with_suffix(".md").write_text("\n".join(md))
-        _plot(runs, json.with_suffix(".png"))
-        return table
-
     runs: dict[str, dict] = {}
     t_all = time.perf_counter()
-    for label, kw in plan:
+    for label, cfg in plan:
         t0 = time.perf_counter()
         res = sim.run_trials(
-            list(objects) or "table1",
-            trials,
-            seed=seed,
-            batch_size=batch_size,
-            config=trial_config(kw, overrides),
+            list(objects) or "table1", trials, seed=seed, batch_size=batch_size, config=cfg
         )
-        d = res.to_dict()
-        d["wall_time_s"] = time.perf_counter() - t0
-        # the options as given (--param's control.* as the numbers, not the ControlParams)
-        d["options"] = dict(kw, **overrides)
-        # per trial, in run order (the same worlds in every run of one call): lifted and lifted
-        # at the first attempt, as strings of 0 and 1 (what the paired comparison needs)
-        d["per_trial"] = {
-            key: "".join("1" if t[key] else "0" for t in d["trials"])
-            for key in ("success", "first_attempt_success")
-        }
-        if res.obstacle_contact_steps is not None:
-            d["per_trial"]["clean"] = "".join("1" if c else "0" for c in res.clean_success())
-            d["per_trial"]["obstacle_contact_steps"] = res.obstacle_contact_steps.tolist()
-        if res.obstacle_impulse is not None:
-            d["per_trial"]["obstacle_impulse_ns"] = [
-                round(float(v), 4) for v in res.obstacle_impulse
-            ]
-            d["per_trial"]["obstacle_peak_force_n"] = [
-                round(float(v), 3) for v in res.obstacle_peak_force
-            ]
-        if res.first_round_obstacle_impulse is not None:
-            d["per_trial"]["first_round_obstacle_impulse_ns"] = [
-                round(float(v), 4) for v in res.first_round_obstacle_impulse
-            ]
-        del d["trials"]
-        runs[label] = d
-        t = d["total"]
+        runs[label] = _run_record(res, cfg, overrides, time.perf_counter() - t0)
+        t = runs[label]["total"]
         print(
             f"{label}: {t['successes']}/{t['trials']} success, "
             f"{t['first_attempt_successes']}/{t['trials']} first attempt, "
-            f"{d['wall_time_s']:.1f} s (compile included; "
-            + ", ".join(f"{k} {v:.1f} s" for k, v in d["timings_s"].items())
+            f"{runs[label]['wall_time_s']:.1f} s (compile included; "
+            + ", ".join(f"{k} {v:.1f} s" for k, v in runs[label]["timings_s"].items())
             + ")",
             flush=True,
         )
-        table = write()
+        facts = dict(
+            info=info,
+            hardware=hardware_name(info),
+            versions=sim_versions(),
+            jax=jax.__version__,
+            mujoco=mujoco.__version__,
+            wall_time_s=time.perf_counter() - t_all,
+        )
+        table = _write(json, runs, base, overrides, trials, seed, facts)
     print(table)
     if contact := _contact_line(runs):
         print(contact)
     if paired := _paired_table(runs):
         print(paired)
     print(f"wrote {json}, {json.with_suffix('.md')}, {json.with_suffix('.png')}")
+
+
+def _run_record(res, cfg: TrialConfig, overrides: dict, wall_time_s: float) -> dict:
+    """One run's JSON record: its results, options (the config and ``--param``), and per trial,
+    in run order (the same worlds in every run of one call), the series the paired comparison
+    needs."""
+    d = res.to_dict()
+    d["wall_time_s"] = wall_time_s
+    d["options"] = dict(config=config_dict(cfg), param=overrides)
+    d["per_trial"] = {
+        key: "".join("1" if t[key] else "0" for t in d["trials"])
+        for key in ("success", "first_attempt_success")
+    }
+    if res.obstacle_contact_steps is not None:
+        d["per_trial"]["clean"] = "".join("1" if c else "0" for c in res.clean_success())
+        d["per_trial"]["obstacle_contact_steps"] = res.obstacle_contact_steps.tolist()
+    if res.obstacle_impulse is not None:
+        d["per_trial"]["obstacle_impulse_ns"] = [round(float(v), 4) for v in res.obstacle_impulse]
+        d["per_trial"]["obstacle_peak_force_n"] = [
+            round(float(v), 3) for v in res.obstacle_peak_force
+        ]
+    if res.first_round_obstacle_impulse is not None:
+        d["per_trial"]["first_round_obstacle_impulse_ns"] = [
+            round(float(v), 4) for v in res.first_round_obstacle_impulse
+        ]
+    del d["trials"]
+    return d
+
+
+def _write(json_path: Path, runs, base: TrialConfig, overrides, trials, seed, facts) -> str:
+    """JSON, markdown and plot of the runs so far (after every run: a run cut short by a time
+    limit keeps what it measured). Returns the table."""
+    table = _row_table(runs)
+    cam, world, p = base.camera, base.world, base.params
+    hold = p.grip.hold_step_factor
+    doc = dict(
+        trials_per_object=trials,
+        seed=seed,
+        # the main run's switches, named as the files before 2026-12-22 name them
+        support=cam.support,
+        expected_contacts=p.contact.expected_contacts,
+        rounds=base.rounds,
+        front_strip=cam.front_strip,
+        level=cam.level,
+        table_edge=cam.table_edge,
+        flying_jump=cam.flying_jump,
+        top_depth=cam.top_depth,
+        p_hidden=world.p_hidden,
+        object_hits_obstacles=base.episode.object_hits_obstacles,
+        remember_contacts=base.remember_contacts,
+        hold_step_factor=hold,
+        config=config_dict(base),
+        params=overrides,
+        device=facts["info"],
+        hardware=facts["hardware"],
+        versions=facts["versions"],
+        date=time.strftime("%Y-%m-%d %H:%M:%S %Z"),
+        wall_time_s=facts["wall_time_s"],
+        paper=dict(per_object={k: list(v) for k, v in PAPER.items()}, total=list(PAPER_TOTAL)),
+        runs=runs,
+    )
+    json_path.parent.mkdir(parents=True, exist_ok=True)
+    json_path.write_text(_json_dumps(doc))
+    said = ", ".join(f"{k}={_num(v)}" for k, v in overrides.items())
+    md = [
+        f"# Table I in simulation on {facts['hardware']}",
+        "",
+        f"{trials} trials per object, seed {seed}, "
+        + (
+            f"a hidden obstacle with probability {world.p_hidden:g}, "
+            if world.p_hidden != 0.5
+            else ""
+        )
+        + (
+            "the target colliding with the obstacles, "
+            if base.episode.object_hits_obstacles
+            else ""
+        )
+        + ("later rounds remembering the felt contacts, " if base.remember_contacts else "")
+        + f"the hold in steps of {hold}/240 s, "
+        + f"{doc['date']}, jax {facts['jax']}, mujoco {facts['mujoco']}; wall time "
+        f"{facts['wall_time_s']:.0f} s, compile included. "
+        + _LEGEND
+        + (f" Every run with EpisodeParams {said}." if overrides else ""),
+        "",
+        table,
+        "",
+        _failure_table(runs),
+        "",
+    ]
+    if contact := _contact_line(runs):
+        md += [contact, ""]
+    if paired := _paired_table(runs):
+        md += [paired, ""]
+    json_path.with_suffix(".md").write_text("\n".join(md))
+    _plot(runs, json_path.with_suffix(".png"))
+    return table
+
+
+_LEGEND = (
+    "'tof' = the closed loop (simulated SR4000 -> perceive_frames -> plan -> execution); "
+    "'blind' = no re-plan after a felt collision; 'exact' = the true Gaussians; "
+    "'paper contacts' = every felt contact is an obstacle (also a finger touching the "
+    "target); 'support' = the standing-object perception model; 'front strip' = its "
+    "front face from the median depth of the cluster's middle; 'level' = the scene "
+    "levelled by the fitted table plane; 'table edge' = also turned so that the table's "
+    "far edge runs along x (its pose known); 'flying pixels' = the ToF camera's mixed "
+    "pixels at edges (dropped by default); 'top depth' = the object's depth from its top "
+    "face (off: as deep as wide); 'old grip' = the thumb closing with the fingers' torque "
+    "and the fingers' servo targets following the joints during the hold; 'hold at 120 Hz' = the "
+    "10 s hold (after the lift) in physics steps of 1/120 s; 'N rounds' = a failed "
+    "trial repeats the whole action, perception included. Options of each run are in the "
+    "JSON."
+)
 
 
 def _num(v) -> str:

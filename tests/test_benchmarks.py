@@ -3,6 +3,7 @@
 
 import dataclasses
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -94,9 +95,42 @@ def test_table1_rejects_a_bad_param_before_running(tmp_path: Path):
             param=("contact.target_margn=0.08",),
             json=tmp_path / "t.json",
         )
-    with pytest.raises(SystemExit, match="--p-hidden must be in"):
-        table1.main(trials=1, objects=("Sponge",), p_hidden=1.5, json=tmp_path / "t.json")
     assert not (tmp_path / "t.json").exists()
+
+
+def test_table1_takes_the_config_tree_from_its_command_line(tmp_path: Path, capsys, monkeypatch):
+    """``table1.py``'s options are the ``sim.TrialConfig`` tree's (tyro): a nested option reaches
+    the run's config, and a bad value is named before anything runs."""
+    import tyro
+
+    out = tmp_path / "t.json"
+    with pytest.raises(SystemExit):
+        tyro.cli(table1.main, args=["--world.p-hidden", "1.5", "--json", str(out)])
+    said = lambda: " ".join(re.sub(r"[│|]", " ", capsys.readouterr().err).split())  # noqa: E731
+    assert "p_hidden must be in [0, 1]; got 1.5" in said()
+    with pytest.raises(SystemExit):
+        tyro.cli(table1.main, args=["--params.sensing.torque-threshold", "0"])
+    assert "torque_threshold must be positive" in said()
+    assert not out.exists()
+    import sim
+
+    seen = {}
+
+    def fake_run_trials(objects, trials, **kw):
+        seen.update(kw)
+        return _one_lifted_sponge()
+
+    monkeypatch.setattr(sim, "run_trials", fake_run_trials)
+    args = ["--objects", "Sponge", "--trials", "1", "--json", str(out), "--world.p-hidden", "1"]
+    args += ["--params.no-retry", "--params.contact.target-margin", "0.05", "--rounds", "3"]
+    tyro.cli(table1.main, args=args)
+    cfg = seen["config"]
+    assert cfg.world.p_hidden == 1.0 and cfg.rounds == 3 and cfg.params.retry is False
+    assert cfg.params.contact.target_margin == 0.05
+    assert cfg.params.grip.hold_step_factor == 2  # table1's default hold, the rest as given
+    doc = json.loads(out.read_text())
+    assert doc["config"]["world"]["p_hidden"] == 1.0 and doc["rounds"] == 3
+    assert "tof blind" in doc["runs"]
 
 
 def test_diagnose_runs_as_a_script_and_names_a_bad_argument():
@@ -139,7 +173,9 @@ def test_table1_writes_a_control_param_as_its_number(tmp_path: Path, monkeypatch
             "contact.target_margin=0.07",
             "cost.obstacle_weight=3",
         ),
-        p_hidden=1.0,
+        config=dataclasses.replace(
+            table1.TABLE1, world=dataclasses.replace(table1.TABLE1.world, p_hidden=1.0)
+        ),
         json=out,
     )
     p = seen["config"].params
@@ -158,8 +194,13 @@ def test_table1_writes_a_control_param_as_its_number(tmp_path: Path, monkeypatch
     assert doc["p_hidden"] == 1.0
     assert "a hidden obstacle with probability 1," in out.with_suffix(".md").read_text()
     options = next(iter(doc["runs"].values()))["options"]
-    assert options["control.repel_margin"] == 0.06 and "control_params" not in options
-    assert options["cost.obstacle_weight"] == 3.0 and "search" not in options
+    assert options["param"]["control.repel_margin"] == 0.06
+    assert options["param"]["cost.obstacle_weight"] == 3.0
+    # the config as JSON: the parameter arrays are named by --param alone
+    assert (
+        "control" not in options["config"]["params"] and "search" not in options["config"]["params"]
+    )
+    assert options["config"]["params"]["contact"]["target_margin"] == pytest.approx(0.07)
 
 
 def test_table1_pairs_the_runs_trial_by_trial_with_a_sign_test():
@@ -276,7 +317,9 @@ def test_diagnose_like_table1_runs_the_trials_table1_runs(tmp_path: Path, monkey
 
     monkeypatch.setattr(sim, "run_trials", fake_run_trials)
     param = ("contact.target_margin=0.07", "control.repel_margin=0.06")
-    table1.main(trials=3, seed=5, p_hidden=0.7, param=param, json=tmp_path / "t.json")
+    world = dataclasses.replace(table1.TABLE1.world, p_hidden=0.7)
+    config = dataclasses.replace(table1.TABLE1, world=world)
+    table1.main(trials=3, seed=5, config=config, param=param, json=tmp_path / "t.json")
     diagnose.diagnose(
         diagnose.Args(
             like_table1=True,
