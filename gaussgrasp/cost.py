@@ -84,6 +84,13 @@ APPROACH_FRACTIONS = (0.5, 1.0)
 obstacles' density at the hand points is charged."""
 
 
+MAX_WEIGHT = 1e9
+"""Largest charge, density, weight or distance :meth:`CostParams.create` accepts: the cost is
+summed in float32, and a charge of 1e38 overflowed it to inf while still called feasible."""
+MAX_DELTA = 10.0
+"""Metres: the largest delta (palm to the target's centre) a candidate may have."""
+
+
 @pytree_dataclass
 class CostParams:
     """The tunable numbers of the cost; all array leaves, so changing them never recompiles."""
@@ -135,11 +142,14 @@ class CostParams:
             raise ValueError(
                 f"delta_range must be two numbers (min, max); got {delta_range!r}"
             ) from e
+        if hi > MAX_DELTA:
+            raise ValueError(f"delta_range's max must be at most {MAX_DELTA:g} m; got {hi}")
         if not (jnp.isfinite(lo) and jnp.isfinite(hi)) or lo < 0 or hi <= lo:
             raise ValueError(
                 f"delta_range must satisfy 0 <= min < max (metres); got ({lo}, {hi}), which is empty"
             )
         check_non_negative(
+            limit=MAX_WEIGHT,
             delta_charge=delta_charge,
             charge_density=charge_density,
             table_clearance=table_clearance,

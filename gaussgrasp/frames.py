@@ -20,7 +20,7 @@ from jaxtyping import Array, Bool, Float, Int
 
 from .clusters import grid_components
 from .plane import fit_plane_and_candidates, plane_priors, ransac_samples
-from .types import MIN_STD, pytree_dataclass
+from .types import MAX_COORDINATE, MIN_STD, check_count, pytree_dataclass
 
 __all__ = ["FramePerception", "perceive_frames", "flying_pixels"]
 
@@ -69,7 +69,7 @@ def _perceive_frame(
 ):
     H, W, _ = points.shape
     N = H * W
-    valid = jnp.all(jnp.isfinite(points), axis=-1) & ~flying_pixels(points, flying_jump)
+    valid = _valid(points) & ~flying_pixels(points, flying_jump)
     valid = valid.reshape(N)
     clean = jnp.where(valid[:, None], points.reshape(N, 3), 0.0)
     n, d, inliers, plane, cand = fit_plane_and_candidates(
@@ -133,6 +133,16 @@ def _perceive_frame(
     )
 
 
+MAX_RANGE = MAX_COORDINATE
+"""Metres: a pixel farther than this from the camera along any axis is invalid, as a non-finite
+one is (a driver's FLT_MAX "no return" marker; its square overflows float32 and once made a
+real object's covariance NaN)."""
+
+
+def _valid(points) -> Bool[Array, "H W"]:
+    return jnp.all(jnp.isfinite(points) & (jnp.abs(points) <= MAX_RANGE), axis=-1)
+
+
 def flying_pixels(points: Float[Array, "H W 3"], jump: Float[Array, ""]) -> Bool[Array, "H W"]:
     """Flying (mixed) pixels of one organized frame in its camera frame: a pixel whose range
     lies between its two neighbours' along a row or a column, more than ``jump`` metres from
@@ -143,8 +153,8 @@ def flying_pixels(points: Float[Array, "H W 3"], jump: Float[Array, ""]) -> Bool
     30 degrees for the SR4000's 5.6 mm spacing at 1.3 m and a 1 cm jump, i.e. seen at more than
     60 degrees from its normal), where range noise then takes some of its points too.
     ``jump <= 0``: none."""
-    r = jnp.linalg.norm(points, axis=-1)
-    r = jnp.where(jnp.isfinite(r), r, jnp.nan)
+    r = jnp.linalg.norm(jnp.where(_valid(points)[..., None], points, 0.0), axis=-1)
+    r = jnp.where(_valid(points), r, jnp.nan)
     pad = jnp.pad(r, 1, constant_values=jnp.nan)
     out = jnp.zeros(r.shape, bool)
     for a, b in ((pad[:-2, 1:-1], pad[2:, 1:-1]), (pad[1:-1, :-2], pad[1:-1, 2:])):
@@ -184,11 +194,40 @@ def perceive_frames(
     device array (a simulated batch); the result stays on the device. ``flying_jump`` (metres;
     0: off) drops the flying pixels of a time-of-flight camera first (:func:`flying_pixels`).
     """
+    if frames is None or np.iscomplexobj(frames):
+        raise TypeError(
+            f"frames must be real numbers of shape (B, H, W, 3); got {type(frames).__name__}"
+        )
     arr = frames if isinstance(frames, jax.Array) else jnp.asarray(np.asarray(frames, np.float32))
     if arr.ndim not in (3, 4) or arr.shape[-1] != 3:
         raise ValueError(f"frames must have shape (B, H, W, 3) or (H, W, 3); got {arr.shape}")
+    if 0 in arr.shape:
+        raise ValueError(
+            f"frames must hold at least one frame of at least one pixel; got {arr.shape}"
+        )
     if not (np.isfinite(flying_jump) and flying_jump >= 0):
         raise ValueError(f"flying_jump must be a finite number >= 0 (metres); got {flying_jump!r}")
+    pixels = arr.shape[-3] * arr.shape[-2]
+    min_points = check_count("min_points", min_points, 1, 2**30)
+    min_plane_points = check_count("min_plane_points", min_plane_points, 1, 2**30)
+    max_objects = check_count("max_objects", max_objects, 1, 4096)
+    if max_objects > pixels:
+        raise ValueError(
+            f"max_objects ({max_objects}) must be at most the frame's pixel count ({pixels})"
+        )
+    num_hypotheses = check_count("num_hypotheses", num_hypotheses, 1, 65536)
+    for name, v in (
+        ("plane_threshold", plane_threshold),
+        ("min_height", min_height),
+        ("max_height", max_height),
+        ("cluster_tolerance", cluster_tolerance),
+    ):
+        if not (isinstance(v, (int, float, np.floating)) and np.isfinite(v) and v >= 0):
+            raise ValueError(f"{name} must be a finite number >= 0 (metres); got {v!r}")
+    if key is not None and not isinstance(key, jax.Array):
+        raise TypeError(
+            f"key must be a JAX PRNG key (jax.random.key(0) or jax.random.PRNGKey(0)); got {key!r}"
+        )
     single = arr.ndim == 3
     arr = arr[None] if single else arr
     up_vec, toward, cos_tilt, hr = plane_priors(up, max_plane_tilt_deg, plane_height_range)

@@ -19,12 +19,25 @@ class CloudError(ValueError):
     """A point cloud that cannot be read or used; the message names the file or the problem."""
 
 
+MAX_FLOAT32 = float(np.finfo(np.float32).max)
+
+
 def _check_xyz(arr: np.ndarray, source: str) -> np.ndarray:
     arr = np.asarray(arr)
     if arr.ndim not in (2, 3) or arr.shape[-1] != 3:
         raise CloudError(f"{source}: expected points of shape (N, 3) or (H, W, 3); got {arr.shape}")
+    if np.iscomplexobj(arr):
+        raise CloudError(f"{source}: point coordinates must be real numbers; got dtype {arr.dtype}")
     if not np.issubdtype(arr.dtype, np.number):
         raise CloudError(f"{source}: point coordinates must be numbers; got dtype {arr.dtype}")
+    if arr.dtype.itemsize > 4 and arr.size:
+        finite = np.isfinite(arr)
+        big = float(np.max(np.abs(np.where(finite, arr, 0))))
+        if big > MAX_FLOAT32:
+            raise CloudError(
+                f"{source}: coordinates up to {big:.3g} do not fit float32 (at most "
+                f"{MAX_FLOAT32:.3g}); is the file in metres?"
+            )
     return arr.astype(np.float32, copy=False)
 
 
@@ -37,6 +50,11 @@ def _load_pcd(path: Path) -> np.ndarray:
         raise CloudError(f"{path}: the PCD has no x, y, z fields (fields: {fields})")
     xyz = pc.numpy(("x", "y", "z")).astype(np.float32)
     w, h = int(pc.metadata.width), int(pc.metadata.height)
+    claimed = int(pc.metadata.points)
+    if claimed != len(xyz):
+        raise CloudError(
+            f"{path}: the header says {claimed} points but the file holds {len(xyz)} (truncated?)"
+        )
     if h > 1 and w * h == len(xyz):
         xyz = xyz.reshape(h, w, 3)
     return xyz
@@ -71,9 +89,16 @@ def load_cloud(path: str | Path) -> np.ndarray:
     """Read a point cloud file into ``(N, 3)`` or organized ``(H, W, 3)`` float32 metres.
 
     Raises:
+        TypeError: ``path`` is not a ``str`` or ``pathlib.Path`` (an array is not a path:
+            ``gaussgrasp.perceive`` takes arrays directly).
         FileNotFoundError: the file does not exist.
-        CloudError: the file cannot be parsed, has no x/y/z, or an unsupported suffix.
+        CloudError: the file cannot be parsed, has no x/y/z, holds fewer or more points than
+            its header says, has an unsupported suffix, or holds values beyond float32.
     """
+    if not isinstance(path, (str, Path)) or isinstance(path, bytes):
+        raise TypeError(
+            f"load_cloud takes a file path (str or pathlib.Path); got {type(path).__name__}"
+        )
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"no point cloud file at {path}")

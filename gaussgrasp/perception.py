@@ -40,7 +40,7 @@ from .clusters import radius_components as radius_components
 from .io import CloudError
 from .plane import fit_plane as fit_plane
 from .plane import fit_plane_and_candidates, plane_priors, ransac_samples, table_frame
-from .types import Gaussian, Scene
+from .types import Gaussian, Scene, check_count, check_number
 
 __all__ = [
     "perceive",
@@ -141,6 +141,26 @@ def _bucket(n: int) -> int:
     return size
 
 
+def _check_perceive_options(**values: float) -> None:
+    """:func:`perceive`'s distances and angles: finite numbers >= 0 (``max_height`` above
+    ``min_height``, ``min_fragment_fraction`` at most 1); a ``ValueError`` names the first that
+    is not."""
+    for name, v in values.items():
+        v = check_number(name, v)
+        if not (np.isfinite(v) and v >= 0):
+            raise ValueError(f"{name} must be a finite number >= 0; got {v!r}")
+    if values["max_height"] <= values["min_height"]:
+        raise ValueError(
+            f"max_height ({values['max_height']}) must be above min_height ({values['min_height']})"
+        )
+    if values["min_fragment_fraction"] > 1:
+        raise ValueError(
+            f"min_fragment_fraction must be at most 1; got {values['min_fragment_fraction']!r}"
+        )
+    if values["cluster_tolerance"] == 0 or values["plane_threshold"] == 0:
+        raise ValueError("cluster_tolerance and plane_threshold must be positive (metres)")
+
+
 def perceive(
     points: Any,
     *,
@@ -169,7 +189,10 @@ def perceive(
     Args:
         points: ``(H, W, 3)`` organized or ``(N, 3)`` cloud, metres; non-finite rows are invalid.
         camera_to_world: optional 4x4 transform applied first; then the normal points along ``up``.
-        up: the expected up direction (default +z with ``camera_to_world``, none otherwise).
+        up: the expected up direction (default +z with ``camera_to_world``, none otherwise;
+            without one the plane's normal is turned toward the input frame's origin, the
+            sensor, so a cloud whose origin lies on the table itself gives 0 objects: give
+            ``up`` for such a cloud).
         plane_threshold: RANSAC inlier distance, metres.
         max_plane_tilt_deg: reject planes tilted more than this from ``up`` (default 30 when an
             ``up`` is known, no limit otherwise).
@@ -202,6 +225,21 @@ def perceive(
         CloudError (a ValueError): wrong shape or type, an empty cloud, no valid point, more than
         :data:`MAX_POINTS` points, or no plane found.
     """
+    _check_perceive_options(
+        plane_threshold=plane_threshold,
+        min_height=min_height,
+        max_height=max_height,
+        cluster_tolerance=cluster_tolerance,
+        crease_angle_deg=crease_angle_deg,
+        min_fragment_fraction=min_fragment_fraction,
+    )
+    min_points = check_count("min_points", min_points, 1, 2**30)
+    max_objects = check_count("max_objects", max_objects, 1, 4096)
+    min_plane_points = check_count("min_plane_points", min_plane_points, 1, 2**30)
+    num_hypotheses = check_count("num_hypotheses", num_hypotheses, 1, 65536)
+    seed = check_count("seed", seed, 0, 2**32 - 1)
+    if points is None or np.iscomplexobj(points):
+        raise CloudError(f"points must be real numbers; got {type(points).__name__}")
     try:
         arr = np.asarray(points, dtype=np.float32)
     except (TypeError, ValueError) as e:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import inspect
 import math
 from typing import Any
 
@@ -19,10 +20,10 @@ import numpy as np
 import optax
 from jaxtyping import Array, Float
 
-from .cost import CostParams, candidate_cost, is_inclined, row_costs, vertical_tilt
+from .cost import MAX_DELTA, CostParams, candidate_cost, is_inclined, row_costs, vertical_tilt
 from .gaussian import whitening
 from .hand import hand_points, hand_position, hand_rotation
-from .types import Gaussian, Grasp, HandModel, Scene, pytree_dataclass
+from .types import Gaussian, Grasp, HandModel, Scene, check_count, pytree_dataclass
 
 __all__ = [
     "way_in_clear",
@@ -303,6 +304,8 @@ def _check_scene(scene: Any, batched: bool) -> np.ndarray:
             "plan_batch takes scenes stacked along one leading axis (Scene.stack); "
             f"got target.mean of shape {np.shape(scene.target.mean)}"
         )
+    if batched and np.shape(scene.target.mean)[0] == 0:
+        raise ValueError("plan_batch needs at least one scene; got a batch of 0")
     names = ("target.mean", "target.cov", "obstacles.mean", "obstacles.cov", "table_z")
     arrays = jax.device_get(
         (
@@ -339,12 +342,40 @@ def _search_params(options: dict[str, Any]) -> SearchParams:
     return _cached_params(items)
 
 
+MAX_CANDIDATES = 2**24
+"""The largest sweep :func:`plan` takes (``num_candidates``): 16.8M candidates, about 1.5 GB."""
+_GRID_BOUNDS = dict(
+    num_candidates=(1, MAX_CANDIDATES), num_seeds=(1, 1024), refine_steps=(0, 10_000)
+)
+
+
+def _check_hand(hand: Any) -> HandModel:
+    if hand is None:
+        return _default_hand()
+    if not isinstance(hand, HandModel):
+        raise TypeError(
+            f"hand must be a gaussgrasp.HandModel (HandModel.default() or HandModel.create); "
+            f"got {hand!r}"
+        )
+    return hand
+
+
+def _check_options(options: dict[str, Any]) -> None:
+    known = {"alpha_mode", "beta_range", *_GRID_BOUNDS} | set(
+        inspect.signature(CostParams.create).parameters
+    )
+    unknown = sorted(set(options) - known)
+    if unknown:
+        raise TypeError(f"unknown option(s) {unknown}; the options are {sorted(known)}")
+
+
 def _setup(scene: Scene, batched: bool, hand: HandModel | None, options: dict[str, Any]):
     target_cov = _check_scene(scene, batched)
-    hand = _default_hand() if hand is None else hand
+    hand = _check_hand(hand)
+    _check_options(options)
     alpha_mode = options.pop("alpha_mode", "auto")
     grid_opts = {
-        k: options.pop(k) for k in ("num_candidates", "num_seeds", "refine_steps") if k in options
+        k: check_count(k, options.pop(k), *_GRID_BOUNDS[k]) for k in _GRID_BOUNDS if k in options
     }
     params = _search_params(options)
     if alpha_mode == "auto":
@@ -395,14 +426,24 @@ def plan_batch(scenes: Scene, hand: HandModel | None = None, **options: Any) -> 
     return _plan_jit(scenes, hand, params, grid)
 
 
+COST_CHUNK = 16384
+"""Candidates :func:`grasp_cost` evaluates at once (about 9.4 KB of working memory each): a larger
+request runs in chunks of this many, so 4M candidates need some 150 MB, not 40 GB."""
+
+
 @jax.jit
 def _grasp_cost_impl(scene, hand, cost_params, alpha, beta, delta):
     shape = jnp.broadcast_shapes(alpha.shape, beta.shape, delta.shape)
     a, b, d = (jnp.broadcast_to(x, shape).reshape(-1) for x in (alpha, beta, delta))
-    terms = jax.vmap(candidate_cost, in_axes=(0, 0, 0, None, None, None))(
-        a, b, d, scene, hand, cost_params
-    )
-    return terms.total.reshape(shape)
+
+    def total(abd):
+        return candidate_cost(*abd, scene, hand, cost_params).total
+
+    if a.shape[0] <= COST_CHUNK:
+        out = jax.vmap(total)((a, b, d))
+    else:
+        out = jax.lax.map(total, (a, b, d), batch_size=COST_CHUNK)
+    return out.reshape(shape)
 
 
 def grasp_cost(
@@ -417,14 +458,24 @@ def grasp_cost(
     broadcasting over array-valued ``alpha``, ``beta``, ``delta``. ``cost_options`` are those of
     :class:`gaussgrasp.cost.CostParams` and must match the ones given to :func:`plan`."""
     _check_scene(scene, False)
-    hand = _default_hand() if hand is None else hand
+    hand = _check_hand(hand)
     params = CostParams.create(**cost_options)
     arrays = []
-    for name, x in (("alpha", alpha), ("beta", beta), ("delta", delta)):
-        arr = np.asarray(x, dtype=np.float32)
+    for name, x, limit in (
+        ("alpha", alpha, 10.0),
+        ("beta", beta, 100.0),
+        ("delta", delta, MAX_DELTA),
+    ):
+        if x is None or np.iscomplexobj(x):
+            raise TypeError(f"{name} must be real numbers; got {x!r}")
+        arr = np.asarray(x, dtype=np.float64)
         if not np.all(np.isfinite(arr)):
             raise ValueError(f"{name} contains NaN or inf")
-        arrays.append(jnp.asarray(arr))
+        if arr.size and float(np.max(np.abs(arr))) > limit:
+            raise ValueError(
+                f"{name} must lie within +-{limit:g}; got {float(np.max(np.abs(arr))):.3g}"
+            )
+        arrays.append(jnp.asarray(arr, jnp.float32))
     try:
         np.broadcast_shapes(*(a.shape for a in arrays))
     except ValueError as e:

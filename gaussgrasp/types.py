@@ -29,7 +29,18 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float
 
-__all__ = ["Gaussian", "HandModel", "Scene", "Grasp", "MIN_STD", "pytree_dataclass", "static"]
+__all__ = [
+    "Gaussian",
+    "HandModel",
+    "Scene",
+    "Grasp",
+    "MIN_STD",
+    "MAX_COORDINATE",
+    "MAX_VARIANCE",
+    "MAX_OBSTACLES",
+    "pytree_dataclass",
+    "static",
+]
 
 MIN_STD = 0.005
 """Smallest standard deviation along any axis of a Gaussian, metres (5 mm).
@@ -37,6 +48,18 @@ MIN_STD = 0.005
 Covariances whose eigenvalues are smaller (a thin box seen edge-on, points on a plane) are floored
 to ``MIN_STD**2`` along those axes by :meth:`Gaussian.create`, so that densities, Cholesky factors
 and gradients stay finite."""
+
+
+MAX_COORDINATE = 1e4
+"""Largest |coordinate| of a mean or a table height that :meth:`Scene.create` accepts, metres
+(10 km: anything farther is a unit or sensor error). The values are stored in float32, whose
+squares overflow from about 1.8e19: a bound this far inside keeps every density finite."""
+MAX_VARIANCE = 1e6
+"""Largest covariance entry :meth:`Gaussian.create` accepts, square metres (a 1 km std)."""
+MAX_OBSTACLES = 4096
+"""Most obstacle slots :meth:`Scene.create` pads to (``max_obstacles``)."""
+MAX_HAND_SIZE = 10.0
+"""Largest dimension :meth:`HandModel.create` accepts, metres."""
 
 
 def static(**kwargs: Any) -> Any:
@@ -53,15 +76,52 @@ def pytree_dataclass(cls: type) -> type:
     return jax.tree_util.register_dataclass(cls, data_fields=data, meta_fields=meta)
 
 
-def check_non_negative(**values: Any) -> None:
-    """Raise a ValueError naming the first of ``values`` that is not a finite number >= 0 (the
-    check of every parameter set's ``create``)."""
+def check_number(name: str, val: Any) -> float:
+    """``val`` as a float; a ``TypeError`` naming ``name`` unless it is a real number (a bool,
+    a string, an array of several numbers or None is not)."""
+    if isinstance(val, (bool, np.bool_, str, bytes)) or val is None or np.ndim(val) != 0:
+        raise TypeError(f"{name} must be a number; got {val!r}")
+    try:
+        out = float(val)
+    except (TypeError, ValueError) as e:
+        raise TypeError(f"{name} must be a number; got {val!r}") from e
+    if isinstance(val, complex) or np.iscomplexobj(val):
+        raise TypeError(f"{name} must be a real number; got {val!r}")
+    return out
+
+
+def check_non_negative(limit: float = math.inf, **values: Any) -> None:
+    """Raise a ValueError naming the first of ``values`` that is not a finite number in
+    ``[0, limit]`` (the check of every parameter set's ``create``; a ``TypeError`` for a value
+    that is not a number)."""
     for key, val in values.items():
-        if not (isinstance(val, numbers.Real) and math.isfinite(val) and val >= 0):
+        if not isinstance(val, numbers.Real):
+            val = check_number(key, val)
+        if not (math.isfinite(val) and val >= 0):
             raise ValueError(f"{key} must be a finite number >= 0; got {val!r}")
+        if val > limit:
+            raise ValueError(f"{key} must be at most {limit:g}; got {val!r}")
 
 
-def _as_float_array(name: str, value: Any, shape: tuple[int, ...] | None) -> np.ndarray:
+def check_count(name: str, val: Any, lo: int, hi: int) -> int:
+    """``val`` as an int in ``[lo, hi]``: a ``TypeError`` naming ``name`` unless it is an
+    integer (not a bool), a ``ValueError`` outside the range."""
+    if isinstance(val, (bool, np.bool_)) or not isinstance(val, (numbers.Integral, np.integer)):
+        raise TypeError(f"{name} must be an integer; got {val!r}")
+    if not lo <= val <= hi:
+        raise ValueError(f"{name} must be an integer from {lo} to {hi}; got {val!r}")
+    return int(val)
+
+
+def _as_float_array(
+    name: str, value: Any, shape: tuple[int, ...] | None, limit: float = math.inf
+) -> np.ndarray:
+    """``value`` as float64, checked: numbers (not None, not complex), of ``shape`` if given,
+    finite and at most ``limit`` in magnitude."""
+    if value is None:
+        raise TypeError(f"{name} must be an array of numbers; got None")
+    if np.iscomplexobj(value):
+        raise TypeError(f"{name} must hold real numbers; got complex values")
     try:
         arr = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError) as e:
@@ -70,7 +130,20 @@ def _as_float_array(name: str, value: Any, shape: tuple[int, ...] | None) -> np.
         raise ValueError(f"{name} must have shape {shape}; got shape {arr.shape}")
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} contains NaN or inf: {arr.tolist()}")
+    if arr.size and float(np.max(np.abs(arr))) > limit:
+        raise ValueError(
+            f"{name} must lie within +-{limit:g} (metres, or square metres for a covariance); "
+            f"got a value of {float(np.max(np.abs(arr))):.3g}"
+        )
     return arr
+
+
+def _check_min_std(min_std: Any) -> float:
+    """``min_std`` (metres) as a float in (0, 1]."""
+    v = check_number("min_std", min_std)
+    if not (math.isfinite(v) and 0 < v <= 1.0):
+        raise ValueError(f"min_std must be a positive number of metres, at most 1; got {min_std!r}")
+    return v
 
 
 def _floor_covariance(name: str, cov: np.ndarray, min_std: float) -> np.ndarray:
@@ -114,8 +187,9 @@ class Gaussian:
         inf, or a covariance that is not symmetric positive semidefinite. Eigenvalues below
         ``min_std**2`` are raised to it (see :data:`MIN_STD`).
         """
-        m = _as_float_array(f"{name}_mean", mean, None)
-        c = _as_float_array(f"{name}_cov", cov, None)
+        m = _as_float_array(f"{name}_mean", mean, None, MAX_COORDINATE)
+        c = _as_float_array(f"{name}_cov", cov, None, MAX_VARIANCE)
+        min_std = _check_min_std(min_std)
         if m.ndim < 1 or m.shape[-1] != 3:
             raise ValueError(f"{name}_mean must have shape (..., 3); got shape {m.shape}")
         if c.shape != m.shape + (3,):
@@ -169,8 +243,14 @@ class HandModel:
             finger_spread=finger_spread,
             tip_opening=tip_opening,
         ).items():
-            if not (np.isfinite(val) and val > 0):
-                raise ValueError(f"hand {key} must be a positive number of metres; got {val!r}")
+            val = check_number(f"hand {key}", val)
+            if not (np.isfinite(val) and 0 < val <= MAX_HAND_SIZE):
+                raise ValueError(
+                    f"hand {key} must be a positive number of metres, at most "
+                    f"{MAX_HAND_SIZE:g}; got {val!r}"
+                )
+        palm_width, finger_length = float(palm_width), float(finger_length)
+        finger_spread, tip_opening = float(finger_spread), float(tip_opening)
         w, L, s, o = palm_width / 2, finger_length, finger_spread / 2, tip_opening / 2
         mid = 0.5 * (w + o)
         pts = np.array(
@@ -251,11 +331,13 @@ class Scene:
             ValueError: naming the field, for wrong shapes, NaN/inf or a covariance that is not
             symmetric positive semidefinite.
         """
+        max_obstacles = check_count("max_obstacles", max_obstacles, 1, MAX_OBSTACLES)
+        min_std = _check_min_std(min_std)
         target = Gaussian.create(target_mean, target_cov, min_std=min_std, name="target")
         if target.mean.shape != (3,):
             raise ValueError(f"target_mean must have shape (3,); got shape {target.mean.shape}")
-        om = _as_float_array("obstacle_means", obstacle_means, None)
-        oc = _as_float_array("obstacle_covs", obstacle_covs, None)
+        om = _as_float_array("obstacle_means", obstacle_means, None, MAX_COORDINATE)
+        oc = _as_float_array("obstacle_covs", obstacle_covs, None, MAX_VARIANCE)
         n = 0 if om.size == 0 else om.shape[0]
         if n == 0:
             if oc.size != 0:
@@ -265,7 +347,9 @@ class Scene:
             raise ValueError(f"obstacle_means must have shape (n, 3); got shape {om.shape}")
         if oc.shape != (n, 3, 3):
             raise ValueError(f"obstacle_covs must have shape ({n}, 3, 3); got shape {oc.shape}")
-        tz = _as_float_array("table_z", table_z, ())
+        if n > MAX_OBSTACLES:
+            raise ValueError(f"a scene holds at most {MAX_OBSTACLES} obstacles; got {n}")
+        tz = _as_float_array("table_z", table_z, (), MAX_COORDINATE)
         if n:
             oc = _floor_covariance("obstacle_covs", oc, min_std)
         slots = _pad_count(n, max_obstacles)
@@ -283,8 +367,15 @@ class Scene:
     @staticmethod
     def stack(scenes: Sequence[Scene]) -> Scene:
         """Stack unbatched scenes along a new leading axis, padding obstacles to a common count."""
+        if isinstance(scenes, Scene) or not isinstance(scenes, Sequence):
+            raise TypeError(
+                f"Scene.stack takes a list or tuple of Scenes; got {type(scenes).__name__}"
+            )
         if len(scenes) == 0:
             raise ValueError("Scene.stack needs at least one scene")
+        for i, s in enumerate(scenes):
+            if not isinstance(s, Scene):
+                raise TypeError(f"Scene.stack: item {i} is a {type(s).__name__}, not a Scene")
         slots = max(s.obstacle_mask.shape[-1] for s in scenes)
         padded = []
         for s in scenes:

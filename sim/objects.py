@@ -17,6 +17,7 @@ from typing import Literal
 import numpy as np
 
 from gaussgrasp.objects import KITCHEN_OBJECTS, find_object, solid_covariance
+from gaussgrasp.types import check_number
 
 __all__ = ["ObjectSpec", "SIM_PROPERTIES", "table_i_objects", "resolve_objects"]
 
@@ -61,7 +62,14 @@ class ObjectSpec:
     def __post_init__(self):
         if self.shape not in ("box", "cylinder", "mesh"):
             raise ValueError(f"shape must be 'box', 'cylinder' or 'mesh'; got {self.shape!r}")
-        size = np.asarray(self.size_m, float)
+        for what in ("mass", "friction"):
+            check_number(f"{self.name}: {what}", getattr(self, what))
+        try:
+            size = np.asarray(self.size_m, float)
+        except (TypeError, ValueError) as e:
+            raise TypeError(
+                f"{self.name}: size_m must be three numbers; got {self.size_m!r}"
+            ) from e
         if size.shape != (3,) or not np.all(np.isfinite(size)) or np.any(size <= 0):
             raise ValueError(
                 f"{self.name}: size_m must be three positive finite metres; got {self.size_m}"
@@ -89,15 +97,18 @@ class ObjectSpec:
         name: str = "box",
     ) -> ObjectSpec:
         """A box, metres and kilograms."""
-        return ObjectSpec(name, "box", (float(width), float(depth), float(height)), mass, friction)
+        w, d, h = (
+            check_number(k, v) for k, v in (("width", width), ("depth", depth), ("height", height))
+        )
+        return ObjectSpec(name, "box", (w, d, h), mass, friction)
 
     @staticmethod
     def cylinder(
         diameter: float, height: float, mass: float, friction: float = 0.8, name: str = "cylinder"
     ) -> ObjectSpec:
         """An upright cylinder, metres and kilograms."""
-        d = float(diameter)
-        return ObjectSpec(name, "cylinder", (d, d, float(height)), mass, friction)
+        d = check_number("diameter", diameter)
+        return ObjectSpec(name, "cylinder", (d, d, check_number("height", height)), mass, friction)
 
     @staticmethod
     def from_mesh(
@@ -107,10 +118,18 @@ class ObjectSpec:
         times ``scale``; reduced to its convex hull (MJX collides convex meshes only)."""
         import trimesh
 
+        scale = check_number("scale", scale)
+        if not (math.isfinite(scale) and scale > 0):
+            raise ValueError(f"scale must be a positive number; got {scale!r}")
         try:
+            raw = trimesh.load(path, force="mesh", process=False)
             mesh = trimesh.load(path, force="mesh")
         except Exception as e:  # trimesh raises many types for unreadable files
             raise ValueError(f"cannot read mesh {path!r}: {e}") from e
+        verts = np.asarray(getattr(raw, "vertices", np.zeros((0, 3))), float)
+        if not np.all(np.isfinite(verts)):
+            bad = int(np.sum(~np.all(np.isfinite(verts), axis=1)))
+            raise ValueError(f"{path!r}: {bad} of its {len(verts)} vertices are NaN or inf")
         if not isinstance(mesh, trimesh.Trimesh) or len(mesh.vertices) < 4:
             raise ValueError(f"{path!r} holds no mesh with at least 4 vertices")
         hull = mesh.convex_hull
