@@ -103,17 +103,61 @@ def grid_components_host(points: np.ndarray, candidate: np.ndarray, tolerance: f
     return roots.reshape(H, W)
 
 
+MAX_PAIRS = 20_000_000
+"""The most point pairs :func:`radius_components` builds (about 320 MB of indices): a denser
+cloud is clustered on a voxel grid instead (a 1M-point surface of boxes holds some 1e9 pairs
+within 1.5 cm; its radius graph went past 16 GiB)."""
+
+
 def radius_components(points: np.ndarray, tolerance: float) -> np.ndarray:
     """Connected components of the radius graph of ``points (M, 3)`` (host, SciPy KD-tree).
 
-    Returns int labels (M,), each component labelled by its smallest point index."""
+    Returns int labels (M,), each component labelled by its smallest point index. Where the
+    graph would hold more than :data:`MAX_PAIRS` pairs (estimated from 2000 sampled points), it
+    is the graph of the occupied voxels of side ``tolerance / 2`` instead (their points'
+    centroids within ``tolerance`` are joined; a voxel's points share its label), so memory
+    grows with the voxels, not the pairs. A point lies within 0.87 tolerances of its voxel's
+    centroid: two points closer than the tolerance may part where their voxels' centroids are
+    farther, two up to 2.7 tolerances apart may join; objects standing farther apart stay
+    apart."""
     from scipy.spatial import cKDTree
 
     m = len(points)
     if m == 0:
         return np.zeros(0, np.int64)
-    pairs = cKDTree(points).query_pairs(r=tolerance, output_type="ndarray")
+    tree = cKDTree(points)
+    sample = np.random.default_rng(0).choice(m, min(m, 2000), replace=False)
+    near = tree.query_ball_point(points[sample], r=tolerance, return_length=True)
+    if m * (float(np.mean(near)) - 1.0) / 2.0 > MAX_PAIRS:
+        del tree
+        return _voxel_components(points, tolerance)
+    pairs = tree.query_pairs(r=tolerance, output_type="ndarray")
     return _graph_components(m, pairs[:, 0], pairs[:, 1])
+
+
+def _voxel_components(points: np.ndarray, tolerance: float) -> np.ndarray:
+    """:func:`radius_components` on the occupied voxels of side ``tolerance / 2``."""
+    from scipy.spatial import cKDTree
+
+    p = np.asarray(points, np.float64)
+    m = len(p)
+    cell = np.floor((p - p.min(0)) / (0.5 * tolerance)).astype(np.int64)
+    span = cell.max(0) + 1
+    key = (cell[:, 0] * span[1] + cell[:, 1]) * span[2] + cell[:, 2]
+    _, voxel, count = np.unique(key, return_inverse=True, return_counts=True)
+    voxel = voxel.reshape(-1)
+    n = len(count)
+    centroid = np.zeros((n, 3))
+    for k in range(3):
+        centroid[:, k] = np.bincount(voxel, weights=p[:, k], minlength=n) / count
+    pairs = cKDTree(centroid).query_pairs(r=tolerance, output_type="ndarray")
+    comp = _graph_components(n, pairs[:, 0], pairs[:, 1])  # labelled by a voxel index
+    # each component by its smallest point index, as the exact graph's
+    first = np.full(n, m, np.int64)
+    np.minimum.at(first, voxel, np.arange(m))
+    smallest = np.full(n, m, np.int64)
+    np.minimum.at(smallest, comp, first)
+    return smallest[comp[voxel]]
 
 
 def _shift(a: np.ndarray, dy: int, dx: int) -> np.ndarray:

@@ -54,7 +54,9 @@ __all__ = [
 ]
 
 MAX_POINTS = 20_000_000
-"""Largest cloud ``perceive`` accepts (memory stays bounded: about 100 bytes a point)."""
+"""Largest cloud ``perceive`` accepts. Its memory stays bounded: a dense unorganized cloud is
+clustered on voxels (:data:`gaussgrasp.clusters.MAX_PAIRS`); 20M points of a table with 20
+boxes peaked at 2.8 GB, the cloud included (2-core CPU, 18 s)."""
 
 
 @dataclasses.dataclass(frozen=True)

@@ -281,3 +281,58 @@ def test_any_hand_is_built_finite_or_refused_by_name(dims):
         assert "hand " in str(e), e
         return
     assert np.all(np.isfinite(np.asarray(hand.points)))
+
+
+def _box_surfaces(rng, n_per, centres, size=(0.06, 0.05, 0.12)):
+    """Points on the surfaces of boxes standing at ``centres`` (x, y), z up from 0."""
+    w, d, h = size
+    out = []
+    for cx, cy in centres:
+        u = rng.uniform(size=(n_per, 3)) * [w, d, h] + [cx - w / 2, cy - d / 2, 0.0]
+        face = rng.integers(0, 3, n_per)
+        for ax, lo, hi in ((0, cx - w / 2, cx + w / 2), (1, cy - d / 2, cy + d / 2), (2, 0.0, h)):
+            sel = face == ax
+            u[sel, ax] = np.where(rng.uniform(size=sel.sum()) < 0.5, lo, hi)
+        out.append(u)
+    return np.concatenate(out)
+
+
+def test_a_dense_cloud_is_clustered_on_voxels_as_the_exact_graph_parts_it(monkeypatch):
+    """Where the radius graph would hold more than ``MAX_PAIRS`` pairs, ``radius_components``
+    joins voxels instead of points: on boxes standing 5 cm apart (more than 2.7 tolerances) the
+    partition is the exact graph's, label for label."""
+    from gaussgrasp import clusters
+
+    rng = np.random.default_rng(0)
+    pts = _box_surfaces(rng, 4000, [(0.0, 0.0), (0.11, 0.0), (0.0, 0.10)])
+    exact = clusters.radius_components(pts, 0.015)
+    assert len(np.unique(exact)) == 3
+    monkeypatch.setattr(clusters, "MAX_PAIRS", 1000)
+    voxel = clusters.radius_components(pts, 0.015)
+    np.testing.assert_array_equal(voxel, exact)
+
+
+def test_perceive_of_20m_points_stays_under_4_gb():
+    """A 1.2 x 0.9 m table and 20 boxes, 20M points, ``up=+z``: all 20 found, the process's
+    peak resident memory under 4 GB (in a subprocess; it went past 16 GiB)."""
+    code = (
+        "import resource, sys, numpy as np, gaussgrasp as gg\n"
+        "sys.path.insert(0, '.')\n"
+        "from tests.test_inputs import _box_surfaces\n"
+        "rng = np.random.default_rng(0); n = 10_000_000\n"
+        "table = np.c_[rng.uniform(-0.6, 0.6, n), rng.uniform(-0.45, 0.45, n), "
+        "rng.normal(0, 0.002, n)].astype(np.float32)\n"
+        "centres = [(-0.5 + 0.25 * (k % 5), -0.35 + 0.23 * (k // 5)) for k in range(20)]\n"
+        "boxes = _box_surfaces(rng, n // 20, centres).astype(np.float32)\n"
+        "pts = np.concatenate([table, boxes]); del table, boxes\n"
+        "res = gg.perceive(pts, up=[0, 0, 1])\n"
+        "print(res.num_objects, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n"
+    )
+    root = Path(__file__).resolve().parents[1]
+    r = subprocess.run(
+        [sys.executable, "-c", code], cwd=root, capture_output=True, text=True, timeout=900
+    )
+    assert r.returncode == 0, r.stderr[-2000:]
+    found, peak_kb = (int(v) for v in r.stdout.split()[-2:])
+    assert found == 20
+    assert peak_kb < 4 * 1024 * 1024, f"peak {peak_kb / 1024:.0f} MB"
