@@ -106,21 +106,42 @@ def viz(
     cloud: Path | None = None,
     host: str = "127.0.0.1",
     seed: int = 0,
+    crop_depth: float | None = None,
 ) -> None:
     """Open the interactive viser session: the point cloud, the objects' Gaussians, the cost
     landscape and the chosen grasp in the browser (a simulated Table I clutter by default).
 
     Args:
-        port: the web server's port.
+        port: the web server's port (the next free one if it is taken: the printed address says
+            which).
         cloud: a point cloud file (.pcd, .ply, .npy, .npz) instead of the simulated clutter.
         host: the address to listen on ('0.0.0.0' to be reachable from other machines).
         seed: seed of the simulated clutter.
+        crop_depth: with --cloud, ignore points farther than this along the camera z, metres.
     """
+    import numpy as np
+
+    from .io import CloudError, load_cloud
     from .viz import GraspViewer
 
+    points = None
+    if cloud is not None:  # a bad file stops here, with one line, before any server starts
+        try:
+            points = load_cloud(cloud)
+        except (CloudError, FileNotFoundError) as e:
+            print(f"gaussgrasp viz: {e}", file=sys.stderr)
+            raise SystemExit(2) from e
+        if crop_depth is not None:
+            points = np.where(points[..., 2:3] < crop_depth, points, np.nan)
     compilation_cache()
-    viewer = GraspViewer(cloud, port=port, host=host, seed=seed, verbose=True)
-    print(f"gaussgrasp viz: open http://{host}:{port} in a browser (Ctrl-C stops)")
+    name = None if cloud is None else Path(cloud).name
+    viewer = GraspViewer(points, port=port, host=host, seed=seed, verbose=True, name=name)
+    if viewer.error is not None and cloud is not None:
+        print(f"gaussgrasp viz: {viewer.error}", file=sys.stderr)
+        viewer.server.stop()
+        raise SystemExit(2)
+    url = f"http://{host}:{viewer.server.get_port()}"
+    print(f"gaussgrasp viz: open {url} in a browser (Ctrl-C stops)", flush=True)
     try:
         viewer.server.sleep_forever()
     except KeyboardInterrupt:

@@ -111,5 +111,8 @@ def load_cloud(path: str | Path) -> np.ndarray:
     except CloudError:
         raise
     except Exception as e:  # the readers raise many kinds of errors on corrupt files
-        raise CloudError(f"{path}: could not read it as {suffix}: {type(e).__name__}: {e}") from e
+        said = (str(e).strip().splitlines() or [""])[0]  # one line (pydantic lists every field)
+        raise CloudError(
+            f"{path}: could not read it as {suffix}: {type(e).__name__}: {said}"
+        ) from e
     return _check_xyz(arr, str(path))

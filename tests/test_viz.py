@@ -6,6 +6,8 @@ SwiftShader) that loads the page, waits for the scene, clicks Re-plan and screen
 import math
 import os
 import shutil
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -59,13 +61,14 @@ def test_ellipsoids_match_the_gaussians(viewer):
 
 def test_changing_the_target_replans(viewer):
     before = viewer.planner.replans
-    viewer.planner.target_dd.value = "object 2"  # what the dropdown does
+    assert viewer.planner.target_dd.options[1] == "object 2 (orange)"  # its colour in 3D
+    viewer.planner.target_dd.value = "object 2 (orange)"  # what the dropdown does
     assert viewer.planner.target == 1 and viewer.planner.replans == before + 1
     ref = gg.plan(viewer.perception.scene(1), num_candidates=20_000, delta_charge=600.0)
     np.testing.assert_allclose(
         np.asarray(viewer.grasp.position), np.asarray(ref.position), atol=1e-5
     )
-    viewer.planner.target_dd.value = "object 1"
+    viewer.planner.target_dd.value = "object 1 (blue)"
     assert viewer.planner.target == 0
 
 
@@ -154,7 +157,7 @@ def test_execution_plays_back_on_a_timeline(viewer):
     if pb.collisions:  # a felt collision is a torque above the threshold while sensing
         sensing = pb.step_time < pb.final_start_s
         assert (pb.finger_torque[sensing] > pb.threshold).any()
-    t, thumb, f1, f2, thr = viewer.player.torque_data
+    t, thumb, f1, f2, thr, _ = viewer.player.torque_data
     assert np.all(thr == pb.threshold) and len(t) == len(thumb) == len(f2) > 100
     assert (
         viewer.player.time_sl.max == pytest.approx(pb.duration)
@@ -167,6 +170,40 @@ def test_execution_plays_back_on_a_timeline(viewer):
     from sim.episode import PHASE_NAMES
 
     assert viewer.player.shown_phase in (*PHASE_NAMES, "pinch, lift, hold")
+    # the plot's time cursor follows the slider: a bar along the top up to the time shown, and
+    # the title says the time and the phase
+    t_plot, cursor = viewer.player.torque_data[0], viewer.player.torque_data[-1]
+    shown = np.isfinite(cursor)
+    assert shown.any() and np.all(t_plot[shown] <= 0.5 * pb.duration + 1e-9)
+    assert np.all(t_plot[~shown] > 0.5 * pb.duration)
+    assert (
+        f"at {0.5 * pb.duration:.2f} s: {viewer.player.shown_phase}"
+        in viewer.player._torque_plot.title
+    )
+    # the y-axis holds the pinch's and the hold's torques too
+    assert viewer.player._ymax >= float(np.max(pb.finger_torque))
+    assert "felt collision" in viewer.player.exec_md.content
+
+
+def test_a_new_target_clears_the_old_execution(viewer):
+    """After an execution, choosing another target (or changing the obstacles) removes the old
+    rollout: its meshes, timeline, plot and outcome; Clear does the same by hand."""
+    if viewer.player.playback is None:
+        pytest.skip("needs the execution of test_execution_plays_back_on_a_timeline")
+    assert not viewer.player.clear_btn.disabled
+    viewer.planner.set_target(0 if viewer.planner.target else 1)
+    assert viewer.player.playback is None and viewer.player.rollout_handles == []
+    assert viewer.player.torque_data is None and viewer.player.time_sl.disabled
+    assert viewer.player.exec_md.content == "Not executed yet."
+    # and the view's toggles hide and show the cloud and the ellipsoids
+    viewer.cloud.show_cloud_cb.value = False
+    assert viewer.cloud.cloud_handle.visible is False
+    viewer.cloud.show_ellipsoids_cb.value = False
+    assert not any(h.visible for h in viewer.cloud.ellipsoid_handles)
+    viewer.cloud.show_cloud_cb.value = viewer.cloud.show_ellipsoids_cb.value = True
+    assert viewer.cloud.cloud_handle.visible and all(
+        h.visible for h in viewer.cloud.ellipsoid_handles
+    )
 
 
 @pytest.mark.skipif(
@@ -234,6 +271,12 @@ def test_browser_renders_the_scene_and_replans(viewer, tmp_path):
             shot.parent.mkdir(parents=True, exist_ok=True)
             page.screenshot(path=str(shot))
             png = page.locator("canvas").first.screenshot()
+            # the panel clears the execution: its rollout leaves the scene
+            page.get_by_role("button", name="Clear the execution").click()
+            deadline = time.time() + 30
+            while viewer.player.playback is not None and time.time() < deadline:
+                time.sleep(0.2)
+            assert viewer.player.playback is None and viewer.player.rollout_handles == []
         finally:
             browser.close()
     import io
@@ -248,3 +291,64 @@ def test_browser_renders_the_scene_and_replans(viewer, tmp_path):
         "WebGL" in m and ("error" in m.lower() or "not supported" in m.lower()) for m in messages
     ), messages
     assert math.isfinite(viewer.planner.last_plan_ms)
+
+
+def _viz(*args, timeout=600):
+    return subprocess.run(
+        [sys.executable, "-m", "gaussgrasp", "viz", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+
+
+def test_viz_refuses_a_bad_cloud_in_one_line(tmp_path):
+    """``gaussgrasp viz --cloud`` of a missing file or of a text file named .pcd: one line in
+    the terminal, exit status 2, no server left running, no raw validation dump."""
+    bad = tmp_path / "notes.pcd"
+    bad.write_text("hello\nthis is not a point cloud\n")
+    for path, said in (
+        (bad, "could not read it as .pcd"),
+        (tmp_path / "gone.pcd", "no point cloud"),
+    ):
+        r = _viz("--cloud", str(path), timeout=300)
+        assert r.returncode == 2, (r.returncode, r.stderr[-1000:])
+        lines = [ln for ln in r.stderr.splitlines() if ln.startswith("gaussgrasp viz:")]
+        assert len(lines) == 1 and said in lines[0], r.stderr[-1000:]
+        assert "field required" not in r.stderr.lower() and "input_value" not in r.stderr
+
+
+def test_viz_prints_the_port_it_really_serves_on():
+    """With the asked port taken, viser serves on the next free one: the printed address is
+    that one, and it answers."""
+    import socket
+    import urllib.request
+
+    busy = socket.socket()
+    busy.bind(("127.0.0.1", 0))
+    busy.listen()
+    port = busy.getsockname()[1]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "gaussgrasp", "viz", "--port", str(port)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    try:
+        deadline = time.time() + 600
+        url = None
+        while time.time() < deadline and url is None:
+            line = proc.stdout.readline()
+            if not line and proc.poll() is not None:
+                break
+            if "gaussgrasp viz: open http://" in line:
+                url = line.split("open ", 1)[1].split()[0]
+        assert url is not None, "no address printed"
+        served = int(url.rsplit(":", 1)[1])
+        assert served != port
+        with urllib.request.urlopen(url, timeout=30) as page:
+            assert page.status == 200
+    finally:
+        proc.terminate()
+        proc.wait(timeout=30)
+        busy.close()

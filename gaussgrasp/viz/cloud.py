@@ -16,7 +16,9 @@ __all__ = [
     "simulated_clutter",
     "ellipsoid_pose",
     "quat_from_matrix",
+    "object_label",
     "CLUSTER_COLOURS",
+    "COLOUR_NAMES",
 ]
 
 CLUSTER_COLOURS = np.array(
@@ -34,6 +36,13 @@ CLUSTER_COLOURS = np.array(
     np.uint8,
 )
 """The clusters' colours, by label (cycled)."""
+COLOUR_NAMES = ("blue", "orange", "green", "red", "purple", "brown", "pink", "olive", "cyan")
+"""What :data:`CLUSTER_COLOURS` are called (the target list names each object by its colour)."""
+
+
+def object_label(k: int) -> str:
+    """The panel's name of object ``k`` (0-based): its number and its colour in the scene."""
+    return f"object {k + 1} ({COLOUR_NAMES[k % len(COLOUR_NAMES)]})"
 
 
 def simulated_clutter(seed: int = 0):
@@ -86,10 +95,32 @@ class CloudView:
         self.covs = np.zeros((0, 3, 3))
         self.source = ""
         self.camera_input = np.zeros(3)
+        self.cloud_handle = None
+        """The point cloud's scene node (``.visible`` shows or hides it)."""
+        self.ellipsoid_handles: list = []
+        """The objects' 1- and 2-sigma ellipsoids' scene nodes."""
 
-    def load(self, cloud, T_world_camera=None, seed: int = 0) -> bool:
+    def add_toggles(self) -> None:
+        """A "View" folder in the panel: show or hide the cloud and the ellipsoids."""
+        gui = self.page.server.gui
+        with gui.add_folder("View"):
+            self.show_cloud_cb = gui.add_checkbox("Show the cloud", initial_value=True)
+            self.show_ellipsoids_cb = gui.add_checkbox("Show the ellipsoids", initial_value=True)
+
+        @self.show_cloud_cb.on_update
+        def _(_event) -> None:
+            if self.cloud_handle is not None:
+                self.cloud_handle.visible = bool(self.show_cloud_cb.value)
+
+        @self.show_ellipsoids_cb.on_update
+        def _(_event) -> None:
+            for h in self.ellipsoid_handles:
+                h.visible = bool(self.show_ellipsoids_cb.value)
+
+    def load(self, cloud, T_world_camera=None, seed: int = 0, name: str | None = None) -> bool:
         """Perceive ``cloud`` (a path, an array, or None for :func:`simulated_clutter`) and draw
-        it; False after an error, which the page shows."""
+        it; False after an error, which the page shows. ``name``: what the status line calls
+        it."""
         from gaussgrasp.io import CloudError, load_cloud
         from gaussgrasp.perception import perceive
 
@@ -99,7 +130,7 @@ class CloudView:
                 self.source = "simulated SR4000 clutter"
             elif isinstance(cloud, (str, Path)):
                 points, T = load_cloud(cloud), T_world_camera
-                self.source = str(cloud)
+                self.source = Path(cloud).name
             else:
                 points, T = np.asarray(cloud, np.float32), T_world_camera
                 self.source = "array"
@@ -136,8 +167,8 @@ class CloudView:
             CLUSTER_COLOURS[(np.maximum(lab, 1) - 1) % len(CLUSTER_COLOURS)],
             np.where((lab == 0)[:, None], np.uint8(150), np.uint8(210)),
         ).astype(np.uint8)
-        scene.add_point_cloud(
-            "/cloud", pts.astype(np.float32), colours, point_size=0.004, point_shape="circle"
+        self.cloud_handle = scene.add_point_cloud(
+            "/cloud", pts.astype(np.float32), colours, point_size=0.003, point_shape="circle"
         )
         lo, hi = pts[lab == 0].min(0), pts[lab == 0].max(0)
         centre = (lo + hi) / 2
@@ -157,8 +188,8 @@ class CloudView:
         for k in range(per.num_objects):
             wxyz, std = ellipsoid_pose(self.covs[k])
             c = tuple(int(v) for v in CLUSTER_COLOURS[k % len(CLUSTER_COLOURS)])
-            for n_sigma, opacity in ((1, 0.55), (2, 0.18)):
-                scene.add_icosphere(
+            for n_sigma, opacity in ((1, 0.75), (2, 0.25)):
+                handle = scene.add_icosphere(
                     f"/objects/{k}/sigma{n_sigma}",
                     radius=1.0,
                     scale=tuple(float(n_sigma * s) for s in std),
@@ -168,3 +199,4 @@ class CloudView:
                     opacity=opacity,
                     subdivisions=3,
                 )
+                self.ellipsoid_handles.append(handle)

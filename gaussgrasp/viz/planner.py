@@ -13,7 +13,7 @@ import numpy as np
 from ..hand import hand_rotation
 from ..plan import grasp_cost, plan
 from ..types import Grasp, Scene
-from .cloud import CloudView, quat_from_matrix
+from .cloud import CloudView, object_label, quat_from_matrix
 from .page import Page
 
 __all__ = ["PlannerPanel", "cost_landscape", "landscape_image", "OBSTACLE_STD"]
@@ -75,11 +75,16 @@ class PlannerPanel:
         self.top_candidates: list[tuple[float, float, float]] = []
         self.hand_handles: list = []
         self._compiled: set[int] = set()  # sweep sizes planned so far (compiled)
+        self.on_scene_change: list = []
+        """Functions called when the target or the added obstacles change (the last execution
+        was for another scene: the viewer clears it)."""
         self._build_gui()
 
     def _build_gui(self) -> None:
         gui = self.page.server.gui
-        self.target_dd = gui.add_dropdown("Target", ("object 1",), initial_value="object 1")
+        self.target_dd = gui.add_dropdown(
+            "Target", (object_label(0),), initial_value=object_label(0)
+        )
         self.candidates_sl = gui.add_slider(
             "Candidates", min=1_000, max=100_000, step=1_000, initial_value=self.num_candidates
         )
@@ -88,7 +93,7 @@ class PlannerPanel:
         obstacle_btn = gui.add_button("Add obstacle")
         clear_btn = gui.add_button("Clear obstacles")
         self.landscape = gui.add_image(
-            np.zeros((8, 8, 3), np.uint8),
+            np.full((270, 369, 3), 90, np.uint8),  # grey until the first plan
             label="cost over beta (down) x delta (across): side | top",
         )
 
@@ -96,7 +101,7 @@ class PlannerPanel:
         def _(_event) -> None:
             if self.cloud.perception is None:
                 return
-            k = int(self.target_dd.value.split()[-1]) - 1
+            k = int(self.target_dd.value.split()[1]) - 1
             if k != self.target or self.grasp is None:
                 self.set_target(k)
 
@@ -107,8 +112,8 @@ class PlannerPanel:
     def show_targets(self) -> None:
         """The target dropdown lists the perceived objects; the first is chosen."""
         n = self.cloud.perception.num_objects
-        self.target_dd.options = tuple(f"object {k + 1}" for k in range(n))
-        self.target_dd.value = "object 1"
+        self.target_dd.options = tuple(object_label(k) for k in range(n))
+        self.target_dd.value = object_label(0)
 
     def press_replan(self) -> Grasp | None:
         """The Re-plan button: take the panel's sweep size and delta charge, plan again."""
@@ -121,8 +126,10 @@ class PlannerPanel:
         if self.cloud.perception is None or not 0 <= k < self.cloud.perception.num_objects:
             self.page.fail(f"no object {k + 1} to choose")
             return None
+        if k != self.target:
+            self._scene_changed()
         self.target = k
-        label = f"object {k + 1}"
+        label = object_label(k)
         if self.target_dd.value != label:
             self.target_dd.value = label  # its callback comes back here with the same k
         return self.replan()
@@ -151,8 +158,10 @@ class PlannerPanel:
             @gizmo.on_update
             def _(_event) -> None:
                 self.obstacles[name] = np.asarray(gizmo.position, np.float64)
+                self._scene_changed()
                 self.replan()
 
+        self._scene_changed()
         self.replan()
         return name
 
@@ -162,6 +171,7 @@ class PlannerPanel:
             if name not in self.obstacles:
                 raise KeyError(f"no obstacle {name!r}")
             self.obstacles[name] = np.asarray(position, np.float64)
+        self._scene_changed()
         self.replan()
 
     def clear_obstacles(self) -> None:
@@ -170,7 +180,12 @@ class PlannerPanel:
             for name in self.obstacles:
                 self.page.server.scene.remove_by_name(name)
             self.obstacles.clear()
+        self._scene_changed()
         self.replan()
+
+    def _scene_changed(self) -> None:
+        for f in self.on_scene_change:
+            f()
 
     def current_scene(self) -> Scene:
         """The perceived scene for the target, with the added obstacles (table frame)."""
@@ -212,11 +227,15 @@ class PlannerPanel:
             self.replans += 1
             self._show_grasp(grasp)
             self._show_candidates(scene, betas, deltas, cost)
-            best = (
-                int(round(float(grasp.alpha) / (math.pi / 2))),
-                int(np.argmin(np.abs(betas - float(grasp.beta)))),
-                int(np.argmin(np.abs(deltas - float(grasp.delta)))),
-            )
+            # the cross marks the grasp on its map: only a side (0) or top (90 deg) grasp is on one
+            a = float(grasp.alpha) / (math.pi / 2)
+            best = None
+            if min(abs(a), abs(a - 1.0)) < 1e-3:
+                best = (
+                    int(round(a)),
+                    int(np.argmin(np.abs(betas - float(grasp.beta)))),
+                    int(np.argmin(np.abs(deltas - float(grasp.delta)))),
+                )
             self.landscape.image = landscape_image(cost, best)
             self.page.status(self._summary(grasp))
             return grasp

@@ -23,6 +23,33 @@ SIM_TARGET_XY = (0.0, 0.07)
 middle of ``sim.world.WorldOptions``' region)."""
 
 
+_NOT_EXECUTED = "Not executed yet."
+
+
+def outcome_text(pb, run_s: float) -> str:
+    """The panel's words for an execution: lifted or not, attempts, felt collisions, and how long
+    the fingers pressed above the threshold while touching what the rule takes for the target
+    (expected contacts, which are not collisions)."""
+    sensing = pb.step_time < pb.final_start_s
+    above = np.any(pb.finger_torque[sensing] > pb.threshold, axis=1)
+    dt = float(pb.step_time[1] - pb.step_time[0]) if len(pb.step_time) > 1 else 0.0
+    pressed = float(np.sum(above)) * dt
+    touch = (
+        f"; the fingers pressed above the threshold for {pressed:.1f} s on the way in, "
+        f"{pb.collisions} of those felt as collisions (the rest touched the target or the "
+        "table: expected contacts)"
+        if pressed > 0
+        else ""
+    )
+    return (
+        f"**{'Lifted' if pb.success else 'Failed'}** ({pb.attempts} attempt(s), "
+        f"{pb.collisions} felt collision(s), object {100 * pb.lifted_m:+.1f} cm{touch}); "
+        f"{pb.duration:.1f} s of simulation"
+        + (f" ({pb.cut_s:.1f} s of waiting cut)" if pb.cut_s > 0 else "")
+        + f", run in {run_s:.0f} s."
+    )
+
+
 class PlaybackPanel:
     """Executes the planner's grasp in MJX and plays it back. State: ``playback`` (the last
     :class:`sim.playback.Playback`), ``T_sim_table`` (the table frame into the simulation's
@@ -42,6 +69,8 @@ class PlaybackPanel:
         self._executing = threading.Lock()
         self._executed_obstacles: set[int] = set()  # obstacle counts executed (compiled)
         self._torque_plot = None
+        self._rollout_frame = None
+        self._ymax = 1.0
         self._build_gui()
 
     def _build_gui(self) -> None:
@@ -53,14 +82,39 @@ class PlaybackPanel:
                 "Time (s)", min=0.0, max=1.0, step=1 / 30, initial_value=0.0, disabled=True
             )
             self.play_cb = gui.add_checkbox("Play", initial_value=False, disabled=True)
-            self.exec_md = gui.add_markdown("Not executed yet.")
+            self.show_cb = gui.add_checkbox("Show the execution", initial_value=True)
+            self.clear_btn = gui.add_button("Clear the execution", disabled=True)
+            self.exec_md = gui.add_markdown(_NOT_EXECUTED)
         self.execute_btn.on_click(lambda _event: self.execute(wait=False))
+        self.clear_btn.on_click(lambda _event: self.clear())
+
+        @self.show_cb.on_update
+        def _(_event) -> None:
+            if self._rollout_frame is not None:
+                self._rollout_frame.visible = bool(self.show_cb.value)
+
         self.time_sl.on_update(lambda _event: self.show_frame(float(self.time_sl.value)))
 
         @self.play_cb.on_update
         def _(_event) -> None:
             if self.play_cb.value:
                 threading.Thread(target=self._play, daemon=True).start()
+
+    def clear(self) -> None:
+        """Remove the last execution: its meshes, timeline, torque plot and outcome text (the
+        scene it was run for has changed, or the user asked)."""
+        with self.page.lock:
+            if self._rollout_frame is not None:
+                self.page.server.scene.remove_by_name("/rollout")
+                self._rollout_frame = None
+            if self._torque_plot is not None:
+                self._torque_plot.remove()
+                self._torque_plot = None
+            self.playback, self.rollout_handles, self.torque_data = None, [], None
+            self.play_cb.value = False
+            self.play_cb.disabled = self.time_sl.disabled = self.clear_btn.disabled = True
+            self.exec_md.content = _NOT_EXECUTED
+            self.shown_time, self.shown_phase = 0.0, ""
 
     def sim_transform(self) -> np.ndarray:
         """``T_sim_table`` (4x4): the table frame into the simulation's world, where the arm
@@ -151,13 +205,7 @@ class PlaybackPanel:
             self._executed_obstacles.add(slots)
             self.progress.value = 90.0
             self._load(pb)
-            self.exec_md.content = (
-                f"**{'Lifted' if pb.success else 'Failed'}** ({pb.attempts} attempt(s), "
-                f"{pb.collisions} felt collision(s), object {100 * pb.lifted_m:+.1f} cm); "
-                f"{pb.duration:.1f} s of simulation"
-                + (f" ({pb.cut_s:.1f} s of waiting cut)" if pb.cut_s > 0 else "")
-                + f", run in {time.perf_counter() - t0:.0f} s."
-            )
+            self.exec_md.content = outcome_text(pb, time.perf_counter() - t0)
             return pb
         except Exception as e:  # noqa: BLE001 - the page must say what went wrong
             self.page.fail(f"MJX execution failed: {type(e).__name__}: {e}")
@@ -176,11 +224,12 @@ class PlaybackPanel:
         the torque plot."""
         sc = self.page.server.scene
         T = np.linalg.inv(self.T_sim_table)
-        sc.add_frame(
+        self._rollout_frame = sc.add_frame(
             "/rollout",
             wxyz=quat_from_matrix(T[:3, :3]),
             position=tuple(T[:3, 3]),
             show_axes=False,
+            visible=bool(self.show_cb.value),
         )
         pos, wxyz = pb.geom_pos[0], pb.geom_wxyz[0]
         handles = []
@@ -205,6 +254,7 @@ class PlaybackPanel:
         self.time_sl.value = 0.0
         self.time_sl.disabled = False
         self.play_cb.disabled = False
+        self.clear_btn.disabled = False
         self._show_torques(pb)
 
     def _show_torques(self, pb) -> None:
@@ -213,25 +263,35 @@ class PlaybackPanel:
         t = pb.step_time[:n].reshape(-1, stride)[:, -1]
         tau = pb.finger_torque[:n].reshape(-1, stride, 3).max(axis=1)  # keep the peaks
         thr = np.full_like(t, pb.threshold)
-        sensing = pb.step_time < pb.final_start_s
-        top = float(np.max(pb.finger_torque[sensing], initial=0.0))
-        ymax = max(3.0 * pb.threshold, min(1.2 * top, 10.0 * pb.threshold))
-        data = (t, tau[:, 0], tau[:, 1], tau[:, 2], thr)
+        # the whole range: the pinch's and the hold's torques too (0.5-1 N m, 25-50 thresholds)
+        self._ymax = 1.1 * max(3.0 * pb.threshold, float(np.max(pb.finger_torque, initial=0.0)))
+        data = (t, tau[:, 0], tau[:, 1], tau[:, 2], thr, self._cursor(t, 0.0))
         series = (
             {"label": "time (s)"},
             {"label": "thumb", "stroke": "#1f77b4", "width": 1.5},
             {"label": "finger 1", "stroke": "#ff7f0e", "width": 1.5},
             {"label": "finger 2", "stroke": "#2ca02c", "width": 1.5},
             {"label": "threshold", "stroke": "#d62728", "width": 1.5, "dash": [6, 4]},
+            {"label": "now", "stroke": "#555555", "width": 4},
         )
-        scales = {"x": {"time": False}, "y": {"auto": False, "range": [0.0, ymax]}}
-        title = f"|filtered finger torque| (N m); the pinch starts at {pb.final_start_s:.1f} s"
+        scales = {"x": {"time": False}, "y": {"auto": False, "range": [0.0, self._ymax]}}
         if self._torque_plot is not None:
             self._torque_plot.remove()
         self._torque_plot = self.page.server.gui.add_uplot(
-            data, series, title=title, scales=scales, aspect=1.6
+            data, series, title=self._plot_title(pb, 0.0), scales=scales, aspect=1.6
         )
         self.torque_data = data
+
+    def _cursor(self, t: np.ndarray, now: float) -> np.ndarray:
+        """The plot's time cursor: a bar along the top up to ``now`` seconds (NaN after)."""
+        return np.where(t <= now, 0.97 * self._ymax, np.nan)
+
+    @staticmethod
+    def _plot_title(pb, now: float) -> str:
+        return (
+            f"|filtered finger torque| (N m) at {now:.2f} s: {pb.phase_at(now)}; the pinch "
+            f"starts at {pb.final_start_s:.1f} s"
+        )
 
     def show_frame(self, t: float) -> None:
         """Put the recorded geoms where they were ``t`` seconds into the execution."""
@@ -246,6 +306,11 @@ class PlaybackPanel:
                     h.wxyz = tuple(wxyz[j])
         self.shown_time = float(pb.time[pb.frame_index(t)])
         self.shown_phase = pb.phase_at(t)
+        if self._torque_plot is not None and self.torque_data is not None:
+            data = self.torque_data[:-1] + (self._cursor(self.torque_data[0], t),)
+            self.torque_data = data
+            self._torque_plot.data = data
+            self._torque_plot.title = self._plot_title(pb, t)
 
     def _play(self) -> None:
         pb = self.playback

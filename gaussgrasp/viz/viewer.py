@@ -19,7 +19,8 @@ __all__ = ["GraspViewer"]
 class GraspViewer:
     """The viser session. ``cloud``: a file path, an (H, W, 3) / (N, 3) array, or None for
     :func:`gaussgrasp.viz.simulated_clutter`; ``T_world_camera`` for an array given in its
-    camera frame. Its parts: ``page`` (:class:`Page`: the server, the status line and errors),
+    camera frame; ``name``: what the status line calls the cloud (default: the file's name).
+    Its parts: ``page`` (:class:`Page`: the server, the status line and errors),
     ``cloud`` (:class:`CloudView`), ``planner`` (:class:`PlannerPanel`) and ``player``
     (:class:`PlaybackPanel`)."""
 
@@ -32,6 +33,7 @@ class GraspViewer:
         T_world_camera: np.ndarray | None = None,
         seed: int = 0,
         verbose: bool = False,
+        name: str | None = None,
     ):
         import viser
 
@@ -40,7 +42,9 @@ class GraspViewer:
         self.cloud = CloudView(self.page)
         self.planner = PlannerPanel(self.page, self.cloud)
         self.player = PlaybackPanel(self.page, self.cloud, self.planner)
-        if self.cloud.load(cloud, T_world_camera, seed):
+        self.planner.on_scene_change.append(self.player.clear)
+        self.cloud.add_toggles()
+        if self.cloud.load(cloud, T_world_camera, seed, name):
             self.planner.show_targets()
             self.page.status(f"{self.cloud.source}: {self.cloud.perception.num_objects} objects")
             self.planner.replan()
