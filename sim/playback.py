@@ -39,14 +39,24 @@ from .world import (
     with_layout,
 )
 
-__all__ = ["Playback", "world_from_scene", "execute_scene", "obstacle_slots", "DENSITY"]
+__all__ = [
+    "Playback",
+    "world_from_scene",
+    "execute_scene",
+    "obstacle_slots",
+    "target_solid",
+    "trust_caveats",
+    "DENSITY",
+]
 
 DENSITY = 400.0
 """kg/m^3 of the solid that stands for a perceived target (its mass is clipped to 0.05-1 kg)."""
 
 
-def _target_spec(target: gg.Gaussian, table_z: float) -> tuple[ObjectSpec, float]:
-    """The solid of a target Gaussian (uniform density: std = size / sqrt(12)) and its yaw."""
+def target_solid(target: gg.Gaussian, table_z: float) -> tuple[ObjectSpec, float]:
+    """The solid that stands for a target Gaussian in the simulation (uniform density: a box of
+    std = size / sqrt(12), or, for a round footprint, a cylinder of its 2-sigma diameter, upright
+    on the table) and its yaw."""
     c = np.asarray(target.cov, np.float64)
     m = np.asarray(target.mean, np.float64)
     val, vec = np.linalg.eigh(c[:2, :2])
@@ -62,6 +72,34 @@ def _target_spec(target: gg.Gaussian, table_z: float) -> tuple[ObjectSpec, float
     dp = float(np.clip(math.sqrt(12.0) * s_minor, 0.02, 0.3))
     spec = ObjectSpec.box(w, dp, height, float(np.clip(DENSITY * w * dp * height, 0.05, 1.0)))
     return dataclasses.replace(spec, name="perceived target"), yaw
+
+
+HAND_OPENING = 0.13
+"""Metres: the simulated hand's fingertips open this far (``gg.HandModel.default``)."""
+
+
+def trust_caveats(scene: gg.Scene, alpha: float) -> list[str]:
+    """Why an execution of ``scene`` (world frame, table at ``TABLE_Z``) with a grasp of
+    steepness ``alpha`` (radians) says little about the real object, in words: a target solid
+    nearly as wide as the hand opens (a Gaussian widened by a handle or a merged neighbour:
+    a real mug 8 cm across perceived with its handle stands as a 12 cm cylinder), or a grasp
+    planned for an inclined Gaussian (the solid stands upright). Empty when neither holds."""
+    spec, _ = target_solid(scene.target, TABLE_Z)
+    out = []
+    width = min(spec.size_m[:2])
+    if width > HAND_OPENING - 0.02:
+        out.append(
+            f"the simulated target is a {spec.shape} {100 * width:.0f} cm across (its Gaussian's "
+            f"size), nearly the hand's {100 * HAND_OPENING:.0f} cm opening: a handle or a "
+            "neighbour merged into its cluster widens it"
+        )
+    a = math.degrees(alpha)
+    if 1.0 < a < 89.0:
+        out.append(
+            f"the grasp approaches at {a:.0f} degrees, planned for an inclined Gaussian, while "
+            "the simulated solid stands upright"
+        )
+    return out
 
 
 def obstacle_slots(scene: gg.Scene) -> int:
@@ -88,7 +126,7 @@ def world_from_scene(model: mujoco.MjModel, scene: gg.Scene, seed: int = 0) -> W
     K = 0
     while mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"obstacle{K}") >= 0:
         K += 1
-    return _world(model, scene, K, *_target_spec(scene.target, TABLE_Z), seed)
+    return _world(model, scene, K, *target_solid(scene.target, TABLE_Z), seed)
 
 
 def _world(model, scene: gg.Scene, K: int, spec: ObjectSpec, yaw: float, seed: int) -> Worlds:
@@ -219,7 +257,7 @@ def execute_scene(
     cfg = dataclasses.replace(config or EpisodeConfig(), record=True)
     params = params or EpisodeParams()
     _check_scene(scene)
-    spec, yaw = _target_spec(scene.target, TABLE_Z)
+    spec, yaw = target_solid(scene.target, TABLE_Z)
     K = obstacle_slots(scene)
     ex = executor_for(spec, cfg, "auto", K)
     worlds = _world(ex.model, scene, K, spec, yaw, seed)

@@ -352,3 +352,18 @@ def test_viz_prints_the_port_it_really_serves_on():
         proc.terminate()
         proc.wait(timeout=30)
         busy.close()
+
+
+def test_an_execution_that_cannot_stand_for_the_object_says_so():
+    """The real mug scene's target (a mug with its handle: a Gaussian of 3 cm stds) stands in
+    the simulation as a 12 cm cylinder, nearly the hand's 13 cm opening, and its grasp approached
+    at 51 degrees for the inclined Gaussian: the page says both; a can's upright grasp neither."""
+    from sim.playback import trust_caveats
+    from sim.world import TABLE_Z
+
+    centre = [0.0, 0.07, TABLE_Z + 0.06]
+    mug = gg.Scene.create(centre, np.diag([0.03, 0.029, 0.025]) ** 2, table_z=TABLE_Z)
+    said = trust_caveats(mug, np.radians(51.0))
+    assert len(said) == 2 and "12 cm across" in said[0] and "51 degrees" in said[1], said
+    can = gg.Scene.create(centre, np.diag([0.017, 0.017, 0.035]) ** 2, table_z=TABLE_Z)
+    assert trust_caveats(can, 0.0) == [] and trust_caveats(can, np.pi / 2) == []

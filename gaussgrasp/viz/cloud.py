@@ -142,10 +142,12 @@ class CloudView:
             if perception.num_objects == 0:
                 raise ValueError("perception found no objects on the table")
         except (CloudError, FileNotFoundError, ValueError, OSError) as e:
+            what = name or (str(cloud) if isinstance(cloud, (str, Path)) else "the cloud")
             self.page.fail(
-                f"cannot use {cloud if cloud is not None else 'the simulated scene'}: {e}"
+                f"cannot use {what if cloud is not None else 'the simulated scene'}: {e}"
             )
             return False
+        self.source = name or self.source
         self.perception = perception
         self._draw(points, T)
         return True

@@ -170,7 +170,7 @@ class PlaybackPanel:
         return None
 
     def _execute_job(self):
-        from sim.playback import execute_scene, obstacle_slots
+        from sim.playback import execute_scene, obstacle_slots, trust_caveats
 
         t0 = time.perf_counter()
         stop = threading.Event()
@@ -205,7 +205,11 @@ class PlaybackPanel:
             self._executed_obstacles.add(slots)
             self.progress.value = 90.0
             self._load(pb)
-            self.exec_md.content = outcome_text(pb, time.perf_counter() - t0)
+            text = outcome_text(pb, time.perf_counter() - t0)
+            caveats = trust_caveats(scene, float(self.planner.grasp.alpha))
+            if caveats:
+                text += " **Not to be trusted:** " + "; ".join(caveats) + "."
+            self.exec_md.content = text
             return pb
         except Exception as e:  # noqa: BLE001 - the page must say what went wrong
             self.page.fail(f"MJX execution failed: {type(e).__name__}: {e}")
