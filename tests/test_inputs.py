@@ -216,12 +216,14 @@ def test_object_specs_name_a_wrong_argument(tmp_path: Path):
 def test_a_grasp_cost_sweep_of_4m_candidates_stays_under_2_gb():
     """``grasp_cost`` over a 2000 x 2000 beta x delta grid (4M candidates) runs in chunks
     (``gaussgrasp.plan.COST_CHUNK``): the process's peak resident memory stays under 2 GB (it
-    went past 16 GiB). In a subprocess, so that its peak is its own; the cost of a few
+    went past 16 GiB; with the default 16 obstacle slots it peaks at 583 MB and takes 42 s on the
+    2-core CPU, with one slot, here, 445 MB and 6 s). In a subprocess, so that its peak is its own; the cost of a few
     candidates is the unchunked call's (to float32 rounding: a chunk compiles apart)."""
     code = (
         "import resource, numpy as np, gaussgrasp as gg\n"
         "BOX = np.diag([0.03, 0.02, 0.05]) ** 2\n"
-        "s = gg.Scene.create([0.5, 0, 0.1], BOX, [[0.62, 0, 0.06]], [np.diag([0.03, 0.03, 0.06]) ** 2])\n"
+        "s = gg.Scene.create([0.5, 0, 0.1], BOX, [[0.62, 0, 0.06]], "
+        "[np.diag([0.03, 0.03, 0.06]) ** 2], max_obstacles=1)\n"
         "b = np.linspace(-1.5, 1.5, 2000)[:, None]; d = np.linspace(0.02, 0.25, 2000)\n"
         "c = np.asarray(gg.grasp_cost(s, 0.0, b, d))\n"
         "few = np.asarray(gg.grasp_cost(s, 0.0, b[::400], d[::400]))\n"
