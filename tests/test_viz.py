@@ -367,3 +367,23 @@ def test_an_execution_that_cannot_stand_for_the_object_says_so():
     assert len(said) == 2 and "12 cm across" in said[0] and "51 degrees" in said[1], said
     can = gg.Scene.create(centre, np.diag([0.017, 0.017, 0.035]) ** 2, table_z=TABLE_Z)
     assert trust_caveats(can, 0.0) == [] and trust_caveats(can, np.pi / 2) == []
+
+
+def test_the_cost_maps_have_axes_and_a_colour_scale():
+    """The landscape image is the two maps as they were, framed by beta and delta ticks, their
+    titles and a log10 colour bar (white margins, the maps untouched inside)."""
+    from gaussgrasp.viz.planner import landscape_image
+
+    cost = np.random.default_rng(0).uniform(1.0, 1e3, (2, 90, 60))
+    cost[0, :5] = np.inf
+    betas = np.linspace(-np.pi / 2, np.pi / 2, 90, endpoint=False)
+    deltas = np.linspace(0.02, 0.25, 60)
+    bare = landscape_image(cost, (0, 45, 30))
+    framed = landscape_image(cost, (0, 45, 30), betas, deltas)
+    h, w = bare.shape[:2]
+    assert framed.shape[0] > h and framed.shape[1] > w
+    np.testing.assert_array_equal(framed[14 : 14 + h, 34 : 34 + w], bare)
+    margin = framed[14 + h + 1 :, :]
+    assert (margin < 128).any() and (margin == 255).mean() > 0.8  # dark text on white
+    bar = framed[14 : 14 + h, 34 + w + 4 : 34 + w + 12]
+    assert len(np.unique(bar.reshape(-1, 3), axis=0)) > 50  # the colour scale

@@ -34,10 +34,12 @@ def cost_landscape(scene: Scene, num_beta: int = 90, num_delta: int = 60, **cost
     return betas, deltas, np.asarray(cost)
 
 
-def landscape_image(cost: np.ndarray, best=None) -> np.ndarray:
+def landscape_image(cost: np.ndarray, best=None, betas=None, deltas=None) -> np.ndarray:
     """Two panels (alpha = 0 | alpha = pi/2), beta down, delta across, log cost, grey where
-    infeasible; the chosen grasp as a white cross."""
+    infeasible; the chosen grasp as a white cross; with ``betas`` / ``deltas`` (radians,
+    metres) the axes are labelled, and a colour bar gives the log10 cost's range."""
     import matplotlib
+    from PIL import Image, ImageDraw, ImageFont
 
     cmap = matplotlib.colormaps["viridis"]
     finite = np.isfinite(cost)
@@ -51,8 +53,43 @@ def landscape_image(cost: np.ndarray, best=None) -> np.ndarray:
         rgb[a, max(bi - 2, 0) : bi + 3, di] = 255
         rgb[a, bi, max(di - 2, 0) : di + 3] = 255
     gap = np.full((rgb.shape[1], 3, 3), 255, np.uint8)
-    img = np.concatenate([rgb[0], gap, rgb[1]], axis=1)
-    return np.repeat(np.repeat(img, 3, 0), 3, 1)  # crisp pixels at panel size
+    maps = np.concatenate([rgb[0], gap, rgb[1]], axis=1)
+    maps = np.repeat(np.repeat(maps, 3, 0), 3, 1)  # crisp pixels at panel size
+    if betas is None or deltas is None:
+        return maps
+    # axes, titles and a colour bar around the maps
+    left, top, bottom, right = 34, 14, 26, 46
+    h, w = maps.shape[:2]
+    img = Image.new("RGB", (left + w + right, top + h + bottom), (255, 255, 255))
+    img.paste(Image.fromarray(maps), (left, top))
+    draw, font = ImageDraw.Draw(img), ImageFont.load_default()
+    half = (w - 9) // 2  # one map's width (the gap is 9 pixels)
+    for x0, title in ((left, "side (alpha 0)"), (left + half + 9, "top (alpha 90)")):
+        draw.text((x0 + 2, 1), title, fill=(0, 0, 0), font=font)
+        for frac, d in ((0.0, deltas[0]), (1.0, deltas[-1])):
+            x = x0 + frac * (half - 1)
+            draw.line([(x, top + h), (x, top + h + 3)], fill=(0, 0, 0))
+            draw.text(
+                (x - 8 if frac else x, top + h + 4), f"{100 * d:.0f}", fill=(0, 0, 0), font=font
+            )
+    draw.text(
+        (left + 30, top + h + 14), "beta (deg) down, delta (cm) across", fill=(0, 0, 0), font=font
+    )
+    for frac, label in (
+        (0.0, f"{np.degrees(betas[0]):.0f}"),
+        (0.5, "0"),
+        (1.0, f"{np.degrees(betas[-1]):.0f}"),
+    ):
+        y = top + frac * (h - 1)
+        draw.line([(left - 4, y), (left - 1, y)], fill=(0, 0, 0))
+        draw.text((2, y - 5), label, fill=(0, 0, 0), font=font)
+    bar = (cmap(np.linspace(1, 0, h))[:, :3] * 255).astype(np.uint8)
+    bar = np.repeat(bar[:, None], 8, 1)
+    img.paste(Image.fromarray(bar), (left + w + 4, top))
+    draw.text((left + w + 14, top - 2), f"{hi:.1f}", fill=(0, 0, 0), font=font)
+    draw.text((left + w + 14, top + h - 10), f"{lo:.1f}", fill=(0, 0, 0), font=font)
+    draw.text((left + w + 14, top + h // 2 - 5), "log10", fill=(0, 0, 0), font=font)
+    return np.asarray(img)
 
 
 class PlannerPanel:
@@ -236,7 +273,7 @@ class PlannerPanel:
                     int(np.argmin(np.abs(betas - float(grasp.beta)))),
                     int(np.argmin(np.abs(deltas - float(grasp.delta)))),
                 )
-            self.landscape.image = landscape_image(cost, best)
+            self.landscape.image = landscape_image(cost, best, betas, deltas)
             self.page.status(self._summary(grasp))
             return grasp
 
