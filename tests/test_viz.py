@@ -387,3 +387,17 @@ def test_the_cost_maps_have_axes_and_a_colour_scale():
     assert (margin < 128).any() and (margin == 255).mean() > 0.8  # dark text on white
     bar = framed[14 : 14 + h, 34 + w + 4 : 34 + w + 12]
     assert len(np.unique(bar.reshape(-1, 3), axis=0)) > 50  # the colour scale
+
+
+def test_an_inclined_target_counts_as_a_new_sweep_to_compile():
+    """The panel's "compiling" notice is keyed by the program plan compiles: the sweep's size
+    and whether the target is inclined (plan's 'auto' alphas sweep continuous ones for it), so
+    a first inclined target says it compiles too."""
+    from gaussgrasp.viz.planner import PlannerPanel
+
+    c, s = np.cos(0.5), np.sin(0.5)
+    R = np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])  # tilted 29 degrees about x
+    cov = np.diag([0.03, 0.02, 0.08]) ** 2
+    tilted = gg.Scene.create([0.5, 0.0, 0.1], R @ cov @ R.T)
+    upright = gg.Scene.create([0.5, 0.0, 0.1], cov)
+    assert PlannerPanel._continuous(tilted) and not PlannerPanel._continuous(upright)

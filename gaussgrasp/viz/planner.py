@@ -10,6 +10,7 @@ import time
 import jax.numpy as jnp
 import numpy as np
 
+from ..cost import vertical_tilt
 from ..hand import hand_rotation
 from ..plan import grasp_cost, plan
 from ..types import Grasp, Scene
@@ -111,7 +112,7 @@ class PlannerPanel:
         self.last_plan_ms = float("nan")
         self.top_candidates: list[tuple[float, float, float]] = []
         self.hand_handles: list = []
-        self._compiled: set[int] = set()  # sweep sizes planned so far (compiled)
+        self._compiled: set = set()  # (sweep size, continuous alphas) planned so far
         self.on_scene_change: list = []
         """Functions called when the target or the added obstacles change (the last execution
         was for another scene: the viewer clears it)."""
@@ -237,14 +238,16 @@ class PlannerPanel:
         if self.cloud.perception is None:
             return None
         with self.page.lock:
-            # a sweep size not planned before compiles (seconds): say so in the page meanwhile
+            # a sweep not planned before compiles (seconds): a new size, or the continuous alphas
+            # of an inclined target (plan's alpha_mode 'auto'); say so in the page meanwhile
             notices = []
-            if self.num_candidates not in self._compiled:
-                notices = self.page.loading(
-                    "Planning", f"compiling the sweep of {self.num_candidates} candidates ..."
-                )
             try:
                 scene = self.current_scene()
+                program = (self.num_candidates, self._continuous(scene))
+                if program not in self._compiled:
+                    notices = self.page.loading(
+                        "Planning", f"compiling the sweep of {self.num_candidates} candidates ..."
+                    )
                 t0 = time.perf_counter()
                 grasp = plan(
                     scene, num_candidates=self.num_candidates, delta_charge=self.delta_charge
@@ -258,7 +261,7 @@ class PlannerPanel:
             finally:
                 for n in notices:
                     n.remove()
-            self._compiled.add(self.num_candidates)
+            self._compiled.add(program)
             self.page.error = None
             self.scene, self.grasp = scene, grasp
             self.replans += 1
@@ -276,6 +279,12 @@ class PlannerPanel:
             self.landscape.image = landscape_image(cost, best, betas, deltas)
             self.page.status(self._summary(grasp))
             return grasp
+
+    @staticmethod
+    def _continuous(scene: Scene) -> bool:
+        """The planner sweeps continuous alphas for this target (an inclined Gaussian)."""
+        tilt = vertical_tilt(np.asarray(scene.target.cov, np.float64), np)
+        return bool(tilt > math.radians(10.0))
 
     def _summary(self, grasp: Grasp) -> str:
         feas = "feasible" if bool(grasp.feasible) else "INFEASIBLE"
