@@ -271,11 +271,25 @@ def test_browser_renders_the_scene_and_replans(viewer, tmp_path):
             shot.parent.mkdir(parents=True, exist_ok=True)
             page.screenshot(path=str(shot))
             png = page.locator("canvas").first.screenshot()
-            # the panel clears the execution: its rollout leaves the scene
-            page.get_by_role("button", name="Clear the execution").click()
+            # the time typed into the page moves the plot's cursor: a bar up to that time
+            now = round(min(pb.duration, 2.0), 2)
+            time_box = page.locator("input.mantine-NumberInput-input").nth(2)
+            time_box.fill(str(now))
+            time_box.press("Enter")
+            deadline = time.time() + 30
+            while abs(viewer.player.shown_time - now) > 0.05 and time.time() < deadline:
+                time.sleep(0.2)
+            t_plot, cursor = viewer.player.torque_data[0], viewer.player.torque_data[-1]
+            assert abs(viewer.player.shown_time - now) <= 0.05, viewer.player.shown_time
+            assert np.all(np.isfinite(cursor) == (t_plot <= float(viewer.player.time_sl.value)))
+            # another target chosen in the page clears the old execution: its rollout is gone
+            other = viewer.planner.target_dd.options[0 if viewer.planner.target else 1]
+            page.locator(f"input[value='{viewer.planner.target_dd.value}']").first.click()
+            page.get_by_role("option", name=other).first.click()
             deadline = time.time() + 30
             while viewer.player.playback is not None and time.time() < deadline:
                 time.sleep(0.2)
+            assert viewer.planner.target_dd.value == other
             assert viewer.player.playback is None and viewer.player.rollout_handles == []
         finally:
             browser.close()
