@@ -20,7 +20,7 @@ from jaxtyping import Array, Bool, Float, Int
 
 from .clusters import grid_components
 from .plane import fit_plane_and_candidates, plane_priors, ransac_samples
-from .types import MAX_COORDINATE, MIN_STD, check_count, pytree_dataclass
+from .types import MAX_COORDINATE, MIN_STD, check_count, check_number, pytree_dataclass
 
 __all__ = ["FramePerception", "perceive_frames", "flying_pixels"]
 
@@ -222,7 +222,7 @@ def perceive_frames(
         ("max_height", max_height),
         ("cluster_tolerance", cluster_tolerance),
     ):
-        if not (isinstance(v, (int, float, np.floating)) and np.isfinite(v) and v >= 0):
+        if not (np.isfinite(check_number(name, v)) and v >= 0):
             raise ValueError(f"{name} must be a finite number >= 0 (metres); got {v!r}")
     if key is not None and not isinstance(key, jax.Array):
         raise TypeError(

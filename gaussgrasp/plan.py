@@ -360,10 +360,15 @@ def _check_hand(hand: Any) -> HandModel:
     return hand
 
 
+@functools.cache
+def _known_options() -> frozenset[str]:
+    """The options :func:`plan` takes (read once from ``CostParams.create``'s signature)."""
+    cost = inspect.signature(CostParams.create).parameters
+    return frozenset({"alpha_mode", "beta_range", *_GRID_BOUNDS, *cost})
+
+
 def _check_options(options: dict[str, Any]) -> None:
-    known = {"alpha_mode", "beta_range", *_GRID_BOUNDS} | set(
-        inspect.signature(CostParams.create).parameters
-    )
+    known = _known_options()
     unknown = sorted(set(options) - known)
     if unknown:
         raise TypeError(f"unknown option(s) {unknown}; the options are {sorted(known)}")

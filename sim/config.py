@@ -63,9 +63,11 @@ class TrialConfig:
         if self.vectorize not in ("auto", "vmap", "map"):
             raise ValueError(f"vectorize must be 'auto', 'vmap' or 'map'; got {self.vectorize!r}")
 
-    def camera_options(self) -> CameraOptions:
-        """``camera`` with the world's calibration error (one source of it)."""
-        return dataclasses.replace(self.camera, calibration_deg=self.world.calibration_deg)
+    def camera_options(self, world: WorldOptions | None = None) -> CameraOptions:
+        """``camera`` with the calibration error of ``world`` (default: this config's; one
+        source of it)."""
+        world = self.world if world is None else world
+        return dataclasses.replace(self.camera, calibration_deg=world.calibration_deg)
 
 
 _EXECUTORS: dict[Any, Executor] = {}

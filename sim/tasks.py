@@ -342,7 +342,7 @@ def clear_tables(
     key = jax.random.key(seed)
     K = max(3, objects_per_scene - 1)
     wopts = WorldOptions(perception="tof", num_obstacles=K)
-    camera_opts = dataclasses.replace(cfg.camera, calibration_deg=wopts.calibration_deg)
+    camera_opts = cfg.camera_options(wopts)
     params = cfg.params
     ex = executor_for(pool[0], cfg.episode, cfg.vectorize, K)
     n, m = int(num_scenes), int(objects_per_scene)

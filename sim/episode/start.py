@@ -21,7 +21,8 @@ __all__ = ["initial_data", "initial_state"]
 
 def initial_data(mx, m, w: Worlds, rig: Rig) -> mjx.Data:
     """One world's start (``mx``: the shared MJX model, ``m``: the world's): the arm at home,
-    the fingers open, the object and the obstacles placed. Only its kinematics are computed (the first physics step computes the rest)."""
+    the fingers open, the object and the obstacles placed. Only its kinematics are computed
+    (the first physics step computes the rest)."""
     d = mjx.make_data(mx)
     qpos = d.qpos.at[:7].set(jnp.asarray(rig.q_home))
     qpos = qpos.at[rig.obj_qadr : rig.obj_qadr + 7].set(w.object_qpos)
