@@ -6,8 +6,9 @@ in the paper's format beside the paper's column, written as JSON, markdown and a
     python benchmarks/table1.py --trials 100 --ablation --device gpu   # + blind and exact rows
     python benchmarks/table1.py --trials 8 --world.p-hidden 1 --params.contact.target-margin 0.06
 
-The paper's per-object results were not available to this project except the Nivea shower gel
-(1/8) and the total (48/59 on the real robot); other rows of the paper column read 'n/a'.
+The objects are the paper's 15 (``sim.paper_objects``), in Table I's order; the paper column is
+Table I's successes/trials on the real robot (48/59 in all). ``--objects stand-ins`` runs the
+project's earlier primitive set (no paper column for them).
 """
 
 from __future__ import annotations
@@ -41,9 +42,11 @@ if __name__ == "__main__":  # --device before JAX starts; benchmarks.* importabl
 import sim  # noqa: E402
 from sim.config import TrialConfig  # noqa: E402
 from sim.episode import EpisodeParams, GripParams  # noqa: E402
+from sim.paper_objects import PAPER_OBJECTS  # noqa: E402
 from sim.world import WorldOptions  # noqa: E402
 
-PAPER = {"Nivea shower gel": (1, 8)}
+PAPER = {p.name: (p.successes, p.trials) for p in PAPER_OBJECTS}
+"""Table I's successes/trials per object, as printed."""
 PAPER_TOTAL = (48, 59)
 
 
@@ -101,9 +104,7 @@ def _plot(runs: dict[str, dict], path: Path, title: str | None = None) -> None:
     ax.set_xticks(x, names, rotation=40, ha="right", fontsize=8)
     ax.set_ylabel("success rate")
     ax.set_ylim(0, 1.05)
-    ax.set_title(
-        title or "Table I in simulation (paper: only the Nivea gel's row and the total known)"
-    )
+    ax.set_title(title or "Table I in simulation beside the paper's real robot")
     ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.0, 1.0))
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -354,7 +355,8 @@ def main(
             perception, the old grip and the other hold.
         compare: further runs by their label (those of ``ablation`` and ``variants``, e.g.
             'blind', 'old perception'), after the main run.
-        objects: Table I names to run (default: all 15), e.g. ``--objects "Salt shaker" Sponge``;
+        objects: objects or sets to run (default: the paper's 15), e.g. ``--objects "Tape roll"
+            "Nivea Shower gel"`` or ``--objects stand-ins``;
             the same seed gives the same worlds as in a run of the same objects.
         param: ``PATH=NUMBER`` overrides of ``config.params`` in every run (the main one and
             those compared): a dotted path (``contact.target_margin=0.08``,

@@ -44,7 +44,7 @@ from gaussgrasp import single_view as sv
 from gaussgrasp.types import MIN_STD, Gaussian
 
 from . import tof
-from .world import CAMERA_POS, TABLE_Z, Worlds, random_rotation
+from .world import CAMERA_POS, TABLE_Z, Worlds, object_slot_ids, random_rotation
 
 __all__ = [
     "CameraOptions",
@@ -133,17 +133,31 @@ class CameraOptions:
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class WorldGeometry:
-    """What the camera can see in each world (leading axis: world), world frame, metres."""
+    """What the camera can see in each world (leading axis: world), world frame, metres. The
+    object's parts are in its body's frame (``obj_pos``, ``obj_rot``): per kind, their centres,
+    rotations and MuJoCo sizes (box: half extents; cylinder and capsule: radius, half length;
+    sphere: radius); a mesh object's hull as triangles."""
 
     table_centre: jax.Array  # (3,) the table plane geom's centre
     table_half: jax.Array  # (2,) its half extents in x and y
-    box_pos: jax.Array  # (world, 3)
-    box_rot: jax.Array  # (world, 3, 3)
-    box_half: jax.Array  # (world, 3)
-    cyl_half: jax.Array  # (world, 2) radius, half height (same pose as the box)
+    obj_pos: jax.Array  # (world, 3)
+    obj_rot: jax.Array  # (world, 3, 3)
+    box_pos: jax.Array  # (world, B, 3)
+    box_rot: jax.Array  # (world, B, 3, 3)
+    box_half: jax.Array  # (world, B, 3)
+    cyl_pos: jax.Array  # (world, C, 3)
+    cyl_rot: jax.Array  # (world, C, 3, 3)
+    cyl_half: jax.Array  # (world, C, 2)
+    cap_pos: jax.Array  # (world, P, 3)
+    cap_rot: jax.Array  # (world, P, 3, 3)
+    cap_half: jax.Array  # (world, P, 2)
+    sph_pos: jax.Array  # (world, S, 3)
+    sph_radius: jax.Array  # (world, S)
+    triangles: jax.Array  # (world, T, 3, 3) a mesh object's hull (T = 0 for parts)
     obs_pos: jax.Array  # (world, K, 3) vertical cylinders
     obs_half: jax.Array  # (world, K, 2)
-    geom_ids: jax.Array  # (3 + K,) MuJoCo geom ids of table, box, cylinder, obstacles
+    geom_ids: jax.Array  # (1 + B + C + P + S + (1 if T) + K,) table, parts by kind, mesh, obstacles
+    target_ids: jax.Array  # the object's geom ids (the cast's answer where it sees the target)
 
 
 def _quat_to_mat(q):
@@ -158,30 +172,67 @@ def _quat_to_mat(q):
     )
 
 
+def mesh_triangles(model: mujoco.MjModel) -> np.ndarray:
+    """``(T, 3, 3)``: the triangles of the model's object mesh in the object's frame (none: a
+    model of part slots)."""
+    g = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "object_mesh")
+    if g < 0:
+        return np.zeros((0, 3, 3), np.float32)
+    mid = model.geom_dataid[g]
+    v0, nv = model.mesh_vertadr[mid], model.mesh_vertnum[mid]
+    f0, nf = model.mesh_faceadr[mid], model.mesh_facenum[mid]
+    verts = model.mesh_vert[v0 : v0 + nv]
+    faces = model.mesh_face[f0 : f0 + nf]
+    R = np.zeros(9)
+    mujoco.mju_quat2Mat(R, model.geom_quat[g])
+    return (verts[faces] @ R.reshape(3, 3).T + model.geom_pos[g]).astype(np.float32)
+
+
 def world_geometry(model: mujoco.MjModel, worlds: Worlds) -> WorldGeometry:
     """The visible geometry of each world of ``worlds`` (built for ``model``)."""
     gid = lambda name: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name)  # noqa: E731
-    if gid("object_box") < 0:
-        raise ValueError(
-            "ToF perception renders box and cylinder objects; a mesh object needs "
-            "perception='front_view' or 'exact'"
-        )
     K = worlds.mocap_pos.shape[1]
+    n = worlds.mocap_pos.shape[0]
     obs = [gid(f"obstacle{k}") for k in range(K)]
     table = gid("table")
+    slots = object_slot_ids(model)
     size = jnp.asarray(worlds.geom_size)
+    pos = jnp.asarray(worlds.geom_pos)
+    rot = _quat_to_mat(jnp.asarray(worlds.geom_quat))
     q = jnp.asarray(worlds.object_qpos)
     q = q[:, 3:] / jnp.linalg.norm(q[:, 3:], axis=-1, keepdims=True)
+
+    def kind(k, n_size):
+        ids = np.asarray(slots.get(k, []), int)
+        return pos[:, ids], rot[:, ids], size[:, ids, :n_size]
+
+    box, cyl, cap = kind("box", 3), kind("cylinder", 2), kind("capsule", 2)
+    sph = kind("sphere", 1)
+    tri = mesh_triangles(model)
+    mesh_ids = [gid("object_mesh")] if len(tri) else []
+    target = [g for k in ("box", "cylinder", "capsule", "sphere") for g in slots.get(k, [])]
+    target += mesh_ids
     return WorldGeometry(
         table_centre=jnp.asarray(model.geom_pos[table], jnp.float32),
         table_half=jnp.asarray(model.geom_size[table, :2], jnp.float32),
-        box_pos=jnp.asarray(worlds.object_qpos)[:, :3],
-        box_rot=_quat_to_mat(q),
-        box_half=size[:, gid("object_box")],
-        cyl_half=size[:, gid("object_cyl"), :2],
+        obj_pos=jnp.asarray(worlds.object_qpos)[:, :3],
+        obj_rot=_quat_to_mat(q),
+        box_pos=box[0],
+        box_rot=box[1],
+        box_half=box[2],
+        cyl_pos=cyl[0],
+        cyl_rot=cyl[1],
+        cyl_half=cyl[2],
+        cap_pos=cap[0],
+        cap_rot=cap[1],
+        cap_half=cap[2],
+        sph_pos=sph[0],
+        sph_radius=sph[2][..., 0],
+        triangles=jnp.broadcast_to(jnp.asarray(tri), (n, *tri.shape)),
         obs_pos=jnp.asarray(worlds.mocap_pos),
         obs_half=size[:, np.array(obs, int), :2],
-        geom_ids=jnp.asarray([table, gid("object_box"), gid("object_cyl"), *obs], jnp.int32),
+        geom_ids=jnp.asarray([table, *target, *obs], jnp.int32),
+        target_ids=jnp.asarray(target, jnp.int32),
     )
 
 
@@ -226,6 +277,46 @@ def _ray_cylinder(o, d, r, h):
     return jnp.minimum(t_side, jnp.where(cap, t_cap, _BIG))
 
 
+def _ray_sphere(o, d, r):
+    """Entry distance of unit rays into a sphere of radius r at the origin, else BIG."""
+    b = jnp.sum(o * d, -1)
+    c = jnp.sum(o * o, -1) - r * r
+    disc = b * b - c
+    t = -b - jnp.sqrt(jnp.maximum(disc, 0.0))
+    return jnp.where((disc >= 0) & (t > 0), t, _BIG)
+
+
+def _ray_capsule(o, d, r, h):
+    """Entry distance of unit rays into a z-axis capsule (radius r, half length h), else BIG."""
+    side = _ray_cylinder(o, d, r, h)
+    side = jnp.where(jnp.abs(o[..., 2] + side * d[..., 2]) <= h, side, _BIG)
+    up = jnp.stack([jnp.zeros_like(h), jnp.zeros_like(h), h])
+    caps = jnp.minimum(_ray_sphere(o - up, d, r), _ray_sphere(o + up, d, r))
+    return jnp.minimum(side, caps)
+
+
+def _ray_triangles(o, d, tri):
+    """Entry distance of rays from one origin ``o (3,)`` along ``d (N, 3)`` into the nearest of
+    triangles ``(T, 3, 3)`` (Moller and Trumbore; a degenerate triangle is never hit), else
+    BIG: ``(N,)``."""
+
+    def one(t):
+        e1, e2 = t[1] - t[0], t[2] - t[0]
+        p = jnp.cross(d, e2)
+        det = p @ e1
+        ok = jnp.abs(det) > 1e-12
+        inv = 1.0 / jnp.where(ok, det, 1.0)
+        s = o - t[0]
+        u = (p @ s) * inv
+        qv = jnp.cross(s, e1)
+        v = (d @ qv) * inv
+        dist = (e2 @ qv) * inv
+        hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (dist > 0)
+        return jnp.where(hit, dist, _BIG)
+
+    return jnp.min(jax.vmap(one)(tri), 0)
+
+
 def _cast_one(g: WorldGeometry, origin, dirs):
     """Ranges (inf: no hit) and geom ids (-1) of rays ``dirs (N, 3)`` from ``origin``."""
     # table: the plane's top face, bounded by its extent
@@ -234,20 +325,30 @@ def _cast_one(g: WorldGeometry, origin, dirs):
     p = origin + t_tab[:, None] * dirs
     on = jnp.all(jnp.abs(p[:, :2] - g.table_centre[:2]) <= g.table_half, -1) & (t_tab > 0)
     t_tab = jnp.where(on, t_tab, _BIG)
-    # object: box and cylinder share the body's pose
-    o_loc = (origin - g.box_pos) @ g.box_rot
-    d_loc = dirs @ g.box_rot
-    t_box = _ray_box(o_loc, d_loc, g.box_half)
-    t_cyl = _ray_cylinder(o_loc, d_loc, g.cyl_half[0], g.cyl_half[1])
+    # the object's parts, in its body's frame, then each in its own
+    o_b = (origin - g.obj_pos) @ g.obj_rot
+    d_b = dirs @ g.obj_rot
+
+    def parts(pos, rot, fn, *size):
+        return jax.vmap(lambda p, R, *s: fn((o_b - p) @ R, d_b @ R, *s))(pos, rot, *size)
+
+    t_box = parts(g.box_pos, g.box_rot, _ray_box, g.box_half)
+    t_cyl = parts(g.cyl_pos, g.cyl_rot, _ray_cylinder, g.cyl_half[..., 0], g.cyl_half[..., 1])
+    t_cap = parts(g.cap_pos, g.cap_rot, _ray_capsule, g.cap_half[..., 0], g.cap_half[..., 1])
+    t_sph = jax.vmap(lambda p, r: _ray_sphere(o_b - p, d_b, r))(g.sph_pos, g.sph_radius)
+    t_mesh = [_ray_triangles(o_b, d_b, g.triangles)[None]] if g.triangles.shape[0] else []
     # obstacles: vertical cylinders (K of them)
     t_obs = jax.vmap(lambda pos, hh: _ray_cylinder(origin - pos, dirs, hh[0], hh[1]))(
         g.obs_pos, g.obs_half
     )
-    t_all = jnp.concatenate([t_tab[None], t_box[None], t_cyl[None], t_obs], 0)
+    t_all = jnp.concatenate([t_tab[None], t_box, t_cyl, t_cap, t_sph, *t_mesh, t_obs], 0)
     k = jnp.argmin(t_all, 0)
     t = jnp.min(t_all, 0)
     hit = t < _BIG
     return jnp.where(hit, t, jnp.inf), jnp.where(hit, g.geom_ids[k], -1)
+
+
+_SHARED = ("table_centre", "table_half", "geom_ids", "target_ids")
 
 
 def cast_worlds(geometry: WorldGeometry, T_world_camera, cam: tof.CameraIntrinsics = tof.SR4000):
@@ -260,7 +361,9 @@ def cast_worlds(geometry: WorldGeometry, T_world_camera, cam: tof.CameraIntrinsi
         dist, gid = _cast_one(g, T[:3, 3], rays @ T[:3, :3].T)
         return dist.reshape(cam.height, cam.width), gid.reshape(cam.height, cam.width)
 
-    axes = WorldGeometry(None, None, 0, 0, 0, 0, 0, 0, None)
+    axes = WorldGeometry(
+        **{f.name: None if f.name in _SHARED else 0 for f in dataclasses.fields(WorldGeometry)}
+    )
     with jax.numpy_rank_promotion("allow"):  # (3,) against (pixels, 3) throughout
         return jax.vmap(one, in_axes=(axes, 0))(geometry, T)
 
@@ -386,7 +489,7 @@ def _perceive(
     ti = jnp.argmin(d_h, -1)
     found = per.plane_found & (jnp.min(d_h, -1) <= opts["target_radius"])
     # what the chosen cluster truly is: its pixels that the ray cast saw on the target
-    on_target = (gid == geometry.geom_ids[1]) | (gid == geometry.geom_ids[2])
+    on_target = jnp.isin(gid, geometry.target_ids)
     in_chosen = on_target & (per.labels == (ti + 1)[:, None, None])
     target_pixels = jnp.where(found, jnp.sum(in_chosen, (-2, -1)), 0)
     t_mean = jnp.take_along_axis(mean, ti[:, None, None], 1)[:, 0]

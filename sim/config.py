@@ -5,17 +5,18 @@ programs (:func:`executor_for`)."""
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from typing import Any, Literal
 
 import numpy as np
 
 from .camera import CameraOptions
 from .episode import EpisodeConfig, EpisodeParams, Executor
-from .models import arm_hand_model
+from .models import COMPOUND_SLOTS, PRIMITIVE_SLOTS, ObjectSlots, arm_hand_model
 from .objects import ObjectSpec
 from .world import WorldOptions
 
-__all__ = ["TrialConfig", "executor_for", "check_seed", "model_key"]
+__all__ = ["TrialConfig", "executor_for", "check_seed", "model_key", "object_slots"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -74,23 +75,44 @@ _EXECUTORS: dict[Any, Executor] = {}
 
 
 def model_key(spec: ObjectSpec):
-    """Objects with one key share a MuJoCo model (primitives are sized per world)."""
-    return ("mesh", id(spec.mesh)) if spec.shape == "mesh" else ("primitive",)
+    """Objects with one key can share a MuJoCo model: every object of parts (boxes, cylinders,
+    compounds) is sized and placed per world; a mesh object has a model of its own."""
+    return ("mesh", id(spec.mesh)) if spec.shape == "mesh" else ("parts",)
+
+
+def object_slots(specs: Sequence[ObjectSpec]) -> ObjectSlots:
+    """The part slots a model needs for ``specs``: the primitive pair where every object is a
+    box or a cylinder, else :data:`sim.models.COMPOUND_SLOTS` (grown where a custom compound
+    has more parts of a kind), so that the paper's objects all share one compiled program."""
+    counts = [s.slot_counts() for s in specs]
+    if all(PRIMITIVE_SLOTS.fits(c) for c in counts):
+        return PRIMITIVE_SLOTS
+    slots = COMPOUND_SLOTS
+    for c in counts:
+        slots = slots.union(c)
+    return slots
 
 
 def executor_for(
-    spec: ObjectSpec,
+    specs: ObjectSpec | Sequence[ObjectSpec],
     config: EpisodeConfig,
     vectorize: str = "auto",
     num_obstacles: int = 3,
 ) -> Executor:
-    """The compiled program for this object's model and episode config (cached: built once a
-    process). The params (``retry``, the hold's step factor, every number) are its arguments:
-    the closed loop and the blind grasp share it."""
-    key = (model_key(spec), config, vectorize, num_obstacles)
+    """The compiled program for a model that holds each of ``specs`` (one object or several of
+    one :func:`model_key`) and an episode config (cached: built once a process). The params
+    (``retry``, the hold's step factor, every number) are its arguments: the closed loop and the
+    blind grasp share it."""
+    specs = [specs] if isinstance(specs, ObjectSpec) else list(specs)
+    if not specs or len({model_key(s) for s in specs}) > 1:
+        raise ValueError("executor_for needs objects that share one model (sim.model_key)")
+    mesh = specs[0].mesh
+    slots = object_slots(specs) if mesh is None else None
+    key = (model_key(specs[0]), slots, config, vectorize, num_obstacles)
     if key not in _EXECUTORS:
         model = arm_hand_model(
-            object_mesh=spec.mesh,
+            object_mesh=mesh,
+            object_slots=PRIMITIVE_SLOTS if slots is None else slots,
             num_obstacles=num_obstacles,
             # the carried object must not pass through an obstacle
             object_hits_obstacles=config.transport_time > 0 or config.object_hits_obstacles,

@@ -116,7 +116,7 @@ def run_sim_demo(
     cfg = EpisodeConfig(**config)
     K = max(3, len(specs) - 1)
     wopts = WorldOptions(perception="tof", num_obstacles=K)
-    ex = executor_for(specs[0], cfg, "auto", K)
+    ex = executor_for(specs, cfg, "auto", K)
     rng = np.random.default_rng(seed)
     worlds = clutter_worlds(ex.model, specs, layout, rng, wopts)
     n = len(specs)

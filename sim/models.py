@@ -23,6 +23,9 @@ import numpy as np
 import gaussgrasp as gg
 
 __all__ = [
+    "ObjectSlots",
+    "PRIMITIVE_SLOTS",
+    "COMPOUND_SLOTS",
     "FINGER_JOINTS",
     "SITE_ORDER",
     "HandDims",
@@ -148,15 +151,77 @@ def _hand_body(hand: HandDims, arm: LWR4) -> str:
 </body>"""
 
 
-def _object_xml(object_mesh, obj_bits: str) -> tuple[str, str]:
-    """``(asset, geoms)`` of the free object: the primitive pair, or one mesh geom."""
-    if object_mesh is None:
-        return (
-            "",
-            f"""
-      <geom name="object_box" type="box" size="0.03 0.03 0.1" class="env"{obj_bits} rgba="0.2 0.5 0.8 1"/>
-      <geom name="object_cyl" type="cylinder" size="0.001 0.001" class="env"{obj_bits} rgba="0.2 0.5 0.8 1"/>""",
+@dataclasses.dataclass(frozen=True)
+class ObjectSlots:
+    """How many geoms of each part kind the object body has (``sim.parts.PART_KINDS``). A world
+    sizes and places them for its object's parts (``sim.world``); a slot its object does not use
+    is shrunk to 1 mm inside the object's first part. Objects whose parts fit one layout share
+    one compiled model."""
+
+    box: int = 1
+    cylinder: int = 1
+    capsule: int = 0
+    sphere: int = 0
+
+    def __post_init__(self):
+        for kind in ("box", "cylinder", "capsule", "sphere"):
+            n = getattr(self, kind)
+            if not isinstance(n, (int, np.integer)) or n < 0:
+                raise ValueError(f"ObjectSlots.{kind} must be a non-negative integer; got {n!r}")
+
+    def names(self) -> list[tuple[str, str]]:
+        """``(kind, geom name)`` of every slot, in the model's geom order."""
+        return [
+            (kind, slot_name(kind, i))
+            for kind in ("box", "cylinder", "capsule", "sphere")
+            for i in range(getattr(self, kind))
+        ]
+
+    def fits(self, counts: dict[str, int]) -> bool:
+        return all(
+            counts.get(k, 0) <= getattr(self, k) for k in ("box", "cylinder", "capsule", "sphere")
         )
+
+    def union(self, counts: dict[str, int]) -> ObjectSlots:
+        return ObjectSlots(
+            **{
+                k: max(getattr(self, k), counts.get(k, 0))
+                for k in ("box", "cylinder", "capsule", "sphere")
+            }
+        )
+
+
+PRIMITIVE_SLOTS = ObjectSlots()
+"""One box and one cylinder: every box or cylinder object (the stand-ins)."""
+COMPOUND_SLOTS = ObjectSlots(box=6, cylinder=3, capsule=4, sphere=1)
+"""Every object of the paper's Table I (``sim.paper_objects``) fits it."""
+
+_SLOT_PREFIX = dict(
+    box="object_box", cylinder="object_cyl", capsule="object_cap", sphere="object_sph"
+)
+_SLOT_TYPE = dict(box="box", cylinder="cylinder", capsule="capsule", sphere="sphere")
+_SLOT_SIZE = dict(
+    box="0.001 0.001 0.001", cylinder="0.001 0.001", capsule="0.001 0.001", sphere="0.001"
+)
+
+
+def slot_name(kind: str, i: int) -> str:
+    """The geom name of the ``i``-th ``kind`` slot: 'object_box', 'object_box1', ..."""
+    return _SLOT_PREFIX[kind] if i == 0 else f"{_SLOT_PREFIX[kind]}{i}"
+
+
+def _object_xml(object_mesh, obj_bits: str, slots: ObjectSlots) -> tuple[str, str]:
+    """``(asset, geoms)`` of the free object: its part slots, or one mesh geom."""
+    if object_mesh is None:
+        # placed per world: off the body's frame as compiled, so that MuJoCo C reads their poses
+        # (it skips the pose of a geom compiled in its body's frame)
+        placed = "" if slots == PRIMITIVE_SLOTS else ' pos="0.0001 0 0" quat="1 0 0.0001 0"'
+        geoms = "".join(
+            f"""
+      <geom name="{name}" type="{_SLOT_TYPE[kind]}" size="{"0.03 0.03 0.1" if name == "object_box" else _SLOT_SIZE[kind]}"{placed} class="env"{obj_bits} rgba="0.2 0.5 0.8 1"/>"""
+            for kind, name in slots.names()
+        )
+        return "", geoms
     verts, faces = (np.asarray(a) for a in object_mesh)
     asset = (
         f'<mesh name="object_mesh" vertex="{_f(verts.reshape(-1))}" '
@@ -212,21 +277,23 @@ def arm_hand_xml(
     object_mesh: tuple[np.ndarray, np.ndarray] | None = None,
     solver_iterations: int = 8,
     max_geom_pairs: int = 10,
-    max_contact_points: int = 16,
+    max_contact_points: int | None = None,
     cone: str = "elliptic",
     extra_worldbody: str = "",
     object_hits_obstacles: bool = False,
+    object_slots: ObjectSlots = PRIMITIVE_SLOTS,
 ) -> str:
     """The MJCF text of the grasping world: a table, the arm, the hand, one free object and
     ``num_obstacles`` static obstacles.
 
     * The table top is a plane at ``table_height`` (every contact with it is a cheap plane test).
     * The arm's links do not collide (only the hand can touch the world: palm and six phalanges).
-    * The target object is the free body ``object`` with two geoms, a box ``object_box`` and a
-      cylinder ``object_cyl``, at the body's origin (the object's centre). A world uses one of
-      them: the other is shrunk to 1 mm inside the first (``sim.world`` sets the sizes, mass and
-      friction per world), so every primitive object shares one compiled model. With
-      ``object_mesh=(vertices, faces)`` (a convex hull, centred) the body has one mesh geom.
+    * The target object is the free body ``object`` with the part slots of ``object_slots``
+      (default: a box ``object_box`` and a cylinder ``object_cyl``). A world sizes and places
+      the slots for its object's parts and shrinks the rest to 1 mm inside the first part
+      (``sim.world`` sets the sizes, poses, mass and friction per world), so every object whose
+      parts fit the slots shares one compiled model. With ``object_mesh=(vertices, faces)`` (a
+      convex hull, centred) the body has one mesh geom.
     * Obstacles are mocap bodies ``obstacle{k}`` with one cylinder each (positions and sizes per
       world; an unused one is parked away from the table). They touch only the hand.
 
@@ -236,14 +303,22 @@ def arm_hand_xml(
     ``obstacle{k}_solid``, a vertical capsule inside its cylinder's height (bits 0/8; MJX has no
     box-cylinder collision), and the object's geoms 9/3, so object and obstacles collide. MJX
     tests only the ``max_geom_pairs`` geom pairs whose bounding spheres are closest and keeps the
-    ``max_contact_points`` deepest contacts (MuJoCo C ignores both and tests every pair).
+    ``max_contact_points`` deepest contacts (MuJoCo C ignores both and tests every pair;
+    default: 16, and 24 for more part slots than the primitive pair, whose parts each rest on
+    the table with several contacts).
     ``cone``: friction cone, 'elliptic' (default) or 'pyramidal'.
     """
     obj_bits = ' contype="9"' if object_hits_obstacles else ""
+    if max_contact_points is None:
+        max_contact_points = 16 if len(object_slots.names()) <= 2 else 24
     if cone not in ("elliptic", "pyramidal"):
         raise ValueError(f"cone must be 'elliptic' or 'pyramidal'; got {cone!r}")
     arm_chain = _arm_chain(arm, _hand_body(hand, arm))
-    asset, object_geoms = _object_xml(object_mesh, obj_bits)
+    asset, object_geoms = _object_xml(object_mesh, obj_bits, object_slots)
+    # a compound's principal axes are turned per world: not compiled as its body's frame (nor
+    # as its geoms' frames, above)
+    compound = object_mesh is None and object_slots != PRIMITIVE_SLOTS
+    inertia_quat = ' quat="1 0.0001 0 0"' if compound else ""
     obstacles = _obstacles_xml(num_obstacles, table_height, object_hits_obstacles)
     arm_act, hand_act, sensors = _actuators_xml(arm)
     return f"""
@@ -273,7 +348,7 @@ def arm_hand_xml(
     </body>
     <body name="object" pos="0 0 {table_height + 0.1:g}">
       <freejoint name="object"/>
-      <inertial pos="0 0 0" mass="0.3" diaginertia="0.001 0.001 0.0005"/>{object_geoms}
+      <inertial pos="0 0 0"{inertia_quat} mass="0.3" diaginertia="0.001 0.001 0.0005"/>{object_geoms}
     </body>
 {obstacles}
     {extra_worldbody}

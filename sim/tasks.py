@@ -344,7 +344,7 @@ def clear_tables(
     wopts = WorldOptions(perception="tof", num_obstacles=K)
     camera_opts = cfg.camera_options(wopts)
     params = cfg.params
-    ex = executor_for(pool[0], cfg.episode, cfg.vectorize, K)
+    ex = executor_for(pool, cfg.episode, cfg.vectorize, K)
     n, m = int(num_scenes), int(objects_per_scene)
     specs = [[pool[j] for j in rng.choice(len(pool), m, replace=False)] for _ in range(n)]
     poses = np.zeros((n, m, 7))
@@ -352,7 +352,7 @@ def clear_tables(
         radii = np.array([sp.radius for sp in specs[s]])
         xy = random_layouts(rng, radii)
         for j, sp in enumerate(specs[s]):
-            poses[s, j] = [*xy[j], TABLE_Z + sp.height / 2 + 0.0005, 1.0, 0.0, 0.0, 0.0]
+            poses[s, j] = [*xy[j], TABLE_Z + sp.rest_height + 0.0005, 1.0, 0.0, 0.0, 0.0]
     present = np.ones((n, m), bool)
     cleared = np.zeros((n, m), bool)
     lost = np.zeros((n, m), bool)

@@ -36,8 +36,8 @@ def run_trials(
 ) -> TrialResults:
     """Run ``trials_per_object`` randomized grasp trials of each object.
 
-    ``objects``: Table I names ('Nivea shower gel' or 'nivea_shower_gel'; 'table1' for all 15)
-    and/or :class:`sim.ObjectSpec`. ``config``: the run's :class:`sim.TrialConfig` (default:
+    ``objects``: the paper's Table I names ('Nivea Shower gel' or 'nivea_shower_gel'; 'table1'
+    for all 15; 'stand-ins' for the primitive set) and/or :class:`sim.ObjectSpec`. ``config``: the run's :class:`sim.TrialConfig` (default:
     the closed loop, one round). ``batch_size``: worlds per compiled batch (the last batch is
     padded; default: all trials of one model at once). ``on_round``: a function called with a
     :class:`RoundView` after each round of each batch (the results are as without it)."""
@@ -63,7 +63,9 @@ def run_trials(
     batches: list[BatchResult] = []
     order: list[int] = []
     for members in groups.values():
-        ex = executor_for(specs[members[0]], cfg.episode, cfg.vectorize, cfg.world.num_obstacles)
+        ex = executor_for(
+            [specs[i] for i in members], cfg.episode, cfg.vectorize, cfg.world.num_obstacles
+        )
         index = np.repeat(np.asarray(members), trials_per_object)
         bs = len(index) if batch_size is None else int(batch_size)
         for start in range(0, len(index), bs):

@@ -34,7 +34,9 @@ import gaussgrasp as gg
 from gaussgrasp.types import pytree_dataclass
 
 from . import control
+from .models import slot_name
 from .objects import ObjectSpec
+from .parts import PART_KINDS, Part
 
 __all__ = [
     "WorldOptions",
@@ -97,10 +99,15 @@ class Worlds:
     """A batch of randomized worlds (leading axis: world)."""
 
     geom_size: Float[Array, "world geom 3"]
+    geom_pos: Float[Array, "world geom 3"]
+    """The object's part slots sit at its parts' poses (its frame); every other geom as built."""
+    geom_quat: Float[Array, "world geom 4"]
     geom_rbound: Float[Array, "world geom"]
     geom_friction: Float[Array, "world geom 3"]
     body_mass: Float[Array, "world body"]
     body_inertia: Float[Array, "world body 3"]
+    body_iquat: Float[Array, "world body 4"]
+    """The object's principal axes of inertia (a compound's are turned)."""
     body_invweight0: Float[Array, "world body 2"]
     dof_invweight0: Float[Array, "world dof"]
     """MuJoCo's constraint scaling, recomputed (``mj_setConst``) for each object's mass."""
@@ -269,8 +276,22 @@ class HomeClearance:
         return all(mujoco.mj_geomDistance(m, d, g, r, c, None) >= c for r in self.robot)
 
 
-def _object_geoms(model: mujoco.MjModel, K: int) -> dict[str, int]:
-    """The object's geoms by name; a model with fewer than ``K`` obstacle geoms is an error."""
+def object_slot_ids(model: mujoco.MjModel) -> dict[str, list[int]]:
+    """The object's part slots' geom ids by kind (``sim.models.ObjectSlots``: 'object_box',
+    'object_box1', ...); ``{}`` for a mesh object's model."""
+    out: dict[str, list[int]] = {}
+    for kind in PART_KINDS:
+        ids = []
+        while (
+            g := mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, slot_name(kind, len(ids)))
+        ) >= 0:
+            ids.append(int(g))
+        out[kind] = ids
+    return out if any(out.values()) else {}
+
+
+def _check_obstacles(model: mujoco.MjModel, K: int) -> None:
+    """A model with fewer than ``K`` obstacle geoms is an error."""
     have = sum(
         mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"obstacle{k}") >= 0 for k in range(K)
     )
@@ -279,27 +300,47 @@ def _object_geoms(model: mujoco.MjModel, K: int) -> dict[str, int]:
             f"WorldOptions.num_obstacles={K} but the model has {have} obstacle geoms: "
             f"build it with arm_hand_model(num_obstacles={K})"
         )
-    return {
-        name: model.geom(name).id
-        for name in ["object_box", "object_cyl", "object_mesh"]
-        if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name) >= 0
-    }
 
 
-def _size_object(spec: ObjectSpec, gid: dict[str, int], size, rbound) -> None:
-    """One world's object geoms sized as ``spec`` (``size``, ``rbound``: that world's rows; the
-    primitive model's unused twin shrunk inside it)."""
-    wd, dp, h = spec.size_m
-    if spec.shape == "box":
-        size[gid["object_box"]] = [wd / 2, dp / 2, h / 2]
-        size[gid["object_cyl"]] = [0.001, 0.001, 0.0]
-        rbound[gid["object_box"]] = math.sqrt(wd * wd + dp * dp + h * h) / 2
-        rbound[gid["object_cyl"]] = 0.0015
-    elif spec.shape == "cylinder":
-        size[gid["object_cyl"]] = [wd / 2, h / 2, 0.0]
-        size[gid["object_box"]] = [0.001, 0.001, 0.001]
-        rbound[gid["object_cyl"]] = math.sqrt(wd * wd / 4 + h * h / 4)
-        rbound[gid["object_box"]] = 0.0018
+def _rbound(part: Part) -> float:
+    s = part.size
+    if part.kind == "box":
+        return float(np.linalg.norm(s))
+    if part.kind == "sphere":
+        return float(s[0])
+    if part.kind == "capsule":
+        return float(s[0] + s[1])
+    return float(math.hypot(s[0], s[1]))
+
+
+def size_object(spec: ObjectSpec, slots: dict[str, list[int]], size, pos, quat, rbound) -> None:
+    """One world's object slots (``size``, ``pos``, ``quat``, ``rbound``: that world's rows)
+    sized and placed as ``spec``'s parts; the unused ones shrunk to 1 mm at the first part's
+    centre (inside it). A spec with more parts of a kind than the model has slots is an error."""
+    parts = spec.body_parts()
+    counts = spec.slot_counts()
+    short = {k: n for k, n in counts.items() if n > len(slots.get(k, []))}
+    if short:
+        have = {k: len(v) for k, v in slots.items()}
+        raise ValueError(
+            f"{spec.name}: its parts {counts} do not fit the model's object slots {have}: build "
+            f"it with arm_hand_model(object_slots=ObjectSlots(...)) (sim.executor_for does)"
+        )
+    inside = parts[0].pos
+    used = {k: 0 for k in slots}
+    for part in parts:
+        g = slots[part.kind][used[part.kind]]
+        used[part.kind] += 1
+        size[g] = [*part.size, *([0.0] * (3 - len(part.size)))]
+        pos[g] = part.pos
+        quat[g] = np.asarray(part.quat) / np.linalg.norm(part.quat)
+        rbound[g] = _rbound(part)
+    for kind, ids in slots.items():
+        for g in ids[used[kind] :]:
+            size[g] = [0.001, 0.001, 0.001 if kind == "box" else 0.0]
+            pos[g] = inside
+            quat[g] = [1.0, 0.0, 0.0, 0.0]
+            rbound[g] = 0.0018 if kind == "box" else 0.0015
 
 
 def _draw_obstacles(
@@ -374,12 +415,19 @@ def sample_worlds(
     """One randomized world per entry of ``object_index`` (indices into ``specs``)."""
     n = len(object_index)
     K = opts.num_obstacles
-    gid = _object_geoms(model, K)
+    _check_obstacles(model, K)
+    slots = object_slot_ids(model)
+    has_mesh = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "object_mesh") >= 0
+    obj_geoms = [g for ids in slots.values() for g in ids] + (
+        [model.geom("object_mesh").id] if has_mesh else []
+    )
     obs_gid = [obstacle_geoms(model, k) for k in range(K)]
     home = HomeClearance(model, opts.home_clearance) if opts.home_clearance >= 0 else None
     bid = model.body("object").id
     per_world = lambda a: np.repeat(a[None], n, 0).astype(np.float64)  # noqa: E731
     geom_size, geom_rbound = per_world(model.geom_size), per_world(model.geom_rbound)
+    geom_pos, geom_quat = per_world(model.geom_pos), per_world(model.geom_quat)
+    body_iquat = per_world(model.body_iquat)
     geom_friction, body_mass = per_world(model.geom_friction), per_world(model.body_mass)
     body_inertia = per_world(model.body_inertia)
     body_invweight0, dof_invweight0 = (
@@ -393,26 +441,28 @@ def sample_worlds(
     est_t, true_t, est_o, true_o = [], [], [], []
     for w in range(n):
         spec = specs[int(object_index[w])]
-        if spec.shape == "mesh" and "object_mesh" not in gid:
+        if spec.shape == "mesh" and not has_mesh:
             raise ValueError(f"{spec.name}: a mesh object needs a model built with its mesh")
-        if spec.shape != "mesh" and "object_box" not in gid:
-            raise ValueError(f"{spec.name}: a primitive object needs the primitive model")
-        h = spec.size_m[2]
+        if spec.shape != "mesh" and not slots:
+            raise ValueError(f"{spec.name}: a {spec.shape} object needs a model with part slots")
         x, y = rng.uniform(*opts.region_x), rng.uniform(*opts.region_y)
         yaw = rng.uniform(-math.pi, math.pi) if spec.shape != "cylinder" else 0.0
-        centre = np.array([x, y, TABLE_Z + h / 2 + 0.0005])
+        centre = np.array([x, y, TABLE_Z + spec.rest_height + 0.0005])
         object_qpos[w] = [*centre, math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
         fr = spec.friction * rng.uniform(*opts.friction_scale)
-        _size_object(spec, gid, geom_size[w], geom_rbound[w])
-        for g in gid.values():
+        if slots:
+            size_object(spec, slots, geom_size[w], geom_pos[w], geom_quat[w], geom_rbound[w])
+        for g in obj_geoms:
             geom_friction[w, g, 0] = fr
         body_mass[w, bid] = spec.mass
         body_inertia[w, bid] = spec.inertia()
+        body_iquat[w, bid] = spec.inertia_quat()
         si = int(object_index[w])
         if si not in const_cache:
             m2 = copy.copy(model)
             m2.body_mass[bid] = spec.mass
             m2.body_inertia[bid] = spec.inertia()
+            m2.body_iquat[bid] = spec.inertia_quat()
             mujoco.mj_setConst(m2, mujoco.MjData(m2))
             const_cache[si] = (m2.body_invweight0.copy(), m2.dof_invweight0.copy())
         body_invweight0[w], dof_invweight0[w] = const_cache[si]
@@ -438,10 +488,13 @@ def sample_worlds(
     f32 = lambda a: jnp.asarray(a, jnp.float32)  # noqa: E731
     return Worlds(
         geom_size=f32(geom_size),
+        geom_pos=f32(geom_pos),
+        geom_quat=f32(geom_quat),
         geom_rbound=f32(geom_rbound),
         geom_friction=f32(geom_friction),
         body_mass=f32(body_mass),
         body_inertia=f32(body_inertia),
+        body_iquat=f32(body_iquat),
         body_invweight0=f32(body_invweight0),
         dof_invweight0=f32(dof_invweight0),
         object_qpos=f32(object_qpos),
@@ -455,10 +508,13 @@ def sample_worlds(
 
 MODEL_FIELDS = (
     "geom_size",
+    "geom_pos",
+    "geom_quat",
     "geom_rbound",
     "geom_friction",
     "body_mass",
     "body_inertia",
+    "body_iquat",
     "body_invweight0",
     "dof_invweight0",
 )
@@ -479,10 +535,19 @@ def apply_to_model(model: mujoco.MjModel, worlds: Worlds, w: int) -> mujoco.MjMo
             model.geom_aabb[g] = [0, 0, 0, s[0], s[0], s[1]]
         elif t == mujoco.mjtGeom.mjGEOM_CAPSULE:
             model.geom_aabb[g] = [0, 0, 0, s[0], s[0], s[1] + s[0]]
-    # the object body's bounding volume hierarchy (every node: the union of its geoms' boxes)
+        elif t == mujoco.mjtGeom.mjGEOM_SPHERE:
+            model.geom_aabb[g] = [0, 0, 0, s[0], s[0], s[0]]
+    # the object body's bounding volume hierarchy (every node: the union of its geoms' boxes,
+    # each turned into the body's frame)
     b = model.body("object").id
     geoms = range(model.body_geomadr[b], model.body_geomadr[b] + model.body_geomnum[b])
-    half = np.max([model.geom_aabb[g, 3:] + np.abs(model.geom_pos[g]) for g in geoms], axis=0)
+    R = np.zeros(9)
+
+    def reach(g):
+        mujoco.mju_quat2Mat(R, model.geom_quat[g])
+        return np.abs(R.reshape(3, 3)) @ model.geom_aabb[g, 3:] + np.abs(model.geom_pos[g])
+
+    half = np.max([reach(g) for g in geoms], axis=0)
     adr, num = model.body_bvhadr[b], model.body_bvhnum[b]
     model.bvh_aabb[adr : adr + num] = np.concatenate([np.zeros(3), half])
     return model
