@@ -25,7 +25,7 @@ from sim._mjx import mjx  # noqa: E402  (MJX without its Warp notice)
 from sim.episode import EpisodeConfig, EpisodeParams, Executor  # noqa: E402
 from sim.episode.start import initial_data  # noqa: E402
 from sim.models import arm_hand_model  # noqa: E402
-from sim.objects import table_i_objects  # noqa: E402
+from sim.objects import stand_in_objects  # noqa: E402
 from sim.world import apply_to_model, sample_worlds  # noqa: E402
 
 VARIANTS = {  # name: (arm_hand_model keyword arguments, matmul precision)
@@ -39,8 +39,8 @@ VARIANTS = {  # name: (arm_hand_model keyword arguments, matmul precision)
 
 
 def _world(model, n, seed=0):
-    """n randomized worlds (the 15 Table I objects in turn)."""
-    specs = list(table_i_objects())
+    """n randomized worlds (the 15 stand-in objects in turn: the primitive model)."""
+    specs = list(stand_in_objects())
     return sample_worlds(model, specs, np.arange(n) % len(specs), np.random.default_rng(seed))
 
 

@@ -1,22 +1,25 @@
 """``gaussgrasp demo``: the paper's loop on one cluttered table, on whatever JAX device there is.
 
-Four cylindrical kitchen objects stand close together on the table. Each in turn is the target:
+Four of the paper's Table I objects stand close together on the table. Each in turn is the target:
 the SR4000 on the head sees the table (the arm out of view, a 1-2 degree calibration error),
 ``perceive_frames`` finds the objects, the one at the target's place becomes the target and the
 others obstacles, the planner chooses a grasp, and the arm executes it in MJX with torque-sensed
 collisions, re-plans and retries, the pinch, the lift and the hold. The other objects are
-immovable obstacles of their own size and place (the simulated world has one free object).
+immovable upright cylinders that hold them (``ObjectSpec.footprint_radius``), at their places
+(the simulated world has one free object).
 
 Prints each object's outcome and writes ``sim_demo.png`` (the camera's frame, and a top view with
-the perceived Gaussians, every attempt's grasp and every felt contact) and the first world's
-camera frame as ``sim_demo_frame.npy`` (organized, camera frame), which ``gaussgrasp viz --cloud``
-opens.
+the perceived Gaussians, every attempt's grasp and every felt contact), a rendered clip of each
+object's last round (``sim_demo_<object>.gif``, MuJoCo's offscreen renderer: :mod:`sim.clips`)
+and the first world's camera frame as ``sim_demo_frame.npy`` (organized, camera frame), which
+``gaussgrasp viz --cloud`` opens.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import sys
 import time
 from collections.abc import Sequence
@@ -28,6 +31,7 @@ import numpy as np
 import gaussgrasp as gg
 
 from .camera import CameraOptions, perceive_worlds
+from .clips import render_clip, shown_steps
 from .config import check_seed, executor_for
 from .episode import EpisodeConfig, EpisodeParams
 from .objects import ObjectSpec, resolve_objects
@@ -44,7 +48,7 @@ from .world import (
 
 __all__ = ["DEFAULT_OBJECTS", "DEFAULT_LAYOUT", "clutter_worlds", "run_sim_demo"]
 
-DEFAULT_OBJECTS = ("Pringles can", "Soda can", "Coffee can", "Water bottle")
+DEFAULT_OBJECTS = ("Paper Towel", "Can of Peas", "Soup Box (Heisse Tasse)", "Tape roll")
 DEFAULT_LAYOUT = ((-0.12, 0.06), (0.0, 0.02), (0.12, 0.05), (-0.01, 0.16))
 """Object centres (x, y), metres, world frame: three in a row, 4-5 cm apart, one behind the
 middle one (its approaches pass the can in front)."""
@@ -54,13 +58,11 @@ def clutter_worlds(
     model, specs: Sequence[ObjectSpec], layout, rng: np.random.Generator, opts: WorldOptions
 ) -> Worlds:
     """One world per object of a table layout: that object is the free target at its place, the
-    others are obstacle cylinders of their footprint and height at theirs."""
+    others are obstacle cylinders that hold them (their footprint radius and height) at theirs."""
     n = len(specs)
     K = opts.num_obstacles
     if n - 1 > K:
         raise ValueError(f"a layout of {n} objects needs a model with {n - 1} obstacles; has {K}")
-    if any(s.shape != "cylinder" for s in specs):
-        raise ValueError("the clutter demo's objects must be cylinders (obstacles are cylinders)")
     if len(layout) != n:
         raise ValueError(f"layout has {len(layout)} places for {n} objects")
     quiet = dataclasses.replace(opts, p_hidden=0.0, max_visible=0)
@@ -74,7 +76,7 @@ def clutter_worlds(
         obj_q[i, :2] = layout[i]
         means, covs = [], []
         for k, j in enumerate(o for o in range(n) if o != i):
-            r, h = specs[j].size_m[0] / 2, specs[j].size_m[2]
+            r, h = specs[j].footprint_radius, specs[j].size_m[2]
             place_obstacle(mocap[i], size[i], rbound[i], obs_gid[k], k, layout[j], r, h)
             means.append(mocap[i, k])
             covs.append(np.diag([r * r / 4, r * r / 4, h * h / 12]))
@@ -101,19 +103,21 @@ def run_sim_demo(
     retry: bool = True,
     progress: bool = True,
     rounds: int = 2,
+    clips: bool = True,
     **config,
 ) -> list[dict]:
     """Grasp every object of one cluttered table in turn; returns one dict per object (name,
-    success, attempts, collisions, perceived, rounds) and writes ``out/sim_demo.png``. A failed
-    object is tried again, the whole action (capture, perception, plan, execution) from where it
-    ended up, up to ``rounds`` times in all. ``config``: fields of
-    :class:`sim.episode.EpisodeConfig` (hold_time, max_attempts, ...)."""
+    success, attempts, collisions, perceived, rounds, clip) and writes ``out/sim_demo.png`` and,
+    with ``clips``, a GIF of each object's last round (``clip``: its path; None where MuJoCo
+    cannot render, which is said). A failed object is tried again, the whole action (capture,
+    perception, plan, execution) from where it ended up, up to ``rounds`` times in all.
+    ``config``: fields of :class:`sim.episode.EpisodeConfig` (hold_time, max_attempts, ...)."""
     if not isinstance(rounds, int) or rounds < 1:
         raise ValueError(f"rounds must be a positive integer; got {rounds!r}")
     check_seed(seed)
     t0 = time.perf_counter()
     specs = resolve_objects(list(objects))
-    cfg = EpisodeConfig(**config)
+    cfg = EpisodeConfig(**{"record": bool(clips), **config})
     K = max(3, len(specs) - 1)
     wopts = WorldOptions(perception="tof", num_obstacles=K)
     ex = executor_for(specs, cfg, "auto", K)
@@ -124,6 +128,7 @@ def run_sim_demo(
     key = jax.random.key(seed + 1)
     rows: list[dict] = [{} for _ in range(n)]
     outs: list = [None] * n
+    last: list = [None] * n  # each object's last round: (its world, its outcome), for the clip
     first = None  # the first round's worlds and frame: the picture shows them
     steps, done_steps = n * rounds, 0
     for r in range(rounds):
@@ -147,6 +152,7 @@ def run_sim_demo(
             one = jax.tree_util.tree_map(lambda a, i=i: a[i : i + 1], worlds)
             key, sub = jax.random.split(key)
             o = jax.device_get(ex(one, params, sub))
+            last[i] = (one, o)
             prev = rows[i]
             if r == 0:
                 outs[i] = o  # the picture shows the first round's attempts
@@ -172,17 +178,44 @@ def run_sim_demo(
     path = out / "sim_demo.png"
     _plot(worlds, specs, layout, outs, rows, frame, path)
     np.save(out / "sim_demo_frame.npy", frame)  # the camera's frame: gaussgrasp viz --cloud
-    print(f"{'object':<16} {'result':<8} rounds  attempts  felt collisions")
+    for row in rows:
+        row["clip"] = None
+    if clips and cfg.record:
+        if progress:
+            _bar(steps, steps, "rendering the clips", t0)
+        try:
+            for i, (one, o) in enumerate(last):
+                row = rows[i]
+                tr = o.traces
+                keep = shown_steps(tr["phase"][0], tr["qpos"][0], ex.attempt_steps())
+                slug = re.sub(r"[^a-z0-9]+", "_", specs[i].name.lower()).strip("_")
+                row["clip"] = render_clip(
+                    ex.model,
+                    one,
+                    0,
+                    np.asarray(tr["qpos"][0])[keep],
+                    ex.dt,
+                    out / f"sim_demo_{slug}.gif",
+                    title=f"{specs[i].name}: {'lifted' if row['success'] else 'failed'}",
+                )
+        except RuntimeError as e:
+            print(f"\nno clips: {e}")
+        if progress:
+            print()
+    print(f"{'object':<26} {'result':<8} rounds  attempts  felt collisions")
     for r in rows:
         res = "lifted" if r["success"] else ("unseen" if not r["perceived"] else "failed")
         print(
-            f"{r['name']:<16} {res:<8} {r['rounds']:>6}  {r['attempts']:>8}  {r['collisions']:>15}"
+            f"{r['name']:<26} {res:<8} {r['rounds']:>6}  {r['attempts']:>8}  {r['collisions']:>15}"
         )
     done = sum(r["success"] for r in rows)
     print(
         f"{done}/{n} grasped in {time.perf_counter() - t0:.0f} s ({jax.devices()[0].platform}, compile included)"
     )
     print(f"picture: {path}; the camera frame: {out / 'sim_demo_frame.npy'}")
+    made = [str(r["clip"]) for r in rows if r["clip"] is not None]
+    if made:
+        print(f"clips: {', '.join(made)}")
     return rows
 
 
@@ -201,7 +234,7 @@ def _plot(worlds, specs, layout, outs, rows, cloud, path: Path) -> None:
     cmap = plt.get_cmap("tab10")
     for i, spec in enumerate(specs):
         c = cmap(i)
-        ax1.add_patch(Circle(layout[i], spec.size_m[0] / 2, fc=(*c[:3], 0.15), ec=c, lw=1))
+        ax1.add_patch(Circle(layout[i], spec.footprint_radius, fc=(*c[:3], 0.15), ec=c, lw=1))
         m = np.asarray(worlds.scene.target.mean[i])
         cov = np.asarray(worlds.scene.target.cov[i])[:2, :2]
         val, vec = np.linalg.eigh(cov)
@@ -237,7 +270,7 @@ def _plot(worlds, specs, layout, outs, rows, cloud, path: Path) -> None:
         r = rows[i]
         ax1.text(
             layout[i][0],
-            layout[i][1] + spec.size_m[0] / 2 + 0.01,
+            layout[i][1] + spec.footprint_radius + 0.01,
             f"{spec.name}: {'lifted' if r['success'] else 'failed'} (round {r['rounds']}; "
             f"{att} att. in round 1)",
             ha="center",

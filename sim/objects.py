@@ -230,6 +230,17 @@ class ObjectSpec:
             for p, e in ((p, p.half_extent()) for p in self.parts)
         )
 
+    @functools.cached_property
+    def footprint_radius(self) -> float:
+        """Radius of the smallest upright cylinder about the object's frame that holds it,
+        metres (a compound's from its solid sampled on a 2 mm grid)."""
+        w, d, _ = self.size_m
+        if self.shape == "cylinder":
+            return w / 2
+        if self.shape != "compound":
+            return 0.5 * math.hypot(w, d)
+        return self._mass_properties.footprint_radius
+
     def covariance(self, yaw: float = 0.0) -> np.ndarray:
         """The solid's covariance (its true Gaussian), resting, turned by ``yaw``."""
         if self.shape != "compound":

@@ -10,11 +10,11 @@ hand (:mod:`sim.parts`); the camera sees every part.
 Shapes the paper's hard cases come from:
 
 * Tape roll: a ring (six boxes round a hexagon), the hole through it;
-* the porcelain cups: a tapered body (three stacked cylinders) and a handle (three capsules);
+* the porcelain cups: a body and a handle (three capsules);
 * Green Teapot: a body, a lid and its knob, a spout (a slanted capsule) and a handle;
 * Nivea Shower gel: a flat bottle 3 cm deep, rounded sides (a box between two cylinders), a
   cap, and low friction (wet, smooth plastic);
-* Melitta Coffee Filters Small: a pack lying flat, 2 cm thin.
+* Melitta Coffee Filters Small: a pack 2 cm thin, standing on its edge.
 
 Solid where the real object is hollow (the cups, the teapot, the paper towel's core): the camera
 then sees a closed top where a real cup is open; a pinch closes on the outside either way.
@@ -103,8 +103,12 @@ def _box(w: float, d: float, h: float) -> tuple[Part, ...]:
 
 
 def _cup(handle: bool) -> tuple[Part, ...]:
-    body = _tapered(6.0, 4.0, 6.0)
-    return body + (_handle(2.3, 2.0, 1.5, 5.0, 0.8) if handle else ())
+    """6 cm across and 4 cm tall: a porcelain espresso cup's straight wall and a handle; a
+    paper cup's slight taper (5.2 cm across at its base)."""
+    if handle:
+        body = (Part.cylinder(6 * CM, 4 * CM, at=(0, 0, 2 * CM)),)
+        return body + _handle(2.8, 1.8, 0.8, 3.4, 0.8)
+    return _tapered(6.0, 5.2, 4.0, steps=2)
 
 
 def _teapot() -> tuple[Part, ...]:
@@ -142,10 +146,12 @@ PAPER_OBJECTS: tuple[PaperObject, ...] = (
         4,
         "upright",
         _cup(True),
-        0.20,
+        0.12,
         0.6,
-        "rim 6 cm across (W), 6 cm tall (H), base 4 cm across (D): the three cups' 6x6x4 read "
-        "as a tapered cup; a handle reaching 2 cm out; 200 g of glazed porcelain",
+        "6 cm across and 4 cm tall: the three cups' 6x6x4 read as footprint then height, as "
+        "the tape roll's 5x5x4 and the Leibniz pack's 22x7x4 (read as W x H x D a 6 cm cup "
+        "would taper to a 4 cm base: 52/100 lifted on an H100, tipped by the pinch); an "
+        "espresso cup, its handle reaching 1.8 cm out; 120 g of glazed porcelain",
     ),
     PaperObject(
         "Blue Porcelain cup",
@@ -154,7 +160,7 @@ PAPER_OBJECTS: tuple[PaperObject, ...] = (
         4,
         "upright",
         _cup(True),
-        0.20,
+        0.12,
         0.6,
         "the same printed size as the white cup: the same shape (the simulated camera sees no "
         "colour, so the blue glaze's weaker return is not modelled)",
@@ -164,12 +170,13 @@ PAPER_OBJECTS: tuple[PaperObject, ...] = (
         "2x5x7",
         2,
         2,
-        "lying flat",
-        _box(7.0, 5.0, 2.0),
+        "standing on its long edge",
+        _box(7.0, 2.0, 5.0),
         0.05,
         0.7,
-        "a pack of small filters 2 cm thin lying on its face (a 2 cm pack does not stand); "
-        "7 x 5 cm, 50 g of paper",
+        "the printed size read as it is: 2 cm thin (W), 5 cm tall (H), 7 cm long (D), a pack "
+        "standing on its edge as in a kitchen drawer; lying flat (2 cm tall) no fingertip gets "
+        "under it (3/100 lifted on an H100); 50 g of paper",
     ),
     PaperObject(
         "Paper Towel",
@@ -270,12 +277,14 @@ PAPER_OBJECTS: tuple[PaperObject, ...] = (
         "27x10x10",
         4,
         4,
-        "upright",
-        _box(10.0, 10.0, 27.0),
+        "lying on its side",
+        _box(27.0, 10.0, 10.0),
         0.50,
         0.8,
-        "a carton 27 cm tall on its 10 x 10 cm base (Sec. IV calls it the Ice Tea box); half a "
-        "litre left in it",
+        "a carton (Sec. IV calls it the Ice Tea box) read as printed: 27 cm long (W), 10 cm "
+        "tall (H) and deep (D), lying on its side; standing 27 cm tall on its 10 x 10 cm base "
+        "it tipped at the touch of a fingertip in half the trials (51/100 knocked over on an "
+        "H100), the 13 cm hand opening leaving 1.5 cm each side; half a litre left in it",
     ),
     PaperObject(
         "Leibniz cookies",
@@ -297,8 +306,8 @@ PAPER_OBJECTS: tuple[PaperObject, ...] = (
         _cup(False),
         0.01,
         0.7,
-        "rim 6 cm, 6 cm tall, base 4 cm (as the porcelain cups), no handle; an empty paper cup "
-        "weighs 10 g",
+        "6 cm across and 4 cm tall (as the porcelain cups), tapering to 5.2 cm at its base, no "
+        "handle; an empty paper cup weighs 10 g",
     ),
 )
 """Table I's rows in its order, with the choices that make each a simulated object."""

@@ -160,6 +160,8 @@ class MassProperties:
     covariance: np.ndarray
     unit_inertia: np.ndarray
     inertia_quat: np.ndarray
+    footprint_radius: float
+    """The largest horizontal distance of a point of the solid from the centroid (m)."""
 
 
 def mass_properties(
@@ -193,4 +195,5 @@ def mass_properties(
         covariance=cov,
         unit_inertia=moments,
         inertia_quat=_mat_to_quat(axes_),
+        footprint_radius=float(np.max(np.linalg.norm(d[:, :2], axis=1)) + spacing / 2),
     )

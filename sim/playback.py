@@ -25,8 +25,9 @@ import numpy as np
 
 import gaussgrasp as gg
 
+from .clips import shown_steps
 from .config import executor_for
-from .episode import PHASE_NAMES, EpisodeConfig, EpisodeParams, Phase
+from .episode import PHASE_NAMES, EpisodeConfig, EpisodeParams
 from .objects import ObjectSpec
 from .world import (
     PARKED_X,
@@ -266,15 +267,7 @@ def execute_scene(
     dt = ex.dt
     n_att = ex.attempt_steps()
     used = int(out.attempts[0])
-    keep = np.ones(tr["qpos"].shape[1], bool)
-    ready = np.flatnonzero(np.asarray(tr["phase"][0])[:n_att] == Phase.READY)
-    if len(ready):  # the hand waits at the grasp pose until the pinch
-        keep[ready[0] + 1 : n_att] = False
-    # a world whose attempts ended early is paused (its state repeated) until the attempts'
-    # time is up: the pause is not shown
-    q_att = np.asarray(tr["qpos"][0])[:n_att]
-    moved = np.flatnonzero(np.any(q_att != q_att[-1], axis=1))
-    keep[(moved[-1] + 2 if len(moved) else 1) : n_att] = False
+    keep = shown_steps(np.asarray(tr["phase"][0]), np.asarray(tr["qpos"][0]), n_att)
     qpos = np.asarray(tr["qpos"][0])[keep]
     filt = np.asarray(tr["filtered_torque"][0])[keep]
     phase = np.asarray(tr["phase"][0])[keep]

@@ -538,14 +538,18 @@ def apply_to_model(model: mujoco.MjModel, worlds: Worlds, w: int) -> mujoco.MjMo
         elif t == mujoco.mjtGeom.mjGEOM_SPHERE:
             model.geom_aabb[g] = [0, 0, 0, s[0], s[0], s[0]]
     # the object body's bounding volume hierarchy (every node: the union of its geoms' boxes,
-    # each turned into the body's frame)
+    # each turned into the body's inertial frame, where MuJoCo C keeps the hierarchy)
     b = model.body("object").id
     geoms = range(model.body_geomadr[b], model.body_geomadr[b] + model.body_geomnum[b])
-    R = np.zeros(9)
+    R, Ri = np.zeros(9), np.zeros(9)
+    mujoco.mju_quat2Mat(Ri, model.body_iquat[b])
+    Ri = Ri.reshape(3, 3)
 
     def reach(g):
         mujoco.mju_quat2Mat(R, model.geom_quat[g])
-        return np.abs(R.reshape(3, 3)) @ model.geom_aabb[g, 3:] + np.abs(model.geom_pos[g])
+        local = Ri.T @ R.reshape(3, 3)
+        pos = Ri.T @ (model.geom_pos[g] - model.body_ipos[b])
+        return np.abs(local) @ model.geom_aabb[g, 3:] + np.abs(pos)
 
     half = np.max([reach(g) for g in geoms], axis=0)
     adr, num = model.body_bvhadr[b], model.body_bvhnum[b]

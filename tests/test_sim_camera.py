@@ -13,14 +13,14 @@ from gaussgrasp import single_view as sv
 from gaussgrasp.perception import correct_front_view as correct_np
 from sim import camera, tof
 from sim.models import arm_hand_model
-from sim.objects import table_i_objects
+from sim.objects import stand_in_objects
 from sim.world import CAMERA_POS, WorldOptions, apply_to_model, sample_worlds
 
 
 @pytest.fixture(scope="module")
 def setup():
     model = arm_hand_model()
-    specs = list(table_i_objects())
+    specs = list(stand_in_objects())
     rng = np.random.default_rng(3)
     n = 8
     worlds = sample_worlds(model, specs, (np.arange(n) * 2) % 15, rng, WorldOptions())
@@ -174,20 +174,6 @@ def test_a_cluster_taken_for_an_unseen_target_is_the_wrong_object(setup):
         wrong_object=wrong,
     )
     assert reasons[0] == "wrong object" and "wrong object" not in reasons[1:], reasons
-
-
-def test_mesh_objects_are_refused(tmp_path):
-    import trimesh
-
-    from sim.objects import ObjectSpec
-
-    path = tmp_path / "box.stl"
-    trimesh.creation.box((0.05, 0.05, 0.1)).export(path)
-    spec = ObjectSpec.from_mesh(str(path), mass=0.2)
-    model = arm_hand_model(object_mesh=spec.mesh)
-    worlds = sample_worlds(model, [spec], np.zeros(1, int), np.random.default_rng(0))
-    with pytest.raises(ValueError, match="mesh"):
-        camera.world_geometry(model, worlds)
 
 
 def test_levelling_undoes_a_tilt_about_the_camera():

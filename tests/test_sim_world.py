@@ -10,18 +10,27 @@ import numpy as np
 import pytest
 import trimesh
 
+import sim
 from sim import world as sw
 from sim.models import arm_hand_model
-from sim.objects import ObjectSpec, resolve_objects, table_i_objects
+from sim.objects import ObjectSpec, resolve_objects, stand_in_objects
 
 
-def test_table_i_names_match_ignoring_case_spaces_and_underscores():
+def test_names_match_ignoring_case_spaces_and_punctuation():
     a = resolve_objects("nivea_shower_gel")
-    b = resolve_objects(["Nivea Shower gel"])
-    assert a == b and a[0].name == "Nivea shower gel"
-    assert len(resolve_objects("table1")) == 15
-    with pytest.raises(ValueError, match="unknown object"):
-        resolve_objects("teapot")
+    b = resolve_objects(["NIVEA shower-gel"])
+    assert a == b and a[0].name == "Nivea Shower gel" and a[0].shape == "compound"
+    soup = resolve_objects("soup box heisse tasse")[0]
+    assert soup.name == "Soup Box (Heisse Tasse)"
+    # the paper's names win; the stand-in of the same name is the set's
+    stand_in = resolve_objects("stand-ins/Nivea shower gel")[0]
+    assert stand_in.name == "Nivea shower gel" and stand_in.shape == "box"
+    assert [s.name for s in resolve_objects("table1")] == sim.object_names()["table1"]
+    assert len(resolve_objects("Stand-ins")) == 15
+    mix = resolve_objects(["Tape roll", ObjectSpec.box(0.05, 0.05, 0.1, 0.2), "Soda can"])
+    assert [s.name for s in mix] == ["Tape roll", "box", "Soda can"]
+    with pytest.raises(ValueError, match="did you mean 'Green Teapot'"):
+        resolve_objects("green teapott")
     with pytest.raises(TypeError, match="ObjectSpec"):
         resolve_objects([3.0])
 
@@ -92,7 +101,7 @@ def test_front_view_estimate_thins_along_the_view_and_moves_toward_the_camera():
 
 def test_sampled_worlds_rest_on_the_table_and_hide_occluded_obstacles():
     model = arm_hand_model()
-    specs = list(table_i_objects())
+    specs = list(stand_in_objects())
     worlds = sw.sample_worlds(
         model, specs, np.arange(15), np.random.default_rng(1), sw.WorldOptions(p_hidden=1.0)
     )
