@@ -7,6 +7,9 @@ import socket
 
 # two test workers (pyproject's addopts): on a GPU neither may take most of its memory up front
 os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
+# the demo's clips: MuJoCo renders offscreen through EGL (chosen when MuJoCo is first imported)
+if not os.environ.get("DISPLAY"):
+    os.environ.setdefault("MUJOCO_GL", "egl")
 
 import jax  # noqa: E402
 import pytest

@@ -85,6 +85,17 @@ def test_sim_demo_grasps_each_object_of_the_clutter_and_saves_a_picture(
         assert r["collisions"] >= r["attempts"] - r["rounds"]
     png = tmp_path / "sim_demo.png"
     assert png.exists() and png.stat().st_size > 20_000 and str(png) in out
+    # a rendered clip of each object's last round (MuJoCo's offscreen renderer, EGL): the arm
+    # moves in it, so its first and last frames differ
+    from PIL import Image, ImageChops
+
+    for r in rows:
+        assert r["clip"] is not None and str(r["clip"]) in out, r["name"]
+        with Image.open(r["clip"]) as im:
+            assert im.format == "GIF" and im.size == (320, 240) and im.n_frames >= 10
+            first = im.convert("RGB")
+            im.seek(im.n_frames - 1)
+            assert ImageChops.difference(first, im.convert("RGB")).getbbox() is not None
     # the camera's frame, for gaussgrasp viz --cloud: the viewer finds the four objects in it
     from gaussgrasp.viz import GraspViewer
 

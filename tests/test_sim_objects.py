@@ -27,7 +27,10 @@ TABLE1 = ROOT.parent / "shared" / "paper" / "table1.tsv"
 @pytest.mark.skipif(not TABLE1.exists(), reason="../shared/paper/table1.tsv is not here")
 def test_the_objects_are_table_i_as_printed():
     rows = [line.split("\t") for line in TABLE1.read_text().splitlines()[1:] if line.strip()]
-    ours = [(p.name, p.printed_size, str(p.successes), str(p.trials)) for p in paper_objects.PAPER_OBJECTS]
+    ours = [
+        (p.name, p.printed_size, str(p.successes), str(p.trials))
+        for p in paper_objects.PAPER_OBJECTS
+    ]
     assert ours == [tuple(r) for r in rows]
     assert [s.name for s in table_i_objects()] == [r[0] for r in rows]
 
