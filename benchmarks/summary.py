@@ -147,7 +147,7 @@ def to_markdown(summary: dict) -> str:
 def object_table(summary: dict) -> str:
     """Each object's pooled success and first-attempt success per label, beside the paper's
     (known for the Nivea shower gel only)."""
-    from benchmarks.table1 import PAPER
+    from benchmarks.table1 import paper_row
 
     labels = list(summary["objects"])
     head = "| object | paper |" + "".join(f" {lb} | {lb} first |" for lb in labels)
@@ -155,7 +155,8 @@ def object_table(summary: dict) -> str:
     by = {lb: {o["name"]: o for o in summary["objects"][lb]} for lb in labels}
     for o in summary["objects"][labels[0]]:
         n = o["name"]
-        paper = f"{PAPER[n][0]}/{PAPER[n][1]}" if n in PAPER else ""
+        row = paper_row(n)
+        paper = f"{row[0]}/{row[1]}" if row else ""
         cells = ""
         for lb in labels:
             e = by[lb].get(n)

@@ -47,6 +47,13 @@ from sim.world import WorldOptions  # noqa: E402
 
 PAPER = {p.name: (p.successes, p.trials) for p in PAPER_OBJECTS}
 """Table I's successes/trials per object, as printed."""
+
+
+def paper_row(name: str) -> tuple[int, int] | None:
+    """Table I's successes/trials of the object named ``name`` (ignoring case, spaces and
+    punctuation: the stand-in 'Nivea shower gel' of earlier runs is the paper's too), or None."""
+    key = lambda n: "".join(c for c in n.lower() if c.isalnum())  # noqa: E731
+    return next((v for k, v in PAPER.items() if key(k) == key(name)), None)
 PAPER_TOTAL = (48, 59)
 
 
@@ -62,7 +69,8 @@ def _row_table(runs: dict[str, dict]) -> str:
     for o in main["objects"]:
         name = o["name"]
         size = " x ".join(f"{v:g}" for v in o["size_cm"])
-        paper = "{}/{}".format(*PAPER[name]) if name in PAPER else "n/a"
+        row = paper_row(name)
+        paper = "{}/{}".format(*row) if row else "n/a"
         line = f"| {name} | {size} | {paper} |"
         for label in runs:
             r = by_name[label][name]
@@ -95,7 +103,7 @@ def _plot(runs: dict[str, dict], path: Path, title: str | None = None) -> None:
     x = np.arange(len(names))
     width = 0.8 / (len(runs) + 1)
     fig, ax = plt.subplots(figsize=(12, 4.5))
-    paper = [PAPER[n][0] / PAPER[n][1] if n in PAPER else np.nan for n in names]
+    paper = [(lambda r: r[0] / r[1] if r else np.nan)(paper_row(n)) for n in names]
     ax.bar(x - 0.4 + width / 2, paper, width, label="paper (real robot)", color="0.6")
     for i, (label, r) in enumerate(runs.items()):
         by = {o["name"]: o for o in r["objects"]}

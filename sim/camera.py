@@ -172,27 +172,10 @@ def _quat_to_mat(q):
     )
 
 
-def mesh_triangles(model: mujoco.MjModel) -> np.ndarray:
-    """``(T, 3, 3)``: the triangles of the model's object mesh in the object's frame (none: a
-    model of part slots)."""
-    g = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "object_mesh")
-    if g < 0:
-        return np.zeros((0, 3, 3), np.float32)
-    mid = model.geom_dataid[g]
-    v0, nv = model.mesh_vertadr[mid], model.mesh_vertnum[mid]
-    f0, nf = model.mesh_faceadr[mid], model.mesh_facenum[mid]
-    verts = model.mesh_vert[v0 : v0 + nv]
-    faces = model.mesh_face[f0 : f0 + nf]
-    R = np.zeros(9)
-    mujoco.mju_quat2Mat(R, model.geom_quat[g])
-    return (verts[faces] @ R.reshape(3, 3).T + model.geom_pos[g]).astype(np.float32)
-
-
 def world_geometry(model: mujoco.MjModel, worlds: Worlds) -> WorldGeometry:
     """The visible geometry of each world of ``worlds`` (built for ``model``)."""
     gid = lambda name: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name)  # noqa: E731
     K = worlds.mocap_pos.shape[1]
-    n = worlds.mocap_pos.shape[0]
     obs = [gid(f"obstacle{k}") for k in range(K)]
     table = gid("table")
     slots = object_slot_ids(model)
@@ -208,8 +191,8 @@ def world_geometry(model: mujoco.MjModel, worlds: Worlds) -> WorldGeometry:
 
     box, cyl, cap = kind("box", 3), kind("cylinder", 2), kind("capsule", 2)
     sph = kind("sphere", 1)
-    tri = mesh_triangles(model)
-    mesh_ids = [gid("object_mesh")] if len(tri) else []
+    tri = jnp.asarray(worlds.object_triangles)
+    mesh_ids = [gid("object_mesh")] if tri.shape[1] else []
     target = [g for k in ("box", "cylinder", "capsule", "sphere") for g in slots.get(k, [])]
     target += mesh_ids
     return WorldGeometry(
@@ -228,7 +211,7 @@ def world_geometry(model: mujoco.MjModel, worlds: Worlds) -> WorldGeometry:
         cap_half=cap[2],
         sph_pos=sph[0],
         sph_radius=sph[2][..., 0],
-        triangles=jnp.broadcast_to(jnp.asarray(tri), (n, *tri.shape)),
+        triangles=tri,
         obs_pos=jnp.asarray(worlds.mocap_pos),
         obs_half=size[:, np.array(obs, int), :2],
         geom_ids=jnp.asarray([table, *target, *obs], jnp.int32),

@@ -12,6 +12,7 @@ import numpy as np
 
 from .camera import CameraOptions
 from .episode import EpisodeConfig, EpisodeParams, Executor
+from .meshes import TEMPLATE_MESH
 from .models import COMPOUND_SLOTS, PRIMITIVE_SLOTS, ObjectSlots, arm_hand_model
 from .objects import ObjectSpec
 from .world import WorldOptions
@@ -75,9 +76,10 @@ _EXECUTORS: dict[Any, Executor] = {}
 
 
 def model_key(spec: ObjectSpec):
-    """Objects with one key can share a MuJoCo model: every object of parts (boxes, cylinders,
-    compounds) is sized and placed per world; a mesh object has a model of its own."""
-    return ("mesh", id(spec.mesh)) if spec.shape == "mesh" else ("parts",)
+    """Objects with one key share a MuJoCo model: every object of parts (boxes, cylinders,
+    compounds) is sized and placed per world, every mesh object's hull is per-world data of
+    the mesh model (``sim.meshes``)."""
+    return ("mesh",) if spec.shape == "mesh" else ("parts",)
 
 
 def object_slots(specs: Sequence[ObjectSpec]) -> ObjectSlots:
@@ -106,7 +108,7 @@ def executor_for(
     specs = [specs] if isinstance(specs, ObjectSpec) else list(specs)
     if not specs or len({model_key(s) for s in specs}) > 1:
         raise ValueError("executor_for needs objects that share one model (sim.model_key)")
-    mesh = specs[0].mesh
+    mesh = TEMPLATE_MESH if specs[0].shape == "mesh" else None
     slots = object_slots(specs) if mesh is None else None
     key = (model_key(specs[0]), slots, config, vectorize, num_obstacles)
     if key not in _EXECUTORS:

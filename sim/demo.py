@@ -48,10 +48,10 @@ from .world import (
 
 __all__ = ["DEFAULT_OBJECTS", "DEFAULT_LAYOUT", "clutter_worlds", "run_sim_demo"]
 
-DEFAULT_OBJECTS = ("Paper Towel", "Can of Peas", "Soup Box (Heisse Tasse)", "Tape roll")
+DEFAULT_OBJECTS = ("Paper Towel", "Can of Peas", "Soup Box (Heisse Tasse)", "Nivea Shower gel")
 DEFAULT_LAYOUT = ((-0.12, 0.06), (0.0, 0.02), (0.12, 0.05), (-0.01, 0.16))
 """Object centres (x, y), metres, world frame: three in a row, 4-5 cm apart, one behind the
-middle one (its approaches pass the can in front)."""
+middle one (its approaches pass the can in front; a tall one: a short one there is hidden)."""
 
 
 def clutter_worlds(

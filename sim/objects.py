@@ -28,6 +28,7 @@ import numpy as np
 from gaussgrasp.objects import KITCHEN_OBJECTS, solid_covariance
 from gaussgrasp.types import check_number
 
+from .meshes import simplified_hull
 from .parts import PART_KINDS, MassProperties, Part, mass_properties
 
 __all__ = [
@@ -160,7 +161,8 @@ class ObjectSpec:
         path: str, mass: float, friction: float = 0.8, scale: float = 1.0, name: str | None = None
     ) -> ObjectSpec:
         """An object from a mesh file (OBJ, STL, PLY: whatever trimesh reads), z up, in metres
-        times ``scale``; reduced to its convex hull (MJX collides convex meshes only)."""
+        times ``scale``; reduced to its convex hull (MJX collides convex meshes only) of at most
+        ``sim.meshes.MESH_VERTICES`` vertices. Every mesh object shares one compiled model."""
         import trimesh
 
         scale = check_number("scale", scale)
@@ -177,8 +179,7 @@ class ObjectSpec:
             raise ValueError(f"{path!r}: {bad} of its {len(verts)} vertices are NaN or inf")
         if not isinstance(mesh, trimesh.Trimesh) or len(mesh.vertices) < 4:
             raise ValueError(f"{path!r} holds no mesh with at least 4 vertices")
-        hull = mesh.convex_hull
-        verts = np.asarray(hull.vertices, float) * scale
+        verts, faces = simplified_hull(np.asarray(mesh.vertices, float) * scale)
         if not np.all(np.isfinite(verts)):
             raise ValueError(f"{path!r}: mesh vertices contain NaN or inf")
         lo, hi = verts.min(0), verts.max(0)
@@ -187,9 +188,7 @@ class ObjectSpec:
         if min(size) < 1e-3:
             raise ValueError(f"{path!r}: the mesh is flat (extent {size} m): no volume to grasp")
         label = name if name is not None else str(path).rsplit("/", 1)[-1]
-        return ObjectSpec(
-            label, "mesh", size, mass, friction, mesh=(verts, np.asarray(hull.faces, np.int64))
-        )
+        return ObjectSpec(label, "mesh", size, mass, friction, mesh=(verts, faces))
 
     @property
     def height(self) -> float:

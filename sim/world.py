@@ -34,6 +34,7 @@ import gaussgrasp as gg
 from gaussgrasp.types import pytree_dataclass
 
 from . import control
+from .meshes import MESH_FACES, convex_arrays, hull_triangles
 from .models import slot_name
 from .objects import ObjectSpec
 from .parts import PART_KINDS, Part
@@ -122,6 +123,11 @@ class Worlds:
     """The exact Gaussians of the target and every present obstacle."""
     object_index: Array
     """Index of the world's object in the list given to ``sample_worlds``."""
+    object_triangles: Float[Array, "world triangle 3 3"]
+    """A mesh object's hull triangles in its frame, padded (``sim.meshes``; none for parts)."""
+    mesh_convex: tuple | None = None
+    """A mesh object's MJX collision data (``sim.meshes.convex_arrays``, each with a world axis),
+    which replaces the model's in each world; None for a model of part slots."""
 
 
 def _unit(v):
@@ -435,6 +441,8 @@ def sample_worlds(
         per_world(model.dof_invweight0),
     )
     const_cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+    tri = np.zeros((n, MESH_FACES if has_mesh else 0, 3, 3), np.float32)
+    convex: list[tuple[np.ndarray, ...]] = []
     object_qpos = np.zeros((n, 7))
     mocap_pos = np.zeros((n, K, 3))
     hidden = np.zeros((n, K), bool)
@@ -452,6 +460,11 @@ def sample_worlds(
         fr = spec.friction * rng.uniform(*opts.friction_scale)
         if slots:
             size_object(spec, slots, geom_size[w], geom_pos[w], geom_quat[w], geom_rbound[w])
+        if has_mesh:
+            verts, faces = spec.mesh
+            tri[w] = hull_triangles(verts, faces)
+            convex.append(convex_arrays(verts, faces))
+            geom_rbound[w, model.geom("object_mesh").id] = np.max(np.linalg.norm(verts, axis=1))
         for g in obj_geoms:
             geom_friction[w, g, 0] = fr
         body_mass[w, bid] = spec.mass
@@ -503,6 +516,10 @@ def sample_worlds(
         scene=scene,
         true_scene=true_scene,
         object_index=jnp.asarray(np.asarray(object_index), jnp.int32),
+        object_triangles=jnp.asarray(tri),
+        mesh_convex=(
+            tuple(jnp.asarray(np.stack(a)) for a in zip(*convex, strict=True)) if has_mesh else None
+        ),
     )
 
 

@@ -182,3 +182,26 @@ def test_compilation_cache_follows_the_environment(tmp_path, capsys):
     finally:
         jax.config.update("jax_compilation_cache_dir", saved[0])
         jax.config.update("jax_persistent_cache_min_compile_time_secs", saved[1])
+
+
+# the 10 g cup: the pinch knocks it over or flings it off (issue 35's notes)
+_NOT_YET_LIFTED = {"Paper cup"}
+
+
+def test_every_paper_object_is_lifted_knowing_it_exactly():
+    """Each of Table I's 15 objects, two worlds each, no obstacles, the exact Gaussian (the
+    demo's program: after it in this file, nothing compiles again): each is lifted in at least
+    one of its worlds, but the paper cup, which is not yet."""
+    import sim
+    from sim.episode import EpisodeConfig
+    from sim.world import WorldOptions
+
+    episode = EpisodeConfig(record=True, max_attempts=3, attempt_time=4.5, hold_time=1.0)
+    world = WorldOptions(perception="exact", p_hidden=0.0, max_visible=0)
+    res = sim.run_trials("table1", 2, seed=0, config=sim.TrialConfig(world=world, episode=episode))
+    lifted = {name: False for name in res.object}
+    for name, ok in zip(res.object, res.success, strict=True):
+        lifted[name] |= bool(ok)
+    assert {name for name, ok in lifted.items() if not ok} == _NOT_YET_LIFTED, (
+        res.failure_reasons()
+    )

@@ -220,3 +220,33 @@ def test_a_mesh_gaussian_lies_on_the_visible_surface(tmp_path):
     worlds = sample_worlds(model, [spec], np.zeros(3, int), np.random.default_rng(1))
     for found, mean_err, spread_err in _visible_gaussian_errors(model, worlds):
         assert found and mean_err < 0.01 and spread_err < 0.01, (mean_err, spread_err)
+
+
+def test_mesh_worlds_collide_as_their_own_models(tmp_path):
+    """A mesh world of the shared mesh model (its hull's collision data replaced per world,
+    padded) collides as an MJX model compiled with that mesh does: the same contacts."""
+    from mujoco import mjx
+
+    from sim.config import executor_for
+    from sim.episode import EpisodeConfig
+
+    specs = [_mesh_spec(tmp_path, seed) for seed in (4, 5)]
+    ex = executor_for(specs, EpisodeConfig(max_attempts=1, attempt_time=1.0, hold_time=0.5))
+    worlds = sample_worlds(ex.model, specs, np.array([0, 1]), np.random.default_rng(0))
+    for w, spec in enumerate(specs):
+        one = jax.tree.map(lambda a, w=w: a[w], worlds)
+        own = arm_hand_model(object_mesh=spec.mesh)
+        q = np.zeros(own.nq)
+        adr = own.jnt_qposadr[own.joint("object").id]
+        q[:7] = [math.pi / 2, 0, 0, 0, 0, 0, 0]
+        q[adr : adr + 7] = np.asarray(one.object_qpos)
+        q[adr + 2] -= 0.002  # 2 mm into the table: contacts
+        q[adr + 3 : adr + 7] = [0.96, 0.1, 0.2, 0.1]  # tipped: its corners
+        found = []
+        with jax.numpy_dtype_promotion("standard"), jax.numpy_rank_promotion("allow"):
+            for mx in (ex.world_model(one), mjx.put_model(own)):
+                d = mjx.forward(mx, mjx.make_data(mx).replace(qpos=q))
+                dist = np.asarray(d._impl.contact.dist)
+                found.append(np.sort(dist[dist < 0]))
+        assert len(found[0]) >= 1
+        np.testing.assert_allclose(found[0], found[1], atol=2e-5)

@@ -15,7 +15,9 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 from mujoco import mjx
+from mujoco.mjx._src.types import ConvexMesh
 
+from ..meshes import convex_arrays, model_mesh
 from ..world import MODEL_FIELDS, Worlds
 from .outcome import Outcome, outcome_of, shown_traces, traced
 from .params import EpisodeConfig, EpisodeParams, as_arrays
@@ -26,6 +28,10 @@ from .state import Stage
 from .step import step
 
 __all__ = ["Executor"]
+
+
+def _convex(verts, faces) -> ConvexMesh:
+    return ConvexMesh(*(jnp.asarray(a) for a in convex_arrays(verts, faces)))
 
 
 class Executor:
@@ -51,6 +57,9 @@ class Executor:
         self.model = model
         self.config = config
         self.mx = mjx.put_model(model)
+        if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "object_mesh") >= 0:
+            # the mesh's collision data at the bounds every mesh world's has (sim.meshes)
+            self.mx = self.mx.tree_replace({"_impl.mesh_convex": (_convex(*model_mesh(model)),)})
         self.rig = Rig.from_model(model, config, q_home)
         self.dt = self.rig.dt
         self._jit = jax.jit(self._run)
@@ -62,8 +71,12 @@ class Executor:
         return n * slots
 
     def world_model(self, w: Worlds):
-        """One world's MJX model: the shared one with the world's sizes, masses and friction."""
-        return self.mx.tree_replace({name: getattr(w, name) for name in MODEL_FIELDS})
+        """One world's MJX model: the shared one with the world's sizes, poses, masses and
+        friction (and a mesh object's collision data)."""
+        m = self.mx.tree_replace({name: getattr(w, name) for name in MODEL_FIELDS})
+        if w.mesh_convex is not None:
+            m = m.tree_replace({"_impl.mesh_convex": (ConvexMesh(*w.mesh_convex),)})
+        return m
 
     def _episode(self, w: Worlds, p: EpisodeParams, key) -> Outcome:
         rig, cfg = self.rig, self.config
