@@ -54,6 +54,8 @@ def paper_row(name: str) -> tuple[int, int] | None:
     punctuation: the stand-in 'Nivea shower gel' of earlier runs is the paper's too), or None."""
     key = lambda n: "".join(c for c in n.lower() if c.isalnum())  # noqa: E731
     return next((v for k, v in PAPER.items() if key(k) == key(name)), None)
+
+
 PAPER_TOTAL = (48, 59)
 
 

@@ -66,19 +66,33 @@ def _pad(a: np.ndarray, n: int, axis: int = 0) -> np.ndarray:
     return np.pad(a, widths, mode="edge")
 
 
+def _quat_mat(q) -> np.ndarray:
+    R = np.zeros(9)
+    mujoco.mju_quat2Mat(R, np.asarray(q, np.float64))
+    return R.reshape(3, 3)
+
+
 @functools.lru_cache(maxsize=256)
-def _convex_cached(verts_bytes: bytes, faces_bytes: bytes) -> tuple[np.ndarray, ...]:
+def _convex_cached(verts_bytes: bytes, faces_bytes: bytes, frame_bytes: bytes):
     from mujoco.mjx._src import mesh as mjx_mesh
 
     verts = np.frombuffer(verts_bytes).reshape(-1, 3)
     faces = np.frombuffer(faces_bytes, np.int64).reshape(-1, 3)
+    frame = np.frombuffer(frame_bytes)
     xml = f"""<mujoco><asset><mesh name="m" vertex="{" ".join(f"{x:.9g}" for x in verts.ravel())}"
       face="{" ".join(str(int(i)) for i in faces.ravel())}"/></asset>
       <worldbody><geom type="mesh" mesh="m"/></worldbody></mujoco>"""
-    c = mjx_mesh.convex(mujoco.MjModel.from_xml_string(xml), 0)
-    vert, face, normal, edge, edge_normal = (
-        np.asarray(x) for x in (c.vert, c.face, c.face_normal, c.edge, c.edge_face_normal)
-    )
+    m = mujoco.MjModel.from_xml_string(xml)
+    c = mjx_mesh.convex(m, 0)
+    # MuJoCo moves a mesh into its own frame (centroid, principal axes) and places the geom
+    # there: from that frame into the object's, then into the geom frame of ``frame``
+    Rc, pc = _quat_mat(m.geom_quat[0]), m.geom_pos[0]
+    Rg, pg = _quat_mat(frame[3:]), frame[:3]
+    R, t = Rg.T @ Rc, Rg.T @ (pc - pg)
+    vert = np.asarray(c.vert) @ R.T + t
+    face = np.asarray(c.face) @ R.T + t
+    normal = np.asarray(c.face_normal) @ R.T
+    edge, edge_normal = np.asarray(c.edge), np.asarray(c.edge_face_normal) @ R.T
     if face.shape[1] > MESH_FACE_VERTICES:  # a merged face beyond the bound: every k-th vertex
         face = face[:, :: face.shape[1] // MESH_FACE_VERTICES + 1]
     return (
@@ -90,13 +104,17 @@ def _convex_cached(verts_bytes: bytes, faces_bytes: bytes) -> tuple[np.ndarray, 
     )
 
 
-def convex_arrays(verts: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, ...]:
-    """MJX's convex collision data of the hull ``(verts, faces)`` (``mjx.Model``'s
+def convex_arrays(
+    verts: np.ndarray, faces: np.ndarray, geom_pos=(0.0, 0.0, 0.0), geom_quat=(1.0, 0.0, 0.0, 0.0)
+) -> tuple[np.ndarray, ...]:
+    """MJX's convex collision data of the hull ``(verts, faces)`` (the object's frame) in the
+    frame of a mesh geom at ``geom_pos``, ``geom_quat`` of the object's body (``mjx.Model``'s
     ``mesh_convex`` entry: vertices, face polygons, face normals, edges, edge face normals),
     each padded to its fixed bound."""
     verts = np.ascontiguousarray(verts, np.float64)
     faces = np.ascontiguousarray(faces, np.int64)
-    return _convex_cached(verts.tobytes(), faces.tobytes())
+    frame = np.ascontiguousarray(np.r_[geom_pos, geom_quat], np.float64)
+    return _convex_cached(verts.tobytes(), faces.tobytes(), frame.tobytes())
 
 
 def hull_triangles(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
@@ -114,12 +132,17 @@ TEMPLATE_MESH = simplified_hull(
 collision data and triangles with its object's."""
 
 
-def model_mesh(model: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray]:
-    """``(vertices, triangles)`` of the model's ``object_mesh`` as compiled."""
-    mid = model.geom_dataid[model.geom("object_mesh").id]
+def model_mesh(model: mujoco.MjModel) -> tuple[np.ndarray, ...]:
+    """``(vertices, triangles, geom_pos, geom_quat)`` of the model's ``object_mesh``: its
+    vertices in the object's frame, and its geom's pose there."""
+    g = model.geom("object_mesh").id
+    mid = model.geom_dataid[g]
     v0, nv = model.mesh_vertadr[mid], model.mesh_vertnum[mid]
     f0, nf = model.mesh_faceadr[mid], model.mesh_facenum[mid]
+    R, p = _quat_mat(model.geom_quat[g]), np.asarray(model.geom_pos[g], np.float64)
     return (
-        np.asarray(model.mesh_vert[v0 : v0 + nv], np.float64),
+        np.asarray(model.mesh_vert[v0 : v0 + nv], np.float64) @ R.T + p,
         np.asarray(model.mesh_face[f0 : f0 + nf], np.int64),
+        p,
+        np.asarray(model.geom_quat[g], np.float64),
     )

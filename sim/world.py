@@ -463,7 +463,8 @@ def sample_worlds(
         if has_mesh:
             verts, faces = spec.mesh
             tri[w] = hull_triangles(verts, faces)
-            convex.append(convex_arrays(verts, faces))
+            g = model.geom("object_mesh").id
+            convex.append(convex_arrays(verts, faces, model.geom_pos[g], model.geom_quat[g]))
             geom_rbound[w, model.geom("object_mesh").id] = np.max(np.linalg.norm(verts, axis=1))
         for g in obj_geoms:
             geom_friction[w, g, 0] = fr

@@ -222,9 +222,10 @@ def test_a_mesh_gaussian_lies_on_the_visible_surface(tmp_path):
         assert found and mean_err < 0.01 and spread_err < 0.01, (mean_err, spread_err)
 
 
-def test_mesh_worlds_collide_as_their_own_models(tmp_path):
-    """A mesh world of the shared mesh model (its hull's collision data replaced per world,
-    padded) collides as an MJX model compiled with that mesh does: the same contacts."""
+def test_different_meshes_share_one_program_and_collide_as_their_own_models(tmp_path):
+    """Two different meshes run through one compiled episode program (one trace), and a mesh
+    world of the shared mesh model (its hull's collision data replaced per world, padded)
+    collides as an MJX model compiled with that mesh does: the same contacts."""
     from mujoco import mjx
 
     from sim.config import executor_for
@@ -233,6 +234,11 @@ def test_mesh_worlds_collide_as_their_own_models(tmp_path):
     specs = [_mesh_spec(tmp_path, seed) for seed in (4, 5)]
     ex = executor_for(specs, EpisodeConfig(max_attempts=1, attempt_time=1.0, hold_time=0.5))
     worlds = sample_worlds(ex.model, specs, np.array([0, 1]), np.random.default_rng(0))
+    from sim.episode import EpisodeParams
+
+    out = ex(worlds, EpisodeParams(), jax.random.key(0))
+    program = ex._jit_one if ex.vectorize == "map" else ex._jit
+    assert program._cache_size() == 1 and np.all(np.asarray(out.finite))
     for w, spec in enumerate(specs):
         one = jax.tree.map(lambda a, w=w: a[w], worlds)
         own = arm_hand_model(object_mesh=spec.mesh)
@@ -245,7 +251,7 @@ def test_mesh_worlds_collide_as_their_own_models(tmp_path):
         found = []
         with jax.numpy_dtype_promotion("standard"), jax.numpy_rank_promotion("allow"):
             for mx in (ex.world_model(one), mjx.put_model(own)):
-                d = mjx.forward(mx, mjx.make_data(mx).replace(qpos=q))
+                d = mjx.forward(mx, mjx.make_data(mx).replace(qpos=jax.numpy.asarray(q)))
                 dist = np.asarray(d._impl.contact.dist)
                 found.append(np.sort(dist[dist < 0]))
         assert len(found[0]) >= 1

@@ -30,8 +30,9 @@ from .step import step
 __all__ = ["Executor"]
 
 
-def _convex(verts, faces) -> ConvexMesh:
-    return ConvexMesh(*(jnp.asarray(a) for a in convex_arrays(verts, faces)))
+def _convex(*mesh) -> ConvexMesh:
+    """:func:`sim.meshes.convex_arrays` of ``mesh`` as MJX's ``ConvexMesh``."""
+    return ConvexMesh(*(jnp.asarray(a) for a in convex_arrays(*mesh)))
 
 
 class Executor:
