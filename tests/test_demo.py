@@ -202,6 +202,4 @@ def test_every_paper_object_is_lifted_knowing_it_exactly():
     lifted = {name: False for name in res.object}
     for name, ok in zip(res.object, res.success, strict=True):
         lifted[name] |= bool(ok)
-    assert {name for name, ok in lifted.items() if not ok} == _NOT_YET_LIFTED, (
-        res.failure_reasons()
-    )
+    assert {name for name, ok in lifted.items() if not ok} == _NOT_YET_LIFTED, res.failure_reasons()

@@ -251,7 +251,8 @@ def test_different_meshes_share_one_program_and_collide_as_their_own_models(tmp_
         found = []
         with jax.numpy_dtype_promotion("standard"), jax.numpy_rank_promotion("allow"):
             for mx in (ex.world_model(one), mjx.put_model(own)):
-                d = mjx.forward(mx, mjx.make_data(mx).replace(qpos=jax.numpy.asarray(q)))
+                d = mjx.kinematics(mx, mjx.make_data(mx).replace(qpos=jax.numpy.asarray(q)))
+                d = mjx.collision(mx, d)
                 dist = np.asarray(d._impl.contact.dist)
                 found.append(np.sort(dist[dist < 0]))
         assert len(found[0]) >= 1
