@@ -5,7 +5,6 @@ of simulated SR4000 frames against the worlds' true objects."""
 import dataclasses
 
 import jax
-import mujoco
 import numpy as np
 import pytest
 
@@ -14,7 +13,8 @@ from gaussgrasp.perception import correct_front_view as correct_np
 from sim import camera, tof
 from sim.models import arm_hand_model
 from sim.objects import stand_in_objects
-from sim.world import CAMERA_POS, WorldOptions, apply_to_model, sample_worlds
+from sim.world import CAMERA_POS, WorldOptions, sample_worlds
+from tests.mujoco_c import reference_cast
 
 
 @pytest.fixture(scope="module")
@@ -27,31 +27,6 @@ def setup():
     return model, specs, worlds, rng
 
 
-def _reference_cast(model, worlds, w, T):
-    """mj_multiRay on world w's C model, robot geoms left out (the arm is out of view)."""
-    m = apply_to_model(model, worlds, w)
-    obj = model.body("object").id
-    robot = [
-        i
-        for i in range(m.ngeom)
-        if m.geom_bodyid[i] not in (0, obj) and not m.geom(i).name.startswith("obstacle")
-    ]
-    m.geom_group[robot] = 5
-    d = mujoco.MjData(m)
-    adr = m.jnt_qposadr[m.joint("object").id]
-    d.qpos[adr : adr + 7] = np.asarray(worlds.object_qpos[w])
-    d.mocap_pos[:] = np.asarray(worlds.mocap_pos[w])
-    mujoco.mj_forward(m, d)
-    rays = tof.pixel_rays() @ T[:3, :3].T
-    n = rays.shape[0] * rays.shape[1]
-    gid, dist = np.zeros(n, np.int32), np.zeros(n)
-    groups = np.array([1, 1, 1, 0, 0, 0], np.uint8)
-    pnt = np.ascontiguousarray(T[:3, 3], np.float64)
-    vec = np.ascontiguousarray(rays.reshape(-1), np.float64)
-    mujoco.mj_multiRay(m, d, pnt, vec, groups, 1, -1, gid, dist, None, n, 1e6)
-    return np.where(gid >= 0, dist, np.inf).reshape(rays.shape[:2]), gid.reshape(rays.shape[:2])
-
-
 def test_cast_matches_mujoco_c(setup):
     model, _, worlds, rng = setup
     T_true, _ = camera.camera_poses(worlds.object_qpos.shape[0], rng)
@@ -59,7 +34,7 @@ def test_cast_matches_mujoco_c(setup):
     dist, gid = np.asarray(dist), np.asarray(gid)
     obj_ids = {model.geom("object_box").id, model.geom("object_cyl").id}
     for w in range(len(T_true)):
-        d_ref, g_ref = _reference_cast(model, worlds, w, T_true[w])
+        d_ref, g_ref = reference_cast(model, worlds, w, T_true[w])
         assert np.mean(g_ref == gid[w]) > 0.999
         same = (g_ref == gid[w]) & np.isfinite(d_ref)
         np.testing.assert_allclose(dist[w][same], d_ref[same], atol=5e-4)
@@ -137,7 +112,7 @@ def test_a_cluster_taken_for_an_unseen_target_is_the_wrong_object(setup):
     T_true = np.asarray(extra["T_true"])
     assert np.asarray(found).all()
     for w in range(3):
-        _, g_ref = _reference_cast(model, worlds, w, T_true[w])
+        _, g_ref = reference_cast(model, worlds, w, T_true[w])
         on = np.isin(g_ref, obj_ids)
         ref = int(np.sum(on & (labels[w] == slot[w] + 1)))
         assert ref > 40, ref  # the target's cluster holds what the camera saw of it

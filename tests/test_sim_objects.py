@@ -18,7 +18,8 @@ from sim.config import object_slots
 from sim.models import COMPOUND_SLOTS, PRIMITIVE_SLOTS, ObjectSlots, arm_hand_model
 from sim.objects import ObjectSpec, stand_in_objects, table_i_objects
 from sim.parts import Part
-from sim.world import WorldOptions, apply_to_model, sample_worlds
+from sim.world import WorldOptions, sample_worlds
+from tests.mujoco_c import reference_cast, rest
 
 ROOT = Path(__file__).resolve().parents[1]
 TABLE1 = ROOT.parent / "shared" / "paper" / "table1.tsv"
@@ -122,20 +123,10 @@ def test_the_paper_objects_rest_still_on_the_table(compound_worlds):
     """MuJoCo C, each world's model as sampled: one second after the start, every object is
     where it was put, upright (its base flat on the table)."""
     model, specs, worlds = compound_worlds
-    data = mujoco.MjData(model)
-    adr = model.jnt_qposadr[model.joint("object").id]
     for w, spec in enumerate(specs):
-        apply_to_model(model, worlds, w)
-        mujoco.mj_resetData(model, data)
-        data.qpos[:7] = [math.pi / 2, 0, 0, 0, 0, 0, 0]  # arm straight up, out of the way
-        data.qpos[adr : adr + 7] = np.asarray(worlds.object_qpos[w])
-        data.mocap_pos[:] = np.asarray(worlds.mocap_pos[w])
-        data.ctrl[:7] = data.qpos[:7]
-        start = data.qpos[adr : adr + 7].copy()
-        for _ in range(240):
-            mujoco.mj_step(model, data)
-        assert np.linalg.norm(data.qpos[adr : adr + 3] - start[:3]) < 3e-3, spec.name
-        assert abs(np.dot(data.qpos[adr + 3 : adr + 7], start[3:])) > 0.999, spec.name
+        start, end = rest(model, worlds, w)
+        assert np.linalg.norm(end[:3] - start[:3]) < 3e-3, spec.name
+        assert abs(np.dot(end[3:], start[3:])) > 0.999, spec.name
 
 
 def _mesh_spec(tmp_path, seed=0):
@@ -148,13 +139,11 @@ def _mesh_spec(tmp_path, seed=0):
 
 
 def _casts(model, worlds, seed=5):
-    from tests.test_sim_camera import _reference_cast
-
     T_true, _ = camera.camera_poses(worlds.object_qpos.shape[0], np.random.default_rng(seed))
     g = camera.world_geometry(model, worlds)
     dist, gid = (np.asarray(a) for a in jax.jit(camera.cast_worlds)(g, T_true))
     for w in range(len(T_true)):
-        yield w, dist[w], gid[w], *_reference_cast(model, worlds, w, T_true[w]), g
+        yield w, dist[w], gid[w], *reference_cast(model, worlds, w, T_true[w]), g
 
 
 def test_compound_casts_match_mujoco_c(compound_worlds):
@@ -223,37 +212,36 @@ def test_a_mesh_gaussian_lies_on_the_visible_surface(tmp_path):
 
 
 def test_different_meshes_share_one_program_and_collide_as_their_own_models(tmp_path):
-    """Two different meshes run through one compiled episode program (one trace), and a mesh
-    world of the shared mesh model (its hull's collision data replaced per world, padded)
-    collides as an MJX model compiled with that mesh does: the same contacts."""
+    """Two different meshes in one batch: the shared mesh model's collision (each world's MJX
+    model as the episode program builds it, ``Executor.world_model``, jitted) traces once, and
+    each world collides as an MJX model compiled with its own mesh does: the same contacts.
+    (The whole episode program of 24 meshes: ``benchmarks/meshes.py``.)"""
     from mujoco import mjx
 
     from sim.config import executor_for
     from sim.episode import EpisodeConfig
 
     specs = [_mesh_spec(tmp_path, seed) for seed in (4, 5)]
-    ex = executor_for(specs, EpisodeConfig(max_attempts=1, attempt_time=1.0, hold_time=0.5))
+    ex = executor_for(specs, EpisodeConfig())
     worlds = sample_worlds(ex.model, specs, np.array([0, 1]), np.random.default_rng(0))
-    from sim.episode import EpisodeParams
 
-    out = ex(worlds, EpisodeParams(), jax.random.key(0))
-    program = ex._jit_one if ex.vectorize == "map" else ex._jit
-    assert program._cache_size() == 1 and np.all(np.asarray(out.finite))
+    def contacts(mx, q):
+        with jax.numpy_dtype_promotion("standard"), jax.numpy_rank_promotion("allow"):
+            d = mjx.kinematics(mx, mjx.make_data(mx).replace(qpos=jax.numpy.asarray(q)))
+            return mjx.collision(mx, d)._impl.contact.dist
+
+    shared = jax.jit(lambda w, q: contacts(ex.world_model(w), q))
     for w, spec in enumerate(specs):
         one = jax.tree.map(lambda a, w=w: a[w], worlds)
         own = arm_hand_model(object_mesh=spec.mesh)
-        q = np.zeros(own.nq)
+        q = np.zeros(own.nq, np.float32)
         adr = own.jnt_qposadr[own.joint("object").id]
         q[:7] = [math.pi / 2, 0, 0, 0, 0, 0, 0]
         q[adr : adr + 7] = np.asarray(one.object_qpos)
         q[adr + 2] -= 0.002  # 2 mm into the table: contacts
         q[adr + 3 : adr + 7] = [0.96, 0.1, 0.2, 0.1]  # tipped: its corners
-        found = []
-        with jax.numpy_dtype_promotion("standard"), jax.numpy_rank_promotion("allow"):
-            for mx in (ex.world_model(one), mjx.put_model(own)):
-                d = mjx.kinematics(mx, mjx.make_data(mx).replace(qpos=jax.numpy.asarray(q)))
-                d = mjx.collision(mx, d)
-                dist = np.asarray(d._impl.contact.dist)
-                found.append(np.sort(dist[dist < 0]))
+        found = [np.asarray(shared(one, q)), np.asarray(contacts(mjx.put_model(own), q))]
+        found = [np.sort(d[d < 0]) for d in found]
         assert len(found[0]) >= 1
         np.testing.assert_allclose(found[0], found[1], atol=2e-5)
+    assert shared._cache_size() == 1  # the second mesh did not trace again

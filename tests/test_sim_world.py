@@ -3,7 +3,6 @@ degradation model, and randomized worlds that stand still on the table."""
 
 import copy
 import dataclasses
-import math
 
 import mujoco
 import numpy as np
@@ -14,6 +13,7 @@ import sim
 from sim import world as sw
 from sim.models import arm_hand_model
 from sim.objects import ObjectSpec, resolve_objects, stand_in_objects
+from tests.mujoco_c import rest
 
 
 def test_names_match_ignoring_case_spaces_and_punctuation():
@@ -110,19 +110,9 @@ def test_sampled_worlds_rest_on_the_table_and_hide_occluded_obstacles():
     est_n = np.asarray(worlds.scene.obstacle_mask).sum(1)
     true_n = np.asarray(worlds.true_scene.obstacle_mask).sum(1)
     np.testing.assert_array_equal(true_n - est_n, hidden.sum(1))
-    data = mujoco.MjData(model)
-    adr = model.jnt_qposadr[model.joint("object").id]
     for w in (0, 5, 13):  # a box, a cylinder, a flat box: each stands still on the table
-        sw.apply_to_model(model, worlds, w)
-        mujoco.mj_resetData(model, data)
-        data.qpos[:7] = [math.pi / 2, 0, 0, 0, 0, 0, 0]  # arm straight up, out of the way
-        data.qpos[adr : adr + 7] = np.asarray(worlds.object_qpos[w])
-        data.mocap_pos[:] = np.asarray(worlds.mocap_pos[w])
-        data.ctrl[:7] = data.qpos[:7]
-        start = data.qpos[adr : adr + 3].copy()
-        for _ in range(240):
-            mujoco.mj_step(model, data)
-        assert np.linalg.norm(data.qpos[adr : adr + 3] - start) < 3e-3, specs[w].name
+        start, end = rest(model, worlds, w)
+        assert np.linalg.norm(end[:3] - start[:3]) < 3e-3, specs[w].name
 
 
 def _near_the_resting_arm(model, worlds, margin):
