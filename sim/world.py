@@ -1,5 +1,8 @@
 """Randomized worlds, on the host: where the object and the obstacles stand, their sizes, masses
-and friction (as per-world MJX model fields), and what the planner is told about them.
+and friction (as per-world MJX model fields), and what the planner is told about them. The object
+is its parts in the model's part slots (sizes, poses, principal axes per world:
+``sim.models.ObjectSlots``) or, a mesh object, its hull's collision data and triangles
+(``sim.meshes``).
 
 The planner's input, without the simulated camera, is each object's true Gaussian degraded by a
 model of a single front view (:func:`front_view_estimate`):
