@@ -1,10 +1,10 @@
 """Built-in kitchen objects as solid primitives, and their Gaussians.
 
-The paper's Table I lists 15 kitchen objects; its exact names and sizes were not available to this
-project (only the Nivea shower gel and the Iced Tea box are named in our notes of the paper), so
-the other entries are plausible stand-ins of the same kind: upright boxes, bottles and cans a
-3-finger pinch hand can hold. Dimensions are in centimetres as width x depth x height (a cylinder's
-width and depth are its diameter). The Gaussian of a solid of uniform density is its mean and
+These 15 are stand-ins the project made before it had the paper's Table I: upright boxes, bottles
+and cans a 3-finger pinch hand can hold (the planning demo's table; the simulation's
+``'stand-ins'``). The paper's own 15 objects, built of convex parts, are ``sim.paper_objects``.
+Dimensions are in centimetres as width x depth x height (a cylinder's width and depth are its
+diameter). The Gaussian of a solid of uniform density is its mean and
 second moment: ``diag(w^2, d^2, h^2) / 12`` for a box, ``diag(r^2/4, r^2/4, h^2/12)`` for a
 cylinder of radius r.
 """
