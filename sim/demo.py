@@ -166,6 +166,7 @@ def run_sim_demo(
                 perceived=prev.get("perceived", False) or bool(found[i]),
                 lifted_cm=round(100 * float(o.object_height[0]), 1),
                 rounds=r + 1,
+                clip=None,
             )
             done_steps += 1
         done_steps = (r + 1) * n
@@ -178,26 +179,11 @@ def run_sim_demo(
     path = out / "sim_demo.png"
     _plot(worlds, specs, layout, outs, rows, frame, path)
     np.save(out / "sim_demo_frame.npy", frame)  # the camera's frame: gaussgrasp viz --cloud
-    for row in rows:
-        row["clip"] = None
     if clips and cfg.record:
         if progress:
             _bar(steps, steps, "rendering the clips", t0)
         try:
-            for i, (one, o) in enumerate(last):
-                row = rows[i]
-                tr = o.traces
-                keep = shown_steps(tr["phase"][0], tr["qpos"][0], ex.attempt_steps())
-                slug = re.sub(r"[^a-z0-9]+", "_", specs[i].name.lower()).strip("_")
-                row["clip"] = render_clip(
-                    ex.model,
-                    one,
-                    0,
-                    np.asarray(tr["qpos"][0])[keep],
-                    ex.dt,
-                    out / f"sim_demo_{slug}.gif",
-                    title=f"{specs[i].name}: {'lifted' if row['success'] else 'failed'}",
-                )
+            _write_clips(ex, last, specs, rows, out)
         except RuntimeError as e:
             print(f"\nno clips: {e}")
         if progress:
@@ -217,6 +203,25 @@ def run_sim_demo(
     if made:
         print(f"clips: {', '.join(made)}")
     return rows
+
+
+def _write_clips(ex, last, specs, rows, out: Path) -> None:
+    """A GIF of each object's last round (``last``: its world and outcome, recorded) into
+    ``out``, its path in its row's 'clip'."""
+    for i, (one, o) in enumerate(last):
+        row = rows[i]
+        tr = o.traces
+        keep = shown_steps(tr["phase"][0], tr["qpos"][0], ex.attempt_steps())
+        slug = re.sub(r"[^a-z0-9]+", "_", specs[i].name.lower()).strip("_")
+        row["clip"] = render_clip(
+            ex.model,
+            one,
+            0,
+            np.asarray(tr["qpos"][0])[keep],
+            ex.dt,
+            out / f"sim_demo_{slug}.gif",
+            title=f"{specs[i].name}: {'lifted' if row['success'] else 'failed'}",
+        )
 
 
 def _plot(worlds, specs, layout, outs, rows, cloud, path: Path) -> None:

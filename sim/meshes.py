@@ -15,6 +15,8 @@ import functools
 import mujoco
 import numpy as np
 
+from .parts import quat_matrix
+
 __all__ = [
     "MESH_VERTICES",
     "MESH_FACES",
@@ -66,12 +68,6 @@ def _pad(a: np.ndarray, n: int, axis: int = 0) -> np.ndarray:
     return np.pad(a, widths, mode="edge")
 
 
-def _quat_mat(q) -> np.ndarray:
-    R = np.zeros(9)
-    mujoco.mju_quat2Mat(R, np.asarray(q, np.float64))
-    return R.reshape(3, 3)
-
-
 @functools.lru_cache(maxsize=256)
 def _convex_cached(verts_bytes: bytes, faces_bytes: bytes, frame_bytes: bytes):
     from mujoco.mjx._src import mesh as mjx_mesh
@@ -86,8 +82,8 @@ def _convex_cached(verts_bytes: bytes, faces_bytes: bytes, frame_bytes: bytes):
     c = mjx_mesh.convex(m, 0)
     # MuJoCo moves a mesh into its own frame (centroid, principal axes) and places the geom
     # there: from that frame into the object's, then into the geom frame of ``frame``
-    Rc, pc = _quat_mat(m.geom_quat[0]), m.geom_pos[0]
-    Rg, pg = _quat_mat(frame[3:]), frame[:3]
+    Rc, pc = quat_matrix(m.geom_quat[0]), m.geom_pos[0]
+    Rg, pg = quat_matrix(frame[3:]), frame[:3]
     R, t = Rg.T @ Rc, Rg.T @ (pc - pg)
     vert = np.asarray(c.vert) @ R.T + t
     face = np.asarray(c.face) @ R.T + t
@@ -139,7 +135,7 @@ def model_mesh(model: mujoco.MjModel) -> tuple[np.ndarray, ...]:
     mid = model.geom_dataid[g]
     v0, nv = model.mesh_vertadr[mid], model.mesh_vertnum[mid]
     f0, nf = model.mesh_faceadr[mid], model.mesh_facenum[mid]
-    R, p = _quat_mat(model.geom_quat[g]), np.asarray(model.geom_pos[g], np.float64)
+    R, p = quat_matrix(model.geom_quat[g]), np.asarray(model.geom_pos[g], np.float64)
     return (
         np.asarray(model.mesh_vert[v0 : v0 + nv], np.float64) @ R.T + p,
         np.asarray(model.mesh_face[f0 : f0 + nf], np.int64),

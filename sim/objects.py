@@ -29,7 +29,7 @@ from gaussgrasp.objects import KITCHEN_OBJECTS, solid_covariance
 from gaussgrasp.types import check_number
 
 from .meshes import simplified_hull
-from .parts import PART_KINDS, MassProperties, Part, mass_properties
+from .parts import PART_KINDS, MassProperties, Part, extent, mass_properties
 
 __all__ = [
     "ObjectSpec",
@@ -152,7 +152,7 @@ class ObjectSpec:
             raise ValueError(f"{name}: a compound needs a non-empty sequence of sim.Part")
         centroid = mass_properties(parts).centroid
         parts = tuple(p.moved(-centroid) for p in parts)
-        lo, hi = _extent(parts)
+        lo, hi = extent(parts)
         size = tuple(float(v) for v in hi - lo)
         return ObjectSpec(name, "compound", size, mass, friction, parts=parts)
 
@@ -217,7 +217,7 @@ class ObjectSpec:
         """Height of the object's frame above the table when it rests on its base, metres."""
         if self.shape != "compound":
             return self.size_m[2] / 2
-        return float(-_extent(self.parts)[0][2])
+        return float(-extent(self.parts)[0][2])
 
     @property
     def radius(self) -> float:
@@ -266,13 +266,6 @@ class ObjectSpec:
         if self.shape == "compound":
             return self._mass_properties.inertia_quat
         return np.array([1.0, 0.0, 0.0, 0.0])
-
-
-def _extent(parts: Sequence[Part]) -> tuple[np.ndarray, np.ndarray]:
-    """The axis-aligned bounding box ``(lo, hi)`` of ``parts``."""
-    lo = np.min([np.asarray(p.pos) - p.half_extent() for p in parts], 0)
-    hi = np.max([np.asarray(p.pos) + p.half_extent() for p in parts], 0)
-    return lo, hi
 
 
 def stand_in_objects() -> tuple[ObjectSpec, ...]:

@@ -13,29 +13,26 @@ import dataclasses
 import math
 from typing import Literal
 
+import mujoco
 import numpy as np
 
-__all__ = ["Part", "PartKind", "PART_KINDS", "MassProperties", "mass_properties"]
+__all__ = ["Part", "PartKind", "PART_KINDS", "MassProperties", "mass_properties", "extent"]
 
 PartKind = Literal["box", "cylinder", "capsule", "sphere"]
 PART_KINDS: tuple[PartKind, ...] = ("box", "cylinder", "capsule", "sphere")
 """In the order of the model's part slots (``sim.models.ObjectSlots``)."""
 
 
-def _quat_to_mat(q) -> np.ndarray:
-    w, x, y, z = np.asarray(q, float) / np.linalg.norm(q)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
+def quat_matrix(q) -> np.ndarray:
+    """The rotation matrix of the quaternion ``q`` (w x y z, normalized first), MuJoCo's
+    ``mju_quat2Mat``."""
+    R = np.zeros(9)
+    q = np.asarray(q, np.float64)
+    mujoco.mju_quat2Mat(R, q / np.linalg.norm(q))
+    return R.reshape(3, 3)
 
 
 def _mat_to_quat(R) -> np.ndarray:
-    import mujoco
-
     q = np.zeros(4)
     mujoco.mju_mat2Quat(q, np.ascontiguousarray(R, np.float64).reshape(-1))
     return q
@@ -114,7 +111,7 @@ class Part:
         return Part("sphere", (diameter / 2,), tuple(map(float, at)))
 
     def rotation(self) -> np.ndarray:
-        return _quat_to_mat(self.quat)
+        return quat_matrix(self.quat)
 
     def moved(self, offset) -> Part:
         """The part shifted by ``offset`` (metres, the object's frame)."""
@@ -149,6 +146,13 @@ class Part:
         return q[:, 0] ** 2 + q[:, 1] ** 2 + (q[:, 2] - z) ** 2 <= r * r
 
 
+def extent(parts) -> tuple[np.ndarray, np.ndarray]:
+    """The axis-aligned bounding box ``(lo, hi)`` of ``parts`` in their frame."""
+    lo = np.min([np.asarray(p.pos) - p.half_extent() for p in parts], 0)
+    hi = np.max([np.asarray(p.pos) + p.half_extent() for p in parts], 0)
+    return lo, hi
+
+
 @dataclasses.dataclass(frozen=True)
 class MassProperties:
     """A solid of uniform density: volume (m^3), centroid (its frame, m), the covariance of its
@@ -169,8 +173,7 @@ def mass_properties(
 ) -> MassProperties:
     """The union of ``parts`` (or the region ``contains(points) -> bool``, in ``parts``' box)
     sampled on a grid of ``spacing`` metres (cell centres)."""
-    lo = np.min([np.asarray(p.pos) - p.half_extent() for p in parts], 0)
-    hi = np.max([np.asarray(p.pos) + p.half_extent() for p in parts], 0)
+    lo, hi = extent(parts)
     axes = [np.arange(a + spacing / 2, b, spacing) for a, b in zip(lo, hi, strict=True)]
     grid = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
     if contains is None:

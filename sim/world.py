@@ -40,7 +40,7 @@ from . import control
 from .meshes import MESH_FACES, convex_arrays, hull_triangles
 from .models import slot_name
 from .objects import ObjectSpec
-from .parts import PART_KINDS, Part
+from .parts import PART_KINDS, Part, quat_matrix
 
 __all__ = [
     "WorldOptions",
@@ -173,9 +173,7 @@ def front_view_estimate(
 def posed_covariance(spec: ObjectSpec, quat) -> np.ndarray:
     """The covariance of ``spec``'s solid turned by the unit quaternion ``quat`` (w, x, y, z; the
     rotation matrix from MuJoCo's ``mju_quat2Mat``)."""
-    R = np.zeros(9)
-    mujoco.mju_quat2Mat(R, np.asarray(quat, np.float64) / np.linalg.norm(quat))
-    R = R.reshape(3, 3)
+    R = quat_matrix(quat)
     return R @ spec.covariance(0.0) @ R.T
 
 
@@ -352,6 +350,14 @@ def size_object(spec: ObjectSpec, slots: dict[str, list[int]], size, pos, quat, 
             rbound[g] = 0.0018 if kind == "box" else 0.0015
 
 
+def _mesh_data(spec: ObjectSpec, model: mujoco.MjModel, g: int):
+    """A mesh object's per-world data for the mesh model's geom ``g``: its hull's triangles, its
+    MJX collision data in that geom's frame and its bounding radius."""
+    verts, faces = spec.mesh
+    convex = convex_arrays(verts, faces, model.geom_pos[g], model.geom_quat[g])
+    return hull_triangles(verts, faces), convex, float(np.max(np.linalg.norm(verts, axis=1)))
+
+
 def _draw_obstacles(
     rng, opts: WorldOptions, obs_gid, check, mocap, size, rbound, centre, r_t, R_cal
 ):
@@ -426,10 +432,9 @@ def sample_worlds(
     K = opts.num_obstacles
     _check_obstacles(model, K)
     slots = object_slot_ids(model)
-    has_mesh = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "object_mesh") >= 0
-    obj_geoms = [g for ids in slots.values() for g in ids] + (
-        [model.geom("object_mesh").id] if has_mesh else []
-    )
+    mesh_gid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "object_mesh")
+    has_mesh = mesh_gid >= 0
+    obj_geoms = [g for ids in slots.values() for g in ids] + ([mesh_gid] if has_mesh else [])
     obs_gid = [obstacle_geoms(model, k) for k in range(K)]
     home = HomeClearance(model, opts.home_clearance) if opts.home_clearance >= 0 else None
     bid = model.body("object").id
@@ -444,6 +449,7 @@ def sample_worlds(
         per_world(model.dof_invweight0),
     )
     const_cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+    mesh_cache: dict[int, tuple] = {}
     tri = np.zeros((n, MESH_FACES if has_mesh else 0, 3, 3), np.float32)
     convex: list[tuple[np.ndarray, ...]] = []
     object_qpos = np.zeros((n, 7))
@@ -451,7 +457,8 @@ def sample_worlds(
     hidden = np.zeros((n, K), bool)
     est_t, true_t, est_o, true_o = [], [], [], []
     for w in range(n):
-        spec = specs[int(object_index[w])]
+        si = int(object_index[w])
+        spec = specs[si]
         if spec.shape == "mesh" and not has_mesh:
             raise ValueError(f"{spec.name}: a mesh object needs a model built with its mesh")
         if spec.shape != "mesh" and not slots:
@@ -464,17 +471,15 @@ def sample_worlds(
         if slots:
             size_object(spec, slots, geom_size[w], geom_pos[w], geom_quat[w], geom_rbound[w])
         if has_mesh:
-            verts, faces = spec.mesh
-            tri[w] = hull_triangles(verts, faces)
-            g = model.geom("object_mesh").id
-            convex.append(convex_arrays(verts, faces, model.geom_pos[g], model.geom_quat[g]))
-            geom_rbound[w, model.geom("object_mesh").id] = np.max(np.linalg.norm(verts, axis=1))
+            if si not in mesh_cache:
+                mesh_cache[si] = _mesh_data(spec, model, mesh_gid)
+            tri[w], convex_w, geom_rbound[w, mesh_gid] = mesh_cache[si]
+            convex.append(convex_w)
         for g in obj_geoms:
             geom_friction[w, g, 0] = fr
         body_mass[w, bid] = spec.mass
         body_inertia[w, bid] = spec.inertia()
         body_iquat[w, bid] = spec.inertia_quat()
-        si = int(object_index[w])
         if si not in const_cache:
             m2 = copy.copy(model)
             m2.body_mass[bid] = spec.mass
@@ -562,13 +567,10 @@ def apply_to_model(model: mujoco.MjModel, worlds: Worlds, w: int) -> mujoco.MjMo
     # each turned into the body's inertial frame, where MuJoCo C keeps the hierarchy)
     b = model.body("object").id
     geoms = range(model.body_geomadr[b], model.body_geomadr[b] + model.body_geomnum[b])
-    R, Ri = np.zeros(9), np.zeros(9)
-    mujoco.mju_quat2Mat(Ri, model.body_iquat[b])
-    Ri = Ri.reshape(3, 3)
+    Ri = quat_matrix(model.body_iquat[b])
 
     def reach(g):
-        mujoco.mju_quat2Mat(R, model.geom_quat[g])
-        local = Ri.T @ R.reshape(3, 3)
+        local = Ri.T @ quat_matrix(model.geom_quat[g])
         pos = Ri.T @ (model.geom_pos[g] - model.body_ipos[b])
         return np.abs(local) @ model.geom_aabb[g, 3:] + np.abs(pos)
 
