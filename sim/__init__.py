@@ -21,6 +21,7 @@ import sys as _sys
 if _sys.platform.startswith("linux") and not _os.environ.get("DISPLAY"):
     _os.environ.setdefault("MUJOCO_GL", "egl")
 
+from . import collide as _collide  # noqa: E402, F401  (MJX collides cylinders with boxes)
 from ._mjx import mjx as _mjx  # noqa: E402, F401  (first: MJX without its Warp notice, sim._mjx)
 from .config import TrialConfig as TrialConfig
 from .episode import EpisodeConfig as EpisodeConfig

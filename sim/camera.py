@@ -44,7 +44,14 @@ from gaussgrasp import single_view as sv
 from gaussgrasp.types import MIN_STD, Gaussian
 
 from . import tof
-from .world import CAMERA_POS, TABLE_Z, Worlds, object_slot_ids, random_rotation
+from .world import (
+    CAMERA_POS,
+    TABLE_Z,
+    Worlds,
+    neighbour_bodies,
+    object_slot_ids,
+    random_rotation,
+)
 
 __all__ = [
     "CameraOptions",
@@ -140,8 +147,9 @@ class WorldGeometry:
 
     table_centre: jax.Array  # (3,) the table plane geom's centre
     table_half: jax.Array  # (2,) its half extents in x and y
-    obj_pos: jax.Array  # (world, 3)
+    obj_pos: jax.Array  # (world, 3) the target's frame (its mesh's triangles are in it)
     obj_rot: jax.Array  # (world, 3, 3)
+    # every part slot of the target and the free neighbours, world frame
     box_pos: jax.Array  # (world, B, 3)
     box_rot: jax.Array  # (world, B, 3, 3)
     box_half: jax.Array  # (world, B, 3)
@@ -172,6 +180,12 @@ def _quat_to_mat(q):
     )
 
 
+def _body_pose(qpos):
+    """``(pos (world, 3), rot (world, 3, 3))`` of free joints ``qpos (world, 7)``."""
+    q = jnp.asarray(qpos)
+    return q[:, :3], _quat_to_mat(q[:, 3:] / jnp.linalg.norm(q[:, 3:], axis=-1, keepdims=True))
+
+
 def world_geometry(model: mujoco.MjModel, worlds: Worlds) -> WorldGeometry:
     """The visible geometry of each world of ``worlds`` (built for ``model``)."""
     gid = lambda name: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name)  # noqa: E731
@@ -182,24 +196,35 @@ def world_geometry(model: mujoco.MjModel, worlds: Worlds) -> WorldGeometry:
     size = jnp.asarray(worlds.geom_size)
     pos = jnp.asarray(worlds.geom_pos)
     rot = _quat_to_mat(jnp.asarray(worlds.geom_quat))
-    q = jnp.asarray(worlds.object_qpos)
-    q = q[:, 3:] / jnp.linalg.norm(q[:, 3:], axis=-1, keepdims=True)
+    # each body with part slots (the target, then the free neighbours) and its pose
+    bodies = [(slots, _body_pose(worlds.object_qpos))]
+    for k, nb in enumerate(neighbour_bodies(model)):
+        bodies.append((nb["slots"], _body_pose(worlds.neighbour_qpos[:, k])))
 
     def kind(k, n_size):
-        ids = np.asarray(slots.get(k, []), int)
-        return pos[:, ids], rot[:, ids], size[:, ids, :n_size]
+        out = []
+        for body_slots, (b_pos, b_rot) in bodies:
+            ids = np.asarray(body_slots.get(k, []), int)
+            p = b_pos[:, None] + jnp.einsum("wij,wgj->wgi", b_rot, pos[:, ids])
+            R = jnp.einsum("wij,wgjk->wgik", b_rot, rot[:, ids])
+            out.append((p, R, size[:, ids, :n_size], ids))
+        return tuple(jnp.concatenate([o[i] for o in out], 1) for i in range(3)), np.concatenate(
+            [o[3] for o in out]
+        )
 
-    box, cyl, cap = kind("box", 3), kind("cylinder", 2), kind("capsule", 2)
-    sph = kind("sphere", 1)
+    (box, box_ids), (cyl, cyl_ids) = kind("box", 3), kind("cylinder", 2)
+    (cap, cap_ids), (sph, sph_ids) = kind("capsule", 2), kind("sphere", 1)
     tri = jnp.asarray(worlds.object_triangles)
     mesh_ids = [gid("object_mesh")] if tri.shape[1] else []
     target = [g for k in ("box", "cylinder", "capsule", "sphere") for g in slots.get(k, [])]
     target += mesh_ids
+    parts = [int(g) for g in (*box_ids, *cyl_ids, *cap_ids, *sph_ids)]
+    obj_pos, obj_rot = _body_pose(worlds.object_qpos)
     return WorldGeometry(
         table_centre=jnp.asarray(model.geom_pos[table], jnp.float32),
         table_half=jnp.asarray(model.geom_size[table, :2], jnp.float32),
-        obj_pos=jnp.asarray(worlds.object_qpos)[:, :3],
-        obj_rot=_quat_to_mat(q),
+        obj_pos=obj_pos,
+        obj_rot=obj_rot,
         box_pos=box[0],
         box_rot=box[1],
         box_half=box[2],
@@ -214,7 +239,7 @@ def world_geometry(model: mujoco.MjModel, worlds: Worlds) -> WorldGeometry:
         triangles=tri,
         obs_pos=jnp.asarray(worlds.mocap_pos),
         obs_half=size[:, np.array(obs, int), :2],
-        geom_ids=jnp.asarray([table, *target, *obs], jnp.int32),
+        geom_ids=jnp.asarray([table, *parts, *mesh_ids, *obs], jnp.int32),
         target_ids=jnp.asarray(target, jnp.int32),
     )
 
@@ -308,17 +333,18 @@ def _cast_one(g: WorldGeometry, origin, dirs):
     p = origin + t_tab[:, None] * dirs
     on = jnp.all(jnp.abs(p[:, :2] - g.table_centre[:2]) <= g.table_half, -1) & (t_tab > 0)
     t_tab = jnp.where(on, t_tab, _BIG)
-    # the object's parts, in its body's frame, then each in its own
-    o_b = (origin - g.obj_pos) @ g.obj_rot
-    d_b = dirs @ g.obj_rot
 
+    # every part (the target's and the neighbours'), each in its own frame
     def parts(pos, rot, fn, *size):
-        return jax.vmap(lambda p, R, *s: fn((o_b - p) @ R, d_b @ R, *s))(pos, rot, *size)
+        return jax.vmap(lambda p, R, *s: fn((origin - p) @ R, dirs @ R, *s))(pos, rot, *size)
 
     t_box = parts(g.box_pos, g.box_rot, _ray_box, g.box_half)
     t_cyl = parts(g.cyl_pos, g.cyl_rot, _ray_cylinder, g.cyl_half[..., 0], g.cyl_half[..., 1])
     t_cap = parts(g.cap_pos, g.cap_rot, _ray_capsule, g.cap_half[..., 0], g.cap_half[..., 1])
-    t_sph = jax.vmap(lambda p, r: _ray_sphere(o_b - p, d_b, r))(g.sph_pos, g.sph_radius)
+    t_sph = jax.vmap(lambda p, r: _ray_sphere(origin - p, dirs, r))(g.sph_pos, g.sph_radius)
+    # a mesh target's hull, in its body's frame
+    o_b = (origin - g.obj_pos) @ g.obj_rot
+    d_b = dirs @ g.obj_rot
     t_mesh = [_ray_triangles(o_b, d_b, g.triangles)[None]] if g.triangles.shape[0] else []
     # obstacles: vertical cylinders (K of them)
     t_obs = jax.vmap(lambda pos, hh: _ray_cylinder(origin - pos, dirs, hh[0], hh[1]))(

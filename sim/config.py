@@ -84,10 +84,12 @@ def model_key(spec: ObjectSpec):
 
 def object_slots(specs: Sequence[ObjectSpec]) -> ObjectSlots:
     """The part slots a model needs for ``specs``: the primitive pair where every object is a
-    box or a cylinder, else :data:`sim.models.COMPOUND_SLOTS` (grown where a custom compound
+    box or a cylinder (not a compound, even of one part), else :data:`sim.models.COMPOUND_SLOTS` (grown where a custom compound
     has more parts of a kind), so that the paper's objects all share one compiled program."""
     counts = [s.slot_counts() for s in specs]
-    if all(PRIMITIVE_SLOTS.fits(c) for c in counts):
+    # a compound's principal axes turn per world: its model's inertial frame is compiled off
+    # the body's (sim.models.arm_hand_xml), which the primitive layout's is not
+    if all(s.shape != "compound" for s in specs):
         return PRIMITIVE_SLOTS
     slots = COMPOUND_SLOTS
     for c in counts:
@@ -100,22 +102,25 @@ def executor_for(
     config: EpisodeConfig,
     vectorize: str = "auto",
     num_obstacles: int = 3,
+    num_neighbours: int = 0,
 ) -> Executor:
     """The compiled program for a model that holds each of ``specs`` (one object or several of
-    one :func:`model_key`) and an episode config (cached: built once a process). The params
-    (``retry``, the hold's step factor, every number) are its arguments: the closed loop and the
-    blind grasp share it."""
+    one :func:`model_key`), ``num_obstacles`` fixed obstacles and ``num_neighbours`` free
+    neighbours (``WorldOptions.model_counts()``) and an episode config (cached: built once a
+    process). The params (``retry``, the hold's step factor, every number) are its arguments:
+    the closed loop and the blind grasp share it."""
     specs = [specs] if isinstance(specs, ObjectSpec) else list(specs)
     if not specs or len({model_key(s) for s in specs}) > 1:
         raise ValueError("executor_for needs objects that share one model (sim.model_key)")
     mesh = TEMPLATE_MESH if specs[0].shape == "mesh" else None
     slots = object_slots(specs) if mesh is None else None
-    key = (model_key(specs[0]), slots, config, vectorize, num_obstacles)
+    key = (model_key(specs[0]), slots, config, vectorize, num_obstacles, num_neighbours)
     if key not in _EXECUTORS:
         model = arm_hand_model(
             object_mesh=mesh,
             object_slots=PRIMITIVE_SLOTS if slots is None else slots,
             num_obstacles=num_obstacles,
+            num_neighbours=num_neighbours,
             # the carried object must not pass through an obstacle
             object_hits_obstacles=config.transport_time > 0 or config.object_hits_obstacles,
         )

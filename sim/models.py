@@ -26,6 +26,7 @@ __all__ = [
     "ObjectSlots",
     "PRIMITIVE_SLOTS",
     "COMPOUND_SLOTS",
+    "NEIGHBOUR_PARK",
     "FINGER_JOINTS",
     "SITE_ORDER",
     "HandDims",
@@ -169,10 +170,11 @@ class ObjectSlots:
             if not isinstance(n, (int, np.integer)) or n < 0:
                 raise ValueError(f"ObjectSlots.{kind} must be a non-negative integer; got {n!r}")
 
-    def names(self) -> list[tuple[str, str]]:
-        """``(kind, geom name)`` of every slot, in the model's geom order."""
+    def names(self, body: str = "object") -> list[tuple[str, str]]:
+        """``(kind, geom name)`` of every slot of ``body`` (the target 'object' or a neighbour
+        'neighbour{k}'), in the model's geom order."""
         return [
-            (kind, slot_name(kind, i))
+            (kind, slot_name(kind, i, body))
             for kind in ("box", "cylinder", "capsule", "sphere")
             for i in range(getattr(self, kind))
         ]
@@ -196,32 +198,38 @@ PRIMITIVE_SLOTS = ObjectSlots()
 COMPOUND_SLOTS = ObjectSlots(box=6, cylinder=3, capsule=4, sphere=1)
 """Every object of the paper's Table I (``sim.paper_objects``) fits it."""
 
-_SLOT_PREFIX = dict(
-    box="object_box", cylinder="object_cyl", capsule="object_cap", sphere="object_sph"
-)
+_SLOT_PREFIX = dict(box="box", cylinder="cyl", capsule="cap", sphere="sph")
 _SLOT_TYPE = dict(box="box", cylinder="cylinder", capsule="capsule", sphere="sphere")
 _SLOT_SIZE = dict(
     box="0.001 0.001 0.001", cylinder="0.001 0.001", capsule="0.001 0.001", sphere="0.001"
 )
 
 
-def slot_name(kind: str, i: int) -> str:
-    """The geom name of the ``i``-th ``kind`` slot: 'object_box', 'object_box1', ..."""
-    return _SLOT_PREFIX[kind] if i == 0 else f"{_SLOT_PREFIX[kind]}{i}"
+def slot_name(kind: str, i: int, body: str = "object") -> str:
+    """The geom name of ``body``'s ``i``-th ``kind`` slot: 'object_box', 'object_box1', ...,
+    'neighbour0_cyl', ..."""
+    return f"{body}_{_SLOT_PREFIX[kind]}" + ("" if i == 0 else str(i))
+
+
+def _slot_geoms(slots: ObjectSlots, body: str, bits: str, rgba: str) -> str:
+    """The part slot geoms of ``body`` (placed per world: off the body's frame as compiled, so
+    that MuJoCo C reads their poses; it skips the pose of a geom compiled in its body's frame)."""
+    placed = (
+        ""
+        if slots == PRIMITIVE_SLOTS and body == "object"
+        else ' pos="0.0001 0 0" quat="1 0 0.0001 0"'
+    )
+    return "".join(
+        f"""
+      <geom name="{name}" type="{_SLOT_TYPE[kind]}" size="{"0.03 0.03 0.1" if name == "object_box" else _SLOT_SIZE[kind]}"{placed} class="env"{bits} rgba="{rgba}"/>"""
+        for kind, name in slots.names(body)
+    )
 
 
 def _object_xml(object_mesh, obj_bits: str, slots: ObjectSlots) -> tuple[str, str]:
     """``(asset, geoms)`` of the free object: its part slots, or one mesh geom."""
     if object_mesh is None:
-        # placed per world: off the body's frame as compiled, so that MuJoCo C reads their poses
-        # (it skips the pose of a geom compiled in its body's frame)
-        placed = "" if slots == PRIMITIVE_SLOTS else ' pos="0.0001 0 0" quat="1 0 0.0001 0"'
-        geoms = "".join(
-            f"""
-      <geom name="{name}" type="{_SLOT_TYPE[kind]}" size="{"0.03 0.03 0.1" if name == "object_box" else _SLOT_SIZE[kind]}"{placed} class="env"{obj_bits} rgba="0.2 0.5 0.8 1"/>"""
-            for kind, name in slots.names()
-        )
-        return "", geoms
+        return "", _slot_geoms(slots, "object", obj_bits, "0.2 0.5 0.8 1")
     verts, faces = (np.asarray(a) for a in object_mesh)
     asset = (
         f'<mesh name="object_mesh" vertex="{_f(verts.reshape(-1))}" '
@@ -250,6 +258,24 @@ def _obstacles_xml(num_obstacles: int, table_height: float, solid: bool) -> str:
       <geom name="obstacle{k}" type="cylinder" size="0.03 0.1" class="obstacle" rgba="0.8 0.4 0.2 1"/>{capsule(k)}
     </body>"""
         for k in range(num_obstacles)
+    )
+
+
+NEIGHBOUR_PARK = (5.0, 5.0, 1.0)
+"""Where neighbour ``k`` waits unused: ``(x + k, y, z)`` metres, far off the table, weightless
+(``body_gravcomp`` 1 in its world), touching nothing."""
+
+
+def _neighbours_xml(num: int, slots: ObjectSlots) -> str:
+    """The free neighbour bodies ``neighbour{k}``: each with part slots like the target's
+    (``sim.world`` sizes and places them as other objects of the set, or parks them)."""
+    x, y, z = NEIGHBOUR_PARK
+    return "\n".join(
+        f"""    <body name="neighbour{k}" pos="{x + k:g} {y:g} {z:g}">
+      <freejoint name="neighbour{k}"/>
+      <inertial pos="0 0 0" quat="1 0.0001 0 0" mass="0.3" diaginertia="0.001 0.001 0.0005"/>{_slot_geoms(slots, f"neighbour{k}", "", "0.55 0.6 0.3 1")}
+    </body>"""
+        for k in range(num)
     )
 
 
@@ -282,6 +308,7 @@ def arm_hand_xml(
     extra_worldbody: str = "",
     object_hits_obstacles: bool = False,
     object_slots: ObjectSlots = PRIMITIVE_SLOTS,
+    num_neighbours: int = 0,
 ) -> str:
     """The MJCF text of the grasping world: a table, the arm, the hand, one free object and
     ``num_obstacles`` static obstacles.
@@ -309,8 +336,14 @@ def arm_hand_xml(
     ``cone``: friction cone, 'elliptic' (default) or 'pyramidal'.
     """
     obj_bits = ' contype="9"' if object_hits_obstacles else ""
+    if num_neighbours and object_mesh is not None:
+        raise ValueError(
+            "free neighbours need a target of parts (MJX collides no mesh with a cylinder): "
+            "a mesh object runs among fixed obstacles (WorldOptions(clutter='fixed'))"
+        )
     if max_contact_points is None:
         max_contact_points = 16 if len(object_slots.names()) <= 2 else 24
+        max_contact_points += 12 * num_neighbours  # each resting neighbour, and what it touches
     if cone not in ("elliptic", "pyramidal"):
         raise ValueError(f"cone must be 'elliptic' or 'pyramidal'; got {cone!r}")
     arm_chain = _arm_chain(arm, _hand_body(hand, arm))
@@ -351,6 +384,7 @@ def arm_hand_xml(
       <inertial pos="0 0 0"{inertia_quat} mass="0.3" diaginertia="0.001 0.001 0.0005"/>{object_geoms}
     </body>
 {obstacles}
+{_neighbours_xml(num_neighbours, object_slots)}
     {extra_worldbody}
   </worldbody>
   <actuator>

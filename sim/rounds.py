@@ -21,6 +21,7 @@ from .config import TrialConfig
 from .episode import Executor, Outcome
 from .episode.outcome import combine_rounds
 from .objects import ObjectSpec
+from .parts import quat_matrix
 from .results import RoundView, failure_reasons_of
 from .world import WorldOptions, Worlds, posed_covariance
 
@@ -44,6 +45,10 @@ class BatchResult:
     first_round_failure: np.ndarray
     """Why the first round failed ('' where it succeeded)."""
     first_round_obstacle_impulse: np.ndarray
+    neighbour_start: np.ndarray
+    """``(trial, neighbour, 7)``: the free neighbours' poses where the trial began."""
+    neighbour_index: np.ndarray
+    """``(trial, neighbour)``: their objects (indices into the run's list; -1: unused)."""
     perceived: np.ndarray | None
     """The camera found the target in the first round (perception 'tof'; else None)."""
     last_perceived: np.ndarray | None
@@ -80,10 +85,11 @@ def run_batch(
     tof = wopts.perception == "tof"
     out, used = None, np.ones(bs, int)
     felt = np.zeros((bs, 0, 3))  # every round's felt contacts (world, contact, 3), NaN: none
+    neighbour_start = np.asarray(worlds.neighbour_qpos)
     found = wrong = last_found = last_wrong = first_found = None
     for r in range(cfg.rounds):
         if r > 0:  # the failed trials start again from where their object ended up
-            worlds = next_round_worlds(worlds, out.object_qpos, specs, wopts)
+            worlds = next_round_worlds(worlds, out.object_qpos, specs, wopts, out.neighbour_qpos)
         key, sub, k_cam = jax.random.split(key, 3)
         extra = None
         pending = np.ones(bs, bool) if r == 0 else ~np.asarray(out.success)
@@ -148,6 +154,8 @@ def run_batch(
         rounds=cut(used),
         first_round_failure=cut(np.asarray(first_failure)),
         first_round_obstacle_impulse=cut(first_push),
+        neighbour_start=cut(neighbour_start),
+        neighbour_index=cut(worlds.neighbour_index),
         perceived=cut(first_found),
         last_perceived=cut(last_found),
         wrong_object=cut(last_wrong),
@@ -205,10 +213,13 @@ def run_pending(ex, worlds, params, key, last, pending: np.ndarray):
     return jax.tree.map(put, last, part)
 
 
-def next_round_worlds(worlds, object_qpos, specs: list[ObjectSpec], wopts: WorldOptions):
-    """The worlds of the next round: the object at ``object_qpos`` ``(world, 7)``, where the last
-    round left it (the arm starts at home again; a non-finite pose keeps the old one). With
-    'exact' perception the planner is told the object's new Gaussian."""
+def next_round_worlds(
+    worlds, object_qpos, specs: list[ObjectSpec], wopts: WorldOptions, neighbour_qpos=None
+):
+    """The worlds of the next round: the object at ``object_qpos`` ``(world, 7)`` and the free
+    neighbours at ``neighbour_qpos`` ``(world, neighbour, 7)`` (default: where they were), where
+    the last round left them (the arm starts at home again; a non-finite pose keeps the old
+    one). With 'exact' perception the planner is told the objects' new Gaussians."""
     q = np.asarray(object_qpos, np.float64)
     ok = np.all(np.isfinite(q), axis=1)
     q = np.where(ok[:, None], q, np.asarray(worlds.object_qpos))
@@ -218,10 +229,31 @@ def next_round_worlds(worlds, object_qpos, specs: list[ObjectSpec], wopts: World
         means[w], covs[w] = q[w, :3], posed_covariance(spec, q[w, 3:])
     target = gg.Gaussian(jnp.asarray(means, jnp.float32), jnp.asarray(covs, jnp.float32))
     true_scene = dataclasses.replace(worlds.true_scene, target=target)
+    nq = np.asarray(worlds.neighbour_qpos, np.float64)
+    if neighbour_qpos is not None and nq.shape[1]:
+        new = np.asarray(neighbour_qpos, np.float64)
+        new = np.where(np.all(np.isfinite(new), axis=2, keepdims=True), new, nq)
+        true_scene = _moved_neighbours(true_scene, worlds.neighbour_index, nq, new)
+        nq = new
     scene = true_scene if wopts.perception == "exact" else worlds.scene
     return dataclasses.replace(
         worlds,
         object_qpos=jnp.asarray(q, jnp.float32),
+        neighbour_qpos=jnp.asarray(nq, jnp.float32),
         true_scene=true_scene,
         scene=scene,
     )
+
+
+def _moved_neighbours(true_scene: gg.Scene, index, before, after) -> gg.Scene:
+    """``true_scene`` with each used neighbour's Gaussian (the obstacles in slot order) moved
+    from pose ``before`` to ``after`` (``(world, neighbour, 7)``)."""
+    means = np.array(true_scene.obstacles.mean, np.float64)
+    covs = np.array(true_scene.obstacles.cov, np.float64)
+    for w, row in enumerate(np.asarray(index)):
+        for i, k in enumerate(np.flatnonzero(row >= 0)):
+            R = quat_matrix(after[w, k, 3:]) @ quat_matrix(before[w, k, 3:]).T
+            means[w, i] = after[w, k, :3]
+            covs[w, i] = R @ covs[w, i] @ R.T
+    f32 = lambda a: jnp.asarray(a, jnp.float32)  # noqa: E731
+    return dataclasses.replace(true_scene, obstacles=gg.Gaussian(f32(means), f32(covs)))

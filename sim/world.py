@@ -14,11 +14,19 @@ model of a single front view (:func:`front_view_estimate`):
    to a random 10-30% of the true one (with its correlations removed);
 3. range noise: 3 mm (one sigma) on every coordinate of the mean.
 
-Obstacles: up to ``num_obstacles`` static cylinders. With probability ``p_hidden`` one of them
-stands right behind the target, seen from the camera, and is occluded (absent from the planner's
-scene): the fingers meet it unexpectedly, as in the paper's experiments. The others are visible
-and estimated as above. None stands within ``home_clearance`` of the arm and hand at home.
-Obstacles are mocap bodies: they do not move when touched.
+Clutter (``WorldOptions.clutter``):
+
+* 'dense' and 'sparse' (:data:`CLUTTER`): the target's neighbours are other objects of the set,
+  free bodies that the hand, the target and one another can push, tip and knock off the table.
+  With probability ``p_hidden`` one stands right behind the target, seen from the camera, and is
+  occluded (absent from the planner's scene): the fingers meet it unexpectedly, as in the
+  paper's experiments. The others stand around the target's sides and front, visible and
+  estimated as above, their footprints ``spacing`` apart.
+* 'fixed': up to ``num_obstacles`` static cylinders (mocap bodies that nothing can move and that
+  touch only the hand; the transport task's obstacles), one hidden as above with probability
+  ``p_hidden`` and 0..``max_visible`` visible.
+
+Nothing stands within ``home_clearance`` of the arm and hand at home.
 """
 
 from __future__ import annotations
@@ -38,7 +46,7 @@ from gaussgrasp.types import pytree_dataclass
 
 from . import control
 from .meshes import MESH_FACES, convex_arrays, hull_triangles
-from .models import slot_name
+from .models import NEIGHBOUR_PARK, slot_name
 from .objects import ObjectSpec
 from .parts import PART_KINDS, Part, quat_matrix
 
@@ -59,14 +67,50 @@ TABLE_Z = 0.75
 
 
 @dataclasses.dataclass(frozen=True)
+class Clutter:
+    """A preset of free neighbours around the target (:data:`CLUTTER`)."""
+
+    visible: tuple[int, int]
+    """Visible neighbours: uniformly from ``visible[0]`` to ``visible[1]``."""
+    spacing: tuple[float, float]
+    """Metres between the footprints (the smallest upright cylinders holding them) of a
+    visible neighbour and the target, drawn uniformly; neighbours keep 1 cm between them."""
+    hidden_spacing: tuple[float, float] = (0.005, 0.04)
+    """The same for the hidden one, right behind the target."""
+
+    @property
+    def slots(self) -> int:
+        """Neighbour bodies in the model: the most visible ones and the hidden one."""
+        return self.visible[1] + 1
+
+
+CLUTTER = {
+    "sparse": Clutter(visible=(1, 2), spacing=(0.03, 0.10)),
+    "dense": Clutter(visible=(2, 3), spacing=(0.005, 0.03)),
+}
+"""The clutter presets: 'sparse' (1-2 visible neighbours 3-10 cm off the target) and 'dense'
+(2-3 visible neighbours 0.5-3 cm off it), each with a hidden one behind it with probability
+``WorldOptions.p_hidden``."""
+
+
+@dataclasses.dataclass(frozen=True)
 class WorldOptions:
     """How trials are randomized (see the module docstring)."""
 
+    clutter: str = "dense"
+    """'dense' or 'sparse' (free neighbours, :data:`CLUTTER`) or 'fixed' (static obstacle
+    cylinders, ``num_obstacles`` and ``max_visible``)."""
+    num_visible: tuple[int, int] | None = None
+    """Free neighbours: the visible ones' count range, instead of the preset's."""
+    spacing: tuple[float, float] | None = None
+    """Free neighbours: metres between the visible ones' and the target's footprints, instead
+    of the preset's."""
     num_obstacles: int = 3
+    """'fixed': the model's obstacle cylinders."""
     p_hidden: float = 0.5
-    """Probability of an occluded obstacle right behind the target."""
+    """Probability of an occluded neighbour (or obstacle) right behind the target."""
     max_visible: int = 1
-    """Visible obstacles: 0..max_visible, uniformly."""
+    """'fixed': visible obstacles, 0..max_visible, uniformly."""
     perception: str = "front_view"
     """'tof' (the simulated SR4000 and ``perceive_frames``, :mod:`sim.camera`; the closed loop:
     ``sample_worlds`` then leaves the front-view estimate in ``scene`` until
@@ -94,8 +138,47 @@ class WorldOptions:
             )
         if not 0 <= self.p_hidden <= 1:
             raise ValueError(f"p_hidden must be in [0, 1]; got {self.p_hidden}")
-        if self.num_obstacles < 1 or self.max_visible + 1 > self.num_obstacles:
+        if self.clutter not in (*CLUTTER, "fixed"):
+            raise ValueError(
+                f"clutter must be one of {', '.join(map(repr, (*CLUTTER, 'fixed')))}; "
+                f"got {self.clutter!r}"
+            )
+        if self.clutter == "fixed" and (
+            self.num_obstacles < 1 or self.max_visible + 1 > self.num_obstacles
+        ):
             raise ValueError("num_obstacles must be at least max_visible + 1 (one hidden slot)")
+        if self.num_visible is not None:
+            lo, hi = self.num_visible
+            if not (isinstance(lo, int) and isinstance(hi, int) and 0 <= lo <= hi <= 8):
+                raise ValueError(
+                    f"num_visible must be (lo, hi) with 0 <= lo <= hi <= 8; got {self.num_visible!r}"
+                )
+        if self.spacing is not None:
+            lo, hi = self.spacing
+            if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo <= hi):
+                raise ValueError(
+                    f"spacing must be metres (lo, hi) with 0 <= lo <= hi; got {self.spacing!r}"
+                )
+
+    @property
+    def free(self) -> bool:
+        """The neighbours are free bodies (not 'fixed' obstacles)."""
+        return self.clutter != "fixed"
+
+    def neighbours(self) -> Clutter | None:
+        """The free neighbours' preset with this world's overrides (None for 'fixed')."""
+        if not self.free:
+            return None
+        c = CLUTTER[self.clutter]
+        if self.num_visible is not None:
+            c = dataclasses.replace(c, visible=tuple(self.num_visible))
+        if self.spacing is not None:
+            c = dataclasses.replace(c, spacing=tuple(self.spacing))
+        return c
+
+    def model_counts(self) -> tuple[int, int]:
+        """``(obstacles, neighbours)``: the bodies a model for these worlds needs."""
+        return (0, self.neighbours().slots) if self.free else (self.num_obstacles, 0)
 
 
 @pytree_dataclass
@@ -112,14 +195,24 @@ class Worlds:
     body_inertia: Float[Array, "world body 3"]
     body_iquat: Float[Array, "world body 4"]
     """The object's principal axes of inertia (a compound's are turned)."""
+    body_gravcomp: Float[Array, "world body"]
+    """1 for a neighbour waiting unused (weightless, off the table), else as built."""
     body_invweight0: Float[Array, "world body 2"]
     dof_invweight0: Float[Array, "world dof"]
     """MuJoCo's constraint scaling, recomputed (``mj_setConst``) for each object's mass."""
     object_qpos: Float[Array, "world 7"]
     """The object's free joint: centre (metres, world) and quaternion (w, x, y, z)."""
     mocap_pos: Float[Array, "world obstacle 3"]
-    hidden: Bool[Array, "world obstacle"]
-    """Obstacles present in the world but not in the planner's scene."""
+    """'fixed' clutter's obstacle cylinders (none with free neighbours)."""
+    neighbour_qpos: Float[Array, "world neighbour 7"]
+    """Free neighbours' free joints (centre, quaternion w x y z); an unused one waits at
+    ``sim.models.NEIGHBOUR_PARK``."""
+    neighbour_index: Array
+    """``(world, neighbour)``: each neighbour's object, an index into the list given to
+    ``sample_worlds``; -1 where the neighbour is unused."""
+    hidden: Bool[Array, "world clutter"]
+    """Neighbours (or 'fixed' obstacles) present in the world but not in the planner's
+    scene."""
     scene: gg.Scene
     """What the planner is told (world frame, table at TABLE_Z)."""
     true_scene: gg.Scene
@@ -283,14 +376,15 @@ class HomeClearance:
         return all(mujoco.mj_geomDistance(m, d, g, r, c, None) >= c for r in self.robot)
 
 
-def object_slot_ids(model: mujoco.MjModel) -> dict[str, list[int]]:
-    """The object's part slots' geom ids by kind (``sim.models.ObjectSlots``: 'object_box',
-    'object_box1', ...); ``{}`` for a mesh object's model."""
+def object_slot_ids(model: mujoco.MjModel, body: str = "object") -> dict[str, list[int]]:
+    """``body``'s part slots' geom ids by kind (``sim.models.ObjectSlots``: 'object_box',
+    'object_box1', ...; a neighbour's 'neighbour0_box', ...); ``{}`` for a mesh object's
+    model."""
     out: dict[str, list[int]] = {}
     for kind in PART_KINDS:
         ids = []
         while (
-            g := mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, slot_name(kind, len(ids)))
+            g := mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, slot_name(kind, len(ids), body))
         ) >= 0:
             ids.append(int(g))
         out[kind] = ids
@@ -320,12 +414,14 @@ def _rbound(part: Part) -> float:
     return float(math.hypot(s[0], s[1]))
 
 
-def size_object(spec: ObjectSpec, slots: dict[str, list[int]], size, pos, quat, rbound) -> None:
+def size_object(
+    spec: ObjectSpec | None, slots: dict[str, list[int]], size, pos, quat, rbound
+) -> None:
     """One world's object slots (``size``, ``pos``, ``quat``, ``rbound``: that world's rows)
     sized and placed as ``spec``'s parts; the unused ones shrunk to 1 mm at the first part's
-    centre (inside it). A spec with more parts of a kind than the model has slots is an error."""
-    parts = spec.body_parts()
-    counts = spec.slot_counts()
+    centre (inside it; ``spec`` None: every slot, at the body's origin). A spec with more parts of a kind than the model has slots is an error."""
+    parts = [] if spec is None else spec.body_parts()
+    counts = {} if spec is None else spec.slot_counts()
     short = {k: n for k, n in counts.items() if n > len(slots.get(k, []))}
     if short:
         have = {k: len(v) for k, v in slots.items()}
@@ -333,7 +429,7 @@ def size_object(spec: ObjectSpec, slots: dict[str, list[int]], size, pos, quat, 
             f"{spec.name}: its parts {counts} do not fit the model's object slots {have}: build "
             f"it with arm_hand_model(object_slots=ObjectSlots(...)) (sim.executor_for does)"
         )
-    inside = parts[0].pos
+    inside = parts[0].pos if parts else np.zeros(3)
     used = {k: 0 for k in slots}
     for part in parts:
         g = slots[part.kind][used[part.kind]]
@@ -410,6 +506,122 @@ def _draw_obstacles(
     return true_m, true_c, est_m, est_c, hid, redrawn
 
 
+def neighbour_bodies(model: mujoco.MjModel) -> list[dict]:
+    """Per free neighbour ``k`` of the model (``arm_hand_model(num_neighbours=...)``): its body
+    id ('body'), free joint's qpos and dof addresses ('qadr', 'dofadr') and part slots by kind
+    ('slots', like :func:`object_slot_ids`)."""
+    out = []
+    k = 0
+    while (b := mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"neighbour{k}")) >= 0:
+        j = model.joint(f"neighbour{k}").id
+        out.append(
+            dict(
+                body=int(b),
+                qadr=int(model.jnt_qposadr[j]),
+                dofadr=int(model.jnt_dofadr[j]),
+                slots=object_slot_ids(model, f"neighbour{k}"),
+            )
+        )
+        k += 1
+    return out
+
+
+def parked_qpos(k: int) -> np.ndarray:
+    """Neighbour ``k``'s free joint while it is unused (``sim.models.NEIGHBOUR_PARK``)."""
+    x, y, z = NEIGHBOUR_PARK
+    return np.array([x + k, y, z, 1.0, 0.0, 0.0, 0.0])
+
+
+class NeighbourClearance:
+    """Does an object standing at ``xy`` turned by ``yaw`` keep ``clearance`` from the arm and
+    hand at home? MuJoCo C's exact geom distance between neighbour 0's slots, sized and placed
+    as the object, and every geom of the arm's and hand's bodies, the joints at
+    :func:`home_qpos` (as :class:`HomeClearance` for an obstacle cylinder)."""
+
+    def __init__(self, model: mujoco.MjModel, clearance: float):
+        self.m = copy.copy(model)
+        self.d = mujoco.MjData(self.m)
+        self.d.qpos[:7] = home_qpos(model)
+        self.clearance = float(clearance)
+        self.nb = neighbour_bodies(model)[0]
+        first_object = model.body("object").id
+        self.geoms = [g for ids in self.nb["slots"].values() for g in ids]
+        self.robot = [
+            r
+            for r in range(model.ngeom)
+            if 0 < model.geom_bodyid[r] < first_object and model.geom_contype[r] == 2
+        ]
+
+    def __call__(self, spec: ObjectSpec, xy, yaw: float) -> bool:
+        m, d, nb = self.m, self.d, self.nb
+        size_object(spec, nb["slots"], m.geom_size, m.geom_pos, m.geom_quat, m.geom_rbound)
+        a = nb["qadr"]
+        d.qpos[a : a + 7] = [
+            xy[0],
+            xy[1],
+            TABLE_Z + spec.rest_height + 0.0005,
+            math.cos(yaw / 2),
+            0.0,
+            0.0,
+            math.sin(yaw / 2),
+        ]
+        mujoco.mj_kinematics(m, d)
+        c = self.clearance
+        return all(
+            mujoco.mj_geomDistance(m, d, g, r, c, None) >= c for g in self.geoms for r in self.robot
+        )
+
+
+@dataclasses.dataclass
+class _NeighbourDraw:
+    """One world's neighbours as drawn: per active one its slot, object index, centre and yaw."""
+
+    slot: list[int]
+    index: list[int]
+    centre: list[np.ndarray]
+    yaw: list[float]
+    hidden: list[bool]
+
+
+def _draw_neighbours(rng, c: Clutter, opts: WorldOptions, pool, specs, si, check, centre, r_t):
+    """One world's neighbours around its target (index ``si``; ``pool``: the indices of the
+    objects that may stand beside it): the hidden one behind the target (maybe), then the
+    visible ones around its sides and front. ``check``: :class:`NeighbourClearance` or None."""
+    view = centre[:2] - CAMERA_POS[:2]
+    view_ang = math.atan2(view[1], view[0])
+    draw = _NeighbourDraw([], [], [], [], [])
+    placed: list[tuple[np.ndarray, float]] = []
+    n_vis = int(rng.integers(c.visible[0], c.visible[1] + 1))
+    want_hidden = rng.uniform() < opts.p_hidden
+    others = [i for i in pool if i != si] or list(pool)
+    for k in range(c.slots):
+        is_hidden = k == 0 and want_hidden
+        if not (is_hidden or 1 <= k <= n_vis):
+            continue
+        ni = int(others[int(rng.integers(len(others)))])
+        spec = specs[ni]
+        yaw = rng.uniform(-math.pi, math.pi) if spec.shape != "cylinder" else 0.0
+        r_o = spec.footprint_radius
+        if is_hidden:
+            rng_dir, gap = (view_ang - 0.9, view_ang + 0.9), c.hidden_spacing
+        else:
+            rng_dir, gap = (view_ang + 1.0, view_ang + 2 * math.pi - 1.0), c.spacing
+        p = _place(rng, centre, r_t, r_o, rng_dir, gap, placed)
+        if p is not None and check is not None and not check(spec, p, yaw):
+            sub = np.random.default_rng(zlib.crc32(np.asarray(p).tobytes()))
+            free = lambda xy, spec=spec, yaw=yaw: check(spec, xy, yaw)  # noqa: E731
+            p = _place(sub, centre, r_t, r_o, rng_dir, gap, placed, free)
+        if p is None:
+            continue  # stays parked
+        placed.append((p, r_o))
+        draw.slot.append(k)
+        draw.index.append(ni)
+        draw.centre.append(np.array([p[0], p[1], TABLE_Z + spec.rest_height + 0.0005]))
+        draw.yaw.append(yaw)
+        draw.hidden.append(is_hidden)
+    return draw
+
+
 def _stack_scenes(targets, obstacles) -> gg.Scene:
     """``Scene.create`` of each world's ``(mean, cov)`` target and obstacle lists, stacked."""
     return gg.Scene.stack(
@@ -420,6 +632,22 @@ def _stack_scenes(targets, obstacles) -> gg.Scene:
     )
 
 
+def _free_body_rows(model: mujoco.MjModel, spec: ObjectSpec, const_cache: dict, key) -> tuple:
+    """``(mass, inertia, iquat, body_invweight0, dof_invweight0 (6,))`` of ``spec`` as a free
+    body (MuJoCo's constraint scaling from ``mj_setConst``, cached per ``key``: a free body's
+    depends on its own mass and inertia only)."""
+    if key not in const_cache:
+        bid = model.body("object").id
+        m2 = copy.copy(model)
+        m2.body_mass[bid] = spec.mass
+        m2.body_inertia[bid] = spec.inertia()
+        m2.body_iquat[bid] = spec.inertia_quat()
+        mujoco.mj_setConst(m2, mujoco.MjData(m2))
+        dof = m2.jnt_dofadr[m2.joint("object").id]
+        const_cache[key] = (m2.body_invweight0[bid].copy(), m2.dof_invweight0[dof : dof + 6].copy())
+    return (spec.mass, spec.inertia(), spec.inertia_quat(), *const_cache[key])
+
+
 def sample_worlds(
     model: mujoco.MjModel,
     specs: list[ObjectSpec],
@@ -427,23 +655,41 @@ def sample_worlds(
     rng: np.random.Generator,
     opts: WorldOptions = WorldOptions(),
 ) -> Worlds:
-    """One randomized world per entry of ``object_index`` (indices into ``specs``)."""
+    """One randomized world per entry of ``object_index`` (indices into ``specs``; with free
+    neighbours, the other objects of ``specs`` made of parts stand around each target)."""
     n = len(object_index)
-    K = opts.num_obstacles
-    _check_obstacles(model, K)
+    clutter = opts.neighbours()
+    K = 0 if clutter else opts.num_obstacles
+    if K:
+        _check_obstacles(model, K)
+    nbs = neighbour_bodies(model)
+    if clutter and len(nbs) < clutter.slots:
+        raise ValueError(
+            f"WorldOptions(clutter={opts.clutter!r}) needs {clutter.slots} neighbour bodies but "
+            f"the model has {len(nbs)}: build it with arm_hand_model(num_neighbours="
+            f"{clutter.slots}) (sim.executor_for does)"
+        )
+    nbs = nbs[: clutter.slots] if clutter else []
+    pool = [i for i, sp in enumerate(specs) if sp.shape != "mesh"]
+    if clutter and not pool:
+        raise ValueError("free neighbours need objects of parts among the specs (no meshes)")
     slots = object_slot_ids(model)
     mesh_gid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "object_mesh")
     has_mesh = mesh_gid >= 0
     obj_geoms = [g for ids in slots.values() for g in ids] + ([mesh_gid] if has_mesh else [])
     obs_gid = [obstacle_geoms(model, k) for k in range(K)]
-    home = HomeClearance(model, opts.home_clearance) if opts.home_clearance >= 0 else None
+    home, near_home = None, None
+    if opts.home_clearance >= 0:
+        home = HomeClearance(model, opts.home_clearance) if K else None
+        near_home = NeighbourClearance(model, opts.home_clearance) if nbs else None
     bid = model.body("object").id
+    obj_dof = int(model.jnt_dofadr[model.joint("object").id])
     per_world = lambda a: np.repeat(a[None], n, 0).astype(np.float64)  # noqa: E731
     geom_size, geom_rbound = per_world(model.geom_size), per_world(model.geom_rbound)
     geom_pos, geom_quat = per_world(model.geom_pos), per_world(model.geom_quat)
     body_iquat = per_world(model.body_iquat)
     geom_friction, body_mass = per_world(model.geom_friction), per_world(model.body_mass)
-    body_inertia = per_world(model.body_inertia)
+    body_inertia, body_gravcomp = per_world(model.body_inertia), per_world(model.body_gravcomp)
     body_invweight0, dof_invweight0 = (
         per_world(model.body_invweight0),
         per_world(model.dof_invweight0),
@@ -454,8 +700,21 @@ def sample_worlds(
     convex: list[tuple[np.ndarray, ...]] = []
     object_qpos = np.zeros((n, 7))
     mocap_pos = np.zeros((n, K, 3))
-    hidden = np.zeros((n, K), bool)
+    nb_qpos = np.array([[parked_qpos(k) for k in range(len(nbs))] for _ in range(n)])
+    nb_qpos = nb_qpos.reshape(n, len(nbs), 7)
+    nb_index = np.full((n, len(nbs)), -1)
+    hidden = np.zeros((n, len(nbs) if clutter else K), bool)
     est_t, true_t, est_o, true_o = [], [], [], []
+
+    def free_body(w, body, dof, slot_ids, spec, key, fr):
+        """World ``w``'s rows of a free body (its slots, mass properties, friction)."""
+        size_object(spec, slot_ids, geom_size[w], geom_pos[w], geom_quat[w], geom_rbound[w])
+        for g in (g for ids in slot_ids.values() for g in ids):
+            geom_friction[w, g, 0] = fr
+        mass, inertia, iquat, biw, diw = _free_body_rows(model, spec, const_cache, key)
+        body_mass[w, body], body_inertia[w, body], body_iquat[w, body] = mass, inertia, iquat
+        body_invweight0[w, body], dof_invweight0[w, dof : dof + 6] = biw, diw
+
     for w in range(n):
         si = int(object_index[w])
         spec = specs[si]
@@ -468,37 +727,57 @@ def sample_worlds(
         centre = np.array([x, y, TABLE_Z + spec.rest_height + 0.0005])
         object_qpos[w] = [*centre, math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
         fr = spec.friction * rng.uniform(*opts.friction_scale)
-        if slots:
-            size_object(spec, slots, geom_size[w], geom_pos[w], geom_quat[w], geom_rbound[w])
         if has_mesh:
             if si not in mesh_cache:
                 mesh_cache[si] = _mesh_data(spec, model, mesh_gid)
             tri[w], convex_w, geom_rbound[w, mesh_gid] = mesh_cache[si]
             convex.append(convex_w)
-        for g in obj_geoms:
-            geom_friction[w, g, 0] = fr
-        body_mass[w, bid] = spec.mass
-        body_inertia[w, bid] = spec.inertia()
-        body_iquat[w, bid] = spec.inertia_quat()
-        if si not in const_cache:
-            m2 = copy.copy(model)
-            m2.body_mass[bid] = spec.mass
-            m2.body_inertia[bid] = spec.inertia()
-            m2.body_iquat[bid] = spec.inertia_quat()
-            mujoco.mj_setConst(m2, mujoco.MjData(m2))
-            const_cache[si] = (m2.body_invweight0.copy(), m2.dof_invweight0.copy())
-        body_invweight0[w], dof_invweight0[w] = const_cache[si]
+            for g in obj_geoms:
+                geom_friction[w, g, 0] = fr
+            mass, inertia, iquat, biw, diw = _free_body_rows(model, spec, const_cache, si)
+            body_mass[w, bid], body_inertia[w, bid], body_iquat[w, bid] = mass, inertia, iquat
+            body_invweight0[w, bid], dof_invweight0[w, obj_dof : obj_dof + 6] = biw, diw
+        else:
+            free_body(w, bid, obj_dof, slots, spec, si, fr)
         true_cov = spec.covariance(yaw)
         R_cal = random_rotation(rng, opts.calibration_deg)
-        where = (centre, spec.radius, R_cal)
-        state = copy.deepcopy(rng.bit_generator.state)
-        obs_true_m, obs_true_c, obs_means, obs_covs, hidden[w], redrawn = _draw_obstacles(
-            rng, opts, obs_gid, home, mocap_pos[w], geom_size[w], geom_rbound[w], *where
-        )
-        if redrawn:  # the stream goes on as if drawn unchecked: the other worlds stay the same
-            rng.bit_generator.state = state
-            unchecked = (mocap_pos[w].copy(), geom_size[w].copy(), geom_rbound[w].copy())
-            _draw_obstacles(rng, opts, obs_gid, None, *unchecked, *where)
+        if clutter:
+            draw = _draw_neighbours(
+                rng, clutter, opts, pool, specs, si, near_home, centre, spec.footprint_radius
+            )
+            obs_true_m, obs_true_c, obs_means, obs_covs = [], [], [], []
+            for nb in nbs:  # the unused ones: weightless, shrunk, parked
+                size_object(
+                    None, nb["slots"], geom_size[w], geom_pos[w], geom_quat[w], geom_rbound[w]
+                )
+                body_gravcomp[w, nb["body"]] = 1.0
+            for k, ni, c, yw, hid in zip(
+                draw.slot, draw.index, draw.centre, draw.yaw, draw.hidden, strict=True
+            ):
+                nb, nspec = nbs[k], specs[ni]
+                fr_n = nspec.friction * rng.uniform(*opts.friction_scale)
+                free_body(w, nb["body"], nb["dofadr"], nb["slots"], nspec, ni, fr_n)
+                body_gravcomp[w, nb["body"]] = 0.0
+                nb_qpos[w, k] = [*c, math.cos(yw / 2), 0.0, 0.0, math.sin(yw / 2)]
+                nb_index[w, k] = ni
+                hidden[w, k] = hid
+                c_true = nspec.covariance(yw)
+                obs_true_m.append(c)
+                obs_true_c.append(c_true)
+                if not hid:
+                    m_est, c_est = front_view_estimate(c, c_true, rng, opts, R_cal)
+                    obs_means.append(m_est)
+                    obs_covs.append(c_est)
+        else:
+            where = (centre, spec.radius, R_cal)
+            state = copy.deepcopy(rng.bit_generator.state)
+            obs_true_m, obs_true_c, obs_means, obs_covs, hidden[w], redrawn = _draw_obstacles(
+                rng, opts, obs_gid, home, mocap_pos[w], geom_size[w], geom_rbound[w], *where
+            )
+            if redrawn:  # the stream goes on as if drawn unchecked: the other worlds stay the same
+                rng.bit_generator.state = state
+                unchecked = (mocap_pos[w].copy(), geom_size[w].copy(), geom_rbound[w].copy())
+                _draw_obstacles(rng, opts, obs_gid, None, *unchecked, *where)
         m_est, c_est = front_view_estimate(centre, true_cov, rng, opts, R_cal)
         est_t.append((m_est, c_est))
         true_t.append((centre, true_cov))
@@ -517,10 +796,13 @@ def sample_worlds(
         body_mass=f32(body_mass),
         body_inertia=f32(body_inertia),
         body_iquat=f32(body_iquat),
+        body_gravcomp=f32(body_gravcomp),
         body_invweight0=f32(body_invweight0),
         dof_invweight0=f32(dof_invweight0),
         object_qpos=f32(object_qpos),
         mocap_pos=f32(mocap_pos),
+        neighbour_qpos=f32(nb_qpos),
+        neighbour_index=jnp.asarray(nb_index, jnp.int32),
         hidden=jnp.asarray(hidden),
         scene=scene,
         true_scene=true_scene,
@@ -541,6 +823,7 @@ MODEL_FIELDS = (
     "body_mass",
     "body_inertia",
     "body_iquat",
+    "body_gravcomp",
     "body_invweight0",
     "dof_invweight0",
 )
@@ -563,18 +846,28 @@ def apply_to_model(model: mujoco.MjModel, worlds: Worlds, w: int) -> mujoco.MjMo
             model.geom_aabb[g] = [0, 0, 0, s[0], s[0], s[1] + s[0]]
         elif t == mujoco.mjtGeom.mjGEOM_SPHERE:
             model.geom_aabb[g] = [0, 0, 0, s[0], s[0], s[0]]
-    # the object body's bounding volume hierarchy (every node: the union of its geoms' boxes,
-    # each turned into the body's inertial frame, where MuJoCo C keeps the hierarchy)
-    b = model.body("object").id
-    geoms = range(model.body_geomadr[b], model.body_geomadr[b] + model.body_geomnum[b])
-    Ri = quat_matrix(model.body_iquat[b])
+    # the object's and the neighbours' bounding volume hierarchies (every node: the union of
+    # the body's geoms' boxes, each turned into its inertial frame, where MuJoCo C keeps it)
+    for b in [model.body("object").id] + [nb["body"] for nb in neighbour_bodies(model)]:
+        geoms = range(model.body_geomadr[b], model.body_geomadr[b] + model.body_geomnum[b])
+        Ri = quat_matrix(model.body_iquat[b])
 
-    def reach(g):
-        local = Ri.T @ quat_matrix(model.geom_quat[g])
-        pos = Ri.T @ (model.geom_pos[g] - model.body_ipos[b])
-        return np.abs(local) @ model.geom_aabb[g, 3:] + np.abs(pos)
+        def reach(g, b=b, Ri=Ri):
+            local = Ri.T @ quat_matrix(model.geom_quat[g])
+            pos = Ri.T @ (model.geom_pos[g] - model.body_ipos[b])
+            return np.abs(local) @ model.geom_aabb[g, 3:] + np.abs(pos)
 
-    half = np.max([reach(g) for g in geoms], axis=0)
-    adr, num = model.body_bvhadr[b], model.body_bvhnum[b]
-    model.bvh_aabb[adr : adr + num] = np.concatenate([np.zeros(3), half])
+        half = np.max([reach(g) for g in geoms], axis=0)
+        adr, num = model.body_bvhadr[b], model.body_bvhnum[b]
+        model.bvh_aabb[adr : adr + num] = np.concatenate([np.zeros(3), half])
     return model
+
+
+def set_world_qpos(model: mujoco.MjModel, data: mujoco.MjData, worlds: Worlds, w: int) -> None:
+    """World ``w``'s start in MuJoCo C's ``data``: the object's and the free neighbours' free
+    joints and the fixed obstacles' mocap positions (the arm as ``data`` has it)."""
+    a = model.jnt_qposadr[model.joint("object").id]
+    data.qpos[a : a + 7] = np.asarray(worlds.object_qpos[w])
+    for k, nb in enumerate(neighbour_bodies(model)):
+        data.qpos[nb["qadr"] : nb["qadr"] + 7] = np.asarray(worlds.neighbour_qpos[w, k])
+    data.mocap_pos[:] = np.asarray(worlds.mocap_pos[w])

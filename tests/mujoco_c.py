@@ -7,7 +7,7 @@ import mujoco
 import numpy as np
 
 from sim import tof
-from sim.world import apply_to_model
+from sim.world import apply_to_model, set_world_qpos
 
 
 def reference_cast(model, worlds, w, T):
@@ -18,13 +18,12 @@ def reference_cast(model, worlds, w, T):
     robot = [
         i
         for i in range(m.ngeom)
-        if m.geom_bodyid[i] not in (0, obj) and not m.geom(i).name.startswith("obstacle")
+        if m.geom_bodyid[i] not in (0, obj)
+        and not m.geom(i).name.startswith(("obstacle", "neighbour"))
     ]
     m.geom_group[robot] = 5
     d = mujoco.MjData(m)
-    adr = m.jnt_qposadr[m.joint("object").id]
-    d.qpos[adr : adr + 7] = np.asarray(worlds.object_qpos[w])
-    d.mocap_pos[:] = np.asarray(worlds.mocap_pos[w])
+    set_world_qpos(m, d, worlds, w)
     mujoco.mj_forward(m, d)
     rays = tof.pixel_rays() @ T[:3, :3].T
     n = rays.shape[0] * rays.shape[1]
@@ -43,8 +42,7 @@ def rest(model, worlds, w, steps: int = 240):
     data = mujoco.MjData(model)
     adr = model.jnt_qposadr[model.joint("object").id]
     data.qpos[:7] = [math.pi / 2, 0, 0, 0, 0, 0, 0]
-    data.qpos[adr : adr + 7] = np.asarray(worlds.object_qpos[w])
-    data.mocap_pos[:] = np.asarray(worlds.mocap_pos[w])
+    set_world_qpos(model, data, worlds, w)
     data.ctrl[:7] = data.qpos[:7]
     start = data.qpos[adr : adr + 7].copy()
     for _ in range(steps):

@@ -73,6 +73,13 @@ class Outcome:
     obstacle_impulse: Array = _field("sum")
     """Newton-seconds: the hand-obstacle contacts' normal forces summed over those steps times
     the time step."""
+    neighbour_qpos: Array = _field("last")
+    """``(world, neighbour, 7)``: each free neighbour's free joint at the end."""
+    neighbour_peak_force: Array = _field("max")
+    """``(world, neighbour)`` Newtons: the largest normal force of one hand contact with each
+    free neighbour during the attempts, pinch, lift and hold; 0 if none."""
+    target_peak_force: Array = _field("max")
+    """Newtons: the same for the hand and the target."""
     steps: Array = _field("sum")
     """Physics steps the world ran until it was done."""
     sim_time: Array = _field("sum")
@@ -153,6 +160,9 @@ def outcome_of(s: EpisodeState, p: EpisodeParams, rig: Rig, z0, finite, traces) 
         obstacle_contact_steps=s.obstacle_steps.astype(jnp.int32),
         obstacle_peak_force=s.obstacle_peak,
         obstacle_impulse=s.obstacle_impulse,
+        neighbour_qpos=jnp.stack([s.d.qpos[a : a + 7] for a in rig.neighbour_qadr]).reshape(-1, 7),
+        neighbour_peak_force=s.neighbour_peak,
+        target_peak_force=s.target_peak,
         steps=s.steps,
         sim_time=s.d.time,
         traces=traces,

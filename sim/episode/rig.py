@@ -35,7 +35,13 @@ class Rig:
     """The object's free joint in ``qpos``."""
     finger_qadr: np.ndarray
     obstacle_geom: np.ndarray
-    """``(ngeom,)`` the obstacles' geoms."""
+    """``(ngeom,)`` the obstacles' geoms: fixed obstacles' and free neighbours'."""
+    neighbour_geom: np.ndarray
+    """``(neighbour, ngeom)`` each free neighbour's geoms."""
+    neighbour_qadr: tuple[int, ...]
+    """Each free neighbour's free joint in ``qpos``."""
+    target_geom: np.ndarray
+    """``(ngeom,)`` the object's geoms."""
     carried_geom: np.ndarray
     """The hand's and the object's geoms (the transport's contacts)."""
     hand_geom: np.ndarray
@@ -54,6 +60,9 @@ class Rig:
         names = [model.geom(g).name for g in range(model.ngeom)]
         obj_body = int(model.body("object").id)
         contype = model.geom_contype
+        nb_bodies = []
+        while mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"neighbour{len(nb_bodies)}") >= 0:
+            nb_bodies.append(f"neighbour{len(nb_bodies)}")
         q_starts = control.start_configurations(kin)
         return Rig(
             config=config,
@@ -65,7 +74,12 @@ class Rig:
             phalanx_radius=float(model.geom_size[model.geom("thumb_distal").id, 0]),
             obj_qadr=int(model.jnt_qposadr[model.joint("object").id]),
             finger_qadr=np.array([model.jnt_qposadr[model.joint(j).id] for j in FINGER_JOINTS]),
-            obstacle_geom=np.array([n.startswith("obstacle") for n in names]),
+            obstacle_geom=np.array([n.startswith(("obstacle", "neighbour")) for n in names]),
+            neighbour_geom=np.array(
+                [[n.startswith(f"neighbour{k}_") for n in names] for k in range(len(nb_bodies))]
+            ).reshape(len(nb_bodies), model.ngeom),
+            neighbour_qadr=tuple(int(model.jnt_qposadr[model.joint(b).id]) for b in nb_bodies),
+            target_geom=model.geom_bodyid == obj_body,
             carried_geom=np.array(
                 [contype[g] == 2 or model.geom_bodyid[g] == obj_body for g in range(model.ngeom)]
             ),

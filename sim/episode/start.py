@@ -26,6 +26,8 @@ def initial_data(mx, m, w: Worlds, rig: Rig) -> mjx.Data:
     d = mjx.make_data(mx)
     qpos = d.qpos.at[:7].set(jnp.asarray(rig.q_home))
     qpos = qpos.at[rig.obj_qadr : rig.obj_qadr + 7].set(w.object_qpos)
+    for k, a in enumerate(rig.neighbour_qadr):
+        qpos = qpos.at[a : a + 7].set(w.neighbour_qpos[k])
     d = d.replace(qpos=qpos, mocap_pos=w.mocap_pos, ctrl=jnp.concatenate([qpos[:7], jnp.zeros(6)]))
     return mjx.kinematics(m, d)
 
@@ -82,6 +84,8 @@ def initial_state(mx, m, w: Worlds, p: EpisodeParams, rig: Rig, key) -> EpisodeS
         obstacle_steps=i0,
         obstacle_peak=f0,
         obstacle_impulse=f0,
+        neighbour_peak=jnp.zeros(len(rig.neighbour_qadr)),
+        target_peak=f0,
         plan=None,
         risen=None,
         t_open=None,

@@ -213,6 +213,10 @@ class EpisodeState:
     obstacle_steps: Array
     obstacle_peak: Array
     obstacle_impulse: Array
+    neighbour_peak: Array
+    """``(neighbour,)`` Newtons: the hardest hand contact with each free neighbour so far."""
+    target_peak: Array
+    """Newtons: the hardest hand contact with the target so far."""
     # the transport (None without it)
     plan: CarryPlan | None
     risen: Array | None

@@ -329,10 +329,17 @@ def account(s: EpisodeState, before: EpisodeState, p: EpisodeParams, rig: Rig) -
     holding = stage == Stage.HOLDING
     end_hold = holding & (t1 >= n_final)
     # the hand against an obstacle before the carry (the attempts, pinch, lift, hold)
-    between = penetrating(s.d, jnp.asarray(rig.hand_geom), jnp.asarray(rig.obstacle_geom))
+    hand = jnp.asarray(rig.hand_geom)
+    between = penetrating(s.d, hand, jnp.asarray(rig.obstacle_geom))
     before_carry = (stage == Stage.ATTEMPTING) | holding
     touching = jnp.any(between) & before_carry  # counted in 1/240 s steps
-    push = jnp.where(between & before_carry, normal_forces(s.d, rig.pyramidal), 0.0)
+    force = jnp.where(before_carry, normal_forces(s.d, rig.pyramidal), 0.0)
+    push = jnp.where(between, force, 0.0)
+    # the hardest hand contact with each free neighbour and with the target
+    on_nb = penetrating(s.d, jnp.asarray(rig.neighbour_geom), hand)
+    nb_push = jnp.max(jnp.where(on_nb, force, 0.0), axis=-1, initial=0.0)
+    on_t = penetrating(s.d, jnp.asarray(rig.target_geom), hand)
+    t_push = jnp.max(jnp.where(on_t, force, 0.0), initial=0.0)
     s = dataclasses.replace(
         s,
         z_end=jnp.where(end_hold, obj_z, s.z_end),
@@ -341,6 +348,8 @@ def account(s: EpisodeState, before: EpisodeState, p: EpisodeParams, rig: Rig) -
         obstacle_steps=s.obstacle_steps + jnp.where(touching, advance, 0).astype(jnp.int32),
         obstacle_peak=jnp.maximum(s.obstacle_peak, jnp.max(push)),
         obstacle_impulse=s.obstacle_impulse + jnp.sum(push) * (rig.dt * advance),
+        neighbour_peak=jnp.maximum(s.neighbour_peak, nb_push),
+        target_peak=jnp.maximum(s.target_peak, t_push),
         steps=s.steps + 1,
     )
     if rig.transport:
