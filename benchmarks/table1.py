@@ -63,9 +63,13 @@ def _row_table(runs: dict[str, dict]) -> str:
     main = next(iter(runs.values()))
     head = "| object | size (cm) | paper |"
     sep = "|---|---|---|"
+    clean = {label: "neighbours" in r["total"] for label, r in runs.items()}
     for label in runs:
         head += f" {label}: success | first attempt | mean attempts |"
         sep += "---|---|---|"
+        if clean[label]:  # free clutter: the clean successes and the neighbours disturbed
+            head += " clean success | neighbours toppled / moved |"
+            sep += "---|---|"
     lines = [head, sep]
     by_name = {label: {o["name"]: o for o in r["objects"]} for label, r in runs.items()}
     for o in main["objects"]:
@@ -80,6 +84,8 @@ def _row_table(runs: dict[str, dict]) -> str:
                 f" {r['successes']}/{r['trials']} | {r['first_attempt_successes']}/{r['trials']} |"
                 f" {r['mean_attempts']:.2f} |"
             )
+            if clean[label]:
+                line += _clutter_cells(r)
         lines.append(line)
     line = "| **total** | | {}/{} |".format(*PAPER_TOTAL)
     for r in runs.values():
@@ -90,8 +96,18 @@ def _row_table(runs: dict[str, dict]) -> str:
             f" ({100 * t['first_attempt_successes'] / t['trials']:.0f}%) |"
             f" {t['mean_attempts']:.2f} |"
         )
+        if "neighbours" in t:
+            line += _clutter_cells(t)
     lines.append(line)
     return "\n".join(lines)
+
+
+def _clutter_cells(r: dict) -> str:
+    """A row's clean successes and neighbours toppled / moved (of those that stood)."""
+    return (
+        f" {r['clean_successes']}/{r['trials']} ({100 * r['clean_successes'] / r['trials']:.0f}%)"
+        f" | {r['neighbours_toppled']} / {r['neighbours_moved']} of {r['neighbours']} |"
+    )
 
 
 def _plot(runs: dict[str, dict], path: Path, title: str | None = None) -> None:
@@ -110,7 +126,18 @@ def _plot(runs: dict[str, dict], path: Path, title: str | None = None) -> None:
     for i, (label, r) in enumerate(runs.items()):
         by = {o["name"]: o for o in r["objects"]}
         rate = [by[n]["successes"] / by[n]["trials"] for n in names]
-        ax.bar(x - 0.4 + width * (i + 1.5), rate, width, label=label)
+        bars = ax.bar(x - 0.4 + width * (i + 1.5), rate, width, label=label)
+        if "clean_successes" in by[names[0]] and "neighbours" in by[names[0]]:
+            clean = [by[n]["clean_successes"] / by[n]["trials"] for n in names]
+            ax.bar(
+                x - 0.4 + width * (i + 1.5),
+                clean,
+                width * 0.5,
+                color=bars.patches[0].get_facecolor(),
+                edgecolor="black",
+                hatch="//",
+                label=f"{label}: clean",
+            )
     ax.set_xticks(x, names, rotation=40, ha="right", fontsize=8)
     ax.set_ylabel("success rate")
     ax.set_ylim(0, 1.05)
@@ -163,13 +190,18 @@ def _paired_table(runs: dict[str, dict]) -> str:
     """Each run against the first, trial by trial (one call's runs share their worlds): how many
     both lifted, neither, only the one or only the other, and a two-sided sign test on the trials
     where they differ (``scipy.stats.binomtest``: how likely so uneven a split is if neither run
-    is better); the same for clean grasps (lifted, the hand never touching an obstacle:
-    ``TrialResults.obstacle_contact_steps``) where both runs have them, and the pushes on the
-    obstacles (all rounds', the first round's): in how many touched trials each pushed less.
+    is better); the same for clean grasps (``TrialResults.clean_success``) and, with free
+    neighbours, for the trials that left every neighbour standing in place
+    (``TrialResults.disturbed``) where both runs have them, and the pushes on the obstacles (all
+    rounds', the first round's): in how many touched trials each pushed less.
     Empty with one run, or without per-trial results (older JSON)."""
     labels = list(runs)
     lines = []
-    for key, what in (("success", "lifted"), ("clean", "clean")):
+    for key, what in (
+        ("success", "lifted"),
+        ("clean", "clean"),
+        ("undisturbed", "left every neighbour standing in place"),
+    ):
         for label, main, other in _series_pairs(runs, key):
             pairs = list(zip(main, other, strict=True))
             both, neither = pairs.count(("1", "1")), pairs.count(("0", "0"))
@@ -199,9 +231,11 @@ def _paired_table(runs: dict[str, dict]) -> str:
         return ""
     return "\n".join(
         [
-            "Trial by trial (the same worlds; 'clean' = lifted and the hand never touched an "
-            "obstacle, seen or hidden, before the carry; the push: the hand-obstacle contacts' "
-            "normal forces integrated over the attempts, pinch, lift and hold):",
+            "Trial by trial (the same worlds; 'clean' = lifted and, among free neighbours, none "
+            "toppled (tilted over 30 degrees or off the table) or moved (over 2 cm), among fixed "
+            "obstacles the hand never touched one, seen or hidden, before the carry; the push: "
+            "the hand's contacts with obstacles and neighbours, normal forces integrated over the "
+            "attempts, pinch, lift and hold):",
             "",
             *lines,
         ]
@@ -460,6 +494,8 @@ def _run_record(res, cfg: TrialConfig, overrides: dict, wall_time_s: float) -> d
     }
     if res.obstacle_contact_steps is not None:
         d["per_trial"]["clean"] = "".join("1" if c else "0" for c in res.clean_success())
+    if res.neighbour_used is not None:
+        d["per_trial"]["undisturbed"] = "".join("0" if c else "1" for c in res.disturbed())
         d["per_trial"]["obstacle_contact_steps"] = res.obstacle_contact_steps.tolist()
     if res.obstacle_impulse is not None:
         d["per_trial"]["obstacle_impulse_ns"] = [round(float(v), 4) for v in res.obstacle_impulse]

@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from .clutter import disturbance
 from .episode import EpisodeParams, Executor
 from .objects import ObjectSpec
 
@@ -135,17 +136,61 @@ class TrialResults:
     """Why each trial's first round failed ('' where it succeeded; see :data:`FAILURE_REASONS`):
     :meth:`failure_reasons` tells the last round's, after a first failure has moved or tipped
     the object. None where it was not recorded."""
+    neighbour_objects: list[list[str]] | None = None
+    """Free clutter: per trial, the objects standing beside the target ('' for an unused
+    neighbour slot). None for 'fixed' obstacles."""
+    neighbour_used: np.ndarray | None = None
+    """``(trial, neighbour)``: the neighbour stood in the world."""
+    neighbour_displacement: np.ndarray | None = None
+    """``(trial, neighbour)`` metres: how far its centre ended from where the trial began."""
+    neighbour_tilt_deg: np.ndarray | None = None
+    """``(trial, neighbour)`` degrees: how far its up direction turned (``sim.clutter``)."""
+    neighbour_toppled: np.ndarray | None = None
+    """``(trial, neighbour)``: tilted over 30 degrees or fell off the table."""
+    neighbour_moved: np.ndarray | None = None
+    """``(trial, neighbour)``: displaced over 2 cm."""
+    neighbour_fell_off: np.ndarray | None = None
+    neighbour_peak_force: np.ndarray | None = None
+    """``(trial, neighbour)`` Newtons: the hardest single hand contact with it (every round)."""
+    target_peak_force: np.ndarray | None = None
+    """Newtons: the hardest single hand contact with the target (every round)."""
 
     @staticmethod
     def from_batch(
-        b, specs: list[ObjectSpec], cfg, *, seed: int, wall_time_s: float, device: str, timings
+        b,
+        specs: list[ObjectSpec],
+        cfg,
+        *,
+        seed: int,
+        wall_time_s: float,
+        device: str,
+        timings,
+        all_specs: list[ObjectSpec] | None = None,
     ) -> TrialResults:
         """The results of a run from its trials' :class:`sim.rounds.BatchResult` (all batches
-        joined, in trial order), their objects and the run's :class:`sim.TrialConfig`."""
+        joined, in trial order), their objects, the run's :class:`sim.TrialConfig` and the
+        run's object list (``all_specs``: what the neighbours' indices name)."""
         o = b.outcome
         transport = cfg.task == "transport"
         as_bool = lambda a: None if a is None else np.asarray(a, bool)  # noqa: E731
+        clutter = {}
+        index = np.asarray(b.neighbour_index)
+        if cfg.world.free and index.shape[1]:
+            dist = disturbance(b.neighbour_start, o.neighbour_qpos, index >= 0)
+            names = [s.name for s in (all_specs or specs)]
+            clutter = dict(
+                neighbour_objects=[[names[i] if i >= 0 else "" for i in row] for row in index],
+                neighbour_used=dist["used"],
+                neighbour_displacement=dist["displacement"],
+                neighbour_tilt_deg=dist["tilt_deg"],
+                neighbour_toppled=dist["toppled"],
+                neighbour_moved=dist["moved"],
+                neighbour_fell_off=dist["fell_off"],
+                neighbour_peak_force=np.asarray(o.neighbour_peak_force, float),
+            )
         return TrialResults(
+            **clutter,
+            target_peak_force=np.asarray(o.target_peak_force, float),
             object=[s.name for s in specs],
             size_m=[s.size_m for s in specs],
             success=as_bool(o.success),
@@ -221,6 +266,7 @@ class TrialResults:
                     **self._first_round_counts(idx),
                     **self._transport_counts(idx),
                     **self._contact_counts(idx),
+                    **self._clutter_counts(idx),
                 )
             )
         return rows
@@ -254,11 +300,42 @@ class TrialResults:
         return counts
 
     def clean_success(self) -> np.ndarray:
-        """Per trial: lifted and the hand never touched an obstacle (see
-        ``obstacle_contact_steps``). Raises where that was not recorded."""
+        """Per trial: a success that left the clutter as it stood. With free neighbours: no
+        neighbour toppled or moved (:meth:`disturbed`). With 'fixed' obstacles, which nothing
+        moves: the hand never touched one (``obstacle_contact_steps``). Raises where neither
+        was recorded."""
+        if self.neighbour_used is not None:
+            return self.success & ~self.disturbed()
         if self.obstacle_contact_steps is None:
             raise ValueError("these results have no obstacle_contact_steps")
         return self.success & (self.obstacle_contact_steps == 0)
+
+    def disturbed(self) -> np.ndarray:
+        """Per trial: some free neighbour toppled or moved (all False without free ones)."""
+        if self.neighbour_used is None:
+            return np.zeros(len(self), bool)
+        return np.any(self.neighbour_toppled | self.neighbour_moved, axis=1)
+
+    def _clutter_counts(self, idx) -> dict[str, Any]:
+        """Free neighbours: how many stood, toppled, moved; trials that disturbed one; the
+        targets knocked over; the hardest hand contacts; {} without free neighbours."""
+        if self.neighbour_used is None:
+            return {}
+        used = self.neighbour_used[idx]
+        peak = self.neighbour_peak_force[idx][used]
+        reasons = np.asarray(self.failure_reasons())[idx]
+        return dict(
+            neighbours=int(used.sum()),
+            neighbours_toppled=int(self.neighbour_toppled[idx].sum()),
+            neighbours_moved=int(self.neighbour_moved[idx].sum()),
+            neighbours_fell_off=int(self.neighbour_fell_off[idx].sum()),
+            trials_disturbing=int(self.disturbed()[idx].sum()),
+            target_knocked_over=int(np.sum(reasons == "knocked over")),
+            neighbour_peak_force_n=float(peak.max()) if peak.size else 0.0,
+            target_peak_force_n=float(self.target_peak_force[idx].max())
+            if self.target_peak_force[idx].size
+            else 0.0,
+        )
 
     def _first_round(self) -> np.ndarray:
         if self.rounds is None:
@@ -288,6 +365,7 @@ class TrialResults:
             **self._first_round_counts(slice(None)),
             **self._transport_counts(slice(None)),
             **self._contact_counts(slice(None)),
+            **self._clutter_counts(slice(None)),
         )
 
     def to_dict(self) -> dict[str, Any]:
@@ -322,6 +400,7 @@ class TrialResults:
                     if self.first_round_failure is None
                     else dict(first_round_failure=self.first_round_failure[i])
                 ),
+                **({} if self.neighbour_used is None else self._trial_clutter(i)),
                 **(
                     {}
                     if self.placed is None
@@ -346,6 +425,26 @@ class TrialResults:
             trials=trials,
         )
 
+    def _trial_clutter(self, i: int) -> dict[str, Any]:
+        """Trial ``i``'s clean success and, per neighbour that stood, what happened to it."""
+        used = np.flatnonzero(self.neighbour_used[i])
+        return dict(
+            clean_success=bool(self.clean_success()[i]),
+            target_peak_force_n=round(float(self.target_peak_force[i]), 3),
+            neighbours=[
+                dict(
+                    object=self.neighbour_objects[i][k],
+                    displacement_m=round(float(self.neighbour_displacement[i, k]), 5),
+                    tilt_deg=round(float(self.neighbour_tilt_deg[i, k]), 2),
+                    toppled=bool(self.neighbour_toppled[i, k]),
+                    moved=bool(self.neighbour_moved[i, k]),
+                    fell_off=bool(self.neighbour_fell_off[i, k]),
+                    hand_peak_force_n=round(float(self.neighbour_peak_force[i, k]), 3),
+                )
+                for k in used
+            ],
+        )
+
     def to_json(self, path: str | None = None) -> str:
         text = json.dumps(self.to_dict(), indent=2)
         if path is not None:
@@ -354,23 +453,32 @@ class TrialResults:
         return text
 
     def to_markdown(self) -> str:
+        """One row per object and the total: success, first attempt, mean attempts, collisions
+        felt, and with free clutter the clean successes and the neighbours toppled / moved."""
+        free = self.neighbour_used is not None
+        extra_head = " clean success | neighbours toppled / moved |" if free else ""
         lines = [
-            "| object | size (cm) | success | first attempt | mean attempts | collisions |",
-            "|---|---|---|---|---|---|",
+            "| object | size (cm) | success | first attempt | mean attempts | collisions |"
+            + extra_head,
+            "|---|---|---|---|---|---|" + ("---|---|" if free else ""),
         ]
-        for r in self.per_object():
-            size = " x ".join(f"{v:g}" for v in r["size_cm"])
-            lines.append(
-                f"| {r['name']} | {size} | {r['successes']}/{r['trials']} | "
+
+        def row(name, size, r):
+            line = (
+                f"| {name} | {size} | {r['successes']}/{r['trials']} | "
                 f"{r['first_attempt_successes']}/{r['trials']} | {r['mean_attempts']:.2f} | "
                 f"{r['collisions']} |"
             )
-        t = self.totals()
-        lines.append(
-            f"| **total** | | {t['successes']}/{t['trials']} | "
-            f"{t['first_attempt_successes']}/{t['trials']} | {t['mean_attempts']:.2f} | "
-            f"{t['collisions']} |"
-        )
+            if free:
+                line += (
+                    f" {r['clean_successes']}/{r['trials']} | {r['neighbours_toppled']} / "
+                    f"{r['neighbours_moved']} of {r['neighbours']} |"
+                )
+            return line
+
+        for r in self.per_object():
+            lines.append(row(r["name"], " x ".join(f"{v:g}" for v in r["size_cm"]), r))
+        lines.append(row("**total**", "", self.totals()))
         return "\n".join(lines)
 
 

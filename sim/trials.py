@@ -97,4 +97,5 @@ def run_trials(
         wall_time_s=time.perf_counter() - t0,
         device=str(jax.devices()[0].device_kind),
         timings=timings,
+        all_specs=specs,
     )
