@@ -97,9 +97,10 @@ CLUTTER = {
 class WorldOptions:
     """How trials are randomized (see the module docstring)."""
 
-    clutter: str = "dense"
-    """'dense' or 'sparse' (free neighbours, :data:`CLUTTER`) or 'fixed' (static obstacle
-    cylinders, ``num_obstacles`` and ``max_visible``)."""
+    clutter: str = "fixed"
+    """'fixed' (static obstacle cylinders, ``num_obstacles`` and ``max_visible``), or 'dense' or
+    'sparse' (free neighbours, :data:`CLUTTER`: about 14 times the MJX cost per step of the
+    paper's objects among fixed obstacles, so not yet the default)."""
     num_visible: tuple[int, int] | None = None
     """Free neighbours: the visible ones' count range, instead of the preset's."""
     spacing: tuple[float, float] | None = None

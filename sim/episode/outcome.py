@@ -160,7 +160,9 @@ def outcome_of(s: EpisodeState, p: EpisodeParams, rig: Rig, z0, finite, traces) 
         obstacle_contact_steps=s.obstacle_steps.astype(jnp.int32),
         obstacle_peak_force=s.obstacle_peak,
         obstacle_impulse=s.obstacle_impulse,
-        neighbour_qpos=jnp.stack([s.d.qpos[a : a + 7] for a in rig.neighbour_qadr]).reshape(-1, 7),
+        neighbour_qpos=s.d.qpos[
+            np.asarray(rig.neighbour_qadr, int).reshape(-1, 1) + np.arange(7)[None]
+        ],
         neighbour_peak_force=s.neighbour_peak,
         target_peak_force=s.target_peak,
         steps=s.steps,
