@@ -76,7 +76,8 @@ class Rig:
             finger_qadr=np.array([model.jnt_qposadr[model.joint(j).id] for j in FINGER_JOINTS]),
             obstacle_geom=np.array([n.startswith(("obstacle", "neighbour")) for n in names]),
             neighbour_geom=np.array(
-                [[n.startswith(f"neighbour{k}_") for n in names] for k in range(len(nb_bodies))]
+                [[n.startswith(f"neighbour{k}_") for n in names] for k in range(len(nb_bodies))],
+                dtype=bool,
             ).reshape(len(nb_bodies), model.ngeom),
             neighbour_qadr=tuple(int(model.jnt_qposadr[model.joint(b).id]) for b in nb_bodies),
             target_geom=model.geom_bodyid == obj_body,
