@@ -340,6 +340,17 @@ def _place(rng, centre, r_target, r_obs, direction_range, gap, others, free=None
     return None
 
 
+def _place_clear(rng, centre, r_target, r_obs, direction_range, gap, others, ok=None):
+    """``(position or None, redrawn)``: :func:`_place`, and where ``ok(xy)`` (if given) rejects
+    the draw, a draw again from a stream of its own (seeded by the rejected position) among
+    the positions ``ok`` accepts."""
+    p = _place(rng, centre, r_target, r_obs, direction_range, gap, others)
+    if p is None or ok is None or ok(p):
+        return p, False
+    sub = np.random.default_rng(zlib.crc32(np.asarray(p).tobytes()))
+    return _place(sub, centre, r_target, r_obs, direction_range, gap, others, ok), True
+
+
 def home_qpos(model: mujoco.MjModel) -> np.ndarray:
     """The arm's 7 home joints (:func:`sim.control.start_configurations`' first: where every
     trial starts)."""
@@ -484,12 +495,9 @@ def _draw_obstacles(
         else:
             rng_dir = (view_ang + 1.0, view_ang + 2 * math.pi - 1.0)
             gap = (0.02, 0.10)
-        p = _place(rng, centre, r_t, r_o, rng_dir, gap, placed)
-        if p is not None and check is not None and not check(p, r_o, h_o):
-            redrawn = True  # from a stream of its own (see sample_worlds)
-            sub = np.random.default_rng(zlib.crc32(np.asarray(p).tobytes()))
-            free = lambda xy, r_o=r_o, h_o=h_o: check(xy, r_o, h_o)  # noqa: E731
-            p = _place(sub, centre, r_t, r_o, rng_dir, gap, placed, free)
+        ok = None if check is None else (lambda xy, r_o=r_o, h_o=h_o: check(xy, r_o, h_o))
+        p, again = _place_clear(rng, centre, r_t, r_o, rng_dir, gap, placed, ok)
+        redrawn |= again  # from a stream of its own (see sample_worlds)
         if p is None:
             continue  # stays parked
         placed.append((p, r_o))
@@ -607,11 +615,8 @@ def _draw_neighbours(rng, c: Clutter, opts: WorldOptions, pool, specs, si, check
             rng_dir, gap = (view_ang - 0.9, view_ang + 0.9), c.hidden_spacing
         else:
             rng_dir, gap = (view_ang + 1.0, view_ang + 2 * math.pi - 1.0), c.spacing
-        p = _place(rng, centre, r_t, r_o, rng_dir, gap, placed)
-        if p is not None and check is not None and not check(spec, p, yaw):
-            sub = np.random.default_rng(zlib.crc32(np.asarray(p).tobytes()))
-            free = lambda xy, spec=spec, yaw=yaw: check(spec, xy, yaw)  # noqa: E731
-            p = _place(sub, centre, r_t, r_o, rng_dir, gap, placed, free)
+        ok = None if check is None else (lambda xy, spec=spec, yaw=yaw: check(spec, xy, yaw))
+        p, _ = _place_clear(rng, centre, r_t, r_o, rng_dir, gap, placed, ok)
         if p is None:
             continue  # stays parked
         placed.append((p, r_o))
