@@ -35,6 +35,7 @@ _SET = dict(objects="stand-ins", clutter="fixed")
 VARIANTS = {  # name: (arm_hand_model keyword arguments, matmul precision)
     "pyramidal": (dict(cone="pyramidal"), "highest"),
     "contacts8": (dict(max_contact_points=8), "highest"),
+    "contacts40": (dict(max_contact_points=40), "highest"),
     "pairs6": (dict(max_geom_pairs=6), "highest"),
     "iter4": (dict(solver_iterations=4), "highest"),
     "precision-default": ({}, "default"),

@@ -33,6 +33,8 @@ def main(
     steps: int = 20,
     parts: tuple[str, ...] = ("step", "no contacts", "collision"),
     json_path: Path | None = None,
+    max_contact_points: int | None = None,
+    cone: str = "elliptic",
 ) -> None:
     """Args:
     clutter: ``WorldOptions.clutter`` ('fixed', 'dense', 'sparse').
@@ -41,11 +43,19 @@ def main(
     parts: what to time: 'step' (``mjx.step``), 'no contacts' (``mjx.step`` with contacts
         disabled: the dynamics and an empty solver), 'collision' (``mjx.collision`` alone).
     json_path: JSON output (default: print only).
+    max_contact_points: MJX's contact slots (default: ``arm_hand_xml``'s, 72 for dense).
+    cone: friction cone, 'elliptic' or 'pyramidal'.
     """
     specs = resolve_objects("table1")
     opts = WorldOptions(clutter=clutter, perception="exact")
     n_obs, n_nb = opts.model_counts()
-    m = arm_hand_model(object_slots=object_slots(specs), num_obstacles=n_obs, num_neighbours=n_nb)
+    m = arm_hand_model(
+        object_slots=object_slots(specs),
+        num_obstacles=n_obs,
+        num_neighbours=n_nb,
+        max_contact_points=max_contact_points,
+        cone=cone,
+    )
     mx = mjx.put_model(m)
     w = sample_worlds(m, specs, np.arange(worlds) % 15, np.random.default_rng(0), opts)
     obj = int(m.jnt_qposadr[m.joint("object").id])
@@ -94,6 +104,7 @@ def main(
         print(clutter, rows[-1], flush=True)
     doc = dict(
         clutter=clutter,
+        cone=cone,
         worlds=worlds,
         steps=steps,
         device=str(jax.devices()[0].device_kind),
