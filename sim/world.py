@@ -357,6 +357,29 @@ def home_qpos(model: mujoco.MjModel) -> np.ndarray:
     return control.start_configurations(control.ArmKinematics.from_model(model))[0]
 
 
+def resting_qpos(spec: ObjectSpec, xy, yaw: float) -> np.ndarray:
+    """The free joint of ``spec`` resting on the table at ``xy`` turned by ``yaw`` about the
+    vertical (0.5 mm above its rest, so that it settles)."""
+    z = TABLE_Z + spec.rest_height + 0.0005
+    return np.array([xy[0], xy[1], z, math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
+
+
+def _at_home(model: mujoco.MjModel, g: int) -> tuple[mujoco.MjModel, mujoco.MjData, list[int]]:
+    """A copy of ``model`` with its arm at :func:`home_qpos`, its data, and the geoms of the
+    arm's and hand's bodies that geom ``g`` collides with (the simulated arm's links: none)."""
+    m = copy.copy(model)
+    d = mujoco.MjData(m)
+    d.qpos[:7] = home_qpos(model)
+    first_object = model.body("object").id
+    ct, ca = model.geom_contype, model.geom_conaffinity
+    robot = [
+        r
+        for r in range(model.ngeom)
+        if 0 < model.geom_bodyid[r] < first_object and (ct[r] & ca[g] or ct[g] & ca[r])
+    ]
+    return m, d, robot
+
+
 class HomeClearance:
     """Is a standing cylinder at least ``clearance`` from the arm and hand at home? MuJoCo C's
     exact geom distance (``mj_geomDistance``) between obstacle 0's cylinder, moved and sized to
@@ -364,18 +387,9 @@ class HomeClearance:
     joints at :func:`home_qpos`. On a copy of ``model`` (which is left as it is)."""
 
     def __init__(self, model: mujoco.MjModel, clearance: float):
-        self.m = copy.copy(model)
-        self.d = mujoco.MjData(self.m)
-        self.d.qpos[:7] = home_qpos(model)
+        self.cyl = obstacle_geoms(model, 0)[0]
+        self.m, self.d, self.robot = _at_home(model, self.cyl)
         self.clearance = float(clearance)
-        self.cyl = g = obstacle_geoms(model, 0)[0]
-        first_object = model.body("object").id
-        ct, ca = model.geom_contype, model.geom_conaffinity
-        self.robot = [  # those the obstacles collide with (the simulated arm's links do not)
-            r
-            for r in range(model.ngeom)
-            if 0 < model.geom_bodyid[r] < first_object and (ct[r] & ca[g] or ct[g] & ca[r])
-        ]
 
     def __call__(self, xy, radius: float, height: float) -> bool:
         m, d, g = self.m, self.d, self.cyl
@@ -431,7 +445,8 @@ def size_object(
 ) -> None:
     """One world's object slots (``size``, ``pos``, ``quat``, ``rbound``: that world's rows)
     sized and placed as ``spec``'s parts; the unused ones shrunk to 1 mm at the first part's
-    centre (inside it; ``spec`` None: every slot, at the body's origin). A spec with more parts of a kind than the model has slots is an error."""
+    centre (inside it; ``spec`` None: every slot, at the body's origin). A spec with more parts
+    of a kind than the model has slots is an error."""
     parts = [] if spec is None else spec.body_parts()
     counts = {} if spec is None else spec.slot_counts()
     short = {k: n for k, n in counts.items() if n > len(slots.get(k, []))}
@@ -548,32 +563,15 @@ class NeighbourClearance:
     :func:`home_qpos` (as :class:`HomeClearance` for an obstacle cylinder)."""
 
     def __init__(self, model: mujoco.MjModel, clearance: float):
-        self.m = copy.copy(model)
-        self.d = mujoco.MjData(self.m)
-        self.d.qpos[:7] = home_qpos(model)
-        self.clearance = float(clearance)
         self.nb = neighbour_bodies(model)[0]
-        first_object = model.body("object").id
         self.geoms = [g for ids in self.nb["slots"].values() for g in ids]
-        self.robot = [
-            r
-            for r in range(model.ngeom)
-            if 0 < model.geom_bodyid[r] < first_object and model.geom_contype[r] == 2
-        ]
+        self.m, self.d, self.robot = _at_home(model, self.geoms[0])
+        self.clearance = float(clearance)
 
     def __call__(self, spec: ObjectSpec, xy, yaw: float) -> bool:
         m, d, nb = self.m, self.d, self.nb
         size_object(spec, nb["slots"], m.geom_size, m.geom_pos, m.geom_quat, m.geom_rbound)
-        a = nb["qadr"]
-        d.qpos[a : a + 7] = [
-            xy[0],
-            xy[1],
-            TABLE_Z + spec.rest_height + 0.0005,
-            math.cos(yaw / 2),
-            0.0,
-            0.0,
-            math.sin(yaw / 2),
-        ]
+        d.qpos[nb["qadr"] : nb["qadr"] + 7] = resting_qpos(spec, xy, yaw)
         mujoco.mj_kinematics(m, d)
         c = self.clearance
         return all(
@@ -583,11 +581,12 @@ class NeighbourClearance:
 
 @dataclasses.dataclass
 class _NeighbourDraw:
-    """One world's neighbours as drawn: per active one its slot, object index, centre and yaw."""
+    """One world's neighbours as drawn: per active one its slot, object index, free joint and
+    yaw."""
 
     slot: list[int]
     index: list[int]
-    centre: list[np.ndarray]
+    qpos: list[np.ndarray]
     yaw: list[float]
     hidden: list[bool]
 
@@ -622,7 +621,7 @@ def _draw_neighbours(rng, c: Clutter, opts: WorldOptions, pool, specs, si, check
         placed.append((p, r_o))
         draw.slot.append(k)
         draw.index.append(ni)
-        draw.centre.append(np.array([p[0], p[1], TABLE_Z + spec.rest_height + 0.0005]))
+        draw.qpos.append(resting_qpos(spec, p, yaw))
         draw.yaw.append(yaw)
         draw.hidden.append(is_hidden)
     return draw
@@ -682,7 +681,6 @@ def sample_worlds(
     slots = object_slot_ids(model)
     mesh_gid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "object_mesh")
     has_mesh = mesh_gid >= 0
-    obj_geoms = [g for ids in slots.values() for g in ids] + ([mesh_gid] if has_mesh else [])
     obs_gid = [obstacle_geoms(model, k) for k in range(K)]
     home, near_home = None, None
     if opts.home_clearance >= 0:
@@ -712,10 +710,12 @@ def sample_worlds(
     hidden = np.zeros((n, len(nbs) if clutter else K), bool)
     est_t, true_t, est_o, true_o = [], [], [], []
 
-    def free_body(w, body, dof, slot_ids, spec, key, fr):
-        """World ``w``'s rows of a free body (its slots, mass properties, friction)."""
-        size_object(spec, slot_ids, geom_size[w], geom_pos[w], geom_quat[w], geom_rbound[w])
-        for g in (g for ids in slot_ids.values() for g in ids):
+    slot_rows = (geom_size, geom_pos, geom_quat, geom_rbound)
+
+    def free_body(w, body, dof, geoms, spec, key, fr):
+        """World ``w``'s rows of a free body: its geoms' friction (``geoms``: by kind), its
+        mass properties and constraint scaling."""
+        for g in (g for ids in geoms.values() for g in ids):
             geom_friction[w, g, 0] = fr
         mass, inertia, iquat, biw, diw = _free_body_rows(model, spec, const_cache, key)
         body_mass[w, body], body_inertia[w, body], body_iquat[w, body] = mass, inertia, iquat
@@ -730,21 +730,17 @@ def sample_worlds(
             raise ValueError(f"{spec.name}: a {spec.shape} object needs a model with part slots")
         x, y = rng.uniform(*opts.region_x), rng.uniform(*opts.region_y)
         yaw = rng.uniform(-math.pi, math.pi) if spec.shape != "cylinder" else 0.0
-        centre = np.array([x, y, TABLE_Z + spec.rest_height + 0.0005])
-        object_qpos[w] = [*centre, math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+        object_qpos[w] = resting_qpos(spec, (x, y), yaw)
+        centre = object_qpos[w, :3].copy()
         fr = spec.friction * rng.uniform(*opts.friction_scale)
         if has_mesh:
             if si not in mesh_cache:
                 mesh_cache[si] = _mesh_data(spec, model, mesh_gid)
             tri[w], convex_w, geom_rbound[w, mesh_gid] = mesh_cache[si]
             convex.append(convex_w)
-            for g in obj_geoms:
-                geom_friction[w, g, 0] = fr
-            mass, inertia, iquat, biw, diw = _free_body_rows(model, spec, const_cache, si)
-            body_mass[w, bid], body_inertia[w, bid], body_iquat[w, bid] = mass, inertia, iquat
-            body_invweight0[w, bid], dof_invweight0[w, obj_dof : obj_dof + 6] = biw, diw
         else:
-            free_body(w, bid, obj_dof, slots, spec, si, fr)
+            size_object(spec, slots, *(a[w] for a in slot_rows))
+        free_body(w, bid, obj_dof, {"mesh": [mesh_gid]} if has_mesh else slots, spec, si, fr)
         true_cov = spec.covariance(yaw)
         R_cal = random_rotation(rng, opts.calibration_deg)
         if clutter:
@@ -753,18 +749,18 @@ def sample_worlds(
             )
             obs_true_m, obs_true_c, obs_means, obs_covs = [], [], [], []
             for nb in nbs:  # the unused ones: weightless, shrunk, parked
-                size_object(
-                    None, nb["slots"], geom_size[w], geom_pos[w], geom_quat[w], geom_rbound[w]
-                )
+                size_object(None, nb["slots"], *(a[w] for a in slot_rows))
                 body_gravcomp[w, nb["body"]] = 1.0
-            for k, ni, c, yw, hid in zip(
-                draw.slot, draw.index, draw.centre, draw.yaw, draw.hidden, strict=True
+            for k, ni, q, yw, hid in zip(
+                draw.slot, draw.index, draw.qpos, draw.yaw, draw.hidden, strict=True
             ):
                 nb, nspec = nbs[k], specs[ni]
                 fr_n = nspec.friction * rng.uniform(*opts.friction_scale)
+                size_object(nspec, nb["slots"], *(a[w] for a in slot_rows))
                 free_body(w, nb["body"], nb["dofadr"], nb["slots"], nspec, ni, fr_n)
                 body_gravcomp[w, nb["body"]] = 0.0
-                nb_qpos[w, k] = [*c, math.cos(yw / 2), 0.0, 0.0, math.sin(yw / 2)]
+                nb_qpos[w, k] = q
+                c = q[:3]
                 nb_index[w, k] = ni
                 hidden[w, k] = hid
                 c_true = nspec.covariance(yw)
