@@ -21,6 +21,7 @@ from mujoco import rollout as mj_rollout
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from benchmarks.common import device_info, hardware_name, sim_versions  # noqa: E402
+from sim import newton  # noqa: E402
 from sim._mjx import mjx  # noqa: E402  (MJX without its Warp notice)
 from sim.config import object_slots  # noqa: E402
 from sim.episode import EpisodeConfig, EpisodeParams, Executor  # noqa: E402
@@ -81,6 +82,7 @@ def main(
     warp: tuple[int, ...] = (),
     objects: str = "stand-ins",
     clutter: str = "fixed",
+    mjx_newton: bool = False,
 ) -> None:
     """Args:
     batch: worlds stepped at once by MJX on the default device.
@@ -104,9 +106,14 @@ def main(
         paper's compounds), as ``sim.run_trials`` names them.
     clutter: their clutter (``WorldOptions.clutter``): 'fixed' obstacle cylinders (the model
         before free clutter), 'dense' or 'sparse' free neighbours.
+    mjx_newton: MJX's own elliptic Newton step (its constraint rows x rows matrix) instead of
+        ``sim.newton``'s per contact block (the before of that change).
     """
+    if mjx_newton:
+        newton.unregister()
     _SET.update(objects=objects, clutter=clutter)
     info = device_info()
+    info["newton"] = "mjx" if mjx_newton else "sim.newton"  # the elliptic Newton step used
     if json_path is None:
         backend = "gpu" if jax.default_backend() == "gpu" else "cpu"
         json_path = Path(f"benchmarks/results/sim_{backend}.json")

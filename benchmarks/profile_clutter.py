@@ -7,6 +7,7 @@ default device (each a vmapped scan of ``--steps`` steps from the resting worlds
 
 from __future__ import annotations
 
+import fcntl
 import json
 import math
 import sys
@@ -20,6 +21,7 @@ import tyro
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from sim import newton  # noqa: E402
 from sim._mjx import mjx  # noqa: E402
 from sim.config import object_slots  # noqa: E402
 from sim.models import arm_hand_model  # noqa: E402
@@ -35,6 +37,8 @@ def main(
     json_path: Path | None = None,
     max_contact_points: int | None = None,
     cone: str = "elliptic",
+    mjx_newton: bool = False,
+    lock: Path | None = None,
 ) -> None:
     """Args:
     clutter: ``WorldOptions.clutter`` ('fixed', 'dense', 'sparse').
@@ -45,7 +49,13 @@ def main(
     json_path: JSON output (default: print only).
     max_contact_points: MJX's contact slots (default: ``arm_hand_xml``'s, 72 for dense).
     cone: friction cone, 'elliptic' or 'pyramidal'.
+    mjx_newton: MJX's own elliptic Newton step (its rows x rows matrix) instead of
+        ``sim.newton``'s per contact block.
+    lock: a file locked around each timed run, so that several of these processes compile side
+        by side and time one at a time.
     """
+    if mjx_newton:
+        newton.unregister()
     specs = resolve_objects("table1")
     opts = WorldOptions(clutter=clutter, perception="exact")
     n_obs, n_nb = opts.model_counts()
@@ -93,18 +103,23 @@ def main(
     for name in parts:
         g = rollout(fns[name])
         t0 = time.perf_counter()
-        jax.block_until_ready(g(w))
+        g = g.lower(w).compile()
         compile_s = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        jax.block_until_ready(g(w))
-        dt = time.perf_counter() - t0
+        with open(lock or "/dev/null", "a") as held:
+            if lock is not None:
+                fcntl.flock(held, fcntl.LOCK_EX)
+            jax.block_until_ready(g(w))  # warm
+            t0 = time.perf_counter()
+            jax.block_until_ready(g(w))
+            dt = time.perf_counter() - t0
         rows.append(
             dict(part=name, steps_per_s=worlds * steps / dt, seconds=dt, compile_s=compile_s)
         )
-        print(clutter, rows[-1], flush=True)
+        print(clutter, cone, "mjx newton" if mjx_newton else "sim.newton", rows[-1], flush=True)
     doc = dict(
         clutter=clutter,
         cone=cone,
+        newton="mjx" if mjx_newton else "sim.newton",
         worlds=worlds,
         steps=steps,
         device=str(jax.devices()[0].device_kind),

@@ -22,6 +22,7 @@ if _sys.platform.startswith("linux") and not _os.environ.get("DISPLAY"):
     _os.environ.setdefault("MUJOCO_GL", "egl")
 
 from . import collide as _collide  # noqa: E402, F401  (MJX collides cylinders with boxes)
+from . import newton as _newton  # noqa: E402, F401  (MJX's elliptic Newton step, per contact block)
 from ._mjx import mjx as _mjx  # noqa: E402, F401  (first: MJX without its Warp notice, sim._mjx)
 from .config import TrialConfig as TrialConfig
 from .episode import EpisodeConfig as EpisodeConfig
