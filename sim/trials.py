@@ -22,7 +22,18 @@ from .rounds import BatchResult, run_batch
 from .tasks import transport_worlds
 from .world import sample_worlds
 
-__all__ = ["run_trials"]
+__all__ = ["run_trials", "batch_streams"]
+
+
+def batch_streams(seed: int, batch: int) -> tuple[np.random.Generator, jax.Array]:
+    """``(rng, key)``: the random streams of a run's ``batch``-th batch (counted over the whole
+    run): its worlds, camera noise and episode keys. The first batch's are the seed's own, so
+    a run in one batch is what it always was; each later batch has streams of its own, so that
+    runs that differ in rounds, retry or where a batch stopped early still draw the same
+    worlds, noise and keys, batch by batch, and pair trial by trial."""
+    if batch == 0:
+        return np.random.default_rng(seed), jax.random.key(seed)
+    return np.random.default_rng([seed, batch]), jax.random.fold_in(jax.random.key(seed), batch)
 
 
 def run_trials(
@@ -39,7 +50,9 @@ def run_trials(
     ``objects``: the paper's Table I names ('Nivea Shower gel' or 'nivea_shower_gel'; 'table1'
     for all 15; 'stand-ins' for the primitive set) and/or :class:`sim.ObjectSpec`. ``config``: the run's :class:`sim.TrialConfig` (default:
     the closed loop, one round). ``batch_size``: worlds per compiled batch (the last batch is
-    padded; default: all trials of one model at once). ``on_round``: a function called with a
+    padded; default: all trials of one model at once); each batch draws from streams of its own
+    (:func:`batch_streams`), so that two runs of one batch size pair trial by trial whatever
+    their rounds, but another batch size gives other worlds after the first batch. ``on_round``: a function called with a
     :class:`RoundView` after each round of each batch (the results are as without it)."""
     if not isinstance(trials_per_object, (int, np.integer)) or trials_per_object < 1:
         raise ValueError(f"trials_per_object must be a positive integer; got {trials_per_object!r}")
@@ -52,8 +65,6 @@ def run_trials(
     if on_round is not None and not callable(on_round):
         raise TypeError(f"on_round must be a function of a RoundView or None; got {on_round!r}")
     specs = resolve_objects(objects)
-    rng = np.random.default_rng(seed)
-    key = jax.random.key(seed)
     t0 = time.perf_counter()
     make = transport_worlds if cfg.task == "transport" else sample_worlds
     timings = dict(worlds=0.0, perception=0.0, execution=0.0)
@@ -71,10 +82,11 @@ def run_trials(
         for start in range(0, len(index), bs):
             chunk = index[start : start + bs]
             padded = np.concatenate([chunk, np.full(bs - len(chunk), chunk[0])])
+            rng, key = batch_streams(seed, len(batches))
             t_part = time.perf_counter()
             worlds = make(ex.model, specs, padded, rng, cfg.world)
             timings["worlds"] += time.perf_counter() - t_part
-            batch, key = run_batch(
+            batch, _ = run_batch(
                 ex,
                 worlds,
                 [specs[i] for i in padded],

@@ -618,6 +618,53 @@ def test_closed_loop_with_the_simulated_camera():
     assert d["total"]["not_perceived"] == sum(not t["perceived"] for t in d["trials"])
 
 
+class _SecondBatchSeen(Exception):
+    pass
+
+
+def test_a_later_batch_is_the_same_trials_whatever_the_rounds_before_it():
+    """``run_trials`` in batches (``sim.trials.batch_streams``): a run of two rounds, whose
+    first batch goes a second round (no grip torque: nothing is lifted), and a run of one round
+    give the second batch the same worlds, the same camera noise (the planner's scene) and the
+    same first-round outcome: the blind grasp and the closed loop pair trial by trial. (When
+    the batches shared one stream, the second round's draws moved every later batch's.)"""
+    weak = P.replace(**{"grip.torque": 0.0})
+    seen = {}
+
+    def second_batch(label):
+        def f(view):
+            if view.trial[0] >= BATCH:  # the second batch's first round: enough
+                seen[label] = view
+                raise _SecondBatchSeen
+            if label == "two rounds" and view.round == 1:
+                seen["first batch, second round"] = True
+
+        return f
+
+    for label, rounds in (("one round", 1), ("two rounds", 2)):
+        with pytest.raises(_SecondBatchSeen):
+            sim.run_trials(
+                "Water bottle",
+                2 * BATCH,
+                seed=2,
+                batch_size=BATCH,
+                config=_config(params=weak, rounds=rounds),
+                on_round=second_batch(label),
+            )
+    assert seen.get("first batch, second round"), "the first batch did not go a second round"
+    a, b = seen["one round"], seen["two rounds"]
+    np.testing.assert_array_equal(a.trial, b.trial)
+    for name in ("object_qpos", "mocap_pos", "hidden"):
+        np.testing.assert_array_equal(getattr(a.worlds, name), getattr(b.worlds, name), name)
+    for part in ("target", "obstacles"):
+        np.testing.assert_array_equal(
+            getattr(a.worlds.scene, part).mean, getattr(b.worlds.scene, part).mean, part
+        )
+    np.testing.assert_array_equal(a.perceived, b.perceived)
+    for name in ("attempts", "collisions", "object_qpos", "grasp_position"):
+        np.testing.assert_array_equal(getattr(a.outcome, name), getattr(b.outcome, name), name)
+
+
 def test_expected_contacts_are_the_targets_footprint():
     """A contact counts as the target's exactly inside its 2-sigma footprint + margin (a circle
     of the horizontal stds' mean) and below its 2-sigma top + margin; hand-computed points."""
