@@ -1,7 +1,7 @@
 #!/bin/bash
 # One device call (see ../shared/GPU.md): mjx.step of the paper's objects with 'fixed' and
-# 'dense' clutter, MJX's elliptic Newton step against sim.newton's (and pyramidal cones), five
-# processes compiling side by side and timed one at a time; then Table I dense 15 x TRIALS
+# 'dense' clutter (CLUTTER), MJX's elliptic Newton step against sim.newton's, the processes
+# compiling side by side and timed one at a time; then Table I dense 15 x TRIALS
 # (RUN=main: the closed loop; RUN=blind: --params.no-retry --rounds 1) with the time left.
 set -u
 pip install -q --no-deps --target /tmp/pk .gpu-wheels/*.whl 2>&1 | tail -2
@@ -10,12 +10,13 @@ nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee $OUT/
 start=$(date +%s)
 if [ "${PROFILE:-1}" = 1 ]; then
   p="python benchmarks/profile_clutter.py --worlds ${WORLDS:-1024} --steps 20 --parts step --lock /tmp/gpu.lock"
-  $p --clutter fixed --json-path $OUT/prof_fixed.json > $OUT/prof_fixed.log 2>&1 &
-  $p --clutter fixed --mjx-newton --json-path $OUT/prof_fixed_mjx.json > $OUT/prof_fixed_mjx.log 2>&1 &
-  $p --clutter dense --json-path $OUT/prof_dense.json > $OUT/prof_dense.log 2>&1 &
-  $p --clutter dense --mjx-newton --json-path $OUT/prof_dense_mjx.json > $OUT/prof_dense_mjx.log 2>&1 &
-  $p --clutter dense --cone pyramidal --json-path $OUT/prof_dense_pyr.json > $OUT/prof_dense_pyr.log 2>&1 &
-  timeout ${TP:-300} bash -c wait
+  for c in ${CLUTTER:-fixed dense}; do
+    $p --clutter $c --json-path $OUT/prof_$c.json > $OUT/prof_$c.log 2>&1 &
+    $p --clutter $c --mjx-newton --json-path $OUT/prof_${c}_mjx.json > $OUT/prof_${c}_mjx.log 2>&1 &
+  done
+  # wait for the profiles, at most TP seconds (a plain `wait` has no limit)
+  while [ $(( $(date +%s) - start )) -lt ${TP:-300} ] && [ -n "$(jobs -rp)" ]; do sleep 2; done
+  for pid in $(jobs -rp); do kill $pid && echo "profile $pid stopped at ${TP:-300} s"; done
   grep -h "steps_per_s" $OUT/prof_*.log
   echo "profile took $(( $(date +%s) - start )) s"
 fi
