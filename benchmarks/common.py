@@ -8,6 +8,12 @@ import platform
 
 import jax
 
+TABLE1_BATCH = 750
+"""Table I's worlds per compiled batch (``table1.py --batch-size``, ``diagnose.py --like-table1``):
+15 x 100 among free neighbours perceived at once ran out of memory on an 80 GB H100 (a 43 GiB
+buffer of the ray cast). Each batch draws from streams of its own (``sim.trials.batch_streams``):
+another batch size gives other worlds after the first batch."""
+
 
 def cpu_facts(cpuinfo: str) -> dict:
     """Model name, family / model numbers and the widest vector instructions of the first CPU in

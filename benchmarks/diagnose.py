@@ -37,6 +37,7 @@ import sim
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script: benchmarks.*
 from benchmarks.common import (  # noqa: E402
+    TABLE1_BATCH,
     apply_params,
     parse_exec_params,
     resolve_objects_or_exit,
@@ -86,6 +87,10 @@ class Args:
     --params.grip.hold-step-factor 1`` runs it; ``table1.py``'s default hold in 1/120 s steps can end a
     trial otherwise (8 of the H100's 1500 worlds of seed 0 were lifted by one hold only; a
     first round is the same up to the end of its lift)."""
+    clutter: str = "dense"
+    """The target's surroundings (``sim.world.WorldOptions.clutter``), as ``table1.py
+    --world.clutter``: free neighbours ('dense', Table I's, or 'sparse') or 'fixed' obstacle
+    cylinders."""
     p_hidden: float = 0.5
     """Probability of an occluded obstacle right behind the target
     (``sim.world.WorldOptions.p_hidden``; 1: every world), as ``table1.py --world.p-hidden``."""
@@ -244,20 +249,22 @@ def diagnose(args: Args) -> None:
         _like_table1(args, specs)
         return
     rounds = 1 if args.rounds is None else args.rounds
-    wopts = WorldOptions(perception="tof", p_hidden=args.p_hidden)
+    wopts = WorldOptions(perception="tof", clutter=args.clutter, p_hidden=args.p_hidden)
     config = EpisodeConfig(record=True)
     for spec in specs:
         # each object's worlds from its own stream: the same whichever objects are listed
         rng = np.random.default_rng([args.seed, zlib.crc32(spec.name.encode())])
         key = jax.random.key(rng.integers(2**31))
-        ex = executor_for(spec, config, "auto", wopts.num_obstacles)
+        ex = executor_for(spec, config, "auto", *wopts.model_counts())
         reach = _reach(ex)  # once per executor: a jit per world would trace again
         index = np.zeros(args.trials, int)
         worlds = sample_worlds(ex.model, [spec], index, rng, wopts)
         pending, out = np.ones(args.trials, bool), None
         for r in range(rounds):
             if r > 0:  # the failed trials again from where their object ended up
-                worlds = next_round_worlds(worlds, out.object_qpos, [spec] * args.trials, wopts)
+                worlds = next_round_worlds(
+                    worlds, out.object_qpos, [spec] * args.trials, wopts, out.neighbour_qpos
+                )
                 key = jax.random.fold_in(key, r)
             view = _round(spec, ex, params, worlds, rng, key, pending, r, out)
             success = _explain(args, view, reach, pending)
@@ -269,7 +276,7 @@ def diagnose(args: Args) -> None:
 
 def _like_table1(args: Args, specs) -> None:
     """``--like-table1``: ``sim.run_trials`` of all 15 objects as ``table1.py --trials --seed
-    --world.p-hidden --param`` runs them (its other options at their defaults; ``--rounds``, default
+    --world.p-hidden --world.clutter --param`` runs them (its other options at their defaults, its batches; ``--rounds``, default
     2, as its ``--rounds``), recorded, each round of the listed objects' trials explained as it
     ends (``run_trials(on_round=)``); then the run's lifted trials as the JSON's
     ``per_trial.success`` string, to check them against a Table I JSON of the same options."""
@@ -293,12 +300,13 @@ def _like_table1(args: Args, specs) -> None:
         args.trials,
         seed=args.seed,
         config=sim.TrialConfig(
-            world=WorldOptions(perception="tof", p_hidden=args.p_hidden),
+            world=WorldOptions(perception="tof", clutter=args.clutter, p_hidden=args.p_hidden),
             episode=EpisodeConfig(record=True),
             params=parse_params(args.param),
             rounds=2 if args.rounds is None else args.rounds,
         ),
         on_round=explain,
+        batch_size=TABLE1_BATCH,
     )
     t = res.totals()
     print(

@@ -40,6 +40,7 @@ if __name__ == "__main__":  # --device before JAX starts; benchmarks.* importabl
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import sim  # noqa: E402
+from benchmarks.common import TABLE1_BATCH  # noqa: E402
 from sim.config import TrialConfig  # noqa: E402
 from sim.episode import EpisodeParams, GripParams  # noqa: E402
 from sim.paper_objects import PAPER_OBJECTS  # noqa: E402
@@ -265,12 +266,14 @@ def _contact_line(runs: dict[str, dict]) -> str:
 
 
 def table1_config() -> TrialConfig:
-    """Table I's run: the closed loop (simulated SR4000 -> perceive_frames -> plan -> MJX), two
-    rounds, the hold after the lift in 1/120 s steps (adopted by
-    ``benchmarks/results/preregistration_gpu_hold120.md``; ``--params.grip.hold-step-factor 1``:
-    the 240 Hz hold of the runs before 2026-12-22)."""
+    """Table I's run: the closed loop (simulated SR4000 -> perceive_frames -> plan -> MJX) among
+    free neighbours (the 'dense' preset: 2-3 other objects of the set 0.5-3 cm off the target and
+    maybe one hidden behind it, which the hand can push over; ``--world.clutter fixed``: the
+    static obstacle cylinders of the runs before 2026-12-23), two rounds, the hold after the
+    lift in 1/120 s steps (adopted by ``benchmarks/results/preregistration_gpu_hold120.md``;
+    ``--params.grip.hold-step-factor 1``: the 240 Hz hold of the runs before 2026-12-22)."""
     return TrialConfig(
-        world=WorldOptions(perception="tof"),
+        world=WorldOptions(perception="tof", clutter="dense"),
         rounds=2,
         params=EpisodeParams(grip=GripParams(hold_step_factor=2)),
     )
@@ -379,7 +382,7 @@ def main(
     compare: tuple[str, ...] = (),
     objects: tuple[str, ...] = (),
     param: tuple[str, ...] = (),
-    batch_size: int | None = None,
+    batch_size: int | None = TABLE1_BATCH,
 ) -> None:
     """Run Table I in simulation and write its JSON, markdown and plot.
 
@@ -407,7 +410,8 @@ def main(
             ``benchmarks.common.param_paths``), ``control.NAME=NUMBER`` for
             :meth:`sim.control.ControlParams.create` or ``cost.NAME=NUMBER`` for the planner's
             :meth:`gaussgrasp.cost.CostParams.create`, e.g. ``--param cost.obstacle_weight=3``.
-        batch_size: worlds per compiled batch (default: all trials of the run at once).
+        batch_size: worlds per compiled batch (``benchmarks.common.TABLE1_BATCH``; None: all at
+            once); runs of one batch size draw the same worlds.
     """
     import jax
     import mujoco
@@ -560,6 +564,11 @@ def _write(json_path: Path, runs, base: TrialConfig, overrides, trials, seed, fa
             else ""
         )
         + ("later rounds remembering the felt contacts, " if base.remember_contacts else "")
+        + (
+            f"clutter '{world.clutter}', "
+            if world.clutter != "fixed"
+            else "fixed obstacle cylinders, "
+        )
         + f"the hold in steps of {hold}/240 s, "
         + f"{doc['date']}, jax {facts['jax']}, mujoco {facts['mujoco']}; wall time "
         f"{facts['wall_time_s']:.0f} s, compile included. "

@@ -99,8 +99,9 @@ class WorldOptions:
 
     clutter: str = "fixed"
     """'fixed' (static obstacle cylinders, ``num_obstacles`` and ``max_visible``), or 'dense' or
-    'sparse' (free neighbours, :data:`CLUTTER`: about 14 times the MJX cost per step of the
-    paper's objects among fixed obstacles, so not yet the default)."""
+    'sparse' (free neighbours, :data:`CLUTTER`; Table I's run, ``benchmarks/table1.py``, is
+    'dense'). Free neighbours cost MJX about twice the fixed obstacles' per step (one H100,
+    with :mod:`sim.newton`); 'fixed' stays the default here for the CPU's sake."""
     num_visible: tuple[int, int] | None = None
     """Free neighbours: the visible ones' count range, instead of the preset's."""
     spacing: tuple[float, float] | None = None
