@@ -191,7 +191,7 @@ _NOT_YET_LIFTED = {"Paper cup"}
 def test_every_paper_object_is_lifted_knowing_it_exactly():
     """Each of Table I's 15 objects, two worlds each, no obstacles, the exact Gaussian (the
     demo's program: after it in this file, nothing compiles again): each is lifted in at least
-    one of its worlds, but the paper cup, which is not yet."""
+    one of its worlds, but the paper cup, which is not yet; mostly at the first attempt."""
     import sim
     from sim.episode import EpisodeConfig
     from sim.world import WorldOptions
@@ -203,3 +203,8 @@ def test_every_paper_object_is_lifted_knowing_it_exactly():
     for name, ok in zip(res.object, res.success, strict=True):
         lifted[name] |= bool(ok)
     assert {name for name, ok in lifted.items() if not ok} == _NOT_YET_LIFTED, res.failure_reasons()
+    # the exact Gaussian seldom misleads the first attempt (a box's corners are not in it: a
+    # finger may graze one and re-plan), and a lifted object is 10 cm up after the hold (a
+    # heavy can slides down in the hand a little)
+    assert np.mean(res.attempts == 1) >= 0.8, res.attempts
+    assert np.all(res.final_height[res.success] > 0.07), res.final_height[res.success]

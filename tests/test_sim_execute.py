@@ -1,8 +1,8 @@
-"""Grasp execution in MJX (sim.episode, sim.run_trials): exact knowledge grasps every Table I
-object, a planted obstacle is felt by the finger that hits it and only then and the retry
-succeeds, a stalled transit (or one that turns away from the grasp) goes on in joint space (one
-stalled at the pre-grasp pose goes on to the approach), and
-long random batches stay finite.
+"""Grasp execution in MJX (sim.episode, sim.run_trials): a planted obstacle is felt by the finger
+that hits it and only then and the retry succeeds, a stalled transit (or one that turns away from
+the grasp) goes on in joint space (one stalled at the pre-grasp pose goes on to the approach),
+batches pair trial by trial whatever their rounds, and long random batches stay finite (exact
+knowledge grasping every Table I object: tests/test_demo.py, on the demo's program).
 
 CPU-sized: every test uses the same compiled program (retry and every number are its
 arguments) and batches of 4."""
@@ -44,27 +44,6 @@ BATCH = 4
 def _config(world: WorldOptions | None = None, **changes) -> sim.TrialConfig:
     """The tests' run: ``CFG``'s episode, the closed loop unless ``world`` says otherwise."""
     return sim.TrialConfig(world=world or WorldOptions(perception="tof"), episode=CFG, **changes)
-
-
-def test_exact_knowledge_grasps_every_table_i_object():
-    res = sim.run_trials(
-        "table1",
-        1,
-        seed=0,
-        batch_size=BATCH,
-        config=_config(WorldOptions(perception="exact", p_hidden=0.0, max_visible=0)),
-    )
-    assert len(res) == 15
-    failed = [o for o, s in zip(res.object, res.success, strict=True) if not s]
-    # NOT the issue's target of all 15: the Iced Tea box (9.5 cm wide, turned at random) is
-    # grasped in about 3 of 4 trials with exact knowledge: a finger grazes a corner, which its
-    # Gaussian does not show, and the box tips over (see the issue 4 note)
-    assert len(failed) <= 1, f"not lifted: {failed}"
-    # a box's corners are not in its Gaussian: a finger may graze one and re-plan
-    assert np.mean(res.attempts == 1) >= 0.8
-    # lifted 10 cm, held: a heavy can slides down in the hand a little (the Coffee can, 1 s
-    # hold: 8.2 cm with the balanced pinch, 9.2 with the old one; 7.4-8.4 after a 10 s hold)
-    assert np.all(res.final_height[res.success] > 0.07)
 
 
 @pytest.mark.parametrize("cone", ["elliptic", "pyramidal"])

@@ -1,0 +1,80 @@
+"""A free neighbour in an MJX episode (issue 36): planted in finger1's way where the planner
+does not expect it, it is pushed out of place by the blind grasp and left in place by the torque-sensed
+retry, which backs off when finger1 feels it.
+
+CPU-sized: one compiled program (the target and one neighbour slot), two noise draws."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import sim  # noqa: F401  (registers sim.collide and sim.newton)
+from sim.clutter import MOVED_M, disturbance
+from sim.config import executor_for
+from sim.episode import EpisodeConfig, EpisodeParams
+from sim.objects import resolve_objects
+from sim.world import WorldOptions, sample_worlds
+
+CFG = EpisodeConfig(max_attempts=3, attempt_time=4.5, hold_time=1.0)
+# the paper's rule (every felt contact is an obstacle): the default rule takes a contact within
+# 8 cm of the target's footprint for the target's (ContactRules.target_margin), and this
+# neighbour stands closer than that
+PAPER_RULE = EpisodeParams().replace(**{"contact.expected_contacts": False})
+# one neighbour slot: the hidden one (p_hidden 1), no visible ones
+OPTS = WorldOptions(clutter="dense", num_visible=(0, 0), p_hidden=1.0, perception="exact")
+DRAWS = 2
+
+
+@pytest.fixture(scope="module")
+def planted():
+    """The Can of Peas and a Peppermint Tea box (16 cm tall, 100 g): first where
+    ``sample_worlds`` put the box (behind the can; the exact scene tells the planner so), to find
+    where finger1's tip ends up, then the box moved 1 cm beyond that tip, away from the can,
+    while the planner still believes it behind the can."""
+    specs = resolve_objects(["Can of Peas", "Peppermint Tea box"])
+    ex = executor_for(specs, CFG, "auto", *OPTS.model_counts())
+    w = sample_worlds(ex.model, specs, np.zeros(1, int), np.random.default_rng(0), OPTS)
+    assert int(w.neighbour_index[0, 0]) == 1  # the tea box
+    w = jax.tree.map(lambda x: jnp.repeat(x, DRAWS, axis=0), w)
+    key = jax.random.key(0)
+    clear = jax.device_get(ex(w, PAPER_RULE.replace(retry=False), key))
+    pos, R = np.asarray(clear.grasp_position)[0, 0], np.asarray(clear.grasp_rotation)[0, 0]
+    tip = pos + R @ np.asarray(ex.rig.hand.points[8])  # finger1's tip at the grasp pose
+    centre = np.asarray(w.object_qpos)[0, :3]
+    away = (tip[:2] - centre[:2]) / np.linalg.norm(tip[:2] - centre[:2])
+    q = np.asarray(w.neighbour_qpos).copy()
+    q[:, 0, :2] = tip[:2] + 0.01 * away
+    planted = dataclasses.replace(w, neighbour_qpos=jnp.asarray(q))
+    run = lambda params: jax.device_get(ex(planted, params, key))  # noqa: E731
+    return clear, q, run
+
+
+def _moved(start, out):
+    return disturbance(start, np.asarray(out.neighbour_qpos), np.ones((DRAWS, 1), bool))
+
+
+def test_the_blind_push_moves_the_neighbour_and_the_retry_leaves_it(planted):
+    clear, start, run = planted
+    # behind the can the box is out of the fingers' way (the hand brushes it, 2.4 N, unfelt)
+    assert np.all(clear.success) and np.all(clear.collisions == 0)
+
+    blind = run(PAPER_RULE.replace(retry=False))
+    d_blind = _moved(start, blind)
+    # finger1 felt it, the blind hand pressed on and shoved the box over 2 cm
+    assert np.all(np.asarray(blind.finger_collisions)[:, 1] >= 1), blind.finger_collisions
+    assert np.all(blind.attempts == 1)
+    assert np.all(d_blind["moved"][:, 0]), d_blind["displacement"]
+    assert np.all(np.asarray(blind.neighbour_peak_force)[:, 0] > 1.0)
+
+    retry = run(PAPER_RULE)
+    d_retry = _moved(start, retry)
+    # the same touch felt, the hand backed off and re-planned: the box stays in place
+    assert np.all(np.asarray(retry.finger_collisions)[:, 1] >= 1), retry.finger_collisions
+    assert np.all(retry.attempts >= 2), retry.attempts
+    assert not np.any(d_retry["moved"] | d_retry["toppled"]), d_retry["displacement"]
+    assert np.all(d_retry["displacement"] < d_blind["displacement"] - 0.01)
+    assert np.all(d_retry["displacement"][:, 0] < MOVED_M)
+    assert np.all(retry.success), retry.success
