@@ -281,7 +281,7 @@ def _measure_warp(model, ex, n, steps, finals, rows, c_rate, info):
     def rollout_one(w, c):
         m = mxw.tree_replace({name: getattr(w, name) for name in MODEL_FIELDS})
         qpos = d0.qpos.at[:7].set(jnp.asarray(ex.rig.q_home))
-        qpos = qpos.at[ex.obj_qadr : ex.obj_qadr + 7].set(w.object_qpos)
+        qpos = qpos.at[ex.rig.obj_qadr : ex.rig.obj_qadr + 7].set(w.object_qpos)
         for k, a in enumerate(ex.rig.neighbour_qadr):
             qpos = qpos.at[a : a + 7].set(w.neighbour_qpos[k])
         d = d0.replace(qpos=qpos, mocap_pos=w.mocap_pos, ctrl=c)
