@@ -10,9 +10,10 @@ import jax
 
 TABLE1_BATCH = 750
 """Table I's worlds per compiled batch (``table1.py --batch-size``, ``diagnose.py --like-table1``):
-15 x 100 among free neighbours perceived at once ran out of memory on an 80 GB H100 (a 43 GiB
-buffer of the ray cast). Each batch draws from streams of its own (``sim.trials.batch_streams``):
-another batch size gives other worlds after the first batch."""
+the pre-registered runs of 2026-12-23 ran in batches of 750 on an 80 GB H100 (15 x 100 at once ran
+out of memory in the perception, which is now chunked, ``sim.camera.PERCEIVE_CHUNK``; the
+execution of 1500 at once is not yet tried). Each batch draws from streams of its own
+(``sim.trials.batch_streams``): another batch size gives other worlds after the first batch."""
 
 
 def cpu_facts(cpuinfo: str) -> dict:

@@ -169,6 +169,16 @@ def _batched(max_objects: int, num_hypotheses: int):
     return jax.jit(jax.vmap(one, in_axes=(0, 0) + (None,) * 11))
 
 
+def _frame_keys(key: jax.Array, n: int) -> jax.Array:
+    """``n`` RANSAC keys: ``key`` split, or ``key`` itself where it already holds one per frame."""
+    typed = jax.dtypes.issubdtype(key.dtype, jax.dtypes.prng_key)
+    if key.ndim == (0 if typed else 1):
+        return jax.random.split(key, n)
+    if key.ndim != (1 if typed else 2) or key.shape[0] != n:
+        raise ValueError(f"key must be one PRNG key or one per frame ({n}); got shape {key.shape}")
+    return key
+
+
 def perceive_frames(
     frames: Any,
     key: Any = None,
@@ -190,7 +200,9 @@ def perceive_frames(
 
     Frames are in their camera frames (non-finite where invalid); options as in
     :func:`gaussgrasp.perceive` (with ``up`` the normal points along it, else toward the sensor).
-    ``key``: a PRNG key for RANSAC (default ``PRNGKey(0)``), split per frame. The input may be a
+    ``key``: a PRNG key for RANSAC (default ``PRNGKey(0)``), split per frame, or one key per
+    frame (``(B,)`` keys, as ``jax.random.split(key, B)`` gives them: frames perceived in parts
+    then get what they would get together). The input may be a
     device array (a simulated batch); the result stays on the device. ``flying_jump`` (metres;
     0: off) drops the flying pixels of a time-of-flight camera first (:func:`flying_pixels`).
     """
@@ -231,8 +243,7 @@ def perceive_frames(
     single = arr.ndim == 3
     arr = arr[None] if single else arr
     up_vec, toward, cos_tilt, hr = plane_priors(up, max_plane_tilt_deg, plane_height_range)
-    key = jax.random.PRNGKey(0) if key is None else key
-    keys = jax.random.split(key, arr.shape[0])
+    keys = _frame_keys(jax.random.PRNGKey(0) if key is None else key, arr.shape[0])
     f32 = np.float32
     scalars = (
         f32(plane_threshold),

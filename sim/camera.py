@@ -395,18 +395,56 @@ def perceive_worlds(
     n = worlds.object_qpos.shape[0]
     T_true, T_nom = camera_poses(n, rng, opts.calibration_deg)
     slots = worlds.scene.obstacle_mask.shape[-1]
-    return _perceive_jit(
-        world_geometry(model, worlds),
-        jnp.asarray(T_true, jnp.float32),
-        jnp.asarray(T_nom, jnp.float32),
-        worlds.object_qpos[:, :3],
-        jnp.asarray(tof.geom_brightness(model), jnp.float32),
-        key,
-        _traced_options(opts),
-        (opts.plane_threshold, opts.cluster_tolerance, opts.min_points, opts.flying_jump),
-        slots,
-        tuple(float(v) for v in T_nom[2, :3]),  # world z in the believed camera frame
+    k_noise, k_ransac = jax.random.split(key)
+    per_world = dict(
+        geometry=world_geometry(model, worlds),
+        T_true=jnp.asarray(T_true, jnp.float32),
+        target_true=jnp.asarray(worlds.object_qpos)[:, :3],
+        noise_keys=jax.random.split(k_noise, n),
+        ransac_keys=jax.random.split(k_ransac, n),
     )
+
+    def run(a):
+        return _perceive_jit(
+            a["geometry"],
+            a["T_true"],
+            jnp.asarray(T_nom, jnp.float32),
+            a["target_true"],
+            jnp.asarray(tof.geom_brightness(model), jnp.float32),
+            a["noise_keys"],
+            a["ransac_keys"],
+            _traced_options(opts),
+            (opts.plane_threshold, opts.cluster_tolerance, opts.min_points, opts.flying_jump),
+            slots,
+            tuple(float(v) for v in T_nom[2, :3]),  # world z in the believed camera frame
+        )
+
+    if n <= PERCEIVE_CHUNK:
+        return run(per_world)
+    parts = []
+    for start in range(0, n, PERCEIVE_CHUNK):  # the last chunk padded with its last world
+        take = np.minimum(np.arange(start, start + PERCEIVE_CHUNK), n - 1)
+        parts.append(run(_chunk(per_world, take)))
+    return jax.tree.map(lambda *xs: jnp.concatenate(xs)[:n], *parts)
+
+
+PERCEIVE_CHUNK = 256
+"""Worlds perceived by one compiled call: more go in chunks of this many, each world as it would
+be in one call (its own noise and RANSAC keys). The ray cast holds about 30 MB a world among
+dense free neighbours: 1500 worlds at once asked an 80 GB H100 for a 43 GiB buffer."""
+
+_SHARED = ("table_centre", "table_half", "geom_ids", "target_ids")
+"""``WorldGeometry``'s fields without a world axis."""
+
+
+def _chunk(per_world: dict, take: np.ndarray) -> dict:
+    """The worlds ``take`` of :func:`perceive_worlds`' per-world inputs."""
+    g = per_world["geometry"]
+    fields = {
+        f.name: getattr(g, f.name)[take] for f in dataclasses.fields(g) if f.name not in _SHARED
+    }
+    out = {k: v[take] for k, v in per_world.items() if k != "geometry"}
+    return dict(out, geometry=dataclasses.replace(g, **fields))
 
 
 _SWITCHES = ("view_correction", "support", "front_strip", "level", "table_edge", "top_depth")
@@ -424,11 +462,31 @@ def _traced_options(opts: CameraOptions) -> dict:
 
 @functools.partial(jax.jit, static_argnames=("clustering", "slots", "up_cam"))
 def _perceive_jit(
-    geometry, T_true, T_nom, target_true, brightness, key, opts, clustering, slots, up_cam
+    geometry,
+    T_true,
+    T_nom,
+    target_true,
+    brightness,
+    noise_keys,
+    ransac_keys,
+    opts,
+    clustering,
+    slots,
+    up_cam,
 ):
     with jax.numpy_rank_promotion("allow"):
         return _perceive(
-            geometry, T_true, T_nom, target_true, brightness, key, opts, clustering, slots, up_cam
+            geometry,
+            T_true,
+            T_nom,
+            target_true,
+            brightness,
+            noise_keys,
+            ransac_keys,
+            opts,
+            clustering,
+            slots,
+            up_cam,
         )
 
 
@@ -438,19 +496,30 @@ footprint, :func:`gaussgrasp.single_view.standing_extent`)."""
 
 
 def _perceive(
-    geometry, T_true, T_nom, target_true, brightness, key, opts, clustering, slots, up_cam
+    geometry,
+    T_true,
+    T_nom,
+    target_true,
+    brightness,
+    noise_keys,
+    ransac_keys,
+    opts,
+    clustering,
+    slots,
+    up_cam,
 ):
-    """``opts``: :func:`_traced_options`' dict (traced); ``clustering``: ``(plane_threshold,
-    cluster_tolerance, min_points, flying_jump)`` (static)."""
+    """``noise_keys``, ``ransac_keys``: one key per world; ``opts``: :func:`_traced_options`'
+    dict (traced); ``clustering``: ``(plane_threshold, cluster_tolerance, min_points,
+    flying_jump)`` (static)."""
     plane_threshold, cluster_tolerance, min_points, flying_jump = clustering
     noise = tof.ToFNoise(*opts["noise"])
     dist, gid = cast_worlds(geometry, T_true)
-    k_noise, k_ransac = jax.random.split(key)
-    keys = jax.random.split(k_noise, dist.shape[0])
-    clouds = jax.vmap(lambda k, d, g: tof.apply_noise(k, d, g, brightness, noise))(keys, dist, gid)
+    clouds = jax.vmap(lambda k, d, g: tof.apply_noise(k, d, g, brightness, noise))(
+        noise_keys, dist, gid
+    )
     per = gg.perceive_frames(
         clouds,
-        k_ransac,
+        ransac_keys,
         up=up_cam,
         plane_threshold=plane_threshold,
         cluster_tolerance=cluster_tolerance,

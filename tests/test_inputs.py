@@ -129,6 +129,15 @@ def test_perceive_options_are_checked_before_anything_runs(kw, match):
         gg.perceive(np.zeros((10, 3)), **kw)
 
 
+def test_frame_keys_one_per_frame_or_one_to_split():
+    """``perceive_frames``' key: one key (split per frame) or exactly one per frame; a batch of
+    another length is named before anything runs."""
+    frames = np.zeros((3, 8, 8, 3))
+    for bad in (jax.random.split(jax.random.key(0), 2), jax.random.split(jax.random.PRNGKey(0), 4)):
+        with pytest.raises(ValueError, match=r"key must be one PRNG key or one per frame \(3\)"):
+            gg.perceive_frames(frames, key=bad)
+
+
 def _table_frame(h=60, w=80):
     """An organized frame in its camera frame: a table 1 m ahead, a box 8 cm proud of it."""
     v, u = np.mgrid[0:h, 0:w]

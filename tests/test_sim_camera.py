@@ -95,6 +95,20 @@ def test_perceive_worlds_finds_the_targets(setup):
     assert err1.mean() < 0.7 * err0.mean(), (err0, err1)
 
 
+def test_worlds_perceived_in_chunks_are_perceived_as_together(setup, monkeypatch):
+    """``perceive_worlds`` of more worlds than ``PERCEIVE_CHUNK`` (8 in chunks of 5, the last
+    padded): every world's scene, found flag and frame as in one call of all 8 (each world
+    keeps its own noise and RANSAC keys)."""
+    model, specs, worlds, _ = setup
+    whole = camera.perceive_worlds(model, worlds, jax.random.key(4), np.random.default_rng(5))
+    monkeypatch.setattr(camera, "PERCEIVE_CHUNK", 5)
+    parts = camera.perceive_worlds(model, worlds, jax.random.key(4), np.random.default_rng(5))
+    for a, b in zip(jax.tree.leaves(whole), jax.tree.leaves(parts), strict=True):
+        assert a.shape == b.shape and a.shape[0] == 8
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
+    assert np.asarray(whole[1]).sum() >= 7  # the targets were found: not a vacuous match
+
+
 def test_a_cluster_taken_for_an_unseen_target_is_the_wrong_object(setup):
     """``extra['target_pixels']`` (the chosen cluster's pixels that truly saw the target) against
     MuJoCo C's ``mj_multiRay`` geom ids from the same camera poses; then the same world with its
