@@ -40,19 +40,21 @@ def main(
     mjx_newton: bool = False,
     lock: Path | None = None,
 ) -> None:
-    """Args:
-    clutter: ``WorldOptions.clutter`` ('fixed', 'dense', 'sparse').
-    worlds: worlds stepped at once.
-    steps: steps per rollout.
-    parts: what to time: 'step' (``mjx.step``), 'no contacts' (``mjx.step`` with contacts
-        disabled: the dynamics and an empty solver), 'collision' (``mjx.collision`` alone).
-    json_path: JSON output (default: print only).
-    max_contact_points: MJX's contact slots (default: ``arm_hand_xml``'s, 72 for dense).
-    cone: friction cone, 'elliptic' or 'pyramidal'.
-    mjx_newton: MJX's own elliptic Newton step (its rows x rows matrix) instead of
-        ``sim.newton``'s per contact block.
-    lock: a file locked around each timed run, so that several of these processes compile side
-        by side and time one at a time.
+    """Time MJX's step (or its parts) on the paper's objects among fixed or free clutter.
+
+    Args:
+        clutter: ``WorldOptions.clutter`` ('fixed', 'dense', 'sparse').
+        worlds: worlds stepped at once.
+        steps: steps per rollout.
+        parts: what to time: 'step' (``mjx.step``), 'no contacts' (``mjx.step`` with contacts
+            disabled: the dynamics and an empty solver), 'collision' (``mjx.collision`` alone).
+        json_path: JSON output (default: print only).
+        max_contact_points: MJX's contact slots (default: ``arm_hand_xml``'s, 72 for dense).
+        cone: friction cone, 'elliptic' or 'pyramidal'.
+        mjx_newton: MJX's own elliptic Newton step (its rows x rows matrix) instead of
+            ``sim.newton``'s per contact block.
+        lock: a file locked around each timed run, so that several of these processes compile side
+            by side and time one at a time.
     """
     if mjx_newton:
         newton.unregister()
