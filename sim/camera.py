@@ -391,7 +391,8 @@ def perceive_worlds(
     cluster's pixels the camera truly saw on the target (``target_pixels``, 0 where none was
     found), whether a found target is another object taken for it (``wrong_object``: none of
     its cluster's pixels saw the target) and how many pixels saw the target in all
-    (``target_pixels_seen``); device arrays."""
+    (``target_pixels_seen``); device arrays. More than :data:`PERCEIVE_CHUNK` worlds go in
+    chunks, each world as in one call."""
     n = worlds.object_qpos.shape[0]
     T_true, T_nom = camera_poses(n, rng, opts.calibration_deg)
     slots = worlds.scene.obstacle_mask.shape[-1]
