@@ -461,34 +461,11 @@ def _traced_options(opts: CameraOptions) -> dict:
     return out
 
 
-@functools.partial(jax.jit, static_argnames=("clustering", "slots", "up_cam"))
-def _perceive_jit(
-    geometry,
-    T_true,
-    T_nom,
-    target_true,
-    brightness,
-    noise_keys,
-    ransac_keys,
-    opts,
-    clustering,
-    slots,
-    up_cam,
-):
+@functools.partial(jax.jit, static_argnums=(8, 9, 10))
+def _perceive_jit(*args):
+    """:func:`_perceive` compiled, its ``clustering``, ``slots`` and ``up_cam`` static."""
     with jax.numpy_rank_promotion("allow"):
-        return _perceive(
-            geometry,
-            T_true,
-            T_nom,
-            target_true,
-            brightness,
-            noise_keys,
-            ransac_keys,
-            opts,
-            clustering,
-            slots,
-            up_cam,
-        )
+        return _perceive(*args)
 
 
 PIXEL_ANGLE = float(np.radians(tof.SR4000.vfov_deg / tof.SR4000.height))
