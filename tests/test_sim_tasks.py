@@ -1,6 +1,6 @@
 """Sec. VII's other scenes (sim.tasks): the transport task's worlds and execution, checked
 against MuJoCo C's contacts and the geometry of the way; clearing a cluttered table's worlds and
-bookkeeping."""
+options (its run: tests/test_sim_execute.py, on that file's compiled program)."""
 
 import dataclasses
 
@@ -18,7 +18,6 @@ from sim.objects import resolve_objects
 from sim.tasks import (
     DROP_POSITION,
     _clearing_worlds,
-    clear_tables,
     random_layouts,
     transport_config,
     transport_worlds,
@@ -197,31 +196,6 @@ def test_clearing_worlds_hold_the_other_objects_where_they_stand():
     size = np.asarray(w.geom_size[0, m.geom(f"obstacle{k}").id])
     np.testing.assert_allclose(size[:2], [0.04, 0.0475], atol=1e-6)  # the mug: 8 x 9.5 cm
     assert int(np.asarray(w.true_scene.obstacle_mask[0]).sum()) == 1
-
-
-def test_clearing_a_small_table_keeps_its_books():
-    """One table of two objects, one pass: every object is picked at most once, a cleared object
-    is never picked again, and the counts add up. The execution config is the demo test's (the
-    compiled program is shared)."""
-    episode = EpisodeConfig(max_attempts=3, attempt_time=4.5, hold_time=1.0)
-    res = clear_tables(1, 2, seed=2, passes=1, config=sim.TrialConfig(episode=episode))
-    assert res.cleared.shape == (1, 2) and np.all(res.picks <= 1)
-    assert np.all(res.cleared <= (res.picks == 1)) and not np.any(res.cleared & res.lost)
-    order = res.pick_order[0]
-    picked = order[order >= 0]
-    assert sorted(picked.tolist()) == sorted(set(picked.tolist()))
-    t = res.totals()
-    assert t["cleared"] == int(res.cleared.sum()) and t["objects"] == 2
-    assert sum(t["cleared_histogram"]) == 1
-    assert "cleared" in res.to_markdown()
-    with pytest.raises(ValueError, match="cylindrical"):
-        clear_tables(1, 2, seed=0, objects=["Sponge", "Mug"])
-    with pytest.raises(ValueError, match="objects_per_scene"):
-        clear_tables(1, 1, seed=0)
-    with pytest.raises(TypeError, match="config must be a sim.TrialConfig"):
-        clear_tables(1, 2, seed=0, config=episode)
-    with pytest.raises(ValueError, match="seed must be a non-negative integer"):
-        clear_tables(1, 2, seed=-3)
 
 
 def test_transport_task_options_are_checked():
