@@ -76,10 +76,10 @@ def run_batch(
     timings: dict[str, float],
     on_round: Callable[[RoundView], None] | None = None,
     trial_offset: int = 0,
-) -> tuple[BatchResult, jax.Array]:
+) -> BatchResult:
     """The rounds of one batch of worlds (``specs``: each world's object; the first ``n_real``
-    are trials, the rest padding). Adds the parts' seconds to ``timings``; returns the result
-    and the key left for the next batch."""
+    are trials, the rest padding), from the batch's own ``key`` and ``rng``
+    (:func:`sim.trials.batch_streams`). Adds the parts' seconds to ``timings``."""
     params, wopts = cfg.params, cfg.world
     bs = len(specs)
     tof = wopts.perception == "tof"
@@ -160,7 +160,7 @@ def run_batch(
         last_perceived=cut(last_found),
         wrong_object=cut(last_wrong),
     )
-    return result, key
+    return result
 
 
 def remember_felt_contacts(

@@ -86,7 +86,7 @@ def run_trials(
             t_part = time.perf_counter()
             worlds = make(ex.model, specs, padded, rng, cfg.world)
             timings["worlds"] += time.perf_counter() - t_part
-            batch, _ = run_batch(
+            batch = run_batch(
                 ex,
                 worlds,
                 [specs[i] for i in padded],
