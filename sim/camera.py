@@ -405,19 +405,25 @@ def perceive_worlds(
         ransac_keys=jax.random.split(k_ransac, n),
     )
 
+    T_nom_j = jnp.asarray(T_nom, jnp.float32)
+    brightness = jnp.asarray(tof.geom_brightness(model), jnp.float32)
+    traced = _traced_options(opts)
+    clustering = (opts.plane_threshold, opts.cluster_tolerance, opts.min_points, opts.flying_jump)
+    up_cam = tuple(float(v) for v in T_nom[2, :3])  # world z in the believed camera frame
+
     def run(a):
         return _perceive_jit(
             a["geometry"],
             a["T_true"],
-            jnp.asarray(T_nom, jnp.float32),
+            T_nom_j,
             a["target_true"],
-            jnp.asarray(tof.geom_brightness(model), jnp.float32),
+            brightness,
             a["noise_keys"],
             a["ransac_keys"],
-            _traced_options(opts),
-            (opts.plane_threshold, opts.cluster_tolerance, opts.min_points, opts.flying_jump),
+            traced,
+            clustering,
             slots,
-            tuple(float(v) for v in T_nom[2, :3]),  # world z in the believed camera frame
+            up_cam,
         )
 
     if n <= PERCEIVE_CHUNK:
