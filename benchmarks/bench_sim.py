@@ -28,7 +28,13 @@ from sim.episode import EpisodeConfig, EpisodeParams, Executor  # noqa: E402
 from sim.episode.start import initial_data  # noqa: E402
 from sim.models import arm_hand_model  # noqa: E402
 from sim.objects import resolve_objects  # noqa: E402
-from sim.world import WorldOptions, apply_to_model, sample_worlds, set_world_qpos  # noqa: E402
+from sim.world import (  # noqa: E402
+    MODEL_FIELDS,
+    WorldOptions,
+    apply_to_model,
+    sample_worlds,
+    set_world_qpos,
+)
 
 _SET = dict(objects="stand-ins", clutter="fixed")
 """The objects and the clutter of the worlds stepped (``main``'s ``objects`` and ``clutter``)."""
@@ -257,8 +263,6 @@ def _measure_warp(model, ex, n, steps, finals, rows, c_rate, info):
     constant joint targets as :func:`main`'s JAX rows: the same ``_world`` and ``_controls``),
     one vmapped batch (MuJoCo Warp steps the batch as its worlds); the final joints against the
     JAX rows' of the same batch size where there is one."""
-    from sim.world import MODEL_FIELDS
-
     try:
         mxw = mjx.put_model(model, impl="warp")
     except Exception as e:  # warp-lang missing, or no device for it
@@ -273,26 +277,9 @@ def _measure_warp(model, ex, n, steps, finals, rows, c_rate, info):
         )
         print(rows[-1], flush=True)
         return
-    # contacts are one pool over all worlds in MuJoCo Warp: room for every pair of every world
-    d0 = mjx.make_data(model, impl="warp", naconmax=64 * n, njmax=256)
     worlds = _world(model, n)
     ctrl = jnp.asarray(_controls(model, ex.rig.q_home, n, np.random.default_rng(n)))
-
-    def rollout_one(w, c):
-        m = mxw.tree_replace({name: getattr(w, name) for name in MODEL_FIELDS})
-        qpos = d0.qpos.at[:7].set(jnp.asarray(ex.rig.q_home))
-        qpos = qpos.at[ex.rig.obj_qadr : ex.rig.obj_qadr + 7].set(w.object_qpos)
-        for k, a in enumerate(ex.rig.neighbour_qadr):
-            qpos = qpos.at[a : a + 7].set(w.neighbour_qpos[k])
-        d = d0.replace(qpos=qpos, mocap_pos=w.mocap_pos, ctrl=c)
-
-        def f(d, _):
-            return mjx.step(m, d), None
-
-        d, _ = jax.lax.scan(f, d, None, length=steps)
-        return d.qpos
-
-    fn = jax.jit(jax.vmap(rollout_one))
+    fn = warp_rollout(model, mxw, ex.rig, n, steps)
     t0 = time.perf_counter()
     out = jax.block_until_ready(fn(worlds, ctrl))
     comp = time.perf_counter() - t0
@@ -311,6 +298,27 @@ def _measure_warp(model, ex, n, steps, finals, rows, c_rate, info):
         row["max_qpos_diff_vs_jax"] = float(np.max(np.abs(out - finals[n])))
     rows.append(row)
     print(rows[-1], flush=True)
+
+
+def warp_rollout(model: mujoco.MjModel, mxw, rig, n: int, steps: int):
+    """A jitted function of ``(worlds, ctrl)``: ``steps`` of ``mjx.step`` on ``mxw`` (``model``
+    put with ``impl='warp'``) for ``n`` worlds, each with its own model fields, from the arm's home
+    pose and the worlds' object and neighbour poses under constant controls; the final
+    ``qpos``."""
+    # contacts are one pool over all worlds in MuJoCo Warp: room for every pair of every world
+    d0 = mjx.make_data(model, impl="warp", naconmax=64 * n, njmax=256)
+
+    def rollout_one(w, c):
+        m = mxw.tree_replace({name: getattr(w, name) for name in MODEL_FIELDS})
+        qpos = d0.qpos.at[:7].set(jnp.asarray(rig.q_home, jnp.float32))
+        qpos = qpos.at[rig.obj_qadr : rig.obj_qadr + 7].set(w.object_qpos)
+        for k, a in enumerate(rig.neighbour_qadr):
+            qpos = qpos.at[a : a + 7].set(w.neighbour_qpos[k])
+        d = d0.replace(qpos=qpos, mocap_pos=w.mocap_pos, ctrl=c)
+        d, _ = jax.lax.scan(lambda d, _: (mjx.step(m, d), None), d, None, length=steps)
+        return d.qpos
+
+    return jax.jit(jax.vmap(rollout_one))
 
 
 def _write(json_path, info, model, steps, rows, echo=False):

@@ -939,8 +939,7 @@ def test_clearing_a_small_table_keeps_its_books():
     most once, a cleared object is never picked again, and the counts add up. Here for its
     program: the cylinders among three obstacle slots under ``CFG`` are this file's stand-ins'
     (``executor_for``'s cache: nothing compiles again)."""
-    episode = CFG
-    res = clear_tables(1, 2, seed=2, passes=1, config=sim.TrialConfig(episode=episode))
+    res = clear_tables(1, 2, seed=2, passes=1, config=sim.TrialConfig(episode=CFG))
     assert res.cleared.shape == (1, 2) and np.all(res.picks <= 1)
     assert np.all(res.cleared <= (res.picks == 1)) and not np.any(res.cleared & res.lost)
     order = res.pick_order[0]
@@ -955,6 +954,6 @@ def test_clearing_a_small_table_keeps_its_books():
     with pytest.raises(ValueError, match="objects_per_scene"):
         clear_tables(1, 1, seed=0)
     with pytest.raises(TypeError, match="config must be a sim.TrialConfig"):
-        clear_tables(1, 2, seed=0, config=episode)
+        clear_tables(1, 2, seed=0, config=CFG)
     with pytest.raises(ValueError, match="seed must be a non-negative integer"):
         clear_tables(1, 2, seed=-3)
