@@ -400,8 +400,10 @@ def main(
             standing-object model switched (:func:`comparisons`).
         variants: also run the same trials with each perception switch flipped, the old
             perception, the old grip and the other hold.
-        compare: further runs by their label (those of ``ablation`` and ``variants``, e.g.
-            'blind', 'old perception'), after the main run.
+        compare: further runs, after the main run, on the same worlds: by their label (those of
+            ``ablation`` and ``variants``, e.g. 'blind', 'old perception'), or ``"LABEL:
+            PATH=NUMBER ..."``, the main run with ``--param``-like overrides (a sweep, e.g.
+            ``"margin 2 cm: contact.target_margin=0.02"``, ``"oracle: contact.oracle=1"``).
         objects: objects or sets to run (default: the paper's 15), e.g. ``--objects "Tape roll"
             "Nivea Shower gel"`` or ``--objects stand-ins``;
             the same seed gives the same worlds as in a run of the same objects.
@@ -446,10 +448,8 @@ def main(
         plan += ablations
     if variants:
         plan += others
-    for label in compare:
-        if label not in known:
-            raise SystemExit(f"unknown --compare run {label!r}; known: {sorted(known)}")
-        plan.append((label, known[label]))
+    for item in compare:
+        plan.append(_compare_run(item, known, base))
     plan = list(dict(plan).items())
     runs: dict[str, dict] = {}
     t_all = time.perf_counter()
@@ -483,6 +483,28 @@ def main(
     if paired := _paired_table(runs):
         print(paired)
     print(f"wrote {json}, {json.with_suffix('.md')}, {json.with_suffix('.png')}")
+
+
+def _compare_run(item: str, known: dict, base: TrialConfig) -> tuple[str, TrialConfig]:
+    """``(label, config)`` of one ``--compare`` item: a known label, or ``"LABEL: PATH=NUMBER
+    ..."`` (``base`` with those parameter overrides; :func:`benchmarks.common.parse_exec_params`
+    checks them, a SystemExit before anything runs)."""
+    from benchmarks.common import apply_params, parse_exec_params
+
+    if item in known:
+        return item, known[item]
+    label, colon, rest = item.partition(":")
+    if not colon:
+        raise SystemExit(
+            f"unknown --compare run {item!r}; known: {sorted(known)}, or 'LABEL: PATH=NUMBER ...'"
+        )
+    label, items = label.strip(), rest.split()
+    if not label or not items:
+        raise SystemExit(f"--compare {item!r}: expected 'LABEL: PATH=NUMBER ...' with both")
+    if label in known:
+        raise SystemExit(f"--compare {item!r}: {label!r} is a known run's label; choose another")
+    params = apply_params(parse_exec_params(items), base.params)
+    return label, dataclasses.replace(base, params=params)
 
 
 def _run_record(res, cfg: TrialConfig, overrides: dict, wall_time_s: float) -> dict:

@@ -23,6 +23,26 @@ def test_table1_rejects_an_unknown_compare_label_before_running(tmp_path: Path):
     assert not (tmp_path / "t.json").exists()
 
 
+def test_table1_compare_runs_a_labelled_sweep_point_or_names_what_is_wrong(tmp_path: Path):
+    base = table1.table1_config()
+    known = dict(sum(table1.comparisons(base), []))
+    label, cfg = table1._compare_run(
+        "margin 2 cm: contact.target_margin=0.02 contact.oracle=1", known, base
+    )
+    assert label == "margin 2 cm"
+    assert cfg.params.contact.target_margin == 0.02 and cfg.params.contact.oracle is True
+    assert cfg.world == base.world and cfg.params.sensing == base.params.sensing
+    assert table1._compare_run("blind", known, base) == ("blind", known["blind"])
+    for item, why in [
+        ("m: contact.target_margn=0.02", "did you mean contact.target_margin"),
+        ("m:", "expected 'LABEL: PATH=NUMBER ...'"),
+        ("blind: retry=0", "'blind' is a known run's label"),
+    ]:
+        with pytest.raises(SystemExit, match=why):
+            table1.main(trials=1, objects=("Sponge",), compare=(item,), json=tmp_path / "t.json")
+    assert not (tmp_path / "t.json").exists()
+
+
 def test_diagnose_rejects_bad_arguments_before_running(capsys):
     from benchmarks import diagnose
 
