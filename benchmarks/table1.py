@@ -42,7 +42,7 @@ if __name__ == "__main__":  # --device before JAX starts; benchmarks.* importabl
 import sim  # noqa: E402
 from benchmarks.common import TABLE1_BATCH  # noqa: E402
 from sim.config import TrialConfig  # noqa: E402
-from sim.episode import EpisodeParams, GripParams  # noqa: E402
+from sim.episode import ContactRules, EpisodeParams, GripParams  # noqa: E402
 from sim.paper_objects import PAPER_OBJECTS  # noqa: E402
 from sim.world import WorldOptions  # noqa: E402
 
@@ -271,11 +271,18 @@ def table1_config() -> TrialConfig:
     maybe one hidden behind it, which the hand can push over; ``--world.clutter fixed``: the
     static obstacle cylinders of the runs before 2026-12-23), two rounds, the hold after the
     lift in 1/120 s steps (adopted by ``benchmarks/results/preregistration_gpu_hold120.md``;
-    ``--params.grip.hold-step-factor 1``: the 240 Hz hold of the runs before 2026-12-22)."""
+    ``--params.grip.hold-step-factor 1``: the 240 Hz hold of the runs before 2026-12-22), and
+    a touch nearer a believed neighbour than the target a collision
+    (:attr:`sim.episode.ContactRules.nearest_contact`, chosen by the sweep in
+    ``benchmarks/results/sweep36_*``: among dense neighbours more clean successes and fewer
+    disturbed than the 8 cm margin alone; ``--params.contact.no-nearest-contact``: the runs
+    before 2026-12-24)."""
     return TrialConfig(
         world=WorldOptions(perception="tof", clutter="dense"),
         rounds=2,
-        params=EpisodeParams(grip=GripParams(hold_step_factor=2)),
+        params=EpisodeParams(
+            grip=GripParams(hold_step_factor=2), contact=ContactRules(nearest_contact=True)
+        ),
     )
 
 
