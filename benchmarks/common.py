@@ -16,6 +16,19 @@ execution of 1500 at once is not yet tried). Each batch draws from streams of it
 (``sim.trials.batch_streams``): another batch size gives other worlds after the first batch."""
 
 
+def table1_params():
+    """Table I's execution numbers (:func:`benchmarks.table1.table1_config`'s, which
+    ``diagnose.py --like-table1`` records): the hold after the lift in 1/120 s steps
+    (``benchmarks/results/preregistration_gpu_hold120.md``) and a touch nearer a believed
+    neighbour than the target a collision (:attr:`sim.episode.ContactRules.nearest_contact`,
+    chosen by the sweep of 2026-12-24, ``benchmarks/results/sweep36_*``)."""
+    from sim.episode import ContactRules, EpisodeParams, GripParams
+
+    return EpisodeParams(
+        grip=GripParams(hold_step_factor=2), contact=ContactRules(nearest_contact=True)
+    )
+
+
 def cpu_facts(cpuinfo: str) -> dict:
     """Model name, family / model numbers and the widest vector instructions of the first CPU in
     ``/proc/cpuinfo``'s text (keys missing from it are left out): machines of one "model name"

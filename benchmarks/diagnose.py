@@ -41,6 +41,7 @@ from benchmarks.common import (  # noqa: E402
     apply_params,
     parse_exec_params,
     resolve_objects_or_exit,
+    table1_params,
 )
 from sim.camera import CameraOptions, cast_worlds, perceive_worlds, world_geometry
 from sim.config import executor_for
@@ -302,7 +303,11 @@ def _like_table1(args: Args, specs) -> None:
         config=sim.TrialConfig(
             world=WorldOptions(perception="tof", clutter=args.clutter, p_hidden=args.p_hidden),
             episode=EpisodeConfig(record=True),
-            params=parse_params(args.param),
+            # Table I's numbers but the hold, recorded in 1/240 s steps
+            params=apply_params(
+                parse_exec_params(args.param),
+                table1_params().replace(**{"grip.hold_step_factor": 1}),
+            ),
             rounds=2 if args.rounds is None else args.rounds,
         ),
         on_round=explain,

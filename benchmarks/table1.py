@@ -40,9 +40,8 @@ if __name__ == "__main__":  # --device before JAX starts; benchmarks.* importabl
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import sim  # noqa: E402
-from benchmarks.common import TABLE1_BATCH  # noqa: E402
+from benchmarks.common import TABLE1_BATCH, table1_params  # noqa: E402
 from sim.config import TrialConfig  # noqa: E402
-from sim.episode import ContactRules, EpisodeParams, GripParams  # noqa: E402
 from sim.paper_objects import PAPER_OBJECTS  # noqa: E402
 from sim.world import WorldOptions  # noqa: E402
 
@@ -280,9 +279,7 @@ def table1_config() -> TrialConfig:
     return TrialConfig(
         world=WorldOptions(perception="tof", clutter="dense"),
         rounds=2,
-        params=EpisodeParams(
-            grip=GripParams(hold_step_factor=2), contact=ContactRules(nearest_contact=True)
-        ),
+        params=table1_params(),
     )
 
 
