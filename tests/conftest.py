@@ -35,9 +35,23 @@ def free_port():
     return pick
 
 
+# the longest files first (seconds on a cold cache, 2-core CPU, 2026-12-24), so that pytest-xdist's
+# two workers end together; test_demo.py third: it runs the execution program of the tests'
+# config, which test_sim_execute.py (first) compiles, so it goes to the worker that compiled it
+# (each worker takes two files at the start, the first and third to one) and loads it from the
+# persistent cache. The rest keep their collection order.
+_FIRST = (
+    "test_sim_execute.py",  # 430 s
+    "test_viz.py",  # 148 s
+    "test_demo.py",  # 221 s
+    "test_sim_objects.py",  # 144 s
+    "test_sim_camera.py",  # 134 s
+    "test_sim_neighbours.py",  # 101 s
+    "test_sim_tasks.py",  # 95 s
+)
+
+
 def pytest_collection_modifyitems(config, items):
-    """test_demo.py's tests go last: the demo runs the execution program of the tests' config,
-    which test_sim_execute.py compiles first thing. Scheduled near the start (pytest-xdist gives
-    each worker whole files in collection order), both workers compiled it at the same time;
-    last, the demo loads it from the persistent cache."""
-    items.sort(key=lambda item: item.path.name == "test_demo.py")  # stable: the rest keep order
+    """The files in :data:`_FIRST`'s order, then the others (a stable sort)."""
+    rank = {name: i for i, name in enumerate(_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(_FIRST)))

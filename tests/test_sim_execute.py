@@ -148,11 +148,11 @@ def test_only_the_chosen_worlds_run_each_as_in_the_whole_batch():
         )
     # a later round (run_pending): the pending worlds take the new run, the others keep the last
     last = jax.tree.map(np.zeros_like, whole)
-    merged = run_pending(ex, w, p, key, last, np.array([True, False, True]))
+    merged = run_pending(ex, w, p, key, last, np.array([False, False, True]))
     for name in ("success", "object_qpos", "grasp_position"):
         got, want = np.asarray(getattr(merged, name)), np.asarray(getattr(whole, name))
-        np.testing.assert_array_equal(got[[0, 2]], want[[0, 2]], name)
-        np.testing.assert_array_equal(got[1], np.zeros_like(want[1]), name)
+        np.testing.assert_array_equal(got[2], want[2], name)
+        np.testing.assert_array_equal(got[:2], np.zeros_like(want[:2]), name)
     with pytest.raises(IndexError, match="only: world indices must lie in"):
         ex(w, p, key, only=[3])
     with pytest.raises(ValueError, match="only: no world to run"):
