@@ -255,9 +255,24 @@ def _contact_line(runs: dict[str, dict]) -> str:
                 if "obstacle_impulse_ns" in t
                 else ""
             )
+            where = (
+                f" (with a phalanx during the attempts in {t['obstacle_touched_phalanx']}, the "
+                f"palm in {t['obstacle_touched_palm']}, during the pinch, lift and hold in "
+                f"{t['obstacle_touched_grip']})"
+                if "obstacle_touched_phalanx" in t
+                else ""
+            )
+            dist = (
+                f"; of the {t['trials_disturbing']} trials that disturbed a neighbour, touched "
+                f"by a phalanx in the attempts {t['disturbing_touched_phalanx']}, by the palm "
+                f"{t['disturbing_touched_palm']}, in the grip {t['disturbing_touched_grip']}, "
+                f"not at all {t['disturbing_untouched']}"
+                if "disturbing_touched_phalanx" in t
+                else ""
+            )
             parts.append(
-                f"**{label}** touched an obstacle in {t['obstacle_touched']}/{t['trials']}, "
-                f"clean successes {t['clean_successes']}/{t['trials']}{push}"
+                f"**{label}** touched an obstacle in {t['obstacle_touched']}/{t['trials']}"
+                f"{where}, clean successes {t['clean_successes']}/{t['trials']}{push}{dist}"
             )
     if not parts:
         return ""
@@ -527,6 +542,8 @@ def _run_record(res, cfg: TrialConfig, overrides: dict, wall_time_s: float) -> d
     if res.neighbour_used is not None:
         d["per_trial"]["undisturbed"] = "".join("0" if c else "1" for c in res.disturbed())
         d["per_trial"]["obstacle_contact_steps"] = res.obstacle_contact_steps.tolist()
+        if res.obstacle_contact_steps_by is not None:  # sim.episode.outcome.TOUCHED_BY's columns
+            d["per_trial"]["obstacle_contact_steps_by"] = res.obstacle_contact_steps_by.tolist()
     if res.obstacle_impulse is not None:
         d["per_trial"]["obstacle_impulse_ns"] = [round(float(v), 4) for v in res.obstacle_impulse]
         d["per_trial"]["obstacle_peak_force_n"] = [

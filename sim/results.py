@@ -12,9 +12,12 @@ import numpy as np
 
 from .clutter import disturbance
 from .episode import EpisodeParams, Executor
+from .episode.outcome import TOUCHED_BY
 from .objects import ObjectSpec
 
 __all__ = ["TrialResults", "RoundView", "FAILURE_REASONS", "failure_reasons_of"]
+
+_BY = tuple(enumerate(TOUCHED_BY))
 
 FAILURE_REASONS = (
     "not perceived",  # the camera's frame showed no target (perception 'tof')
@@ -112,6 +115,11 @@ class TrialResults:
     hand touched an obstacle, seen or hidden (``Outcome.obstacle_contact_steps``). A success with
     0 is a *clean* grasp: lifted without the hand ever touching anything but the target and the
     table (the obstacles are static in the simulation: a real one pushed would fall over)."""
+    obstacle_contact_steps_by: np.ndarray | None = None
+    """``(trial, 3)``: those steps by where the hand touched, every round's summed
+    (``Outcome.obstacle_contact_steps_by``, :data:`sim.episode.outcome.TOUCHED_BY`): a phalanx
+    during the attempts (what the finger torques may feel), the palm during the attempts (no
+    torque feels it), the hand during the pinch, lift and hold."""
     obstacle_peak_force: np.ndarray | None = None
     """Newtons: the hardest single hand-obstacle contact in those steps, over every round
     (``Outcome.obstacle_peak_force``)."""
@@ -225,6 +233,7 @@ class TrialResults:
                 np.asarray(o.transport_contact_steps, int) if transport else None
             ),
             obstacle_contact_steps=np.asarray(o.obstacle_contact_steps, int),
+            obstacle_contact_steps_by=np.asarray(o.obstacle_contact_steps_by, int),
             obstacle_peak_force=np.asarray(o.obstacle_peak_force, float),
             obstacle_impulse=np.asarray(o.obstacle_impulse, float),
             first_round_obstacle_impulse=np.asarray(b.first_round_obstacle_impulse, float),
@@ -291,6 +300,9 @@ class TrialResults:
             obstacle_touched=int((self.obstacle_contact_steps > 0)[idx].sum()),
             clean_successes=int(self.clean_success()[idx].sum()),
         )
+        if self.obstacle_contact_steps_by is not None:  # trials touched so, by TOUCHED_BY
+            by = self.obstacle_contact_steps_by[idx] > 0
+            counts.update({f"obstacle_touched_{k}": int(by[:, j].sum()) for j, k in _BY})
         if self.obstacle_impulse is not None:
             peak = self.obstacle_peak_force[idx]
             counts.update(
@@ -330,12 +342,26 @@ class TrialResults:
             neighbours_moved=int(self.neighbour_moved[idx].sum()),
             neighbours_fell_off=int(self.neighbour_fell_off[idx].sum()),
             trials_disturbing=int(self.disturbed()[idx].sum()),
+            **self._disturbing_by(idx),
             target_knocked_over=int(np.sum(reasons == "knocked over")),
             neighbour_peak_force_n=float(peak.max()) if peak.size else 0.0,
             target_peak_force_n=float(self.target_peak_force[idx].max())
             if self.target_peak_force[idx].size
             else 0.0,
         )
+
+    def _disturbing_by(self, idx) -> dict[str, int]:
+        """Of the trials that disturbed a neighbour: how many the hand touched an obstacle in, by
+        :data:`sim.episode.outcome.TOUCHED_BY` (a trial may count in several), and in how many
+        it touched none (the target, knocked over or lifted, moved the neighbour); {} where the
+        touches are not recorded by part."""
+        if self.obstacle_contact_steps_by is None:
+            return {}
+        dist = self.disturbed()[idx]
+        by = self.obstacle_contact_steps_by[idx][dist] > 0
+        out = {f"disturbing_touched_{k}": int(by[:, j].sum()) for j, k in _BY}
+        out["disturbing_untouched"] = int((self.obstacle_contact_steps[idx][dist] == 0).sum())
+        return out
 
     def _first_round(self) -> np.ndarray:
         if self.rounds is None:
@@ -386,6 +412,17 @@ class TrialResults:
                     {}
                     if self.obstacle_contact_steps is None
                     else dict(obstacle_contact_steps=int(self.obstacle_contact_steps[i]))
+                ),
+                **(
+                    {}
+                    if self.obstacle_contact_steps_by is None
+                    else dict(
+                        obstacle_contact_steps_by=dict(
+                            zip(
+                                TOUCHED_BY, map(int, self.obstacle_contact_steps_by[i]), strict=True
+                            )
+                        )
+                    )
                 ),
                 **(
                     {}

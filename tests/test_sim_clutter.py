@@ -211,3 +211,57 @@ def test_disturbance_reads_mujoco_cs_own_body_poses(dense):
     assert dist["toppled"][0, k] and dist["moved"][0, k]
     still = [j for j in used if j != k]
     assert not np.any(dist["toppled"][0, still] & (dist["displacement"][0, still] < 1e-3))
+
+
+def test_the_disturbing_trials_are_counted_by_where_the_hand_touched():
+    """``totals()``: of the trials that disturbed a neighbour, those the hand touched an obstacle
+    in by a phalanx, the palm or in the grip (``obstacle_contact_steps_by``), and those it never
+    touched; hand-made outcomes of five trials, counted here by hand."""
+    n = 5
+    # trial: 0 phalanx, 1 palm and grip, 2 untouched, 3 phalanx but undisturbed, 4 untouched and
+    # undisturbed; trials 0-2 moved their neighbour
+    by = np.array([[12, 0, 0], [0, 3, 7], [0, 0, 0], [4, 0, 0], [0, 0, 0]])
+    total = np.array([12, 9, 0, 4, 0])
+    moved = np.array([[True], [True], [True], [False], [False]])
+    res = sim.TrialResults(
+        object=["Can of Peas"] * n,
+        size_m=[(0.07, 0.07, 0.11)] * n,
+        success=np.array([True, True, False, True, True]),
+        attempts=np.ones(n, int),
+        first_attempt_success=np.array([True, True, False, True, True]),
+        collisions=np.zeros(n, int),
+        finger_collisions=np.zeros((n, 3), int),
+        final_height=np.zeros(n),
+        reached=np.ones(n, bool),
+        unreachable=np.zeros(n, bool),
+        finite=np.ones(n, bool),
+        contact_points=np.full((n, 3, 3), np.nan),
+        retry=True,
+        seed=0,
+        wall_time_s=0.0,
+        device="cpu",
+        held_up=np.ones(n, bool),
+        obstacle_contact_steps=total,
+        obstacle_contact_steps_by=by,
+        neighbour_objects=[["Peppermint Tea box"]] * n,
+        neighbour_used=np.ones((n, 1), bool),
+        neighbour_displacement=np.where(moved, 0.05, 0.0),
+        neighbour_tilt_deg=np.zeros((n, 1)),
+        neighbour_toppled=np.zeros((n, 1), bool),
+        neighbour_moved=moved,
+        neighbour_fell_off=np.zeros((n, 1), bool),
+        neighbour_peak_force=np.zeros((n, 1)),
+        target_peak_force=np.zeros(n),
+    )
+    t = res.totals()
+    assert t["trials_disturbing"] == 3
+    assert (
+        t["obstacle_touched_phalanx"],
+        t["obstacle_touched_palm"],
+        t["obstacle_touched_grip"],
+    ) == (2, 1, 1)
+    assert (t["disturbing_touched_phalanx"], t["disturbing_touched_palm"]) == (1, 1)
+    assert (t["disturbing_touched_grip"], t["disturbing_untouched"]) == (1, 1)
+    assert res.to_dict()["trials"][1]["obstacle_contact_steps_by"] == dict(
+        phalanx=0, palm=3, grip=7
+    )

@@ -68,6 +68,16 @@ def test_the_blind_push_moves_the_neighbour_and_the_retry_leaves_it(planted):
     assert np.all(blind.attempts == 1)
     assert np.all(d_blind["moved"][:, 0]), d_blind["displacement"]
     assert np.all(np.asarray(blind.neighbour_peak_force)[:, 0] > 1.0)
+    # ... with a phalanx, during the attempts (TOUCHED_BY: phalanx, palm, grip)
+    by = np.asarray(blind.obstacle_contact_steps_by)
+    assert np.all(by[:, 0] > 0), by
+    for out in (clear, blind):  # each touching step is the attempts' (a phalanx or the palm) or
+        by, total = (
+            np.asarray(out.obstacle_contact_steps_by),
+            np.asarray(out.obstacle_contact_steps),
+        )
+        assert np.all(np.maximum(by[:, 0], by[:, 1]) + by[:, 2] <= total), (by, total)
+        assert np.all(by[:, 0] + by[:, 1] + by[:, 2] >= total), (by, total)  # the grip's
 
     retry = run(PAPER_RULE)
     d_retry = _moved(start, retry)

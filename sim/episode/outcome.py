@@ -17,7 +17,20 @@ from .params import EpisodeParams
 from .rig import Rig
 from .state import EpisodeState
 
-__all__ = ["Outcome", "outcome_of", "combine_rounds", "ROUND_RULES", "traced", "shown_traces"]
+__all__ = [
+    "Outcome",
+    "outcome_of",
+    "combine_rounds",
+    "ROUND_RULES",
+    "TOUCHED_BY",
+    "traced",
+    "shown_traces",
+]
+
+TOUCHED_BY = ("phalanx", "palm", "grip")
+"""Where the hand touched an obstacle (``Outcome.obstacle_contact_steps_by``' columns): a
+phalanx during the attempts, the palm during the attempts, the hand during the pinch, lift and
+hold."""
 
 
 def _field(rounds: str):
@@ -67,6 +80,11 @@ class Outcome:
     obstacle_contact_steps: Array = _field("sum")
     """240 Hz steps of the attempts, pinch, lift and hold in which the hand (palm or a phalanx)
     touched an obstacle, seen or not (penetration depth below zero)."""
+    obstacle_contact_steps_by: Array = _field("sum")
+    """``(world, 3)``: those steps by where the hand touched (:data:`TOUCHED_BY`): a phalanx
+    during the attempts (transit, approach, back-off: what the finger torques may feel), the palm
+    during the attempts (no torque feels it), the hand during the pinch, lift and hold (the
+    torques are not read for collisions then). A step may count in the first two both."""
     obstacle_peak_force: Array = _field("max")
     """Newtons: the largest normal force of one hand-obstacle contact in those steps; 0 if
     none."""
@@ -158,6 +176,7 @@ def outcome_of(s: EpisodeState, p: EpisodeParams, rig: Rig, z0, finite, traces) 
         placed=placed,
         transport_contact_steps=contact_steps,
         obstacle_contact_steps=s.obstacle_steps.astype(jnp.int32),
+        obstacle_contact_steps_by=s.obstacle_steps_by,
         obstacle_peak_force=s.obstacle_peak,
         obstacle_impulse=s.obstacle_impulse,
         neighbour_qpos=s.d.qpos[

@@ -48,6 +48,9 @@ class Rig:
     """The palm's and the phalanges' geoms."""
     finger_geom: np.ndarray
     """``(3, ngeom)`` each finger's (thumb, finger1, finger2) phalanges."""
+    finger_or_palm: np.ndarray
+    """``(2, ngeom)`` the phalanges (whose joint torques the hand senses) and the rest of the
+    hand, the palm (which no torque senses)."""
     q_starts: np.ndarray
     """``(2, 7)`` :func:`sim.control.start_configurations`."""
     q_home: np.ndarray
@@ -64,6 +67,7 @@ class Rig:
         while mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"neighbour{len(nb_bodies)}") >= 0:
             nb_bodies.append(f"neighbour{len(nb_bodies)}")
         q_starts = control.start_configurations(kin)
+        phalanx = np.array([n.startswith(("thumb_", "finger1_", "finger2_")) for n in names])
         return Rig(
             config=config,
             kin=kin,
@@ -88,6 +92,7 @@ class Rig:
             finger_geom=np.array(
                 [[n.startswith(f + "_") for n in names] for f in ("thumb", "finger1", "finger2")]
             ),
+            finger_or_palm=np.stack([phalanx, (contype == 2) & ~phalanx]),
             q_starts=q_starts,
             q_home=q_starts[0] if q_home is None else np.asarray(q_home, np.float32),
             pyramidal=model.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL,

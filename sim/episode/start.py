@@ -82,6 +82,7 @@ def initial_state(mx, m, w: Worlds, p: EpisodeParams, rig: Rig, key) -> EpisodeS
         z_peak=z0,
         steps=i0,
         obstacle_steps=i0,
+        obstacle_steps_by=jnp.zeros(3, jnp.int32),
         obstacle_peak=f0,
         obstacle_impulse=f0,
         neighbour_peak=jnp.zeros(len(rig.neighbour_qadr)),

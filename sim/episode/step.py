@@ -333,6 +333,10 @@ def account(s: EpisodeState, before: EpisodeState, p: EpisodeParams, rig: Rig) -
     between = penetrating(s.d, hand, jnp.asarray(rig.obstacle_geom))
     before_carry = (stage == Stage.ATTEMPTING) | holding
     touching = jnp.any(between) & before_carry  # counted in 1/240 s steps
+    # where: a phalanx or the palm during the attempts, the hand during the pinch, lift and hold
+    parts = penetrating(s.d, jnp.asarray(rig.finger_or_palm), jnp.asarray(rig.obstacle_geom))
+    attempting = stage == Stage.ATTEMPTING
+    by = jnp.concatenate([jnp.any(parts, axis=-1) & attempting, touching[None] & holding])
     force = jnp.where(before_carry, normal_forces(s.d, rig.pyramidal), 0.0)
     push = jnp.where(between, force, 0.0)
     # the hardest hand contact with each free neighbour and with the target
@@ -346,6 +350,7 @@ def account(s: EpisodeState, before: EpisodeState, p: EpisodeParams, rig: Rig) -
         grip=jnp.where(holding & (t1 == n_close), s.d.qpos[rig.finger_qadr], s.grip),
         z_peak=jnp.where(holding, jnp.maximum(s.z_peak, obj_z), s.z_peak),
         obstacle_steps=s.obstacle_steps + jnp.where(touching, advance, 0).astype(jnp.int32),
+        obstacle_steps_by=s.obstacle_steps_by + jnp.where(by, advance, 0).astype(jnp.int32),
         obstacle_peak=jnp.maximum(s.obstacle_peak, jnp.max(push)),
         obstacle_impulse=s.obstacle_impulse + jnp.sum(push) * (rig.dt * advance),
         neighbour_peak=jnp.maximum(s.neighbour_peak, nb_push),
