@@ -1,6 +1,6 @@
 """A free neighbour in an MJX episode (issue 36): planted in finger1's way where the planner
-does not expect it, it is pushed out of place by the blind grasp and left in place by the torque-sensed
-retry, which backs off when finger1 feels it.
+does not expect it, it is pushed over by the blind grasp and left standing in place by the
+torque-sensed retry, which backs off when finger1 feels it.
 
 CPU-sized: one compiled program (the target and one neighbour slot), two noise draws."""
 
@@ -30,14 +30,15 @@ DRAWS = 2
 
 @pytest.fixture(scope="module")
 def planted():
-    """The Can of Peas and a Peppermint Tea box (16 cm tall, 100 g): first where
-    ``sample_worlds`` put the box (behind the can; the exact scene tells the planner so), to find
-    where finger1's tip ends up, then the box moved 1 cm beyond that tip, away from the can,
-    while the planner still believes it behind the can."""
-    specs = resolve_objects(["Can of Peas", "Peppermint Tea box"])
+    """The Can of Peas and a Nivea Shower gel (a flat bottle 17 cm tall, 8 cm wide, 3 cm deep,
+    280 g): first where ``sample_worlds`` put the bottle (behind the can; the exact scene tells
+    the planner so), to find where finger1's tip ends up, then the bottle stood 1 cm beyond that
+    tip, away from the can, its broad face to the tip, while the planner still believes it
+    behind the can."""
+    specs = resolve_objects(["Can of Peas", "Nivea Shower gel"])
     ex = executor_for(specs, CFG, "auto", *OPTS.model_counts())
     w = sample_worlds(ex.model, specs, np.zeros(1, int), np.random.default_rng(0), OPTS)
-    assert int(w.neighbour_index[0, 0]) == 1  # the tea box
+    assert int(w.neighbour_index[0, 0]) == 1  # the bottle
     w = jax.tree.map(lambda x: jnp.repeat(x, DRAWS, axis=0), w)
     key = jax.random.key(0)
     clear = jax.device_get(ex(w, PAPER_RULE.replace(retry=False), key))
@@ -47,6 +48,10 @@ def planted():
     away = (tip[:2] - centre[:2]) / np.linalg.norm(tip[:2] - centre[:2])
     q = np.asarray(w.neighbour_qpos).copy()
     q[:, 0, :2] = tip[:2] + 0.01 * away
+    # upright, turned about the vertical so that its width (body x) lies across the push and its
+    # 3 cm depth (body y) along it
+    turn = np.arctan2(away[1], away[0]) + 0.5 * np.pi
+    q[:, 0, 3:] = [np.cos(turn / 2), 0.0, 0.0, np.sin(turn / 2)]
     planted = dataclasses.replace(w, neighbour_qpos=jnp.asarray(q))
     run = lambda params: jax.device_get(ex(planted, params, key))  # noqa: E731
     return clear, q, run
@@ -56,16 +61,17 @@ def _moved(start, out):
     return disturbance(start, np.asarray(out.neighbour_qpos), np.ones((DRAWS, 1), bool))
 
 
-def test_the_blind_push_moves_the_neighbour_and_the_retry_leaves_it(planted):
+def test_the_blind_push_topples_the_neighbour_and_the_retry_leaves_it_standing(planted):
     clear, start, run = planted
-    # behind the can the box is out of the fingers' way (the hand brushes it, 2.4 N, unfelt)
+    # behind the can the bottle is out of the fingers' way
     assert np.all(clear.success) and np.all(clear.collisions == 0)
 
     blind = run(PAPER_RULE.replace(retry=False))
     d_blind = _moved(start, blind)
-    # finger1 felt it, the blind hand pressed on and shoved the box over 2 cm
+    # finger1 felt it, the blind hand pressed on and pushed the bottle over
     assert np.all(np.asarray(blind.finger_collisions)[:, 1] >= 1), blind.finger_collisions
     assert np.all(blind.attempts == 1)
+    assert np.all(d_blind["toppled"][:, 0]), d_blind["tilt_deg"]
     assert np.all(d_blind["moved"][:, 0]), d_blind["displacement"]
     assert np.all(np.asarray(blind.neighbour_peak_force)[:, 0] > 1.0)
     # ... with a phalanx, during the attempts (TOUCHED_BY: phalanx, palm, grip)
@@ -81,10 +87,11 @@ def test_the_blind_push_moves_the_neighbour_and_the_retry_leaves_it(planted):
 
     retry = run(PAPER_RULE)
     d_retry = _moved(start, retry)
-    # the same touch felt, the hand backed off and re-planned: the box stays in place
+    # the same touch felt, the hand backed off and re-planned: the bottle stays standing in place
     assert np.all(np.asarray(retry.finger_collisions)[:, 1] >= 1), retry.finger_collisions
     assert np.all(retry.attempts >= 2), retry.attempts
     assert not np.any(d_retry["moved"] | d_retry["toppled"]), d_retry["displacement"]
+    assert np.all(d_retry["tilt_deg"][:, 0] < 10.0), d_retry["tilt_deg"]
     assert np.all(d_retry["displacement"] < d_blind["displacement"] - 0.01)
     assert np.all(d_retry["displacement"][:, 0] < MOVED_M)
     assert np.all(retry.success), retry.success
