@@ -212,7 +212,8 @@ class EpisodeState:
     # what the hand did to the obstacles
     obstacle_steps: Array
     obstacle_steps_by: Array
-    """``(3,)`` the steps of ``obstacle_steps`` by where the touch was (:data:`sim.episode.outcome.TOUCHED_BY`)."""
+    """``(3,)`` the steps of ``obstacle_steps`` by where the touch was
+    (:data:`sim.episode.outcome.TOUCHED_BY`)."""
     obstacle_peak: Array
     obstacle_impulse: Array
     neighbour_peak: Array
