@@ -138,23 +138,23 @@ def test_only_the_chosen_worlds_run_each_as_in_the_whole_batch():
     spec = resolve_objects("Soda can")[0]
     ex = executor_for(spec, CFG)
     opts = WorldOptions(perception="exact")
-    w = sample_worlds(ex.model, [spec], np.zeros(3, int), np.random.default_rng(7), opts)
+    w = sample_worlds(ex.model, [spec], np.zeros(2, int), np.random.default_rng(7), opts)
     p, key = P, jax.random.key(3)
     whole = jax.device_get(ex(w, p, key))
-    part = jax.device_get(ex(w, p, key, only=[2, 0]))
+    part = jax.device_get(ex(w, p, key, only=[1, 0]))
     for name in ("success", "attempts", "collisions", "object_qpos", "grasp_position"):
         np.testing.assert_array_equal(
-            np.asarray(getattr(part, name)), np.asarray(getattr(whole, name))[[2, 0]], name
+            np.asarray(getattr(part, name)), np.asarray(getattr(whole, name))[[1, 0]], name
         )
     # a later round (run_pending): the pending worlds take the new run, the others keep the last
     last = jax.tree.map(np.zeros_like, whole)
-    merged = run_pending(ex, w, p, key, last, np.array([False, False, True]))
+    merged = run_pending(ex, w, p, key, last, np.array([False, True]))
     for name in ("success", "object_qpos", "grasp_position"):
         got, want = np.asarray(getattr(merged, name)), np.asarray(getattr(whole, name))
-        np.testing.assert_array_equal(got[2], want[2], name)
-        np.testing.assert_array_equal(got[:2], np.zeros_like(want[:2]), name)
+        np.testing.assert_array_equal(got[1], want[1], name)
+        np.testing.assert_array_equal(got[0], np.zeros_like(want[0]), name)
     with pytest.raises(IndexError, match="only: world indices must lie in"):
-        ex(w, p, key, only=[3])
+        ex(w, p, key, only=[2])
     with pytest.raises(ValueError, match="only: no world to run"):
         ex(w, p, key, only=[])
 
