@@ -49,8 +49,8 @@ class Rig:
     finger_geom: np.ndarray
     """``(3, ngeom)`` each finger's (thumb, finger1, finger2) phalanges."""
     finger_or_palm: np.ndarray
-    """``(2, ngeom)`` the phalanges (whose joint torques the hand senses) and the rest of the
-    hand, the palm (which no torque senses)."""
+    """``(2, ngeom)`` ``hand_geom`` split: the phalanges (whose joint torques the hand senses)
+    and the rest, the palm (which no torque senses)."""
     q_starts: np.ndarray
     """``(2, 7)`` :func:`sim.control.start_configurations`."""
     q_home: np.ndarray
@@ -67,7 +67,11 @@ class Rig:
         while mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"neighbour{len(nb_bodies)}") >= 0:
             nb_bodies.append(f"neighbour{len(nb_bodies)}")
         q_starts = control.start_configurations(kin)
-        phalanx = np.array([n.startswith(("thumb_", "finger1_", "finger2_")) for n in names])
+        hand = np.array([contype[g] == 2 for g in range(model.ngeom)])
+        fingers = np.array(
+            [[n.startswith(f + "_") for n in names] for f in ("thumb", "finger1", "finger2")]
+        )
+        phalanx = fingers.any(axis=0)
         return Rig(
             config=config,
             kin=kin,
@@ -88,11 +92,9 @@ class Rig:
             carried_geom=np.array(
                 [contype[g] == 2 or model.geom_bodyid[g] == obj_body for g in range(model.ngeom)]
             ),
-            hand_geom=np.array([contype[g] == 2 for g in range(model.ngeom)]),
-            finger_geom=np.array(
-                [[n.startswith(f + "_") for n in names] for f in ("thumb", "finger1", "finger2")]
-            ),
-            finger_or_palm=np.stack([phalanx, (contype == 2) & ~phalanx]),
+            hand_geom=hand,
+            finger_geom=fingers,
+            finger_or_palm=np.stack([hand & phalanx, hand & ~phalanx]),
             q_starts=q_starts,
             q_home=q_starts[0] if q_home is None else np.asarray(q_home, np.float32),
             pyramidal=model.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL,

@@ -330,12 +330,13 @@ def account(s: EpisodeState, before: EpisodeState, p: EpisodeParams, rig: Rig) -
     end_hold = holding & (t1 >= n_final)
     # the hand against an obstacle before the carry (the attempts, pinch, lift, hold)
     hand = jnp.asarray(rig.hand_geom)
-    between = penetrating(s.d, hand, jnp.asarray(rig.obstacle_geom))
-    before_carry = (stage == Stage.ATTEMPTING) | holding
+    # (phalanges, palm) x contact; the two rows make up the hand
+    parts = penetrating(s.d, jnp.asarray(rig.finger_or_palm), jnp.asarray(rig.obstacle_geom))
+    between = jnp.any(parts, axis=0)
+    attempting = stage == Stage.ATTEMPTING
+    before_carry = attempting | holding
     touching = jnp.any(between) & before_carry  # counted in 1/240 s steps
     # where: a phalanx or the palm during the attempts, the hand during the pinch, lift and hold
-    parts = penetrating(s.d, jnp.asarray(rig.finger_or_palm), jnp.asarray(rig.obstacle_geom))
-    attempting = stage == Stage.ATTEMPTING
     by = jnp.concatenate([jnp.any(parts, axis=-1) & attempting, touching[None] & holding])
     force = jnp.where(before_carry, normal_forces(s.d, rig.pyramidal), 0.0)
     push = jnp.where(between, force, 0.0)
