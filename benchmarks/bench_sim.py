@@ -300,15 +300,15 @@ def _measure_warp(model, ex, n, steps, finals, rows, c_rate, info):
     print(rows[-1], flush=True)
 
 
-def warp_rollout(model: mujoco.MjModel, mxw, rig, n: int, steps: int):
+def warp_rollout(model: mujoco.MjModel, mxw, rig, n: int, steps: int, read=None):
     """A jitted function of ``(worlds, ctrl)``: ``steps`` of ``mjx.step`` on ``mxw`` (``model``
     put with ``impl='warp'``) for ``n`` worlds, each with its own model fields, from the arm's home
     pose and the worlds' object and neighbour poses under constant controls; the final
-    ``qpos``."""
+    ``qpos``, or ``read(d, world)`` of each world's final data and its index in the batch."""
     # contacts are one pool over all worlds in MuJoCo Warp: room for every pair of every world
     d0 = mjx.make_data(model, impl="warp", naconmax=64 * n, njmax=256)
 
-    def rollout_one(w, c):
+    def rollout_one(w, c, i):
         m = mxw.tree_replace({name: getattr(w, name) for name in MODEL_FIELDS})
         qpos = d0.qpos.at[:7].set(jnp.asarray(rig.q_home, jnp.float32))
         qpos = qpos.at[rig.obj_qadr : rig.obj_qadr + 7].set(w.object_qpos)
@@ -316,9 +316,9 @@ def warp_rollout(model: mujoco.MjModel, mxw, rig, n: int, steps: int):
             qpos = qpos.at[a : a + 7].set(w.neighbour_qpos[k])
         d = d0.replace(qpos=qpos, mocap_pos=w.mocap_pos, ctrl=c)
         d, _ = jax.lax.scan(lambda d, _: (mjx.step(m, d), None), d, None, length=steps)
-        return d.qpos
+        return d.qpos if read is None else read(d, i)
 
-    return jax.jit(jax.vmap(rollout_one))
+    return jax.jit(lambda w, c: jax.vmap(rollout_one)(w, c, jnp.arange(n)))
 
 
 def _write(json_path, info, model, steps, rows, echo=False):

@@ -46,6 +46,9 @@ class TrialConfig:
     :func:`sim.tasks.transport_config`)."""
     vectorize: Literal["auto", "vmap", "map"] = "auto"
     """How the worlds run (:class:`sim.episode.Executor`)."""
+    impl: Literal["jax", "warp"] = "jax"
+    """MJX's backend: 'jax', or 'warp' (MuJoCo Warp, ``pip install gaussgrasp[warp]``; the
+    worlds run as one vmapped batch; :class:`sim.episode.Executor`)."""
 
     def __post_init__(self):
         if not isinstance(self.rounds, (int, np.integer)) or self.rounds < 1:
@@ -64,6 +67,12 @@ class TrialConfig:
             )
         if self.vectorize not in ("auto", "vmap", "map"):
             raise ValueError(f"vectorize must be 'auto', 'vmap' or 'map'; got {self.vectorize!r}")
+        if self.impl not in ("jax", "warp"):
+            raise ValueError(f"impl must be 'jax' or 'warp'; got {self.impl!r}")
+        if self.impl == "warp" and self.vectorize == "map":
+            raise ValueError(
+                "impl='warp' runs the worlds as one vmapped batch, not vectorize='map'"
+            )
 
     def camera_options(self, world: WorldOptions | None = None) -> CameraOptions:
         """``camera`` with the calibration error of ``world`` (default: this config's; one
@@ -103,18 +112,19 @@ def executor_for(
     vectorize: str = "auto",
     num_obstacles: int = 3,
     num_neighbours: int = 0,
+    impl: str = "jax",
 ) -> Executor:
     """The compiled program for a model that holds each of ``specs`` (one object or several of
     one :func:`model_key`), ``num_obstacles`` fixed obstacles and ``num_neighbours`` free
     neighbours (``WorldOptions.model_counts()``) and an episode config (cached: built once a
     process). The params (``retry``, the hold's step factor, every number) are its arguments:
-    the closed loop and the blind grasp share it."""
+    the closed loop and the blind grasp share it. ``impl``: MJX's backend ('jax' or 'warp')."""
     specs = [specs] if isinstance(specs, ObjectSpec) else list(specs)
     if not specs or len({model_key(s) for s in specs}) > 1:
         raise ValueError("executor_for needs objects that share one model (sim.model_key)")
     mesh = TEMPLATE_MESH if specs[0].shape == "mesh" else None
     slots = object_slots(specs) if mesh is None else None
-    key = (model_key(specs[0]), slots, config, vectorize, num_obstacles, num_neighbours)
+    key = (model_key(specs[0]), slots, config, vectorize, num_obstacles, num_neighbours, impl)
     if key not in _EXECUTORS:
         model = arm_hand_model(
             object_mesh=mesh,
@@ -124,7 +134,7 @@ def executor_for(
             # the carried object must not pass through an obstacle
             object_hits_obstacles=config.transport_time > 0 or config.object_hits_obstacles,
         )
-        _EXECUTORS[key] = Executor(model, config, vectorize=vectorize)
+        _EXECUTORS[key] = Executor(model, config, vectorize=vectorize, impl=impl)
     return _EXECUTORS[key]
 
 

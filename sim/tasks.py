@@ -332,7 +332,7 @@ def clear_tables(
     A held object leaves the table; a failed one stays where it ended up (a knocked-over object
     is, while another is picked, an upright cylinder of its footprint there). Steps go on until no
     scene has an object left to try. ``config``: the episode's shape and numbers, the camera
-    and ``vectorize`` of a :class:`sim.TrialConfig` (its world options are the clearing's own:
+    ``vectorize`` and ``impl`` of a :class:`sim.TrialConfig` (its world options are the clearing's own:
     the closed loop, an obstacle slot for every other object)."""
     from .camera import perceive_worlds
 
@@ -344,7 +344,7 @@ def clear_tables(
     wopts = WorldOptions(perception="tof", num_obstacles=K)
     camera_opts = cfg.camera_options(wopts)
     params = cfg.params
-    ex = executor_for(pool, cfg.episode, cfg.vectorize, K)
+    ex = executor_for(pool, cfg.episode, cfg.vectorize, K, impl=cfg.impl)
     n, m = int(num_scenes), int(objects_per_scene)
     specs = [[pool[j] for j in rng.choice(len(pool), m, replace=False)] for _ in range(n)]
     poses = np.zeros((n, m, 7))

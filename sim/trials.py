@@ -75,7 +75,11 @@ def run_trials(
     order: list[int] = []
     for members in groups.values():
         ex = executor_for(
-            [specs[i] for i in members], cfg.episode, cfg.vectorize, *cfg.world.model_counts()
+            [specs[i] for i in members],
+            cfg.episode,
+            cfg.vectorize,
+            *cfg.world.model_counts(),
+            impl=cfg.impl,
         )
         index = np.repeat(np.asarray(members), trials_per_object)
         bs = len(index) if batch_size is None else int(batch_size)

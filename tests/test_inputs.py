@@ -347,3 +347,26 @@ def test_perceive_of_20m_points_stays_under_4_gb():
     found, peak_kb = (int(v) for v in r.stdout.split()[-2:])
     assert found == 20
     assert peak_kb < 4 * 1024 * 1024, f"peak {peak_kb / 1024:.0f} MB"
+
+
+def test_the_backend_switch_refuses_what_it_cannot_run():
+    """``impl`` names MJX's backend: a wrong name, Warp one world at a time, and (where
+    warp-lang is absent, as in CI) Warp at all are refused by name, before anything compiles."""
+    import importlib.util
+
+    import sim
+    from sim.episode import Executor
+    from sim.models import arm_hand_model
+
+    with pytest.raises(ValueError, match="impl must be 'jax' or 'warp'"):
+        sim.TrialConfig(impl="cuda")
+    with pytest.raises(ValueError, match="vectorize='map'"):
+        sim.TrialConfig(impl="warp", vectorize="map")
+    model = arm_hand_model()
+    with pytest.raises(ValueError, match="impl must be 'jax' or 'warp'"):
+        Executor(model, impl="torch")
+    with pytest.raises(ValueError, match="one vmapped batch"):
+        Executor(model, vectorize="map", impl="warp")
+    if importlib.util.find_spec("warp") is None:
+        with pytest.raises(ModuleNotFoundError, match=r"gaussgrasp\[warp\]"):
+            Executor(model, impl="warp")

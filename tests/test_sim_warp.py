@@ -50,3 +50,55 @@ def test_warp_steps_the_worlds_as_mujoco_c_does():
     want = np.stack(want)
     assert np.abs(want[:, :7] - q_home).max() > 0.05  # the arm moved
     np.testing.assert_allclose(got, want, atol=1e-4)
+
+
+def test_warp_contacts_read_as_mujoco_c_gives_them():
+    """The contacts the episode reads from MuJoCo Warp's one pool for the whole batch
+    (:func:`sim.episode.contact.contacts_of`, each world's slots by their world id): after 0.3 s
+    of two dense Table I worlds (the objects resting on the table and on one another), each world's
+    penetrating geom pairs are MuJoCo C's on the same world, and the normal force between them
+    is C's ``mj_contactForce`` summed over the pair's contacts (within 2% and 0.05 N)."""
+    from sim.episode.contact import contacts_of, normal_forces
+
+    specs = resolve_objects("table1")
+    opts = WorldOptions(clutter="dense", perception="exact")
+    model = arm_hand_model(object_slots=object_slots(specs), **_counts(opts))
+    n, steps = 2, 72
+    worlds = sample_worlds(model, specs, np.array([0, 7]), np.random.default_rng(2), opts)
+    rig = Rig.from_model(model, EpisodeConfig())
+    ctrl = np.tile(np.concatenate([rig.q_home, np.zeros(6)]), (n, 1))
+    ng = model.ngeom
+
+    def pair_forces(d, world):
+        geom, dist, _, _, mine, _ = contacts_of(d, world)
+        f = normal_forces(d, rig.pyramidal, world)
+        on = (dist < 0.0) & mine
+        g1, g2 = jnp.minimum(geom[:, 0], geom[:, 1]), jnp.maximum(geom[:, 0], geom[:, 1])
+        count = jnp.zeros((ng, ng)).at[g1, g2].add(on.astype(jnp.float32))
+        return count, jnp.zeros((ng, ng)).at[g1, g2].add(jnp.where(on, f, 0.0))
+
+    rollout = warp_rollout(model, mjx.put_model(model, impl="warp"), rig, n, steps, pair_forces)
+    count, force = (np.asarray(a) for a in rollout(worlds, jnp.asarray(ctrl)))
+    out = np.zeros(6)
+    for w in range(n):
+        m = apply_to_model(copy.deepcopy(model), worlds, w)
+        d = mujoco.MjData(m)
+        d.qpos[:7] = rig.q_home
+        set_world_qpos(m, d, worlds, w)
+        d.ctrl[:] = ctrl[w]
+        for _ in range(steps):
+            mujoco.mj_step(m, d)
+        want = np.zeros((ng, ng))
+        for i in range(d.ncon):
+            c = d.contact[i]
+            if c.dist < 0.0:
+                mujoco.mj_contactForce(m, d, i, out)
+                want[min(c.geom), max(c.geom)] += out[0]
+        assert (want > 0).sum() >= 3  # objects on the table (and on one another)
+        np.testing.assert_array_equal(count[w] > 0, want > 0)
+        np.testing.assert_allclose(force[w], want, rtol=0.02, atol=0.05)
+
+
+def _counts(opts):
+    k, nb = opts.model_counts()
+    return dict(num_obstacles=k, num_neighbours=nb)

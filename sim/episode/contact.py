@@ -1,6 +1,7 @@
 """The contact rules: small pure functions of where the fingertips are and what the planner
 believes, composed by :func:`classify` into which fingers felt a collision; and the readings of
-MJX's contacts (:func:`penetrating`, :func:`normal_forces`) that score what the hand did."""
+the contacts (:func:`penetrating`, :func:`normal_forces`) that score what the hand did, the same
+for MJX's JAX and Warp backends and MuJoCo C (:func:`contacts_of`)."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ from .params import ContactRules
 from .transit import footprint
 
 __all__ = [
+    "contacts_of",
     "penetrating",
     "normal_forces",
     "finger_torque",
@@ -23,33 +25,55 @@ __all__ = [
 ]
 
 
-def penetrating(d, a, b) -> Array:
-    """``(..., contact)``: ``d``'s contacts that penetrate (distance below zero) between a geom
-    of the boolean mask ``a`` (``(..., ngeom)``: one row per set) and one of ``b`` (``(ngeom,)``),
-    either way round."""
-    cs = d._impl.contact if hasattr(d, "_impl") else d.contact
-    g1, g2 = cs.geom[:, 0], cs.geom[:, 1]
-    return ((a[..., g1] & b[g2]) | (a[..., g2] & b[g1])) & (cs.dist < 0.0)
+def contacts_of(d, world=0) -> tuple[Array, Array, Array, Array, Array, Array]:
+    """One world's contacts as ``(geom (c, 2), dist (c,), efc_address (c,), dim (c,), mine,
+    efc_force)``, whichever holds them: MJX data of the JAX backend (every candidate pair has a
+    slot; ``mine`` is True), of MJX's ``impl='warp'`` (MuJoCo Warp: one pool of
+    ``naconmax`` slots for the whole vmapped batch, each naming its world; ``mine``: the slots in
+    use that are ``world``'s, the state's :attr:`EpisodeState.world`), or MuJoCo C's
+    ``MjData``. ``efc_address`` is each contact's first constraint row in this world's
+    ``efc_force`` (MuJoCo Warp writes a contact's rows as one block, as C and MJX-JAX do)."""
+    impl = getattr(d, "_impl", d)
+    if hasattr(impl, "contact__geom"):  # MJX-Warp
+        slots = impl.contact__geom.shape[0]
+        mine = (jnp.arange(slots) < impl.nacon[0]) & (impl.contact__worldid == world)
+        return (
+            impl.contact__geom,
+            impl.contact__dist,
+            impl.contact__efc_address[:, 0],
+            impl.contact__dim,
+            mine,
+            impl.efc__force,
+        )
+    cs = impl.contact
+    return cs.geom, cs.dist, cs.efc_address, cs.dim, jnp.bool_(True), impl.efc_force
 
 
-def normal_forces(d, pyramidal: bool) -> Array:
-    """``(contact,)``: the normal force (N) of each of the MJX data ``d``'s contacts, as MuJoCo's
-    ``mj_contactForce`` gives it (the constraint solver's force of the contact's first row for
-    elliptic cones, the sum of its pyramid's edges for pyramidal ones); 0 for a slot without
-    constraint rows (``efc_address < 0``). Also reads MuJoCo C's ``MjData``. ``pyramidal``: the
-    model's ``opt.cone`` is ``mjCONE_PYRAMIDAL``."""
-    impl = d._impl if hasattr(d, "_impl") else d
-    cs, efc = impl.contact, impl.efc_force
-    addr = cs.efc_address
+def penetrating(d, a, b, world=0) -> Array:
+    """``(..., contact)``: ``d``'s contacts (:func:`contacts_of` of ``world``) that penetrate
+    (distance below zero) between a geom of the boolean mask ``a`` (``(..., ngeom)``: one row per
+    set) and one of ``b`` (``(ngeom,)``), either way round."""
+    geom, dist, _, _, mine, _ = contacts_of(d, world)
+    g1, g2 = geom[:, 0], geom[:, 1]
+    return ((a[..., g1] & b[g2]) | (a[..., g2] & b[g1])) & (dist < 0.0) & mine
+
+
+def normal_forces(d, pyramidal: bool, world=0) -> Array:
+    """``(contact,)``: the normal force (N) of each of ``d``'s contacts (:func:`contacts_of` of
+    ``world``), as MuJoCo's ``mj_contactForce`` gives it (the constraint solver's force of the
+    contact's first row for elliptic cones, the sum of its pyramid's edges for pyramidal ones);
+    0 for a slot without constraint rows (``efc_address < 0``) or another world's. Also reads
+    MuJoCo C's ``MjData``. ``pyramidal``: the model's ``opt.cone`` is ``mjCONE_PYRAMIDAL``."""
+    _, _, addr, dim, mine, efc = contacts_of(d, world)
     at = jnp.clip(addr, 0, efc.shape[-1] - 1)
     if pyramidal:  # condim 1: one row; condim n > 1: 2 (n - 1) edges, whose sum is the normal
         k = jnp.arange(10)
-        rows = jnp.where(cs.dim == 1, 1, 2 * (cs.dim - 1))
+        rows = jnp.where(dim == 1, 1, 2 * (dim - 1))
         edge = efc[jnp.clip(at[:, None] + k[None], 0, efc.shape[-1] - 1)]
         f = jnp.sum(jnp.where(k[None] < rows[:, None], edge, 0.0), axis=1)
     else:
         f = efc[at]
-    return jnp.where(addr >= 0, f, 0.0)
+    return jnp.where((addr >= 0) & mine, f, 0.0)
 
 
 def finger_torque(filt: Array) -> Array:

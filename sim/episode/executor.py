@@ -24,15 +24,39 @@ from .params import EpisodeConfig, EpisodeParams, as_arrays
 from .replan import replan
 from .rig import Rig
 from .start import initial_state
-from .state import Stage
+from .state import Stage, keep
 from .step import step
 
-__all__ = ["Executor"]
+__all__ = ["Executor", "IMPLS"]
+
+
+def _require_warp():
+    """MuJoCo Warp is importable, or a ``ModuleNotFoundError`` that says how to install it.
+    Warp's line per kernel module loaded is silenced (``warp.config.quiet``)."""
+    try:
+        import warp
+    except ModuleNotFoundError as e:
+        raise ModuleNotFoundError(
+            "impl='warp' needs MuJoCo Warp: pip install 'gaussgrasp[warp]'"
+        ) from e
+    warp.config.quiet = True
 
 
 def _convex(*mesh) -> ConvexMesh:
     """:func:`sim.meshes.convex_arrays` of ``mesh`` as MJX's ``ConvexMesh``."""
     return ConvexMesh(*(jnp.asarray(a) for a in convex_arrays(*mesh)))
+
+
+IMPLS = ("jax", "warp")
+"""MJX's backends that the episode program runs on (:class:`Executor`'s ``impl``)."""
+
+
+def _warp_sizes(model: mujoco.MjModel) -> tuple[int, int]:
+    """A world's room in MuJoCo Warp's pools, ``(contacts, constraint rows)``: those the JAX
+    backend gives every candidate pair of ``model``, doubled (a pair may make more contacts in
+    MuJoCo Warp's collision than in MJX-JAX's; a contact past the pool is dropped)."""
+    d = mjx.make_data(mjx.put_model(model))
+    return 2 * d._impl.contact.dist.shape[0], 2 * d._impl.efc_J.shape[0]
 
 
 class Executor:
@@ -45,31 +69,58 @@ class Executor:
         config: EpisodeConfig | None = None,
         q_home=None,
         vectorize: str = "auto",
+        impl: str = "jax",
     ):
         """``vectorize``: 'vmap' runs the worlds as one batch (the GPU's way), 'map' one after
         the other through a one-world program (on a CPU, XLA runs MJX's vmapped solver some 60x
-        slower per world than a loop of unbatched steps), 'auto' picks by the default backend."""
+        slower per world than a loop of unbatched steps), 'auto' picks by the default backend
+        ('vmap' always with ``impl='warp'``). ``impl``: MJX's backend, 'jax' or 'warp' (MuJoCo
+        Warp, ``pip install gaussgrasp[warp]``; its worlds run as one vmapped batch, whose
+        contacts are one pool, on a GPU or, slowly, on a CPU)."""
+        if impl not in IMPLS:
+            raise ValueError(f"impl must be 'jax' or 'warp'; got {impl!r}")
         if vectorize == "auto":
-            vectorize = "map" if jax.default_backend() == "cpu" else "vmap"
+            vectorize = "map" if jax.default_backend() == "cpu" and impl == "jax" else "vmap"
         if vectorize not in ("vmap", "map"):
             raise ValueError(f"vectorize must be 'auto', 'vmap' or 'map'; got {vectorize!r}")
+        if impl == "warp" and vectorize != "vmap":
+            raise ValueError(
+                "impl='warp' runs the worlds as one vmapped batch; vectorize='map' needs impl='jax'"
+            )
+        mesh = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "object_mesh") >= 0
+        if impl == "warp":
+            _require_warp()
+            if mesh:
+                raise ValueError(
+                    "impl='warp' does not run a mesh object (each world's mesh is set in MJX-JAX's "
+                    "collision data, which MuJoCo Warp does not read); use impl='jax'"
+                )
         self.vectorize = vectorize
+        self.impl = impl
         config = EpisodeConfig() if config is None else config
         self.model = model
         self.config = config
-        self.mx = mjx.put_model(model)
-        if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "object_mesh") >= 0:
+        self.mx = mjx.put_model(model, impl=impl)
+        if mesh:
             # the mesh's collision data at the bounds every mesh world's has (sim.meshes)
             self.mx = self.mx.tree_replace({"_impl.mesh_convex": (_convex(*model_mesh(model)),)})
         self.rig = Rig.from_model(model, config, q_home)
         self.dt = self.rig.dt
-        self._jit = jax.jit(self._run)
+        self._warp_pool = _warp_sizes(model) if impl == "warp" else None
+        self._warp_data = {}
+        self._jit = jax.jit(self._run_warp if impl == "warp" else self._run)
         self._jit_one = jax.jit(self._episode)
 
     def attempt_steps(self) -> int:
         """Simulation steps of the attempts (before the pinch, lift and hold)."""
         n, slots = self.rig.slots()
         return n * slots
+
+    def total_slots(self) -> int:
+        """Re-plan slots of the longest episode: the attempts' and those of the pinch, lift and
+        hold (and the transport)."""
+        n_slot, slots = self.rig.slots()
+        return slots + -(-sum(self.rig.lengths()) // n_slot)
 
     def world_model(self, w: Worlds):
         """One world's MJX model: the shared one with the world's sizes, poses, masses and
@@ -79,23 +130,33 @@ class Executor:
             m = m.tree_replace({"_impl.mesh_convex": (ConvexMesh(*w.mesh_convex),)})
         return m
 
-    def _episode(self, w: Worlds, p: EpisodeParams, key) -> Outcome:
+    def _episode(self, w: Worlds, p: EpisodeParams, key, world=0, d0=None, axis=None) -> Outcome:
+        """One world's episode: the initial state, then re-plan slots (each a
+        :func:`sim.episode.replan.replan` and a ``lax.scan`` of :func:`sim.episode.step.step`)
+        until it is done. ``world``, ``d0``, ``axis``: under ``impl='warp'``, the world's index in
+        its vmapped batch, the batch's initial MuJoCo Warp data (one contact pool) and the vmap's
+        axis name: the loop then runs until every world of the batch is done (its condition
+        reduced over the axis, so that the pool stays one), a done world keeping its state."""
         rig, cfg = self.rig, self.config
         with jax.numpy_dtype_promotion("standard"), jax.numpy_rank_promotion("allow"):
             m = self.world_model(w)
-            s = initial_state(self.mx, m, w, p, rig, key)
-            n_slot, slots = rig.slots()
-            n_after = sum(rig.lengths())  # steps from the pinch on
-            total_slots = slots + -(-n_after // n_slot)
+            s = initial_state(self.mx, m, w, p, rig, key, world=world, d0=d0)
+            n_slot, _ = rig.slots()
+            total_slots = self.total_slots()
             vectorized = self.vectorize == "vmap"
 
             def scan_step(s, _):
                 s = step(s, p, rig, m)
                 return s, (traced(s, rig) if cfg.record else None)
 
-            def more(c):
+            def going(c):
                 k, s, _, _ = c
                 return (k < total_slots) & (s.stage != Stage.DONE)
+
+            def more(c):
+                if axis is None:
+                    return going(c)
+                return jax.lax.psum(going(c).astype(jnp.int32), axis) > 0
 
             def body(c):
                 k, s, fin, buf = c
@@ -104,7 +165,11 @@ class Executor:
                 fin = fin & jnp.all(jnp.isfinite(s.d.qpos))
                 if cfg.record:
                     buf = jax.tree.map(lambda b, x: b.at[k].set(x), buf, tr)
-                return k + 1, s, fin, buf
+                new = (k + 1, s, fin, buf)
+                if axis is None:
+                    return new
+                # the batch goes on while any world does: a done world keeps its state
+                return (k + 1,) + keep(~going(c), c[1:], new[1:])
 
             buf = None
             if cfg.record:
@@ -113,6 +178,27 @@ class Executor:
             _, s, finite, buf = jax.lax.while_loop(more, body, (0, s, jnp.bool_(True), buf))
             traces = shown_traces(s, rig, buf) if cfg.record else None
             return outcome_of(s, p, rig, w.object_qpos[2], finite, traces)
+
+    def _run_warp(self, worlds: Worlds, p: EpisodeParams, key, d0) -> Outcome:
+        """The vmapped batch on MuJoCo Warp: ``d0`` (:meth:`_warp_start`) holds every world's
+        contacts in one pool, which the vmap leaves unbatched."""
+        n = worlds.object_qpos.shape[0]
+        keys = jax.random.split(key, n)
+
+        def one(w, k, i):
+            return self._episode(w, p, k, world=i, d0=d0, axis="world")
+
+        return jax.vmap(one, axis_name="world")(worlds, keys, jnp.arange(n))
+
+    def _warp_start(self, n: int):
+        """The initial MuJoCo Warp data of a batch of ``n`` worlds (cached by size): the contact
+        pool has :func:`_warp_sizes`' room for each."""
+        if n not in self._warp_data:
+            contacts, rows = self._warp_pool
+            self._warp_data[n] = mjx.make_data(
+                self.model, impl="warp", naconmax=contacts * n, njmax=rows
+            )
+        return self._warp_data[n]
 
     def _run(self, worlds: Worlds, p: EpisodeParams, key) -> Outcome:
         """The vmapped batch: one program for the batch's size."""
@@ -144,7 +230,8 @@ class Executor:
             raise IndexError(f"only: world indices must lie in [0, {n}); got {index.tolist()}")
         with jax.default_matmul_precision("highest"):
             if self.vectorize == "vmap":
-                out = self._jit(worlds, p, key)
+                args = (self._warp_start(n),) if self.impl == "warp" else ()
+                out = self._jit(worlds, p, key, *args)
                 return out if only is None else jax.tree.map(lambda x: x[index], out)
             # one world after the other through the one-world program: the batch's size does
             # not recompile

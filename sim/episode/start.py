@@ -19,11 +19,12 @@ from .transit import repellers
 __all__ = ["initial_data", "initial_state"]
 
 
-def initial_data(mx, m, w: Worlds, rig: Rig) -> mjx.Data:
+def initial_data(mx, m, w: Worlds, rig: Rig, d0: mjx.Data | None = None) -> mjx.Data:
     """One world's start (``mx``: the shared MJX model, ``m``: the world's): the arm at home,
     the fingers open, the object and the obstacles placed. Only its kinematics are computed
-    (the first physics step computes the rest)."""
-    d = mjx.make_data(mx)
+    (the first physics step computes the rest). ``d0``: the data to start from (MuJoCo Warp's,
+    made for the whole batch); default ``mjx.make_data(mx)``."""
+    d = mjx.make_data(mx) if d0 is None else d0
     qpos = d.qpos.at[:7].set(jnp.asarray(rig.q_home))
     qpos = qpos.at[rig.obj_qadr : rig.obj_qadr + 7].set(w.object_qpos)
     for k, a in enumerate(rig.neighbour_qadr):
@@ -32,12 +33,14 @@ def initial_data(mx, m, w: Worlds, rig: Rig) -> mjx.Data:
     return mjx.kinematics(m, d)
 
 
-def initial_state(mx, m, w: Worlds, p: EpisodeParams, rig: Rig, key) -> EpisodeState:
+def initial_state(
+    mx, m, w: Worlds, p: EpisodeParams, rig: Rig, key, world=0, d0: mjx.Data | None = None
+) -> EpisodeState:
     """The state before the first slot: no grasp and no attempt yet (the first plan is made
     at the first slot's start, by the re-plans' code: one copy of the planner in the
-    program)."""
+    program). ``world``, ``d0``: :attr:`EpisodeState.world` and :func:`initial_data`'s."""
     cfg = rig.config
-    d = initial_data(mx, m, w, rig)
+    d = initial_data(mx, m, w, rig, d0)
     q0 = jnp.asarray(rig.q_home)
     pos0, _, _, _ = control.forward_kinematics(rig.kin, q0)
     z0 = w.object_qpos[2]
@@ -49,6 +52,7 @@ def initial_state(mx, m, w: Worlds, p: EpisodeParams, rig: Rig, key) -> EpisodeS
         t=f0,
         t_phase=i0,
         key=key,
+        world=jnp.asarray(world, jnp.int32),
         scene=w.scene,
         repellers=repellers(w.scene),
         p_grasp=jnp.zeros(3),

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import enum
 
+import jax
 import jax.numpy as jnp
 from jax import Array
 from mujoco import mjx
@@ -13,7 +14,16 @@ from mujoco import mjx
 import gaussgrasp as gg
 from gaussgrasp.types import pytree_dataclass
 
-__all__ = ["Phase", "Stage", "Command", "Felt", "CarryPlan", "EpisodeState", "PHASE_NAMES"]
+__all__ = [
+    "Phase",
+    "Stage",
+    "Command",
+    "Felt",
+    "CarryPlan",
+    "EpisodeState",
+    "PHASE_NAMES",
+    "keep",
+]
 
 
 class Phase(enum.IntEnum):
@@ -144,6 +154,10 @@ class EpisodeState:
     t_phase: Array
     """Steps in this phase."""
     key: Array
+    world: Array
+    """The world's place in its vmapped batch: MJX-Warp keeps one contact pool for the whole
+    batch, whose slots name their world (:func:`sim.episode.contact.contacts_of`); 0 with MJX's
+    JAX backend."""
     # the plan and the attempts
     scene: gg.Scene
     """The planner's scene: the perceived one plus the felt contacts (Eq. 13)."""
@@ -232,3 +246,16 @@ class EpisodeState:
     felt: Felt
     pause: tuple | None
     """With ``record``: what the traces show of the attempts' time after their end."""
+
+
+def keep(done: Array, old, new):
+    """``old`` where ``done``, else ``new``, leaf by leaf, for a state or any pytree holding one
+    (``done`` a scalar, or one per world of a batch). MJX data go through ``Data.where``: under
+    ``impl='warp'`` the contact pool is one for all worlds and stays ``new``'s."""
+
+    def pick(a, b):
+        if isinstance(a, mjx.Data):
+            return b.where(done, a)
+        return jnp.where(done, a, b)
+
+    return jax.tree.map(pick, old, new, is_leaf=lambda x: isinstance(x, mjx.Data))

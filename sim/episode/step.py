@@ -22,7 +22,7 @@ from .carry import carry_goal, plan_carry
 from .contact import classify, finger_torque, normal_forces, penetrating
 from .params import EpisodeParams
 from .rig import Rig
-from .state import EpisodeState, Phase, Stage
+from .state import EpisodeState, Phase, Stage, keep
 from .transit import hand_floor
 
 __all__ = ["step", "schedule", "command", "physics", "sense", "transition", "account"]
@@ -209,7 +209,8 @@ def sense(s: EpisodeState, p: EpisodeParams, rig: Rig) -> EpisodeState:
     c = p.contact
     blocked = (ph == Phase.APPROACH) & (s.t_held * rig.dt > c.blocked_time) & ~c.oracle
     touching = jnp.any(
-        penetrating(d, jnp.asarray(rig.finger_geom), jnp.asarray(rig.obstacle_geom)), axis=-1
+        penetrating(d, jnp.asarray(rig.finger_geom), jnp.asarray(rig.obstacle_geom), s.world),
+        axis=-1,
     )
     hit, pinch_now = classify(
         pressed,
@@ -331,19 +332,21 @@ def account(s: EpisodeState, before: EpisodeState, p: EpisodeParams, rig: Rig) -
     # the hand against an obstacle before the carry (the attempts, pinch, lift, hold)
     hand = jnp.asarray(rig.hand_geom)
     # (phalanges, palm) x contact; the two rows make up the hand
-    parts = penetrating(s.d, jnp.asarray(rig.finger_or_palm), jnp.asarray(rig.obstacle_geom))
+    parts = penetrating(
+        s.d, jnp.asarray(rig.finger_or_palm), jnp.asarray(rig.obstacle_geom), s.world
+    )
     between = jnp.any(parts, axis=0)
     attempting = stage == Stage.ATTEMPTING
     before_carry = attempting | holding
     touching = jnp.any(between) & before_carry  # counted in 1/240 s steps
     # where: a phalanx or the palm during the attempts, the hand during the pinch, lift and hold
     by = jnp.concatenate([jnp.any(parts, axis=-1) & attempting, touching[None] & holding])
-    force = jnp.where(before_carry, normal_forces(s.d, rig.pyramidal), 0.0)
+    force = jnp.where(before_carry, normal_forces(s.d, rig.pyramidal, s.world), 0.0)
     push = jnp.where(between, force, 0.0)
     # the hardest hand contact with each free neighbour and with the target
-    on_nb = penetrating(s.d, jnp.asarray(rig.neighbour_geom), hand)
+    on_nb = penetrating(s.d, jnp.asarray(rig.neighbour_geom), hand, s.world)
     nb_push = jnp.max(jnp.where(on_nb, force, 0.0), axis=-1, initial=0.0)
-    on_t = penetrating(s.d, jnp.asarray(rig.target_geom), hand)
+    on_t = penetrating(s.d, jnp.asarray(rig.target_geom), hand, s.world)
     t_push = jnp.max(jnp.where(on_t, force, 0.0), initial=0.0)
     s = dataclasses.replace(
         s,
@@ -361,7 +364,7 @@ def account(s: EpisodeState, before: EpisodeState, p: EpisodeParams, rig: Rig) -
     if rig.transport:
         carrying = stage == Stage.CARRYING
         touch = jnp.any(
-            penetrating(s.d, jnp.asarray(rig.carried_geom), jnp.asarray(rig.obstacle_geom))
+            penetrating(s.d, jnp.asarray(rig.carried_geom), jnp.asarray(rig.obstacle_geom), s.world)
         )
         plan_now = plan_carry(s, p, rig)
         s = dataclasses.replace(
@@ -387,5 +390,4 @@ def step(s: EpisodeState, p: EpisodeParams, rig: Rig, m) -> EpisodeState:
     new = sense(new, p, rig)
     new = transition(new, p, rig)
     new = account(new, s, p, rig)
-    done = s.stage == Stage.DONE
-    return jax.tree.map(lambda a, b: jnp.where(done, a, b), s, new)
+    return keep(s.stage == Stage.DONE, s, new)
