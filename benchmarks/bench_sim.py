@@ -26,8 +26,8 @@ from sim import newton  # noqa: E402
 from sim._mjx import mjx  # noqa: E402  (MJX without its Warp notice)
 from sim.config import object_slots  # noqa: E402
 from sim.episode import EpisodeConfig, EpisodeParams, Executor  # noqa: E402
-from sim.episode.start import initial_data  # noqa: E402
 from sim.episode.executor import geom_aabb  # noqa: E402
+from sim.episode.start import initial_data  # noqa: E402
 from sim.models import arm_hand_model  # noqa: E402
 from sim.objects import resolve_objects  # noqa: E402
 from sim.world import (  # noqa: E402
