@@ -835,9 +835,16 @@ MODEL_FIELDS = (
 
 def apply_to_model(model: mujoco.MjModel, worlds: Worlds, w: int) -> mujoco.MjModel:
     """Write world ``w``'s sizes, masses and friction into a MuJoCo C model (in place), with the
-    geoms' bounding boxes that MuJoCo C's collision midphase reads (MJX reads the sizes only)."""
+    geoms' bounding boxes that MuJoCo C's collision midphase reads (MJX reads the sizes only)
+    and the masses' constants that it keeps compiled (``body_subtreemass``, and ``dof_M0``,
+    which is a simple body's mass matrix: with the template's, a lighter object fell at a
+    fraction of g)."""
     for name in MODEL_FIELDS:
         getattr(model, name)[:] = np.asarray(getattr(worlds, name)[w])
+    scratch = copy.copy(model)
+    mujoco.mj_setConst(scratch, mujoco.MjData(scratch))
+    model.body_subtreemass[:] = scratch.body_subtreemass
+    model.dof_M0[:] = scratch.dof_M0
     for g in range(model.ngeom):
         s = model.geom_size[g]
         t = model.geom_type[g]

@@ -102,3 +102,28 @@ def test_warp_contacts_read_as_mujoco_c_gives_them():
 def _counts(opts):
     k, nb = opts.model_counts()
     return dict(num_obstacles=k, num_neighbours=nb)
+
+
+def test_the_episode_under_warp_grasps_as_under_jax():
+    """The whole trial program with ``impl='warp'`` (one vmapped batch, one contact pool) on
+    three stand-ins (exact perception, fixed obstacles): every world stays finite and lifts
+    where MJX's JAX backend lifts it on the same worlds, to within 1.5 cm of its height. The
+    Salt shaker (lighter than the template's object) spun up in the pinch and flew off while the
+    episode read the template's ``body_subtreemass``."""
+    import sim
+    from sim.config import TrialConfig
+
+    objs = ["Soda can", "Butter box", "Salt shaker"]
+    out = {}
+    for impl in ("warp", "jax"):
+        cfg = TrialConfig(
+            world=WorldOptions(perception="exact"),
+            impl=impl,
+            vectorize="vmap" if impl == "warp" else "map",
+        )
+        out[impl] = sim.run_trials(objs, 1, seed=5, config=cfg)
+    warp, ref = out["warp"], out["jax"]
+    assert np.all(warp.finite) and np.all(ref.finite)
+    assert np.all(ref.success)  # each lifted: the comparison means something
+    np.testing.assert_array_equal(warp.success, ref.success)
+    np.testing.assert_allclose(warp.final_height, ref.final_height, atol=0.015)

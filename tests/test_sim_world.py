@@ -154,3 +154,57 @@ def test_no_obstacle_stands_in_the_resting_hand_and_the_other_worlds_stay():
     np.testing.assert_array_equal(np.asarray(before.object_qpos), np.asarray(after.object_qpos))
     with pytest.raises(ValueError, match="home_clearance"):
         sw.WorldOptions(home_clearance=float("nan"))
+
+
+def test_each_worlds_geom_boxes_are_those_mujoco_compiles_for_its_sizes():
+    """``sim.episode.executor.geom_aabb`` (the boxes MuJoCo Warp's broadphase culls pairs by,
+    which a world that resizes its part slots must resize too): for two dense Table I worlds, the
+    boxes of their geom sizes are those MuJoCo's compiler gives a model built with those sizes."""
+    from sim.config import object_slots
+    from sim.episode.executor import geom_aabb
+    from sim.models import arm_hand_xml
+
+    specs = resolve_objects("table1")
+    opts = sw.WorldOptions(clutter="dense", perception="exact")
+    k, nb = opts.model_counts()
+    kw = dict(object_slots=object_slots(specs), num_obstacles=k, num_neighbours=nb)
+    model = arm_hand_model(**kw)
+    worlds = sw.sample_worlds(model, specs, np.array([0, 9]), np.random.default_rng(1), opts)
+    for w in range(2):
+        size = np.asarray(worlds.geom_size[w], np.float64)
+        spec = mujoco.MjSpec.from_string(arm_hand_xml(**kw))
+        for g, geom in enumerate(spec.geoms):
+            if geom.type != mujoco.mjtGeom.mjGEOM_PLANE:
+                geom.size = size[g]
+        want = spec.compile().geom_aabb.reshape(-1, 2, 3)
+        got = np.asarray(geom_aabb(model, size))
+        assert np.abs(size - model.geom_size).max() > 0.01  # the world resized its slots
+        np.testing.assert_allclose(got, want, atol=1e-6)
+
+
+def test_a_lighter_or_heavier_object_falls_at_g_in_mujoco_c_and_warps_subtree_masses():
+    """A world's object of another mass than the template's, lifted clear of the table, falls
+    at exactly g in the MuJoCo C model that ``apply_to_model`` writes (its mass matrix of a
+    simple body is the compiled ``dof_M0``), and ``sim.episode.executor.subtree_mass`` (which
+    MuJoCo Warp reads as compiled) is MuJoCo's own ``mj_setConst`` of the world's masses."""
+    from sim.episode.executor import subtree_mass
+
+    specs = resolve_objects(["Salt shaker", "Butter box"])
+    model = arm_hand_model()
+    worlds = sw.sample_worlds(model, specs, np.array([0, 1]), np.random.default_rng(2))
+    obj = model.body("object").id
+    for w in range(2):
+        m = sw.apply_to_model(copy.copy(model), worlds, w)
+        assert (
+            abs(m.body_mass[obj] - model.body_mass[obj]) > 0.04
+        )  # another mass than the template's
+        d = mujoco.MjData(m)
+        sw.set_world_qpos(m, d, worlds, w)
+        d.qpos[m.jnt_qposadr[m.joint("object").id] + 2] += 0.5  # in the air
+        mujoco.mj_forward(m, d)
+        dof = m.jnt_dofadr[m.joint("object").id]
+        np.testing.assert_allclose(d.qacc[dof : dof + 6], [0, 0, -9.81, 0, 0, 0], atol=1e-6)
+        ref = copy.copy(m)
+        mujoco.mj_setConst(ref, mujoco.MjData(ref))
+        got = np.asarray(subtree_mass(model, np.asarray(worlds.body_mass[w])))
+        np.testing.assert_allclose(got, ref.body_subtreemass, rtol=1e-5)

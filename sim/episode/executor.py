@@ -27,7 +27,7 @@ from .start import initial_state
 from .state import Stage, keep
 from .step import step
 
-__all__ = ["Executor", "IMPLS", "geom_aabb"]
+__all__ = ["Executor", "IMPLS", "geom_aabb", "subtree_mass"]
 
 
 def _require_warp():
@@ -74,6 +74,19 @@ def geom_aabb(model: mujoco.MjModel, geom_size):
         half = jnp.where((t == kind)[:, None], extent, half)
     centre = jnp.broadcast_to(aabb[:, 0], size.shape)
     return jnp.stack([centre, half], axis=-2)
+
+
+def subtree_mass(model: mujoco.MjModel, body_mass):
+    """``(..., nbody)``: each body's mass with all its descendants' (MuJoCo's
+    ``body_subtreemass``) for body masses ``body_mass`` (``(..., nbody)``) other than the
+    model's. MuJoCo Warp reads the compiled field where MJX's JAX backend sums the masses each
+    step: with the template's, each free body's centre of mass, which the spatial inertias are
+    taken about, lies off the body by its mass ratio, and float32 loses a small object's own
+    inertia beside the offset's (a salt shaker spun up in the pinch and flew off)."""
+    ancestor = np.eye(model.nbody, dtype=np.float32)  # ancestor[a, b]: a is b or above it
+    for b in range(1, model.nbody):
+        ancestor[:, b] += ancestor[:, model.body_parentid[b]]  # parents come first
+    return jnp.asarray(body_mass) @ jnp.asarray(ancestor.T)
 
 
 def _warp_sizes(model: mujoco.MjModel) -> tuple[int, int]:
@@ -151,8 +164,13 @@ class Executor:
         """One world's MJX model: the shared one with the world's sizes, poses, masses and
         friction (and a mesh object's collision data)."""
         m = self.mx.tree_replace({name: getattr(w, name) for name in MODEL_FIELDS})
-        if self.impl == "warp":  # its broadphase culls by the geoms' boxes
-            m = m.tree_replace({"geom_aabb": geom_aabb(self.model, w.geom_size)})
+        if self.impl == "warp":  # fields MuJoCo Warp reads as compiled, not from the sizes
+            m = m.tree_replace(
+                {
+                    "geom_aabb": geom_aabb(self.model, w.geom_size),
+                    "body_subtreemass": subtree_mass(self.model, w.body_mass),
+                }
+            )
         if w.mesh_convex is not None:
             m = m.tree_replace({"_impl.mesh_convex": (ConvexMesh(*w.mesh_convex),)})
         return m
