@@ -27,7 +27,7 @@ from .start import initial_state
 from .state import Stage, keep
 from .step import step
 
-__all__ = ["Executor", "IMPLS", "geom_aabb", "subtree_mass"]
+__all__ = ["Executor", "IMPLS", "geom_aabb", "subtree_mass", "warp_fields"]
 
 
 def _require_warp():
@@ -87,6 +87,16 @@ def subtree_mass(model: mujoco.MjModel, body_mass):
     for b in range(1, model.nbody):
         ancestor[:, b] += ancestor[:, model.body_parentid[b]]  # parents come first
     return jnp.asarray(body_mass) @ jnp.asarray(ancestor.T)
+
+
+def warp_fields(model: mujoco.MjModel, w: Worlds) -> dict:
+    """The model fields that MuJoCo Warp reads as compiled where MJX's JAX backend derives them
+    from the sizes and masses, for the worlds ``w`` (:func:`geom_aabb`, :func:`subtree_mass`):
+    a world's Warp model is the shared one with :data:`sim.world.MODEL_FIELDS` and these."""
+    return {
+        "geom_aabb": geom_aabb(model, w.geom_size),
+        "body_subtreemass": subtree_mass(model, w.body_mass),
+    }
 
 
 def _warp_sizes(model: mujoco.MjModel) -> tuple[int, int]:
@@ -164,13 +174,8 @@ class Executor:
         """One world's MJX model: the shared one with the world's sizes, poses, masses and
         friction (and a mesh object's collision data)."""
         m = self.mx.tree_replace({name: getattr(w, name) for name in MODEL_FIELDS})
-        if self.impl == "warp":  # fields MuJoCo Warp reads as compiled, not from the sizes
-            m = m.tree_replace(
-                {
-                    "geom_aabb": geom_aabb(self.model, w.geom_size),
-                    "body_subtreemass": subtree_mass(self.model, w.body_mass),
-                }
-            )
+        if self.impl == "warp":
+            m = m.tree_replace(warp_fields(self.model, w))
         if w.mesh_convex is not None:
             m = m.tree_replace({"_impl.mesh_convex": (ConvexMesh(*w.mesh_convex),)})
         return m
