@@ -11,7 +11,10 @@ Measures, on whatever JAX device is the default (CPU or GPU):
   the same algorithm without XLA; and the loop-by-loop reference of ``tests/reference.py`` on a
   few hundred candidates;
 - ``plan()`` warm latency (sweep of 20k candidates + refinement + the Grasp) for a target with
-  0/4/10/16/64 obstacles, and its compile time.
+  0/4/10/16/64 obstacles, and its compile time;
+- ``gg.grasp_cost``, the API research code calls, on a user's scene (4 obstacles, the default
+  16 slots): a beta x delta grid and as many scattered candidates, warm (validation included),
+  beside the per-candidate ``candidate_cost`` it used to vmap (``candidate_cost_vmap``).
 
 Results go to ``--json`` and a markdown table beside it, with the hardware and versions.
 """
@@ -193,6 +196,51 @@ class Row:
     best_cost: float | None = None
 
 
+def _candidate_cost_vmap(scene, alpha, beta, delta):
+    """The old ``grasp_cost``: ``candidate_cost`` vmapped over the candidates, in chunks."""
+    from gaussgrasp.cost import CostParams, candidate_cost
+    from gaussgrasp.plan import COST_CHUNK
+
+    params = CostParams.create()
+
+    def total(abd):
+        return candidate_cost(*abd, scene, HAND, params).total
+
+    return jax.lax.map(total, (alpha, beta, delta), batch_size=COST_CHUNK)
+
+
+def grasp_cost_rows(n_beta: int, n_delta: int) -> list[dict]:
+    """Candidates per second of ``gg.grasp_cost`` (a grid, scattered) and of the old path."""
+    scene, raw = scene_with(4, seed=2)
+    scene = gg.Scene.create(*raw, 0.0)  # the default slots, as users get
+    rng = np.random.default_rng(0)
+    betas = np.linspace(-1.5, 1.5, n_beta)[:, None]
+    deltas = np.linspace(0.02, 0.25, n_delta)[None, :]
+    n = n_beta * n_delta
+    cands = [rng.uniform(0, math.pi / 2, n), rng.uniform(-1.5, 1.5, n), rng.uniform(0.02, 0.25, n)]
+    old = jax.jit(_candidate_cost_vmap)
+    cases = {
+        "grasp_cost grid": lambda: gg.grasp_cost(scene, 0.0, betas, deltas),
+        "grasp_cost scattered": lambda: gg.grasp_cost(scene, *cands),
+        "candidate_cost_vmap scattered": lambda: old(
+            scene, *(jnp.asarray(c, jnp.float32) for c in cands)
+        ),
+    }
+    rows = []
+    for what, fn in cases.items():
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn())
+        compile_s = time.perf_counter() - t0
+        sec = timeit(lambda fn=fn: jax.block_until_ready(fn()), min_time=1.0, max_reps=20)
+        rows.append(
+            dict(
+                what=what, candidates=n, seconds=sec, candidates_per_s=n / sec, compile_s=compile_s
+            )
+        )
+        print(f"{what}: {n / sec:.3g} candidates/s (compile {compile_s:.1f} s)", flush=True)
+    return rows
+
+
 def main(
     json_path: Path = Path("benchmarks/results/plan_cpu.json"),
     candidates: tuple[int, ...] = (1_000, 10_000, 100_000, 1_000_000),
@@ -290,6 +338,8 @@ def main(
             flush=True,
         )
 
+    api_rows = grasp_cost_rows(*((100, 100) if quick else (1000, 1000)))
+
     import optax
 
     result = dict(
@@ -304,6 +354,7 @@ def main(
         date=time.strftime("%Y-%m-%d %H:%M:%S %Z"),
         sweep=[dataclasses.asdict(r) for r in rows],
         plan=plan_rows,
+        grasp_cost=api_rows,
     )
     json_path.parent.mkdir(parents=True, exist_ok=True)
     json_path.write_text(json.dumps(result, indent=2))
@@ -358,6 +409,18 @@ def markdown(result) -> str:
         lines.append(
             f"| {p['obstacles']} ({p['slots']}) | {p['candidates']} | {p['warm_ms']:.2f} | {p['compile_s']:.1f} |"
         )
+    if result.get("grasp_cost"):
+        lines += [
+            "",
+            "## gg.grasp_cost (4 obstacles, 16 slots), warm, validation included",
+            "",
+            "| call | candidates | candidates/s | compile s |",
+            "|---|---:|---:|---:|",
+        ]
+        for r in result["grasp_cost"]:
+            lines.append(
+                f"| {r['what']} | {r['candidates']} | {r['candidates_per_s']:.3g} | {r['compile_s']:.1f} |"
+            )
     return "\n".join(lines) + "\n"
 
 

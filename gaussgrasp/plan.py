@@ -436,18 +436,43 @@ COST_CHUNK = 16384
 request runs in chunks of this many, so 4M candidates need some 150 MB, not 40 GB."""
 
 
+def _factors(alpha_shape, beta_shape, delta_shape, shape) -> bool:
+    """Whether a ``grasp_cost`` request is rows of one delta sweep: alpha and beta constant along
+    the last axis of the broadcast ``shape``, delta varying along it alone."""
+    n = shape[-1] if shape else 1
+    along = all(len(s) == 0 or s[-1] == 1 for s in (alpha_shape, beta_shape))
+    return n > 1 and along and math.prod(delta_shape) == n
+
+
 @jax.jit
 def _grasp_cost_impl(scene, hand, cost_params, alpha, beta, delta):
+    """The costs through :func:`gaussgrasp.cost.row_costs` (the plan's factored sweep): a grid
+    whose deltas run along the last axis as rows of one delta sweep each, any other request as
+    one-delta rows; in chunks of about :data:`COST_CHUNK` candidates."""
     shape = jnp.broadcast_shapes(alpha.shape, beta.shape, delta.shape)
+
+    def rows(a, b, deltas):
+        def one(ab):
+            return row_costs(ab[0], ab[1], deltas, scene, hand, cost_params)
+
+        per = max(1, COST_CHUNK // deltas.shape[0])
+        if a.shape[0] <= per:
+            return jax.vmap(one)((a, b))
+        return jax.lax.map(one, (a, b), batch_size=per)
+
+    if _factors(alpha.shape, beta.shape, delta.shape, shape):
+        head = shape[:-1] + (1,)
+        a, b = (jnp.broadcast_to(x, head).reshape(-1) for x in (alpha, beta))
+        return rows(a, b, delta.reshape(-1)).reshape(shape)
     a, b, d = (jnp.broadcast_to(x, shape).reshape(-1) for x in (alpha, beta, delta))
 
-    def total(abd):
-        return candidate_cost(*abd, scene, hand, cost_params).total
+    def single(abd):
+        return row_costs(abd[0], abd[1], abd[2][None], scene, hand, cost_params)[0]
 
     if a.shape[0] <= COST_CHUNK:
-        out = jax.vmap(total)((a, b, d))
+        out = jax.vmap(single)((a, b, d))
     else:
-        out = jax.lax.map(total, (a, b, d), batch_size=COST_CHUNK)
+        out = jax.lax.map(single, (a, b, d), batch_size=COST_CHUNK)
     return out.reshape(shape)
 
 
@@ -461,7 +486,12 @@ def grasp_cost(
 ) -> Array:
     """The total cost (Eq. 1-13 and the delta charge; inf if infeasible) of candidates of one scene,
     broadcasting over array-valued ``alpha``, ``beta``, ``delta``. ``cost_options`` are those of
-    :class:`gaussgrasp.cost.CostParams` and must match the ones given to :func:`plan`."""
+    :class:`gaussgrasp.cost.CostParams` and must match the ones given to :func:`plan`.
+
+    A grid whose deltas run along the last axis (``beta[:, None]``, ``delta[None, :]``; alpha
+    and beta constant along it) is evaluated as the plan's own sweep does, one delta row per
+    (alpha, beta) (:func:`gaussgrasp.cost.row_costs`), the fastest way; any other request
+    candidate by candidate with the same algebra. Each new shape compiles once."""
     _check_scene(scene, False)
     hand = _check_hand(hand)
     params = CostParams.create(**cost_options)

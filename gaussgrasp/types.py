@@ -443,3 +443,26 @@ class Grasp:
     """The 10 hand points P0..P9, metres, world frame."""
     feasible: Bool[Array, "*batch"]
     """False if no candidate passed the table rule (Eq. 9); the cost is then inf."""
+
+    def pose(self, closing: str = "x") -> Float[Array, "*batch 4 4"]:
+        """The grasp as a 4x4 transform ``T_world_hand``: the palm centre, approach along the
+        hand's +z (palm to fingertips), closing along +x (thumb to fingers; the frame of
+        :func:`gaussgrasp.hand.hand_rotation`). ``closing='y'``: the frame turned about z so
+        that the fingers close along +y, the convention of a Franka Hand's TCP and of the learned
+        detectors that use it (VGN, GIGA): ``x_y = -y_x``, ``y_y = x_x``, ``z_y = z_x``."""
+        if closing not in ("x", "y"):
+            raise ValueError(f"closing must be 'x' or 'y'; got {closing!r}")
+        R = self.rotation
+        if closing == "y":
+            R = jnp.stack([-R[..., 1], R[..., 0], R[..., 2]], axis=-1)
+        top = jnp.concatenate([R, self.position[..., :, None]], axis=-1)
+        bottom = jnp.broadcast_to(jnp.array([0.0, 0.0, 0.0, 1.0], R.dtype), top.shape[:-2] + (1, 4))
+        return jnp.concatenate([top, bottom], axis=-2)
+
+    @property
+    def opening(self) -> Float[Array, "*batch"]:
+        """Metres: the gripper opening at the grasp, the thumb tip (P7) to the finger tips
+        (P8, P9) along the closing axis (the hand model's ``tip_opening``)."""
+        x = self.rotation[..., :, 0]
+        tips = self.finger_points[..., 8:10, :].mean(axis=-2) - self.finger_points[..., 7, :]
+        return jnp.abs(jnp.sum(tips * x, axis=-1))

@@ -210,3 +210,30 @@ def test_gradient_matches_finite_differences():
         check_grads(
             f, (jnp.float64(0.4), jnp.float64(0.09)), order=1, modes=["rev"], atol=1e-5, rtol=1e-5
         )
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_grasp_cost_grids_and_scattered_candidates_match_the_numpy_reference(seed):
+    """``gg.grasp_cost`` takes a beta x delta grid as rows of the factored sweep and scattered
+    candidates one by one: both give the float64 reference's cost (and its infeasible ones)."""
+    rng = np.random.default_rng(200 + seed)
+    scene, raw = random_scene(rng, n_obs=2 + seed)
+    params = gg.CostParams.create()
+    alpha = [0.0, math.pi / 2, 0.6][seed]
+    betas = rng.uniform(-math.pi, math.pi, 6)
+    deltas = np.linspace(0.0, 0.25, 7)
+    grid = np.asarray(gg.grasp_cost(scene, alpha, betas[:, None], deltas[None, :], HAND))
+    cands = np.stack(
+        [rng.uniform(0, math.pi / 2, 9), rng.uniform(-math.pi, math.pi, 9), rng.uniform(0, 0.25, 9)]
+    )
+    scattered = np.asarray(gg.grasp_cost(scene, *cands, HAND))
+    got = list(grid.ravel()) + list(scattered)
+    want = [ref_cost(raw, alpha, b, d, params)[0] for b in betas for d in deltas]
+    want += [ref_cost(raw, *c, params)[0] for c in cands.T]
+    assert grid.shape == (6, 7) and scattered.shape == (9,)
+    for g, w in zip(got, want, strict=True):
+        if math.isinf(w):
+            assert math.isinf(g)
+        else:
+            np.testing.assert_allclose(g, w, rtol=2e-4)
+    assert np.isfinite(want).sum() > 10  # feasible candidates were compared

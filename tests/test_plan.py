@@ -274,3 +274,33 @@ def test_seeds_are_other_ways_to_grasp_and_the_first_is_the_plan():
     assert np.all(np.diff(np.asarray(seeds.cost)) >= 0)
     np.testing.assert_allclose(float(seeds.cost[0]), float(best.cost), rtol=1e-6)
     np.testing.assert_allclose(np.asarray(seeds.position[0]), np.asarray(best.position), atol=1e-6)
+
+
+def test_the_grasp_pose_matrix_maps_the_hand_model_onto_its_points_and_gives_the_opening():
+    """``Grasp.pose()`` is the float64 reference's frame at the grasp's (alpha, beta) with the
+    palm at ``delta`` behind the target: it carries the hand model's points onto the grasp's
+    finger points; ``closing='y'`` turns it so that its y axis is the closing axis; the opening
+    is the hand model's tip opening. Batched grasps give a 4x4 per grasp."""
+    scene = cluttered(3)
+    hand = gg.HandModel.create(
+        palm_width=0.08, finger_length=0.1, finger_spread=0.04, tip_opening=0.11
+    )
+    g = gg.plan(scene, hand=hand)
+    T = np.asarray(g.pose(), np.float64)
+    R = ref.rotation(float(g.alpha), float(g.beta))
+    mu = np.asarray(scene.target.mean, np.float64)
+    np.testing.assert_allclose(T[:3, :3], R, atol=1e-5)
+    np.testing.assert_allclose(T[:3, 3], mu - float(g.delta) * R[:, 2], atol=1e-5)
+    np.testing.assert_array_equal(T[3], [0, 0, 0, 1])
+    pts = np.asarray(hand.points, np.float64)
+    world = pts @ T[:3, :3].T + T[:3, 3]
+    np.testing.assert_allclose(world, np.asarray(g.finger_points), atol=1e-5)
+    Ty = np.asarray(g.pose(closing="y"))
+    np.testing.assert_allclose(Ty[:3, 1], T[:3, 0], atol=1e-6)  # y closes
+    np.testing.assert_allclose(Ty[:3, 2], T[:3, 2], atol=1e-6)  # same approach
+    np.testing.assert_allclose(np.linalg.det(Ty[:3, :3]), 1.0, atol=1e-5)
+    assert float(g.opening) == pytest.approx(0.11, abs=1e-5)
+    batch = gg.plan_batch(gg.Scene.stack([scene, cluttered(4)]))
+    assert batch.pose().shape == (2, 4, 4) and batch.opening.shape == (2,)
+    with pytest.raises(ValueError, match="closing must be"):
+        g.pose(closing="z")
