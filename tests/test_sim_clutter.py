@@ -193,11 +193,12 @@ def test_disturbance_reads_mujoco_cs_own_body_poses(dense):
     away[2] = 0.0
     away /= np.linalg.norm(away)
     for i in range(480):
-        if i < 24:  # 0.1 s shove of the top, away from the target
-            d.xfrc_applied[b, :3] = 30.0 * away
+        if i < 24:  # 0.1 s shove (20 m/s^2 of its mass), away from the target: it falls over
+            d.xfrc_applied[b, :3] = 20.0 * m.body_mass[b] * away
         else:
             d.xfrc_applied[b, :3] = 0.0
         mujoco.mj_step(m, d)
+    mujoco.mj_forward(m, d)  # xpos and xmat of the final qpos
     end = np.stack([d.qpos[a : a + 7].copy() for a in range(20, 48, 7)])
     mask = np.zeros((1, 4), bool)
     mask[0, used] = True
