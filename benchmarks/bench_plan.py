@@ -196,12 +196,10 @@ class Row:
     best_cost: float | None = None
 
 
-def _candidate_cost_vmap(scene, alpha, beta, delta):
+def _candidate_cost_vmap(scene, params, alpha, beta, delta):
     """The old ``grasp_cost``: ``candidate_cost`` vmapped over the candidates, in chunks."""
-    from gaussgrasp.cost import CostParams, candidate_cost
+    from gaussgrasp.cost import candidate_cost
     from gaussgrasp.plan import COST_CHUNK
-
-    params = CostParams.create()
 
     def total(abd):
         return candidate_cost(*abd, scene, HAND, params).total
@@ -219,11 +217,12 @@ def grasp_cost_rows(n_beta: int, n_delta: int) -> list[dict]:
     n = n_beta * n_delta
     cands = [rng.uniform(0, math.pi / 2, n), rng.uniform(-1.5, 1.5, n), rng.uniform(0.02, 0.25, n)]
     old = jax.jit(_candidate_cost_vmap)
+    params = gg.CostParams.create()
     cases = {
         "grasp_cost grid": lambda: gg.grasp_cost(scene, 0.0, betas, deltas),
         "grasp_cost scattered": lambda: gg.grasp_cost(scene, *cands),
         "candidate_cost_vmap scattered": lambda: old(
-            scene, *(jnp.asarray(c, jnp.float32) for c in cands)
+            scene, params, *(jnp.asarray(c, jnp.float32) for c in cands)
         ),
     }
     rows = []

@@ -75,6 +75,7 @@ __all__ = [
     "is_inclined",
     "vertical_tilt",
     "row_costs",
+    "candidate_costs",
     "charge_slope",
 ]
 
@@ -320,3 +321,58 @@ def row_costs(
     lowest = jnp.min(q_world[:, 2]) - deltas * z_hand[2]
     feasible = lowest >= scene.table_z + params.table_clearance
     return jnp.where(feasible, collision + charge, jnp.inf)
+
+
+def candidate_costs(
+    alpha: Float[Array, " n"],
+    beta: Float[Array, " n"],
+    delta: Float[Array, " n"],
+    scene: Scene,
+    hand: HandModel,
+    params: CostParams,
+) -> Float[Array, " n"]:
+    """``candidate_cost(...).total`` for ``n`` scattered candidates at once, the same Eq. 1-13
+    laid out with the candidates along the last axis of every array (points x Gaussians x
+    candidates), which a CPU's vector units run along: the candidates share no (alpha, beta)
+    row, so :func:`row_costs`' factoring does not apply. Each Gaussian's whitening is found
+    once for all candidates."""
+    ca, sa, cb, sb = jnp.cos(alpha), jnp.sin(alpha), jnp.cos(beta), jnp.sin(beta)
+    zero = jnp.zeros_like(ca)
+    x_hand = jnp.stack([cb, sb, zero])  # (3, n): the columns of hand_rotation
+    y_hand = jnp.stack([sa * sb, -sa * cb, -ca])
+    z_hand = jnp.stack([-ca * sb, ca * cb, -sa])
+    P = hand.points  # (point, 3), hand frame
+    # world points (3, point, n): the palm delta behind the target's mean, then R @ P
+    palm = scene.target.mean[:, None] - delta[None] * z_hand
+    pts = palm[:, None] + (
+        x_hand[:, None] * P[None, :, 0, None]
+        + y_hand[:, None] * P[None, :, 1, None]
+        + z_hand[:, None] * P[None, :, 2, None]
+    )
+    means = jnp.concatenate([scene.target.mean[None], scene.obstacles.mean])  # (G, 3)
+    covs = jnp.concatenate([scene.target.cov[None], scene.obstacles.cov])
+    gs = Gaussian(means, covs)
+    W = jax.vmap(gaussian.whitening)(gs)  # (G, 3, 3)
+    weights = jnp.concatenate([jnp.ones((1,), means.dtype), _obstacle_weights(scene, hand, params)])
+    log_w = jnp.where(weights > 0, jnp.log(jnp.where(weights > 0, weights, 1.0)), -jnp.inf)
+    log_c = (log_w - jax.vmap(gaussian.log_normalizer)(gs))[:, None, None]  # (G, 1, 1)
+
+    Wc = W[:, :, :, None, None]  # (G, 3, 3, 1, 1)
+
+    def densities(q):  # (3, point, n) -> (G, point, n), the 3x3 products written out
+        o = [q[j][None] - means[:, j, None, None] for j in range(3)]  # 3 x (G, point, n)
+        quad = 0.0
+        for i in range(3):  # W is lower triangular
+            u = sum(Wc[:, i, j] * o[j] for j in range(i + 1))
+            quad = quad + u * u
+        return jnp.exp(log_c - 0.5 * quad)
+
+    collision = jnp.sum(densities(pts), axis=(0, 1))
+    approach = jnp.zeros_like(collision)
+    for frac in APPROACH_FRACTIONS:
+        back = pts - (frac * params.approach_distance) * z_hand[:, None]
+        approach = approach + jnp.sum(densities(back)[1:], axis=(0, 1))
+    approach = _approach_weight(params) * approach / len(APPROACH_FRACTIONS)
+    charge = charge_slope(scene.target, params) * float(P.shape[0]) * delta
+    feasible = jnp.min(pts[2], axis=0) >= scene.table_z + params.table_clearance
+    return jnp.where(feasible, collision + approach + charge, jnp.inf)

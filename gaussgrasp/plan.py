@@ -20,7 +20,15 @@ import numpy as np
 import optax
 from jaxtyping import Array, Float
 
-from .cost import MAX_DELTA, CostParams, candidate_cost, is_inclined, row_costs, vertical_tilt
+from .cost import (
+    MAX_DELTA,
+    CostParams,
+    candidate_cost,
+    candidate_costs,
+    is_inclined,
+    row_costs,
+    vertical_tilt,
+)
 from .gaussian import whitening
 from .hand import hand_points, hand_position, hand_rotation
 from .types import Gaussian, Grasp, HandModel, Scene, check_count, pytree_dataclass
@@ -446,9 +454,10 @@ def _factors(alpha_shape, beta_shape, delta_shape, shape) -> bool:
 
 @jax.jit
 def _grasp_cost_impl(scene, hand, cost_params, alpha, beta, delta):
-    """The costs through :func:`gaussgrasp.cost.row_costs` (the plan's factored sweep): a grid
-    whose deltas run along the last axis as rows of one delta sweep each, any other request as
-    one-delta rows; in chunks of about :data:`COST_CHUNK` candidates."""
+    """The costs of a grid whose deltas run along the last axis through
+    :func:`gaussgrasp.cost.row_costs` (the plan's factored sweep, a delta row per (alpha,
+    beta)); of any other request through :func:`gaussgrasp.cost.candidate_costs`; in chunks of
+    about :data:`COST_CHUNK` candidates."""
     shape = jnp.broadcast_shapes(alpha.shape, beta.shape, delta.shape)
 
     def rows(a, b, deltas):
@@ -465,15 +474,16 @@ def _grasp_cost_impl(scene, hand, cost_params, alpha, beta, delta):
         a, b = (jnp.broadcast_to(x, head).reshape(-1) for x in (alpha, beta))
         return rows(a, b, delta.reshape(-1)).reshape(shape)
     a, b, d = (jnp.broadcast_to(x, shape).reshape(-1) for x in (alpha, beta, delta))
+    n = a.shape[0]
+    if n <= COST_CHUNK:
+        return candidate_costs(a, b, d, scene, hand, cost_params).reshape(shape)
+    pad = -n % COST_CHUNK  # whole chunks, the padding's costs dropped
+    chunks = [jnp.pad(x, (0, pad)).reshape(-1, COST_CHUNK) for x in (a, b, d)]
 
-    def single(abd):
-        return row_costs(abd[0], abd[1], abd[2][None], scene, hand, cost_params)[0]
+    def chunk(abd):
+        return candidate_costs(*abd, scene, hand, cost_params)
 
-    if a.shape[0] <= COST_CHUNK:
-        out = jax.vmap(single)((a, b, d))
-    else:
-        out = jax.lax.map(single, (a, b, d), batch_size=COST_CHUNK)
-    return out.reshape(shape)
+    return jax.lax.map(chunk, tuple(chunks)).reshape(-1)[:n].reshape(shape)
 
 
 def grasp_cost(
@@ -490,8 +500,9 @@ def grasp_cost(
 
     A grid whose deltas run along the last axis (``beta[:, None]``, ``delta[None, :]``; alpha
     and beta constant along it) is evaluated as the plan's own sweep does, one delta row per
-    (alpha, beta) (:func:`gaussgrasp.cost.row_costs`), the fastest way; any other request
-    candidate by candidate with the same algebra. Each new shape compiles once."""
+    (alpha, beta) (:func:`gaussgrasp.cost.row_costs`), the fastest way; any other request as
+    scattered candidates (:func:`gaussgrasp.cost.candidate_costs`). Each new shape compiles
+    once."""
     _check_scene(scene, False)
     hand = _check_hand(hand)
     params = CostParams.create(**cost_options)

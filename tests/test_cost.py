@@ -8,6 +8,7 @@ from jax.test_util import check_grads
 
 import gaussgrasp as gg
 from gaussgrasp.cost import candidate_cost, is_inclined, relevant_obstacles, row_costs
+from gaussgrasp.plan import COST_CHUNK
 
 from . import reference as ref
 
@@ -237,3 +238,7 @@ def test_grasp_cost_grids_and_scattered_candidates_match_the_numpy_reference(see
         else:
             np.testing.assert_allclose(g, w, rtol=2e-4)
     assert np.isfinite(want).sum() > 10  # feasible candidates were compared
+    if seed == 0:  # more candidates than a chunk: the last chunk padded, each as alone
+        many = np.tile(cands, (1, 1821))[:, : COST_CHUNK + 5]
+        out = np.asarray(gg.grasp_cost(scene, *many, HAND))
+        np.testing.assert_allclose(out[-9:], np.asarray(gg.grasp_cost(scene, *many[:, -9:], HAND)))
