@@ -4,13 +4,14 @@ Time per frame of ``gaussgrasp.perceive`` (plane, clusters, Gaussians; compile t
 of ``gaussgrasp.perceive_frames`` (the same on the JAX device, frames already there) on a
 Kinect frame (640 x 480, the mOSD scene test11) and on an SR4000-sized frame (176 x 144: the same
 frame subsampled on the image grid, since no real SR4000 file is at hand), with
-``grid_backend`` 'host' and 'jax', and ``split_touching`` on and off. Beside it, in the same run
+``grid_backend`` 'host' and 'jax', and ``split_touching`` on and off (on the device too). Beside it, in the same run
 when Open3D is installed (an optional, benchmark-only dependency), Open3D's ``segment_plane``
 (RANSAC) followed by ``cluster_dbscan`` on the points above the plane, with comparable settings
 (1 cm inliers, 1.5 cm cluster tolerance, min 200 points; DBSCAN min_points 10).
 
 Object recall (a labelled object counts as found when one perceived object has IoU >= 0.5 with
-its pixels) over the 12 mOSD scenes, with and without the concave-crease split.
+its pixels) over the 12 mOSD scenes, with and without the concave-crease split (on the host and,
+through ``perceive_frames``, on the device).
 """
 
 from __future__ import annotations
@@ -117,18 +118,21 @@ def main(
                     f"{k} objects",
                     flush=True,
                 )
-        for batch in (1, 16):
+        for batch, split in ((1, False), (16, False), (1, True), (16, True)):
             stack = jax.device_put(np.stack([pts] * batch))
 
-            def run_dev(stack=stack, min_points=min_points):
-                return jax.block_until_ready(gg.perceive_frames(stack, min_points=min_points))
+            def run_dev(stack=stack, min_points=min_points, split=split):
+                return jax.block_until_ready(
+                    gg.perceive_frames(stack, min_points=min_points, split_touching=split)
+                )
 
             first, warm = timeit(run_dev, reps)
             k = int(run_dev().object_mask[0].sum())
+            what = f"device, batch {batch}{', split' if split else ''}, per frame"
             rows.append(
                 dict(
                     frame=name,
-                    method=f"gaussgrasp perceive_frames (device, batch {batch}, per frame)",
+                    method=f"gaussgrasp perceive_frames ({what})",
                     first_s=first,
                     warm_ms=1e3 * warm / batch,
                     objects=k,
@@ -160,12 +164,15 @@ def main(
             pts, truth = gg.load_cloud(REAL / "mosd" / f"{scene}.pcd"), mosd_labels(scene)
             plain = object_recall(truth, gg.perceive(pts).labels)
             split = object_recall(truth, gg.perceive(pts, split_touching=True).labels)
+            dev = gg.perceive_frames(pts, split_touching=True).labels
+            device = object_recall(truth, np.asarray(dev))
             recall_rows.append(
                 dict(
                     scene=scene,
                     objects=int(plain[1]),
                     found_plain=int(plain[0]),
                     found_split=int(split[0]),
+                    found_split_device=int(device[0]),
                 )
             )
 
@@ -211,19 +218,23 @@ def main(
             "",
             "## Object recall on the mOSD scenes (IoU >= 0.5)",
             "",
-            "| scene | objects | Euclidean clusters | with the crease split |",
-            "|---|---:|---:|---:|",
+            "| scene | objects | Euclidean clusters | with the crease split | split on the device |",
+            "|---|---:|---:|---:|---:|",
         ]
         md += [
-            f"| {r['scene']} | {r['objects']} | {r['found_plain']} | {r['found_split']} |"
+            f"| {r['scene']} | {r['objects']} | {r['found_plain']} | {r['found_split']} "
+            f"| {r['found_split_device']} |"
             for r in recall_rows
         ]
         for label, names in (("merged scenes", MERGED), ("all 12 scenes", ALL)):
             sel = [r for r in recall_rows if r["scene"] in names]
             t = sum(r["objects"] for r in sel)
-            a, b = sum(r["found_plain"] for r in sel), sum(r["found_split"] for r in sel)
+            a, b, c = (
+                sum(r[k] for r in sel) for k in ("found_plain", "found_split", "found_split_device")
+            )
             md.append(
-                f"| **{label}** | {t} | {a} ({100 * a / t:.0f}%) | {b} ({100 * b / t:.0f}%) |"
+                f"| **{label}** | {t} | {a} ({100 * a / t:.0f}%) | {b} ({100 * b / t:.0f}%) "
+                f"| {c} ({100 * c / t:.0f}%) |"
             )
     text = "\n".join(md) + "\n"
     json_path.with_suffix(".md").write_text(text)

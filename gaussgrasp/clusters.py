@@ -1,6 +1,7 @@
 """Euclidean clusters of object points (Sec. IV): connected components on the image grid of an
 organized cloud (in JAX, and the same graph on the host through SciPy), a KD-tree radius graph for
-unorganized clouds, and the concave-crease split of touching objects (beyond the paper)."""
+unorganized clouds, and the concave-crease split of touching objects (beyond the paper), on the
+host (SciPy) and in JAX (:func:`split_touching_jax`, for ``perceive_frames``)."""
 
 from __future__ import annotations
 
@@ -15,6 +16,8 @@ __all__ = [
     "concave_creases",
     "reattach",
     "merge_fragments",
+    "concave_creases_jax",
+    "split_touching_jax",
 ]
 
 
@@ -242,3 +245,106 @@ def merge_fragments(pieces: np.ndarray, whole: np.ndarray, fraction: float) -> N
         flat = pieces.reshape(-1)
         uniq, inverse = np.unique(flat, return_inverse=True)
         flat[:] = np.array([remap.get(u, u) for u in uniq.tolist()], flat.dtype)[inverse]
+
+
+def _shift_jax(a, dy: int, dx: int):
+    """:func:`_shift` in JAX: ``out[y, x] = a[y + dy, x + dx]``, NaN outside the image."""
+    H, W = a.shape[:2]
+    pad = [(max(-dy, 0), max(dy, 0)), (max(-dx, 0), max(dx, 0))] + [(0, 0)] * (a.ndim - 2)
+    big = jnp.pad(a, pad, constant_values=jnp.nan)
+    y0, x0 = max(dy, 0), max(dx, 0)
+    return big[y0 : y0 + H, x0 : x0 + W]
+
+
+def _box_mean(a, size: int):
+    """SciPy's ``ndimage.uniform_filter(a, size)`` over the two image axes (its default 'reflect'
+    border, which is NumPy's 'symmetric' padding)."""
+    r = size // 2
+    pad = [(r, r), (r, r)] + [(0, 0)] * (a.ndim - 2)
+    big = jnp.pad(a, pad, mode="symmetric")
+    H, W = a.shape[:2]
+    rows = sum(big[i : i + H] for i in range(size))
+    return sum(rows[:, j : j + W] for j in range(size)) / (size * size)
+
+
+def concave_creases_jax(grid, valid, cos_angle, step: int = 4, smooth: int = 2):
+    """:func:`concave_creases` in JAX (float32), for one organized frame: ``grid (H, W, 3)``,
+    ``valid (H, W)``, ``cos_angle`` the cosine of the crease angle. The same filter, normals and
+    convexity test; pixels where float32 and float64 fall on either side of a threshold may
+    differ."""
+    v = valid.astype(grid.dtype)
+    p = jnp.where(valid[..., None], grid, 0.0)
+    size = 2 * smooth + 1
+    cnt = _box_mean(v, size)
+    sm = _box_mean(p, size)
+    sm = jnp.where(valid[..., None], sm / jnp.maximum(cnt, 1e-9)[..., None], jnp.nan)
+    k = step
+    n = jnp.cross(
+        _shift_jax(sm, 0, k) - _shift_jax(sm, 0, -k), _shift_jax(sm, k, 0) - _shift_jax(sm, -k, 0)
+    )
+    n = n / jnp.linalg.norm(n, axis=-1, keepdims=True)
+    n = jnp.where((jnp.sum(n * sm, -1) > 0)[..., None], -n, n)  # toward the sensor
+    crease = jnp.zeros(valid.shape, bool)
+    for a, b in (((0, k), (0, -k)), ((k, 0), (-k, 0)), ((k, k), (-k, -k)), ((k, -k), (-k, k))):
+        n1, n2 = _shift_jax(n, *a), _shift_jax(n, *b)
+        p1, p2 = _shift_jax(sm, *a), _shift_jax(sm, *b)
+        crease |= (jnp.sum(n1 * n2, -1) < cos_angle) & (jnp.sum((n1 - n2) * (p1 - p2), -1) < 0)
+    return crease & valid
+
+
+REATTACH_ROUNDS = 12
+"""Rounds of 8-neighbour propagation that find a crease pixel's nearest clustered pixel on the
+device (:func:`split_touching_jax`): a pixel up to this many pixels (chessboard) from the
+nearest piece finds it; the creases of ``concave_creases``' default 4-pixel step are narrower."""
+
+
+def split_touching_jax(grid, valid, candidate, tolerance, cos_angle, fraction):
+    """The crease split of ``perceive(split_touching=True)`` in JAX for one organized frame:
+    cut the ``candidate`` pixels along :func:`concave_creases_jax`, take the grid components of
+    the rest (:func:`grid_components`), give each crease pixel the piece of its nearest clustered
+    pixel if that lies within ``tolerance`` in 3-D and in the same unsplit cluster (the host's
+    :func:`reattach`, the nearest found by propagation over :data:`REATTACH_ROUNDS` rounds
+    instead of an exact distance transform), and merge each piece holding less than
+    ``fraction`` of its unsplit cluster's points into that cluster's largest piece
+    (:func:`merge_fragments`). Returns ``(H, W)`` int32 roots, -1 off the pieces."""
+    H, W = candidate.shape
+    N = H * W
+    crease = concave_creases_jax(grid, valid, cos_angle) & candidate
+    pieces = grid_components(grid, candidate & ~crease, tolerance)
+    whole = grid_components(grid, candidate, tolerance)
+    # each pixel's nearest clustered pixel (flat index), spread outward one ring per round
+    idx = jnp.arange(N, dtype=jnp.int32).reshape(H, W)
+    src = jnp.where(pieces >= 0, idx, -1)
+    rings = [(dy, dx) for dy in (-1, 0, 1) for dx in (-1, 0, 1) if (dy, dx) != (0, 0)]
+
+    def spread(src, _):
+        for dy, dx in rings:
+            nb = jnp.pad(src, 1, constant_values=-1)[1 + dy : 1 + dy + H, 1 + dx : 1 + dx + W]
+            src = jnp.where(src < 0, nb, src)
+        return src, None
+
+    src, _ = jax.lax.scan(spread, src, None, length=REATTACH_ROUNDS)
+    at = jnp.maximum(src, 0).reshape(-1)
+    near = grid.reshape(N, 3)[at].reshape(H, W, 3)
+    close = jnp.sum((grid - near) ** 2, axis=-1) < tolerance * tolerance
+    same = whole == whole.reshape(-1)[at].reshape(H, W)
+    take = crease & (src >= 0) & close & same
+    pieces = jnp.where(take, pieces.reshape(-1)[at].reshape(H, W), pieces)
+    # slivers rejoin their cluster's largest piece
+    flat, wflat = pieces.reshape(-1), whole.reshape(-1)
+    seg = jnp.where(flat >= 0, flat, N)
+    count = jax.ops.segment_sum(jnp.ones(N, jnp.int32), seg, num_segments=N + 1)[:N]
+    wseg = jnp.where(wflat >= 0, wflat, N)
+    total = jax.ops.segment_sum((flat >= 0).astype(jnp.int32), wseg, num_segments=N + 1)[:N]
+    is_piece = count > 0  # a piece's root: a pixel index that labels some pixel
+    whole_of = jnp.where(is_piece, wflat, N)  # the root pixel lies in its piece, so in its cluster
+    best = jax.ops.segment_max(jnp.where(is_piece, count, 0), whole_of, num_segments=N + 1)
+    top = is_piece & (count == best[whole_of])
+    largest = jax.ops.segment_min(
+        jnp.where(top, jnp.arange(N, dtype=jnp.int32), N), whole_of, num_segments=N + 1
+    )
+    share = fraction * total[jnp.minimum(whole_of, N - 1)].astype(jnp.float32)
+    small = is_piece & (count.astype(jnp.float32) < share)
+    target = jnp.where(small, largest[whole_of], jnp.arange(N, dtype=jnp.int32))
+    out = jnp.where(flat >= 0, target[jnp.maximum(flat, 0)], -1)
+    return out.reshape(H, W)

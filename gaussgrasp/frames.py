@@ -4,8 +4,9 @@ The same pipeline as :func:`gaussgrasp.perceive` (RANSAC plane, object points ab
 its extent, grid connected components, one Gaussian per cluster) written as one jitted function
 of fixed shapes, vmapped over a batch of frames, so that thousands of simulated frames can be
 perceived without returning to Python. Objects are padded to ``max_objects`` slots with a mask,
-largest first, like ``perceive``'s numbering. Not here (host-only in ``perceive``): the
-concave-crease split and the front-view correction.
+largest first, like ``perceive``'s numbering. ``split_touching`` cuts touching objects apart
+along concave creases as ``perceive`` does (:func:`gaussgrasp.clusters.split_touching_jax`). Not
+here (host-only in ``perceive``): the front-view correction.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
-from .clusters import grid_components
+from .clusters import grid_components, split_touching_jax
 from .plane import fit_plane_and_candidates, plane_priors, ransac_samples
 from .types import MAX_COORDINATE, MIN_STD, check_count, check_number, pytree_dataclass
 
@@ -63,9 +64,12 @@ def _perceive_frame(
     min_points,
     min_plane_points,
     flying_jump,
+    cos_crease,
+    fragment_fraction,
     *,
     max_objects,
     num_hypotheses,
+    split,
 ):
     H, W, _ = points.shape
     N = H * W
@@ -88,7 +92,13 @@ def _perceive_frame(
     )
     found = inliers >= min_plane_points
     cand = cand & found
-    roots = grid_components(clean.reshape(H, W, 3), cand.reshape(H, W), tolerance).reshape(N)
+    grid, cand_hw = clean.reshape(H, W, 3), cand.reshape(H, W)
+    if split:
+        roots = split_touching_jax(
+            grid, valid.reshape(H, W), cand_hw, tolerance, cos_crease, fragment_fraction
+        ).reshape(N)
+    else:
+        roots = grid_components(grid, cand_hw, tolerance).reshape(N)
     seg = jnp.where(roots >= 0, roots, N)
     counts = jax.ops.segment_sum(jnp.ones(N, jnp.int32), seg, num_segments=N + 1)[:N]
     top_counts, top_roots = jax.lax.top_k(counts, max_objects)  # ties: lower root first
@@ -164,9 +174,11 @@ def flying_pixels(points: Float[Array, "H W 3"], jump: Float[Array, ""]) -> Bool
 
 
 @functools.lru_cache(maxsize=16)
-def _batched(max_objects: int, num_hypotheses: int):
-    one = functools.partial(_perceive_frame, max_objects=max_objects, num_hypotheses=num_hypotheses)
-    return jax.jit(jax.vmap(one, in_axes=(0, 0) + (None,) * 11))
+def _batched(max_objects: int, num_hypotheses: int, split: bool):
+    one = functools.partial(
+        _perceive_frame, max_objects=max_objects, num_hypotheses=num_hypotheses, split=split
+    )
+    return jax.jit(jax.vmap(one, in_axes=(0, 0) + (None,) * 13))
 
 
 def _frame_keys(key: jax.Array, n: int) -> jax.Array:
@@ -195,6 +207,9 @@ def perceive_frames(
     max_objects: int = 16,
     num_hypotheses: int = 256,
     flying_jump: float = 0.0,
+    split_touching: bool = False,
+    crease_angle_deg: float = 45.0,
+    min_fragment_fraction: float = 0.1,
 ) -> FramePerception:
     """Perceive organized frames ``(B, H, W, 3)`` (or one ``(H, W, 3)``) on the JAX device.
 
@@ -205,6 +220,8 @@ def perceive_frames(
     then get what they would get together). The input may be a
     device array (a simulated batch); the result stays on the device. ``flying_jump`` (metres;
     0: off) drops the flying pixels of a time-of-flight camera first (:func:`flying_pixels`).
+    ``split_touching``, ``crease_angle_deg``, ``min_fragment_fraction``: as in
+    :func:`gaussgrasp.perceive` (the crease split, on the device; off by default).
     """
     if frames is None or np.iscomplexobj(frames):
         raise TypeError(
@@ -236,6 +253,14 @@ def perceive_frames(
     ):
         if not (np.isfinite(check_number(name, v)) and v >= 0):
             raise ValueError(f"{name} must be a finite number >= 0 (metres); got {v!r}")
+    if not isinstance(split_touching, (bool, np.bool_)):
+        raise TypeError(f"split_touching must be True or False; got {split_touching!r}")
+    crease = check_number("crease_angle_deg", crease_angle_deg)
+    if not (np.isfinite(crease) and 0 < crease < 180):
+        raise ValueError(f"crease_angle_deg must lie in (0, 180) degrees; got {crease_angle_deg!r}")
+    frac = check_number("min_fragment_fraction", min_fragment_fraction)
+    if not (np.isfinite(frac) and 0 <= frac <= 1):
+        raise ValueError(f"min_fragment_fraction must lie in [0, 1]; got {min_fragment_fraction!r}")
     if key is not None and not isinstance(key, jax.Array):
         raise TypeError(
             f"key must be a JAX PRNG key (jax.random.key(0) or jax.random.PRNGKey(0)); got {key!r}"
@@ -257,6 +282,10 @@ def perceive_frames(
         np.int32(min_points),
         np.int32(min_plane_points),
         f32(flying_jump),
+        f32(np.cos(np.radians(crease))),
+        f32(frac),
     )
-    out = _batched(max_objects, num_hypotheses)(arr.astype(jnp.float32), keys, *scalars)
+    out = _batched(max_objects, num_hypotheses, bool(split_touching))(
+        arr.astype(jnp.float32), keys, *scalars
+    )
     return jax.tree.map(lambda x: x[0], out) if single else out

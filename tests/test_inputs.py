@@ -106,6 +106,10 @@ def _empty_batch():
         (lambda: gg.load_cloud(np.zeros((4, 3))), "takes a file path"),
         (lambda: gg.perceive(np.zeros((10, 3)), max_objects=2.5), "max_objects must be an integer"),
         (lambda: gg.perceive_frames(np.zeros((1, 8, 8, 3)), key=0), "key must be a JAX PRNG key"),
+        (
+            lambda: gg.perceive_frames(np.zeros((1, 8, 8, 3)), split_touching="yes"),
+            "split_touching must be True or False",
+        ),
     ],
 )
 def test_wrong_types_are_a_type_error_that_names_the_argument(make, match):
@@ -172,6 +176,8 @@ def test_one_flt_max_pixel_does_not_poison_perceive_frames():
         (np.zeros((1, 8, 8, 3)), dict(min_points=2**40), "min_points must be an integer"),
         (np.zeros((1, 8, 8, 3)), dict(min_points=-5), "min_points must be an integer"),
         (np.zeros((1, 8, 8, 3)), dict(cluster_tolerance=float("nan")), "cluster_tolerance"),
+        (np.zeros((1, 8, 8, 3)), dict(crease_angle_deg=0.0), "crease_angle_deg must lie in"),
+        (np.zeros((1, 8, 8, 3)), dict(min_fragment_fraction=2.0), "min_fragment_fraction"),
     ],
 )
 def test_perceive_frames_refuses_what_it_cannot_use(frames, kw, match):

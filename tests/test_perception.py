@@ -262,3 +262,43 @@ def test_bad_priors():
 def test_bad_backend_is_named():
     with pytest.raises(ValueError, match="grid_backend"):
         perceive(synthetic_table(np.random.default_rng(7)), grid_backend="gpu")
+
+
+@needs_real_data
+@pytest.mark.parametrize("name, split", [("test16", 2), ("test31", 3), ("test45", 6)])
+def test_the_crease_split_on_the_device_finds_what_the_host_finds(name, split):
+    """``perceive_frames(split_touching=True)`` (the split in JAX) separates the touching objects
+    of the merged mOSD scenes as ``perceive``'s host split does (the same recall), on creases
+    equal to the host's SciPy filter's; without the split it finds fewer."""
+    from gaussgrasp.clusters import concave_creases, concave_creases_jax
+
+    pts = load_cloud(REAL / "mosd" / f"{name}.pcd")
+    truth = mosd_labels(name)
+    valid = np.all(np.isfinite(pts), -1)
+    grid = np.where(valid[..., None], pts, 0.0)
+    host = concave_creases(grid, valid)
+    dev = np.asarray(
+        concave_creases_jax(
+            jnp.asarray(grid, jnp.float32), jnp.asarray(valid), math.cos(math.pi / 4)
+        )
+    )
+    assert host.sum() > 1000 and np.mean(host != dev) < 1e-4
+    split_labels = np.asarray(gg.perceive_frames(pts, split_touching=True).labels)
+    plain_labels = np.asarray(gg.perceive_frames(pts).labels)
+    host_labels = perceive(pts, split_touching=True).labels
+    found = object_recall(truth, split_labels)[0]
+    assert found == object_recall(truth, host_labels)[0] >= split
+    assert object_recall(truth, plain_labels)[0] < found
+    # the same pieces, pixel for pixel (the crease pixels rejoined, the slivers merged), both ways
+    assert _agreement(host_labels, split_labels) > 0.99
+    assert _agreement(split_labels, host_labels) > 0.99
+
+
+def _agreement(a, b):
+    """The share of ``a``'s object pixels that lie in the ``b`` object holding most of their
+    ``a`` object (1: every ``a`` object within one ``b`` object)."""
+    held = 0
+    for k in np.unique(a[a > 0]):
+        v = b[(a == k) & (b > 0)]
+        held += np.bincount(v).max() if len(v) else 0
+    return held / np.sum(a > 0)
