@@ -72,8 +72,8 @@ class CameraOptions:
     """Options of the simulated capture and of the on-device perception. The switches, the
     noise, the calibration error and ``target_radius`` are arguments of the compiled perception:
     one program serves every setting of them (for one batch size); the clustering's parameters
-    (``min_points``, ``flying_jump``, ``cluster_tolerance``, ``plane_threshold``) compile their
-    own."""
+    (``min_points``, ``flying_jump``, ``cluster_tolerance``, ``plane_threshold``,
+    ``split_touching``) compile their own."""
 
     noise: tof.ToFNoise = tof.ToFNoise()
     calibration_deg: tuple[float, float] = (1.0, 2.0)
@@ -135,6 +135,9 @@ class CameraOptions:
     3 cm off in 3.7%, 2.0%, 2.0% (worlds with a hidden obstacle: 5.7%, 2.3%, 2.3%); median error
     0.51, 0.53, 0.60 cm."""
     plane_threshold: float = 0.01
+    split_touching: bool = False
+    """Cut clusters along concave creases (``perceive_frames(split_touching=True)``), so that a
+    neighbour touching the target is not taken with it."""
 
 
 @jax.tree_util.register_dataclass
@@ -408,7 +411,13 @@ def perceive_worlds(
     T_nom_j = jnp.asarray(T_nom, jnp.float32)
     brightness = jnp.asarray(tof.geom_brightness(model), jnp.float32)
     traced = _traced_options(opts)
-    clustering = (opts.plane_threshold, opts.cluster_tolerance, opts.min_points, opts.flying_jump)
+    clustering = (
+        opts.plane_threshold,
+        opts.cluster_tolerance,
+        opts.min_points,
+        opts.flying_jump,
+        opts.split_touching,
+    )
     up_cam = tuple(float(v) for v in T_nom[2, :3])  # world z in the believed camera frame
 
     def run(a):
@@ -494,8 +503,8 @@ def _perceive(
 ):
     """``noise_keys``, ``ransac_keys``: one key per world; ``opts``: :func:`_traced_options`'
     dict (traced); ``clustering``: ``(plane_threshold, cluster_tolerance, min_points,
-    flying_jump)`` (static)."""
-    plane_threshold, cluster_tolerance, min_points, flying_jump = clustering
+    flying_jump, split_touching)`` (static)."""
+    plane_threshold, cluster_tolerance, min_points, flying_jump, split = clustering
     noise = tof.ToFNoise(*opts["noise"])
     dist, gid = cast_worlds(geometry, T_true)
     clouds = jax.vmap(lambda k, d, g: tof.apply_noise(k, d, g, brightness, noise))(
@@ -510,6 +519,7 @@ def _perceive(
         min_points=min_points,
         max_objects=slots + 1,
         flying_jump=flying_jump,
+        split_touching=split,
     )
     support = opts["support"]
     mean_c, cov_c = jax.lax.cond(
