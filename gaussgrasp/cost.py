@@ -231,13 +231,14 @@ def _approach_weight(params: CostParams) -> Float[Array, ""]:
     return jnp.where(params.approach_distance > 0, params.approach_weight, 0.0)
 
 
-def charge_slope(target: Gaussian, params: CostParams) -> Float[Array, ""]:
-    """``a_delta``'s slope per hand point for this target: ``delta_charge``, times the target's
-    peak density over ``charge_density`` where that is above 1 (and ``charge_density > 0``)."""
+def charge_slope(target: Gaussian, params: CostParams, hand: HandModel) -> Float[Array, ""]:
+    """``a_delta``'s slope per hand point for this target and hand: ``delta_charge``, times the
+    target's peak density over ``charge_density`` where that is above 1 (and
+    ``charge_density > 0``), times the hand's ``charge_scale``."""
     peak = jnp.exp(-gaussian.log_normalizer(target))
     cd = params.charge_density
     ratio = jnp.where(cd > 0, peak / jnp.where(cd > 0, cd, 1.0), 1.0)
-    return params.delta_charge * jnp.maximum(ratio, 1.0)
+    return params.delta_charge * jnp.maximum(ratio, 1.0) * hand.charge_scale
 
 
 def candidate_cost(
@@ -264,7 +265,7 @@ def candidate_cost(
         back = p_world - (frac * params.approach_distance) * z_hand[None]
         approach = approach + jnp.sum(jax.vmap(obstacle_density)(back))
     approach = _approach_weight(params) * approach / len(APPROACH_FRACTIONS)
-    charge = charge_slope(scene.target, params) * float(hand.points.shape[0]) * delta
+    charge = charge_slope(scene.target, params, hand) * float(hand.points.shape[0]) * delta
     feasible = jnp.min(p_world[:, 2]) >= scene.table_z + params.table_clearance
     total = jnp.where(feasible, collision + approach + charge, jnp.inf)
     return CostTerms(total=total, collision=collision, approach=approach, feasible=feasible)
@@ -317,7 +318,7 @@ def row_costs(
         e = d + frac * params.approach_distance
         approach = approach + jnp.sum(jnp.exp(Ao + e * (Bo + e * Co)), axis=-1)
     collision = collision + _approach_weight(params) * approach / len(APPROACH_FRACTIONS)
-    charge = charge_slope(scene.target, params) * float(hand.points.shape[0]) * deltas
+    charge = charge_slope(scene.target, params, hand) * float(hand.points.shape[0]) * deltas
     lowest = jnp.min(q_world[:, 2]) - deltas * z_hand[2]
     feasible = lowest >= scene.table_z + params.table_clearance
     return jnp.where(feasible, collision + charge, jnp.inf)
@@ -373,6 +374,6 @@ def candidate_costs(
         back = pts - (frac * params.approach_distance) * z_hand[:, None]
         approach = approach + jnp.sum(densities(back)[1:], axis=(0, 1))
     approach = _approach_weight(params) * approach / len(APPROACH_FRACTIONS)
-    charge = charge_slope(scene.target, params) * float(P.shape[0]) * delta
+    charge = charge_slope(scene.target, params, hand) * float(P.shape[0]) * delta
     feasible = jnp.min(pts[2], axis=0) >= scene.table_z + params.table_clearance
     return jnp.where(feasible, collision + approach + charge, jnp.inf)

@@ -218,6 +218,11 @@ class HandModel:
     """Distance from the palm plane to the fingertips along the approach axis, metres."""
     palm_width: Float[Array, ""]
     """Distance between the thumb base and the finger bases along the closing axis, metres."""
+    charge_scale: Float[Array, ""] = 1.0
+    """Multiplies the cost's delta charge (:func:`gaussgrasp.cost.charge_slope`) for this hand.
+    A hand with short fingers must bring its palm nearer the object to enclose it, where the
+    object's density at the palm is higher, so it needs a steeper charge to come in: 1 for the
+    pinch hands of :meth:`create`, ``(0.10 / finger_depth)^2`` for :meth:`parallel_jaw`."""
 
     @staticmethod
     def default() -> HandModel:
@@ -231,6 +236,30 @@ class HandModel:
         return HandModel.create(
             palm_width=0.08, finger_length=0.10, finger_spread=0.04, tip_opening=0.13
         )
+
+    @staticmethod
+    def parallel_jaw(
+        opening: float = 0.08, finger_depth: float = 0.05, pad_width: float = 0.02
+    ) -> HandModel:
+        """A parallel-jaw gripper (defaults: a Franka Hand's 8 cm opening and 5 cm fingers, 2 cm
+        pads), in the 10 points of Fig. 7 so that every part reads it as it reads the pinch hand:
+        the jaws stand ``opening`` apart from base to tip (the fingers are parallel), the palm
+        centre between their bases; one jaw is sampled along its centre line (P1, P4, P7, the
+        thumb's points), the other along its pad's two edges ``pad_width`` apart (P2/P3, P5/P6,
+        P8/P9, the two fingers' points). The cost charges the Gaussians' density where the jaws
+        and the palm would be, as for the hand, and its delta charge is ``charge_scale =
+        (0.10 / finger_depth)^2`` times the hand's (4 for 5 cm fingers: with the hand's charge the
+        planner held a Franka Hand's fingertips 4 cm short of a 10 x 5 x 20 cm box; with 4x
+        they reach its centre line, the pads along its sides). A different gripper: its own
+        dimensions here."""
+        hand = HandModel.create(
+            palm_width=opening,
+            finger_length=finger_depth,
+            finger_spread=pad_width,
+            tip_opening=opening,
+        )
+        scale = (0.10 / float(finger_depth)) ** 2
+        return dataclasses.replace(hand, charge_scale=jnp.asarray(scale, jnp.float32))
 
     @staticmethod
     def create(
@@ -271,6 +300,7 @@ class HandModel:
             points=jnp.asarray(pts, jnp.float32),
             finger_length=jnp.asarray(finger_length, jnp.float32),
             palm_width=jnp.asarray(palm_width, jnp.float32),
+            charge_scale=jnp.asarray(1.0, jnp.float32),
         )
 
 

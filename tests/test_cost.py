@@ -242,3 +242,22 @@ def test_grasp_cost_grids_and_scattered_candidates_match_the_numpy_reference(see
         many = np.tile(cands, (1, 1821))[:, : COST_CHUNK + 5]
         out = np.asarray(gg.grasp_cost(scene, *many, HAND))
         np.testing.assert_allclose(out[-9:], np.asarray(gg.grasp_cost(scene, *many[:, -9:], HAND)))
+
+
+def test_the_hands_charge_scale_multiplies_the_delta_charge_alone():
+    """A hand's ``charge_scale`` multiplies the delta charge and nothing else: the cost of one
+    candidate with scale 4 is the reference's with ``delta_charge`` four times as large."""
+    import dataclasses
+
+    rng = np.random.default_rng(7)
+    scene, raw = random_scene(rng, n_obs=2)
+    params = gg.CostParams.create(approach_distance=0.0)
+    hand4 = dataclasses.replace(HAND, charge_scale=jnp.float32(4.0))
+    four = gg.CostParams.create(approach_distance=0.0, delta_charge=4 * 600.0)
+    for a, b, d in [(0.0, 0.4, 0.12), (math.pi / 2, -1.0, 0.08), (0.0, 2.0, 0.2)]:
+        got = candidate_cost(jnp.float32(a), jnp.float32(b), jnp.float32(d), scene, hand4, params)
+        want = ref_cost(raw, a, b, d, four)[0]
+        if math.isinf(want):
+            assert math.isinf(float(got.total))
+        else:
+            np.testing.assert_allclose(float(got.total), want, rtol=2e-4)

@@ -235,7 +235,7 @@ def test_a_grasp_cost_sweep_of_4m_candidates_stays_under_2_gb():
     2-core CPU, with one slot, here, 445 MB and 6 s). In a subprocess, so that its peak is its own; the cost of a few
     candidates is the unchunked call's (to float32 rounding: a chunk compiles apart)."""
     code = (
-        "import resource, numpy as np, gaussgrasp as gg\n"
+        "import numpy as np, gaussgrasp as gg\n"
         "BOX = np.diag([0.03, 0.02, 0.05]) ** 2\n"
         "s = gg.Scene.create([0.5, 0, 0.1], BOX, [[0.62, 0, 0.06]], "
         "[np.diag([0.03, 0.03, 0.06]) ** 2], max_obstacles=1)\n"
@@ -244,7 +244,9 @@ def test_a_grasp_cost_sweep_of_4m_candidates_stays_under_2_gb():
         "few = np.asarray(gg.grasp_cost(s, 0.0, b[::400], d[::400]))\n"
         "assert c.shape == (2000, 2000)\n"
         "np.testing.assert_allclose(c[::400, ::400], few, rtol=1e-5)\n"
-        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n"
+        # the peak of this process's own address space (ru_maxrss would carry over the peak of
+        # the pytest worker it was forked from, which passes 2 GB after the planner's tests)
+        "print([l.split()[1] for l in open('/proc/self/status') if l.startswith('VmHWM')][0])\n"
     )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-2000:]

@@ -304,3 +304,25 @@ def test_the_grasp_pose_matrix_maps_the_hand_model_onto_its_points_and_gives_the
     assert batch.pose().shape == (2, 4, 4) and batch.opening.shape == (2,)
     with pytest.raises(ValueError, match="closing must be"):
         g.pose(closing="z")
+
+
+@pytest.mark.parametrize("yaw", [0.0, 0.7])
+def test_a_parallel_jaw_gripper_closes_across_what_fits_between_its_jaws(yaw):
+    """``HandModel.parallel_jaw()`` (8 cm opening, 5 cm fingers): the jaws are parallel, 8 cm
+    apart from base to tip; on a tall 10 x 5 cm box it closes across the 5 cm side (the 10 cm
+    side does not fit), from the side, with each jaw's tip beside the box, not in it."""
+    hand = gg.HandModel.parallel_jaw()
+    pts = np.asarray(hand.points)
+    np.testing.assert_allclose(pts[[8, 9], 0] - pts[7, 0], 0.08, atol=1e-6)  # tips
+    np.testing.assert_allclose(pts[[2, 3], 0] - pts[1, 0], 0.08, atol=1e-6)  # bases
+    np.testing.assert_allclose(pts[7:, 2], 0.05, atol=1e-6)
+    centre = np.array([0.4, 0.1, 0.10])
+    scene = gg.Scene.create(centre, box_cov(0.10, 0.05, 0.20, yaw))
+    g = gg.plan(scene, hand=hand, beta_range=(-math.pi, math.pi))
+    minor = ref.rot_z(yaw) @ np.array([0.0, 1.0, 0.0])
+    assert float(g.alpha) == 0.0 and bool(g.feasible)
+    assert abs(closing_axis(g) @ minor) > math.cos(math.radians(20))
+    tips = np.asarray(g.finger_points)[7:] - centre
+    across = np.abs(tips @ minor)
+    assert np.all(across > 0.025) and np.all(across < 0.045)  # beside the 2.5 cm half width
+    assert float(g.opening) == pytest.approx(0.08, abs=1e-5)
