@@ -271,6 +271,20 @@ def candidate_cost(
     return CostTerms(total=total, collision=collision, approach=approach, feasible=feasible)
 
 
+def _whitened_gaussians(scene: Scene, hand: HandModel, params: CostParams):
+    """The target's and the obstacles' Gaussians (G = 1 + obstacle slots) as the factored costs
+    use them: ``means (G, 3)``, whitenings ``W (G, 3, 3)`` and ``log_c (G,)``, each one's log
+    weight (1 for the target, ``obstacle_weight`` for a relevant obstacle, -inf for the others)
+    minus its log normalizer."""
+    means = jnp.concatenate([scene.target.mean[None], scene.obstacles.mean])
+    covs = jnp.concatenate([scene.target.cov[None], scene.obstacles.cov])
+    gs = Gaussian(means, covs)
+    W = jax.vmap(gaussian.whitening)(gs)
+    weights = jnp.concatenate([jnp.ones((1,), means.dtype), _obstacle_weights(scene, hand, params)])
+    log_w = jnp.where(weights > 0, jnp.log(jnp.where(weights > 0, weights, 1.0)), -jnp.inf)
+    return means, W, log_w - jax.vmap(gaussian.log_normalizer)(gs)
+
+
 def row_costs(
     alpha: Float[Array, ""],
     beta: Float[Array, ""],
@@ -291,19 +305,13 @@ def row_costs(
     R_world_hand = hand_rotation(alpha, beta)
     z_hand = R_world_hand[:, 2]
     q_world = hand_points(alpha, beta, jnp.zeros_like(alpha), scene.target.mean, hand)  # delta = 0
-    means = jnp.concatenate([scene.target.mean[None], scene.obstacles.mean])
-    covs = jnp.concatenate([scene.target.cov[None], scene.obstacles.cov])
-    gs = Gaussian(means, covs)
-    W = jax.vmap(gaussian.whitening)(gs)  # (G, 3, 3)
-    log_norm = jax.vmap(gaussian.log_normalizer)(gs)  # (G,)
-    weights = jnp.concatenate([jnp.ones((1,), means.dtype), _obstacle_weights(scene, hand, params)])
-    log_w = jnp.where(weights > 0, jnp.log(jnp.where(weights > 0, weights, 1.0)), -jnp.inf)
+    means, W, log_c = _whitened_gaussians(scene, hand, params)
 
     # Matrix products written as broadcast multiply-and-sum: for 3x3 blocks XLA fuses these into
     # the elementwise kernel, where a dot would call a (TF32 by default on GPUs) GEMM.
     a = jnp.sum(W[:, None] * (q_world[None] - means[:, None])[:, :, None, :], axis=-1)  # (G, P, 3)
     b = jnp.sum(W * z_hand[None, None], axis=-1)  # (G, 3)
-    A = (log_w - log_norm)[:, None] - 0.5 * jnp.sum(a * a, axis=-1)  # (G, P)
+    A = log_c[:, None] - 0.5 * jnp.sum(a * a, axis=-1)  # (G, P)
     B = jnp.sum(a * b[:, None], axis=-1)
     C = jnp.broadcast_to(-0.5 * jnp.sum(b * b, axis=-1)[:, None], A.shape)
     A, B, C = A.reshape(-1), B.reshape(-1), C.reshape(-1)
@@ -350,13 +358,8 @@ def candidate_costs(
         + y_hand[:, None] * P[None, :, 1, None]
         + z_hand[:, None] * P[None, :, 2, None]
     )
-    means = jnp.concatenate([scene.target.mean[None], scene.obstacles.mean])  # (G, 3)
-    covs = jnp.concatenate([scene.target.cov[None], scene.obstacles.cov])
-    gs = Gaussian(means, covs)
-    W = jax.vmap(gaussian.whitening)(gs)  # (G, 3, 3)
-    weights = jnp.concatenate([jnp.ones((1,), means.dtype), _obstacle_weights(scene, hand, params)])
-    log_w = jnp.where(weights > 0, jnp.log(jnp.where(weights > 0, weights, 1.0)), -jnp.inf)
-    log_c = (log_w - jax.vmap(gaussian.log_normalizer)(gs))[:, None, None]  # (G, 1, 1)
+    means, W, log_c = _whitened_gaussians(scene, hand, params)
+    log_c = log_c[:, None, None]  # (G, 1, 1)
 
     Wc = W[:, :, :, None, None]  # (G, 3, 3, 1, 1)
 
