@@ -428,5 +428,5 @@ def hand_model_from_sites(model: mujoco.MjModel, hand: HandDims = HandDims()) ->
         points=jnp.asarray(pts, jnp.float32),
         finger_length=jnp.asarray(hand.finger_length, jnp.float32),
         palm_width=jnp.asarray(hand.palm_width, jnp.float32),
-        charge_scale=jnp.asarray(hand.charge_scale, jnp.float32),
+        charge_scale=jnp.asarray(1.0, jnp.float32),  # a pinch hand (HandModel.create)
     )
