@@ -11,7 +11,8 @@ Measures, on whatever JAX device is the default (CPU or GPU):
   the same algorithm without XLA; and the loop-by-loop reference of ``tests/reference.py`` on a
   few hundred candidates;
 - ``plan()`` warm latency (sweep of 20k candidates + refinement + the Grasp) for a target with
-  0/4/10/16/64 obstacles, and its compile time;
+  0/4/10/16/64 obstacles, and for an inclined one (a lying object tipped 35 degrees, whose alpha
+  is swept continuously) with 4/10, and its compile time;
 - ``gg.grasp_cost``, the API research code calls, on a user's scene (4 obstacles, the default
   16 slots): a beta x delta grid and as many scattered candidates, warm (validation included),
   beside the per-candidate ``candidate_cost`` it used to vmap (``candidate_cost_vmap``).
@@ -196,6 +197,13 @@ class Row:
     best_cost: float | None = None
 
 
+def _tilted_cov(length: float, width: float, depth: float, tilt: float) -> np.ndarray:
+    """A solid box's covariance, its long axis tipped ``tilt`` from the horizontal about y."""
+    c, s_ = math.cos(tilt), math.sin(tilt)
+    R = np.array([[c, 0.0, -s_], [0.0, 1.0, 0.0], [s_, 0.0, c]])
+    return R @ np.diag(np.array([length, width, depth]) ** 2 / 12.0) @ R.T
+
+
 def _candidate_cost_vmap(scene, params, alpha, beta, delta):
     """The old ``grasp_cost``: ``candidate_cost`` vmapped over the candidates, in chunks."""
     from gaussgrasp.cost import candidate_cost
@@ -312,8 +320,12 @@ def main(
 
     # plan() latency
     plan_rows = []
-    for n_obs in (0, 4, 10, 16, 64) if not quick else (0, 10):
+    cases = [(n, False) for n in ((0, 4, 10, 16, 64) if not quick else (0, 10))]
+    cases += [(4, True), (10, True)] if not quick else [(4, True)]
+    for n_obs, inclined in cases:
         scene, raw = scene_with(n_obs, seed=1)
+        if inclined:  # a 20 x 5 x 5 cm object lying tilted 35 degrees (a pile's): alpha swept
+            raw = (raw[0], _tilted_cov(0.20, 0.05, 0.05, math.radians(35)), *raw[2:])
         scene = gg.Scene.create(
             *raw, 0.0
         )  # default padding (16 slots, more if needed), as users get
@@ -329,11 +341,14 @@ def main(
                 warm_ms=sec * 1e3,
                 compile_s=compile_s,
                 cost=float(g.cost),
-                candidates=make_grid(20_000, False).num_candidates,
+                candidates=make_grid(20_000, inclined).num_candidates,
+                target="inclined" if inclined else "upright",
+                alpha=float(g.alpha),
             )
         )
         print(
-            f"plan() with {n_obs} obstacles: {sec * 1e3:.2f} ms warm, compile {compile_s:.1f} s",
+            f"plan() with {n_obs} obstacles ({plan_rows[-1]['target']} target): "
+            f"{sec * 1e3:.2f} ms warm, compile {compile_s:.1f} s",
             flush=True,
         )
 
@@ -401,12 +416,13 @@ def markdown(result) -> str:
         "",
         "## plan() latency (sweep + refinement + Grasp), warm",
         "",
-        "| obstacles (slots) | candidates | warm ms | compile s |",
-        "|---:|---:|---:|---:|",
+        "| obstacles (slots) | target | candidates | warm ms | compile s |",
+        "|---:|---|---:|---:|---:|",
     ]
     for p in result["plan"]:
         lines.append(
-            f"| {p['obstacles']} ({p['slots']}) | {p['candidates']} | {p['warm_ms']:.2f} | {p['compile_s']:.1f} |"
+            f"| {p['obstacles']} ({p['slots']}) | {p.get('target', 'upright')} | {p['candidates']} "
+            f"| {p['warm_ms']:.2f} | {p['compile_s']:.1f} |"
         )
     if result.get("grasp_cost"):
         lines += [
