@@ -345,11 +345,8 @@ def candidate_costs(
     candidates), which a CPU's vector units run along: the candidates share no (alpha, beta)
     row, so :func:`row_costs`' factoring does not apply. Each Gaussian's whitening is found
     once for all candidates."""
-    ca, sa, cb, sb = jnp.cos(alpha), jnp.sin(alpha), jnp.cos(beta), jnp.sin(beta)
-    zero = jnp.zeros_like(ca)
-    x_hand = jnp.stack([cb, sb, zero])  # (3, n): the columns of hand_rotation
-    y_hand = jnp.stack([sa * sb, -sa * cb, -ca])
-    z_hand = jnp.stack([-ca * sb, ca * cb, -sa])
+    R = hand_rotation(alpha, beta)  # (3, n, 3): per candidate, columns x, y, z
+    x_hand, y_hand, z_hand = R[..., 0], R[..., 1], R[..., 2]  # (3, n) each
     P = hand.points  # (point, 3), hand frame
     # world points (3, point, n): the palm delta behind the target's mean, then R @ P
     palm = scene.target.mean[:, None] - delta[None] * z_hand
