@@ -56,6 +56,7 @@ __all__ = [
     "sample_worlds",
     "front_view_estimate",
     "apply_to_model",
+    "geom_aabb",
     "CAMERA_POS",
     "HomeClearance",
     "home_qpos",
@@ -833,6 +834,33 @@ MODEL_FIELDS = (
 """The MJX model fields that differ between worlds."""
 
 
+def geom_aabb(model: mujoco.MjModel, geom_size, xp=jnp):
+    """``(..., ngeom, 2, 3)``: each geom's axis-aligned box in its own frame (centre, half
+    sizes), as MuJoCo compiles ``geom_aabb``, for geom sizes ``geom_size`` (``(..., ngeom,
+    3)``) other than the model's. MuJoCo Warp's broadphase culls pairs by these boxes, and a
+    world that resizes its geoms (the object's and neighbours' part slots) must resize them too,
+    or pairs are culled by the template's sizes (a finger passes through a can). Planes,
+    height fields and meshes keep the model's. ``xp``: ``jax.numpy`` (MuJoCo Warp's per-world
+    model) or ``numpy`` (a MuJoCo C model, :func:`apply_to_model`)."""
+    t = model.geom_type
+    size = xp.asarray(geom_size)
+    r, h = size[..., 0], size[..., 1]
+    by_type = {
+        mujoco.mjtGeom.mjGEOM_SPHERE: xp.stack([r, r, r], -1),
+        mujoco.mjtGeom.mjGEOM_CAPSULE: xp.stack([r, r, r + h], -1),
+        mujoco.mjtGeom.mjGEOM_ELLIPSOID: size,
+        mujoco.mjtGeom.mjGEOM_CYLINDER: xp.stack([r, r, h], -1),
+        mujoco.mjtGeom.mjGEOM_BOX: size,
+    }
+    dtype = np.float64 if xp is np else np.float32  # MuJoCo C's own, or MJX's
+    aabb = np.asarray(model.geom_aabb, dtype).reshape(-1, 2, 3)
+    half = xp.broadcast_to(aabb[:, 1], size.shape)
+    for kind, extent in by_type.items():
+        half = xp.where((t == kind)[:, None], extent, half)
+    centre = xp.broadcast_to(aabb[:, 0], size.shape)
+    return xp.stack([centre, half], axis=-2)
+
+
 def apply_to_model(model: mujoco.MjModel, worlds: Worlds, w: int) -> mujoco.MjModel:
     """Write world ``w``'s sizes, masses and friction into a MuJoCo C model (in place), with the
     geoms' bounding boxes that MuJoCo C's collision midphase reads (MJX reads the sizes only)
@@ -845,17 +873,7 @@ def apply_to_model(model: mujoco.MjModel, worlds: Worlds, w: int) -> mujoco.MjMo
     mujoco.mj_setConst(scratch, mujoco.MjData(scratch))
     model.body_subtreemass[:] = scratch.body_subtreemass
     model.dof_M0[:] = scratch.dof_M0
-    for g in range(model.ngeom):
-        s = model.geom_size[g]
-        t = model.geom_type[g]
-        if t == mujoco.mjtGeom.mjGEOM_BOX:
-            model.geom_aabb[g] = [0, 0, 0, s[0], s[1], s[2]]
-        elif t == mujoco.mjtGeom.mjGEOM_CYLINDER:
-            model.geom_aabb[g] = [0, 0, 0, s[0], s[0], s[1]]
-        elif t == mujoco.mjtGeom.mjGEOM_CAPSULE:
-            model.geom_aabb[g] = [0, 0, 0, s[0], s[0], s[1] + s[0]]
-        elif t == mujoco.mjtGeom.mjGEOM_SPHERE:
-            model.geom_aabb[g] = [0, 0, 0, s[0], s[0], s[0]]
+    model.geom_aabb[:] = geom_aabb(model, model.geom_size, np).reshape(model.ngeom, 6)
     # the object's and the neighbours' bounding volume hierarchies (every node: the union of
     # the body's geoms' boxes, each turned into its inertial frame, where MuJoCo C keeps it)
     for b in [model.body("object").id] + [nb["body"] for nb in neighbour_bodies(model)]:

@@ -157,11 +157,11 @@ def test_no_obstacle_stands_in_the_resting_hand_and_the_other_worlds_stay():
 
 
 def test_each_worlds_geom_boxes_are_those_mujoco_compiles_for_its_sizes():
-    """``sim.episode.executor.geom_aabb`` (the boxes MuJoCo Warp's broadphase culls pairs by,
-    which a world that resizes its part slots must resize too): for two dense Table I worlds, the
-    boxes of their geom sizes are those MuJoCo's compiler gives a model built with those sizes."""
+    """``sim.world.geom_aabb`` (the boxes MuJoCo Warp's broadphase culls pairs by, which a world
+    that resizes its part slots must resize too, and that ``apply_to_model`` writes into a MuJoCo C
+    model): for two dense Table I worlds, the boxes of their geom sizes are those MuJoCo's
+    compiler gives a model built with those sizes, in JAX and in NumPy."""
     from sim.config import object_slots
-    from sim.episode.executor import geom_aabb
     from sim.models import arm_hand_xml
 
     specs = resolve_objects("table1")
@@ -177,9 +177,11 @@ def test_each_worlds_geom_boxes_are_those_mujoco_compiles_for_its_sizes():
             if geom.type != mujoco.mjtGeom.mjGEOM_PLANE:
                 geom.size = size[g]
         want = spec.compile().geom_aabb.reshape(-1, 2, 3)
-        got = np.asarray(geom_aabb(model, size))
+        got = np.asarray(sw.geom_aabb(model, size))
         assert np.abs(size - model.geom_size).max() > 0.01  # the world resized its slots
         np.testing.assert_allclose(got, want, atol=1e-6)
+        c_model = sw.apply_to_model(copy.copy(model), worlds, w)
+        np.testing.assert_allclose(c_model.geom_aabb.reshape(-1, 2, 3), want, atol=1e-6)
 
 
 def test_a_lighter_or_heavier_object_falls_at_g_in_mujoco_c_and_warps_subtree_masses():

@@ -18,7 +18,7 @@ from mujoco import mjx
 from mujoco.mjx._src.types import ConvexMesh
 
 from ..meshes import convex_arrays, model_mesh
-from ..world import MODEL_FIELDS, Worlds
+from ..world import MODEL_FIELDS, Worlds, geom_aabb
 from .outcome import Outcome, outcome_of, shown_traces, traced
 from .params import EpisodeConfig, EpisodeParams, as_arrays
 from .replan import replan
@@ -49,31 +49,6 @@ def _convex(*mesh) -> ConvexMesh:
 
 IMPLS = ("jax", "warp")
 """MJX's backends that the episode program runs on (:class:`Executor`'s ``impl``)."""
-
-
-def geom_aabb(model: mujoco.MjModel, geom_size):
-    """``(..., ngeom, 2, 3)``: each geom's axis-aligned box in its own frame (centre, half
-    sizes), as MuJoCo compiles ``geom_aabb``, for geom sizes ``geom_size`` (``(..., ngeom,
-    3)``) other than the model's. MuJoCo Warp's broadphase culls pairs by these boxes, and a
-    world that resizes its geoms (the object's and neighbours' part slots) must resize them too,
-    or pairs are culled by the template's sizes (a finger passes through a can). Planes,
-    height fields and meshes keep the model's."""
-    t = model.geom_type
-    size = jnp.asarray(geom_size)
-    r, h = size[..., 0], size[..., 1]
-    by_type = {
-        mujoco.mjtGeom.mjGEOM_SPHERE: jnp.stack([r, r, r], -1),
-        mujoco.mjtGeom.mjGEOM_CAPSULE: jnp.stack([r, r, r + h], -1),
-        mujoco.mjtGeom.mjGEOM_ELLIPSOID: size,
-        mujoco.mjtGeom.mjGEOM_CYLINDER: jnp.stack([r, r, h], -1),
-        mujoco.mjtGeom.mjGEOM_BOX: size,
-    }
-    aabb = np.asarray(model.geom_aabb, np.float32).reshape(-1, 2, 3)
-    half = jnp.broadcast_to(aabb[:, 1], size.shape)
-    for kind, extent in by_type.items():
-        half = jnp.where((t == kind)[:, None], extent, half)
-    centre = jnp.broadcast_to(aabb[:, 0], size.shape)
-    return jnp.stack([centre, half], axis=-2)
 
 
 def subtree_mass(model: mujoco.MjModel, body_mass):
