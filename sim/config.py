@@ -12,6 +12,7 @@ import numpy as np
 
 from .camera import CameraOptions
 from .episode import EpisodeConfig, EpisodeParams, Executor
+from .episode.executor import IMPLS
 from .meshes import TEMPLATE_MESH
 from .models import COMPOUND_SLOTS, PRIMITIVE_SLOTS, ObjectSlots, arm_hand_model
 from .objects import ObjectSpec
@@ -67,7 +68,7 @@ class TrialConfig:
             )
         if self.vectorize not in ("auto", "vmap", "map"):
             raise ValueError(f"vectorize must be 'auto', 'vmap' or 'map'; got {self.vectorize!r}")
-        if self.impl not in ("jax", "warp"):
+        if self.impl not in IMPLS:
             raise ValueError(f"impl must be 'jax' or 'warp'; got {self.impl!r}")
         if self.impl == "warp" and self.vectorize == "map":
             raise ValueError(
