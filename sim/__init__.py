@@ -5,6 +5,7 @@ sensing and re-planning (``sim.control``, ``sim.episode``), randomized trials
 (:func:`run_trials` with a :class:`TrialConfig`; ``sim.tasks.transport_config()`` carries the
 object to a place past obstacles), the
 closed loop's camera (``sim.camera``), clearing a cluttered table (``sim.tasks.clear_tables``),
+clutter removal on VGN's and GIGA's protocol (:func:`sim.removal.clutter_removal`),
 one execution kept for playback (``sim.playback``, what ``gaussgrasp viz`` shows) and the demo
 (``sim.demo``). ``sim`` imports
 ``gaussgrasp``; ``gaussgrasp`` imports ``sim`` only inside the viewer's and demo's functions.
@@ -32,6 +33,8 @@ from .objects import object_names as object_names
 from .objects import stand_in_objects as stand_in_objects
 from .objects import table_i_objects as table_i_objects
 from .parts import Part as Part
+from .removal import RemovalOptions as RemovalOptions
+from .removal import clutter_removal as clutter_removal
 from .results import RoundView as RoundView
 from .results import TrialResults as TrialResults
 from .trials import run_trials as run_trials

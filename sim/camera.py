@@ -393,8 +393,10 @@ def perceive_worlds(
     target's cluster slot (``target_slot``, -1 where none was found), how many of that
     cluster's pixels the camera truly saw on the target (``target_pixels``, 0 where none was
     found), whether a found target is another object taken for it (``wrong_object``: none of
-    its cluster's pixels saw the target) and how many pixels saw the target in all
-    (``target_pixels_seen``); device arrays. More than :data:`PERCEIVE_CHUNK` worlds go in
+    its cluster's pixels saw the target), how many pixels saw the target in all
+    (``target_pixels_seen``), and every cluster as the planner is told it (world frame:
+    ``cluster_mean (world, slot + 1, 3)``, ``cluster_cov``; real where ``found_objects``) with
+    the fitted table plane, ``plane_normal . x + plane_offset = 0``; device arrays. More than :data:`PERCEIVE_CHUNK` worlds go in
     chunks, each world as in one call."""
     n = worlds.object_qpos.shape[0]
     T_true, T_nom = camera_poses(n, rng, opts.calibration_deg)
@@ -597,5 +599,9 @@ def _perceive(
         target_pixels=target_pixels,
         target_pixels_seen=jnp.sum(on_target, (-2, -1)),
         wrong_object=found & (target_pixels == 0),
+        cluster_mean=mean,
+        cluster_cov=cov,
+        plane_normal=n_w,
+        plane_offset=off_w,
     )
     return scene, found, extra

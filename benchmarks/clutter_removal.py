@@ -1,0 +1,204 @@
+"""Clutter removal on the protocol that VGN and GIGA report (``sim.removal``): rounds of a packed
+table cleared grasp by grasp, over several seeds; grasp success rate (GSR) and declutter rate
+(DR), mean and standard deviation over the seeds, beside the numbers the GIGA paper published.
+
+    python benchmarks/clutter_removal.py --rounds 100 --seeds 0 1 2 3 4 --device gpu \\
+        --json benchmarks/results/removal_packed_gpu.json
+
+The published rows are an anchor, not a like-for-like result: their objects are 40 test meshes
+(not fetchable here), their gripper a free-floating Panda hand, their simulator PyBullet; ours
+are the paper's objects (scaled as theirs), its 3-finger hand on the arm, MJX
+(``sim.removal``'s docstring lists every difference).
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Literal
+
+import tyro
+
+if __name__ == "__main__":  # --device before JAX starts
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from benchmarks.table1 import _select_device
+
+    _argv = sys.argv[1:]
+    if "--device" in _argv[:-1]:
+        _select_device(_argv[_argv.index("--device") + 1])
+
+ANCHORS = {
+    "GPD": {"packed": (35.4, 30.7), "pile": (17.7, 9.2)},
+    "VGN": {"packed": (74.5, 79.2), "pile": (60.7, 44.0)},
+    "GIGA": {"packed": (83.5, 84.3), "pile": (69.3, 49.8)},
+    "GIGA-HR": {"packed": (87.9, 86.0), "pile": (69.8, 51.1)},
+}
+"""GSR / DR (%) of the GIGA paper's Table I (Jiang et al., RSS 2021; simulation, single view,
+their 40 test meshes): the anchors beside which our rows are printed."""
+
+
+def summarize(totals: list[dict]) -> dict:
+    """Mean and standard deviation (over seeds, population: NumPy's default) of GSR and DR, in
+    percent, with the counts summed."""
+    import numpy as np
+
+    gsr = np.array([100.0 * t["gsr"] for t in totals])
+    dr = np.array([100.0 * t["dr"] for t in totals])
+    return dict(
+        seeds=len(totals),
+        gsr_mean=float(gsr.mean()),
+        gsr_std=float(gsr.std()),
+        dr_mean=float(dr.mean()),
+        dr_std=float(dr.std()),
+        grasps=int(sum(t["grasps"] for t in totals)),
+        successes=int(sum(t["successes"] for t in totals)),
+        objects=int(sum(t["objects"] for t in totals)),
+    )
+
+
+def table(scene: str, ours: dict, label: str) -> list[str]:
+    """The markdown table: the anchors' rows, then ours."""
+    lines = [
+        "| method | GSR (%) | DR (%) | source |",
+        "|---|---:|---:|---|",
+    ]
+    for name, rows in ANCHORS.items():
+        g, d = rows[scene]
+        lines.append(
+            f"| {name} | {g:.1f} | {d:.1f} | GIGA paper, Table I ({scene}, their meshes) |"
+        )
+    lines.append(
+        f"| {label} | {ours['gsr_mean']:.1f} ± {ours['gsr_std']:.1f} | "
+        f"{ours['dr_mean']:.1f} ± {ours['dr_std']:.1f} | measured here, {ours['seeds']} seed(s): "
+        f"{ours['successes']}/{ours['grasps']} grasps, {ours['objects']} objects |"
+    )
+    return lines
+
+
+def _plot(scene: str, ours: dict, label: str, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    names = [*ANCHORS, label]
+    gsr = [ANCHORS[n][scene][0] for n in ANCHORS] + [ours["gsr_mean"]]
+    dr = [ANCHORS[n][scene][1] for n in ANCHORS] + [ours["dr_mean"]]
+    err = [0.0] * len(ANCHORS)
+    x = np.arange(len(names))
+    fig, ax = plt.subplots(figsize=(8, 4))
+    ax.bar(x - 0.2, gsr, 0.4, yerr=err + [ours["gsr_std"]], label="GSR")
+    ax.bar(x + 0.2, dr, 0.4, yerr=err + [ours["dr_std"]], label="DR")
+    ax.set_xticks(x, names)
+    ax.set_ylabel("%")
+    ax.set_ylim(0, 100)
+    ax.set_title(f"Clutter removal, {scene} (anchors: GIGA paper; last: measured here)")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(
+    scene: Literal["packed", "pile"] = "packed",
+    rounds: int = 20,
+    seeds: tuple[int, ...] = (0,),
+    gripper: Literal["pinch3", "parallel"] = "pinch3",
+    objects: tuple[str, ...] = ("table1",),
+    objects_per_round: int = 5,
+    scale: tuple[float, float] | None = None,
+    pick: Literal["cost", "front"] = "cost",
+    json: Path = Path("benchmarks/results/removal.json"),
+    device: Literal["cpu", "gpu"] | None = None,
+    impl: Literal["jax", "warp"] = "jax",
+) -> None:
+    """Run clutter removal over seeds; print the table beside the anchors; write JSON, markdown
+    and a plot (PNG) beside the JSON.
+
+    Args:
+        scene: 'packed' (VGN's packed scenes); 'pile' is not built yet.
+        rounds: rounds per seed, all run at once.
+        seeds: one run per seed (VGN and GIGA report 5 seeds of 100 rounds).
+        gripper: 'pinch3' (the paper's 3-finger hand on the arm); the simulated parallel-jaw
+            gripper is not built yet.
+        objects: the set drawn from (names, 'table1', 'stand-ins').
+        objects_per_round: objects drawn per round (VGN: 5).
+        scale: size factor range (default: the protocol's, 0.7-0.9 for packed).
+        pick: which cluster is grasped: the cheapest reachable grasp ('cost') or the reachable
+            cluster nearest the robot ('front').
+        json: JSON output; the markdown and the plot are written beside it.
+        device: JAX platform (default: JAX's choice).
+        impl: MJX's backend.
+    """
+    if scene == "pile":
+        raise SystemExit("--scene pile is not built yet: sim.removal runs packed scenes only")
+    if gripper == "parallel":
+        raise SystemExit(
+            "--gripper parallel: the simulated parallel-jaw gripper is not built yet (the planner's "
+            "gaussgrasp.HandModel.parallel_jaw() is); use --gripper pinch3"
+        )
+    if not seeds:
+        raise SystemExit("--seeds needs at least one seed")
+    import jax
+    import mujoco
+
+    import sim
+    from benchmarks.common import device_info, resolve_objects_or_exit, run_facts, write_results
+    from sim.removal import RemovalOptions, clutter_removal
+
+    jax.config.update(
+        "jax_compilation_cache_dir", str(Path(__file__).resolve().parents[1] / ".jax_cache")
+    )
+    pool = resolve_objects_or_exit(list(objects))
+    try:
+        opts = RemovalOptions(
+            scene=scene, objects_per_round=objects_per_round, scale=scale, pick=pick
+        )
+    except ValueError as e:
+        raise SystemExit(str(e)) from e
+    info = device_info()
+    config = sim.TrialConfig(impl=impl)
+    runs = []
+    for seed in seeds:
+        res = clutter_removal(rounds, seed=seed, objects=pool, options=opts, config=config)
+        t = res.totals()
+        print(
+            f"seed {seed}: GSR {100 * t['gsr']:.1f}% ({t['successes']}/{t['grasps']}), "
+            f"DR {100 * t['dr']:.1f}% of {t['objects']} objects, {res.wall_time_s:.0f} s; "
+            f"round ends {t['round_ends']}; failures {t['failure_reasons']}",
+            flush=True,
+        )
+        runs.append(res.to_dict())
+    ours = summarize([r["total"] for r in runs])
+    label = f"gaussgrasp ({gripper}, {','.join(objects)})"
+    lines = table(scene, ours, label)
+    print("\n".join(lines))
+    doc = dict(
+        task="clutter_removal",
+        scene=scene,
+        gripper=gripper,
+        objects=list(objects),
+        summary=ours,
+        anchors=ANCHORS,
+        runs=runs,
+        **run_facts(info),
+    )
+    md = [
+        f"# Clutter removal ({scene}) on {doc['hardware']}",
+        "",
+        f"{len(seeds)} seed(s) x {rounds} rounds of up to {objects_per_round} objects from "
+        f"{', '.join(objects)}, scale {opts.scale_range()}, pick '{pick}', impl '{impl}'; "
+        f"{doc['date']}, jax {jax.__version__}, mujoco {mujoco.__version__}; wall time "
+        f"{sum(r['wall_time_s'] for r in runs):.0f} s, compile included. The anchors are the GIGA "
+        "paper's (their meshes, gripper and simulator): not a like-for-like comparison.",
+        "",
+        *lines,
+        "",
+    ]
+    write_results(json, doc, md)
+    _plot(scene, ours, label, json.with_suffix(".png"))
+
+
+if __name__ == "__main__":
+    tyro.cli(main)

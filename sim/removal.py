@@ -1,0 +1,621 @@
+"""Clutter removal, the protocol on which learned grasp detectors report (VGN, Breyer et al.,
+CoRL 2020; GIGA, Jiang et al., RSS 2021), run with the paper's loop: :func:`clutter_removal`.
+
+A round: a few objects stand on the table in a 30 x 30 cm workspace ('packed': upright at a
+random yaw, each scaled by a factor drawn from 0.7-0.9, a placement that touches an object already
+placed or the arm at home drawn again). Until the workspace is empty, no grasp is found, or two
+grasps in a row fail, each grasp is the whole action: the head camera captures the table,
+``perceive_frames`` finds the clusters, the planner plans a grasp of each cluster with the
+others as obstacles, and the cluster whose best reachable grasp costs least is the target; the
+arm executes that grasp (Sec. VI, felt contacts re-planned). A lifted object leaves the table.
+Every object is a free body: the others stay where the grasp left them, and one whose centre
+left the workspace (or the table) is gone, not cleared.
+
+Metrics (over a run's rounds): grasp success rate GSR = successes / grasps executed, declutter
+rate DR = successes / objects placed.
+
+Where this differs from VGN's and GIGA's protocol (to say beside their numbers): the objects are
+the paper's (or any made of parts), scaled as theirs, not their 40 test meshes; the paper's
+3-finger hand on the arm approaches from its home pose (a failed approach is a failed grasp),
+not a free-floating Panda gripper spawned 5 cm back along the approach; the camera is the robot's
+head camera (the simulated SR4000, about 1.3 m from the workspace at about 50 degrees from the
+vertical), not a view 60 cm away at 60 degrees; success is the paper's (lifted and held for the
+hold time), not "an object between the fingers and the opening above 10% after a 10 cm lift".
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Sequence
+from typing import Any, Literal
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+import gaussgrasp as gg
+
+from .camera import perceive_worlds
+from .config import TrialConfig, check_seed, executor_for
+from .episode.params import as_arrays
+from .episode.replan import choose
+from .objects import ObjectSpec, resolve_objects
+from .parts import Part
+from .results import failure_reasons_of
+from .world import (
+    TABLE_Z,
+    Worlds,
+    _at_home,
+    _free_body_rows,
+    _stack_scenes,
+    neighbour_bodies,
+    object_slot_ids,
+    parked_qpos,
+    posed_covariance,
+    resting_qpos,
+    size_object,
+)
+
+__all__ = [
+    "RemovalOptions",
+    "RemovalResults",
+    "clutter_removal",
+    "packed_layout",
+    "layout_worlds",
+    "scaled",
+    "PROTOCOL_SCALE",
+]
+
+PROTOCOL_SCALE = {"packed": (0.7, 0.9)}
+"""The objects' scale factors of VGN's scene generation, by scene."""
+
+
+@dataclasses.dataclass(frozen=True)
+class RemovalOptions:
+    """A clutter-removal run's scenes and rules (the defaults are VGN's and GIGA's)."""
+
+    scene: Literal["packed"] = "packed"
+    """'packed': upright objects at random yaw, none touching (VGN's "packed" scenes)."""
+    objects_per_round: int = 5
+    """Objects drawn per round (with replacement from the set); one that finds no place is
+    left out, so a round may hold fewer (:attr:`RemovalResults.objects`)."""
+    workspace: float = 0.30
+    """Side of the square workspace, metres."""
+    centre: tuple[float, float] = (0.0, 0.07)
+    """Its centre on the table (world x, y; Table I's region's centre, in the arm's reach)."""
+    place_margin: float = 0.08
+    """Objects' centres are drawn this far in from the workspace's edges (VGN: 8 cm)."""
+    scale: tuple[float, float] | None = None
+    """Each object's size factor, drawn uniformly (default: :data:`PROTOCOL_SCALE`'s)."""
+    gap: float = 0.002
+    """Metres a placed object keeps from the others (MuJoCo C's exact distance)."""
+    place_tries: int = 20
+    """Placements drawn for an object before it is left out."""
+    max_failures: int = 2
+    """A round ends after this many failed grasps in a row."""
+    pick: Literal["cost", "front"] = "cost"
+    """Which cluster is grasped: 'cost' (the cheapest reachable grasp, the planner's own
+    measure) or 'front' (the reachable cluster nearest the robot)."""
+    home_clearance: float = 0.01
+    """Metres every placed object keeps from the arm and hand at home."""
+    clusters: int = 8
+    """The clusters considered per grasp (largest first, as ``perceive_frames`` orders them)."""
+
+    def __post_init__(self):
+        if self.scene not in PROTOCOL_SCALE:
+            raise ValueError(
+                f"scene must be one of {sorted(PROTOCOL_SCALE)}; got {self.scene!r} "
+                "('pile' is not built yet)"
+            )
+        if not isinstance(self.objects_per_round, (int, np.integer)) or not (
+            1 <= self.objects_per_round <= 8
+        ):
+            raise ValueError(
+                f"objects_per_round must be an integer from 1 to 8; got {self.objects_per_round!r}"
+            )
+        for name in ("workspace", "place_margin", "gap", "home_clearance"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name} must be a non-negative number of metres; got {v!r}")
+        if not self.workspace > 2 * self.place_margin:
+            raise ValueError(
+                f"workspace ({self.workspace}) must exceed twice place_margin ({self.place_margin})"
+            )
+        lo, hi = self.scale_range()
+        if not (math.isfinite(lo) and math.isfinite(hi) and 0.2 <= lo <= hi <= 1.5):
+            raise ValueError(
+                f"scale must be (lo, hi) with 0.2 <= lo <= hi <= 1.5; got {self.scale}"
+            )
+        for name, lo_ in (("place_tries", 1), ("max_failures", 1), ("clusters", 1)):
+            v = getattr(self, name)
+            if not isinstance(v, (int, np.integer)) or v < lo_:
+                raise ValueError(f"{name} must be a positive integer; got {v!r}")
+        if self.pick not in ("cost", "front"):
+            raise ValueError(f"pick must be 'cost' or 'front'; got {self.pick!r}")
+
+    def scale_range(self) -> tuple[float, float]:
+        lo, hi = PROTOCOL_SCALE[self.scene] if self.scale is None else self.scale
+        return float(lo), float(hi)
+
+    def contains(self, xy) -> bool:
+        """Whether a point (world x, y) lies in the workspace."""
+        d = np.abs(np.asarray(xy, float)[:2] - np.asarray(self.centre, float))
+        return bool(np.all(d <= self.workspace / 2))
+
+
+def scaled(spec: ObjectSpec, s: float) -> ObjectSpec:
+    """``spec`` with every length times ``s`` and its mass times ``s**3`` (the same density);
+    objects of parts only."""
+    if spec.shape == "mesh":
+        raise ValueError(f"{spec.name}: clutter removal takes objects of parts, not meshes")
+    if s == 1.0:
+        return spec
+    size = tuple(float(v) * s for v in spec.size_m)
+    parts = None
+    if spec.parts is not None:
+        parts = tuple(
+            Part(p.kind, tuple(v * s for v in p.size), tuple(v * s for v in p.pos), p.quat)
+            for p in spec.parts
+        )
+    return dataclasses.replace(spec, size_m=size, mass=spec.mass * s**3, parts=parts)
+
+
+@dataclasses.dataclass
+class Placed:
+    """One object of a round: its scaled solid, where it is, its friction and what became of it
+    ('on' the table, 'cleared' by a grasp, 'lost': out of the workspace or non-finite)."""
+
+    spec: ObjectSpec
+    qpos: np.ndarray
+    friction: float
+    status: str = "on"
+
+
+class _Placer:
+    """Does an object at a pose keep ``gap`` from those placed before it and ``clearance``
+    from the arm and hand at home? MuJoCo C's exact geom distances, on a copy of the model: the
+    candidate in the object body's slots, the placed ones in the neighbours'."""
+
+    def __init__(self, model: mujoco.MjModel, clearance: float):
+        self.obj = object_slot_ids(model)
+        self.nbs = neighbour_bodies(model)
+        first = self.obj[next(k for k, v in self.obj.items() if v)][0]
+        self.m, self.d, self.robot = _at_home(model, first)
+        self.qadr = int(model.jnt_qposadr[model.joint("object").id])
+        self.clearance = float(clearance)
+
+    def _put(self, spec, slots, qadr, qpos):
+        m = self.m
+        size_object(spec, slots, m.geom_size, m.geom_pos, m.geom_quat, m.geom_rbound)
+        self.d.qpos[qadr : qadr + 7] = qpos
+
+    def fits(self, spec: ObjectSpec, qpos, placed: Sequence[Placed], gap: float) -> bool:
+        if len(placed) > len(self.nbs):
+            raise ValueError(f"the model holds {len(self.nbs) + 1} objects; got {len(placed) + 1}")
+        self._put(spec, self.obj, self.qadr, qpos)
+        for k, nb in enumerate(self.nbs):
+            if k < len(placed):
+                self._put(placed[k].spec, nb["slots"], nb["qadr"], placed[k].qpos)
+            else:
+                self._put(None, nb["slots"], nb["qadr"], parked_qpos(k))
+        mujoco.mj_kinematics(self.m, self.d)
+        mine = [g for ids in self.obj.values() for g in ids]
+        dist = lambda a, b, cap: mujoco.mj_geomDistance(self.m, self.d, a, b, cap, None)  # noqa: E731
+        c = self.clearance
+        if any(dist(g, r, c) < c for g in mine for r in self.robot):
+            return False
+        for k in range(len(placed)):
+            theirs = [g for ids in self.nbs[k]["slots"].values() for g in ids]
+            if any(dist(g, h, gap + 1e-3) < gap for g in mine for h in theirs):
+                return False
+        return True
+
+
+def packed_layout(
+    rng: np.random.Generator, pool: Sequence[ObjectSpec], opts: RemovalOptions, placer: _Placer
+) -> list[Placed]:
+    """One packed round: ``opts.objects_per_round`` objects drawn from ``pool`` (with
+    replacement), each scaled, upright at a random yaw with its centre in the workspace's inner
+    square, drawn again where it would touch one placed before it or the arm at home (up to
+    ``opts.place_tries`` times, then left out). Friction: the object's times 0.85-1.15."""
+    lo, hi = opts.scale_range()
+    half = opts.workspace / 2 - opts.place_margin
+    centre = np.asarray(opts.centre, float)
+    placed: list[Placed] = []
+    for _ in range(opts.objects_per_round):
+        spec = scaled(pool[int(rng.integers(len(pool)))], float(rng.uniform(lo, hi)))
+        friction = spec.friction * float(rng.uniform(0.85, 1.15))
+        for _ in range(opts.place_tries):
+            xy = centre + rng.uniform(-half, half, 2)
+            yaw = float(rng.uniform(-math.pi, math.pi)) if spec.shape != "cylinder" else 0.0
+            q = resting_qpos(spec, xy, yaw)
+            if placer.fits(spec, q, placed, opts.gap):
+                placed.append(Placed(spec, q, friction))
+                break
+    return placed
+
+
+def layout_worlds(
+    model: mujoco.MjModel, layouts: Sequence[Sequence[Placed]], targets: Sequence[int]
+) -> Worlds:
+    """One world per layout: its object ``targets[w]`` in the model's object body, every other
+    object of it still on the table a free neighbour (in layout order), the model's other
+    neighbours unused (weightless, shrunk, parked). ``scene`` and ``true_scene`` both hold the
+    true Gaussians (the camera's perception replaces ``scene``)."""
+    n = len(layouts)
+    nbs = neighbour_bodies(model)
+    slots = object_slot_ids(model)
+    bid = model.body("object").id
+    obj_dof = int(model.jnt_dofadr[model.joint("object").id])
+    rows = {
+        name: np.repeat(getattr(model, name)[None], n, 0).astype(np.float64)
+        for name in (
+            "geom_size",
+            "geom_pos",
+            "geom_quat",
+            "geom_rbound",
+            "geom_friction",
+            "body_mass",
+            "body_inertia",
+            "body_iquat",
+            "body_gravcomp",
+            "body_invweight0",
+            "dof_invweight0",
+        )
+    }
+    cache: dict = {}
+    object_qpos = np.zeros((n, 7))
+    nb_qpos = np.array([[parked_qpos(k) for k in range(len(nbs))] for _ in range(n)])
+    nb_qpos = nb_qpos.reshape(n, len(nbs), 7)
+    nb_index = np.full((n, len(nbs)), -1)
+    object_index = np.zeros(n, int)
+    targets_g, obstacles_g = [], []
+
+    def put(w, body, dof, geoms, p: Placed):
+        size_object(
+            p.spec,
+            geoms,
+            *(rows[k][w] for k in ("geom_size", "geom_pos", "geom_quat", "geom_rbound")),
+        )
+        for g in (g for ids in geoms.values() for g in ids):
+            rows["geom_friction"][w, g, 0] = p.friction
+        mass, inertia, iquat, biw, diw = _free_body_rows(model, p.spec, cache, id(p.spec))
+        rows["body_mass"][w, body], rows["body_inertia"][w, body] = mass, inertia
+        rows["body_iquat"][w, body] = iquat
+        rows["body_invweight0"][w, body], rows["dof_invweight0"][w, dof : dof + 6] = biw, diw
+
+    for w, (layout, t) in enumerate(zip(layouts, targets, strict=True)):
+        t = int(t)
+        if not (0 <= t < len(layout)):
+            raise IndexError(f"world {w}: target {t} is not one of its {len(layout)} objects")
+        others = [i for i, p in enumerate(layout) if i != t and p.status == "on"]
+        if len(others) > len(nbs):
+            raise ValueError(
+                f"world {w}: {len(others) + 1} objects but the model holds {len(nbs) + 1}"
+            )
+        put(w, bid, obj_dof, slots, layout[t])
+        object_qpos[w], object_index[w] = layout[t].qpos, t
+        targets_g.append((layout[t].qpos[:3], posed_covariance(layout[t].spec, layout[t].qpos[3:])))
+        means, covs = [], []
+        for k, nb in enumerate(nbs):
+            if k < len(others):
+                p = layout[others[k]]
+                put(w, nb["body"], nb["dofadr"], nb["slots"], p)
+                rows["body_gravcomp"][w, nb["body"]] = 0.0
+                nb_qpos[w, k], nb_index[w, k] = p.qpos, others[k]
+                means.append(p.qpos[:3])
+                covs.append(posed_covariance(p.spec, p.qpos[3:]))
+            else:
+                size_object(
+                    None,
+                    nb["slots"],
+                    *(rows[k2][w] for k2 in ("geom_size", "geom_pos", "geom_quat", "geom_rbound")),
+                )
+                rows["body_gravcomp"][w, nb["body"]] = 1.0
+        obstacles_g.append((means, covs))
+    true_scene = _stack_scenes(targets_g, obstacles_g)
+    f32 = lambda a: jnp.asarray(a, jnp.float32)  # noqa: E731
+    return Worlds(
+        **{k: f32(v) for k, v in rows.items()},
+        object_qpos=f32(object_qpos),
+        mocap_pos=f32(np.zeros((n, 0, 3))),
+        neighbour_qpos=f32(nb_qpos),
+        neighbour_index=jnp.asarray(nb_index, jnp.int32),
+        hidden=jnp.zeros((n, len(nbs)), bool),
+        scene=true_scene,
+        true_scene=true_scene,
+        object_index=jnp.asarray(object_index, jnp.int32),
+        object_triangles=jnp.zeros((n, 0, 3, 3), jnp.float32),
+    )
+
+
+@dataclasses.dataclass
+class RemovalResults:
+    """One run of rounds: per round its objects and what became of them, every grasp in order,
+    and why each round ended."""
+
+    objects: list[list[str]]
+    """Per round, the objects placed (names; scaled copies of the set's)."""
+    status: list[list[str]]
+    """Per round and object at the end: 'cleared', 'lost' (left the workspace or the table, or
+    non-finite) or 'on' (still there)."""
+    grasps: list[dict]
+    """Every grasp executed: ``round``, ``step``, ``object`` (index in the round), ``name``,
+    ``success``, ``reason`` (why it failed, :data:`sim.results.FAILURE_REASONS`; '' for a
+    success), ``cost`` (the chosen grasp's), ``miss`` (metres, the chosen cluster's centre to
+    the object taken for it, horizontally), ``attempts``."""
+    end: list[str]
+    """Per round: 'cleared' (nothing left), 'no grasp' (no cluster, or none reachable),
+    'failures' (``max_failures`` in a row) or 'steps' (the step limit)."""
+    seed: int
+    wall_time_s: float
+    device: str
+    options: dict = dataclasses.field(default_factory=dict)
+    timings: dict = dataclasses.field(default_factory=dict)
+
+    def totals(self) -> dict[str, Any]:
+        n_obj = sum(len(o) for o in self.objects)
+        n_grasps = len(self.grasps)
+        ok = sum(bool(g["success"]) for g in self.grasps)
+        reasons: dict[str, int] = {}
+        for g in self.grasps:
+            if not g["success"]:
+                reasons[g["reason"]] = reasons.get(g["reason"], 0) + 1
+        ends = {e: self.end.count(e) for e in ("cleared", "no grasp", "failures", "steps")}
+        return dict(
+            rounds=len(self.objects),
+            objects=n_obj,
+            grasps=n_grasps,
+            successes=ok,
+            gsr=ok / n_grasps if n_grasps else 0.0,
+            dr=ok / n_obj if n_obj else 0.0,
+            lost=sum(s.count("lost") for s in self.status),
+            round_ends=ends,
+            failure_reasons=reasons,
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        return dict(
+            task="clutter_removal",
+            seed=self.seed,
+            device=self.device,
+            wall_time_s=self.wall_time_s,
+            options=self.options,
+            timings=self.timings,
+            total=self.totals(),
+            rounds=[
+                dict(objects=o, status=s, end=e)
+                for o, s, e in zip(self.objects, self.status, self.end, strict=True)
+            ],
+            grasps=self.grasps,
+        )
+
+
+def _chooser(ex):
+    """The compiled choice of a grasp for a batch of scenes (``choose``: the planner's seeds,
+    the best whose grasp and pre-grasp poses IK reaches from home): ``(cost, reachable)``."""
+    if getattr(ex, "_removal_choose", None) is None:
+        rig = ex.rig
+
+        def f(p, scenes):
+            with jax.numpy_dtype_promotion("standard"), jax.numpy_rank_promotion("allow"):
+                q = jnp.asarray(rig.q_home, jnp.float32)
+                g, ok, _, _ = jax.vmap(lambda sc: choose(p, rig, sc, q))(scenes)
+            return g.cost, ok & g.feasible & jnp.isfinite(g.cost)
+
+        ex._removal_choose = jax.jit(f)
+    return ex._removal_choose
+
+
+def _cluster_scenes(extra, rounds: np.ndarray, C: int, slots: int):
+    """Per round of ``rounds`` and cluster ``c < C``: the planner's scene with cluster ``c`` the
+    target and the others obstacles (host ``Scene`` s stacked, ``rounds x C``), whether the
+    cluster is real, and its centre."""
+    mean = np.asarray(extra["cluster_mean"], np.float64)
+    cov = np.asarray(extra["cluster_cov"], np.float64)
+    mask = np.asarray(extra["found_objects"], bool)
+    n_w, off = np.asarray(extra["plane_normal"], np.float64), np.asarray(extra["plane_offset"])
+    scenes, real, centres = [], np.zeros((len(rounds), C), bool), np.zeros((len(rounds), C, 3))
+    for i, w in enumerate(rounds):
+        ids = np.flatnonzero(mask[w])[:C]
+        for c in range(C):
+            k = ids[c] if c < len(ids) else (ids[0] if len(ids) else 0)
+            real[i, c] = c < len(ids)
+            others = [j for j in np.flatnonzero(mask[w]) if j != k]
+            nz = n_w[w, 2] if abs(n_w[w, 2]) > 1e-6 else 1.0
+            tz = -(off[w] + n_w[w, 0] * mean[w, k, 0] + n_w[w, 1] * mean[w, k, 1]) / nz
+            tz = float(tz) if real[i, c] and math.isfinite(tz) else TABLE_Z
+            m_k = mean[w, k] if real[i, c] else np.array([0.0, 0.07, TABLE_Z + 0.05])
+            c_k = cov[w, k] if real[i, c] else 1e-4 * np.eye(3)
+            centres[i, c] = m_k
+            o_m = mean[w, others] if real[i, c] else np.zeros((0, 3))
+            o_c = cov[w, others] if real[i, c] else np.zeros((0, 3, 3))
+            scenes.append(gg.Scene.create(m_k, c_k, o_m, o_c, tz, max_obstacles=slots))
+    return gg.Scene.stack(scenes), real, centres
+
+
+def _nearest_on(layout: Sequence[Placed], xy) -> tuple[int, float]:
+    """The object still on the table whose centre lies nearest ``xy`` (horizontally), and how
+    far."""
+    best, dist = -1, math.inf
+    for i, p in enumerate(layout):
+        if p.status == "on":
+            d = float(np.hypot(*(p.qpos[:2] - np.asarray(xy)[:2])))
+            if d < dist:
+                best, dist = i, d
+    return best, dist
+
+
+def _filled(layouts: list[list[Placed]]) -> list[list[Placed]]:
+    """``layouts`` with an empty round (nothing could be placed; it never runs) holding the
+    first non-empty round's objects, so that every world of the batch can be built."""
+    filler = next((lay for lay in layouts if lay), None)
+    if filler is None:
+        raise ValueError("no object could be placed in any round: the workspace is too small")
+    return [lay if lay else filler for lay in layouts]
+
+
+def clutter_removal(
+    rounds: int,
+    *,
+    seed: int,
+    objects: str | ObjectSpec | Sequence[str | ObjectSpec] = "table1",
+    options: RemovalOptions | None = None,
+    config: TrialConfig | None = None,
+    progress: bool = False,
+) -> RemovalResults:
+    """Run ``rounds`` rounds of clutter removal (see the module docstring), all at once: each
+    step captures, perceives, chooses and executes one grasp in every round still going (one
+    compiled perception, choice and episode program for the batch).
+
+    ``objects``: the set the rounds draw from ('table1', names, :class:`sim.ObjectSpec` s of
+    parts). ``config``: the episode's shape and numbers, the camera, ``vectorize`` and ``impl``
+    (its world options are the protocol's own). Returns :class:`RemovalResults`."""
+    check_seed(seed)
+    if not isinstance(rounds, (int, np.integer)) or rounds < 1:
+        raise ValueError(f"rounds must be a positive integer; got {rounds!r}")
+    opts = RemovalOptions() if options is None else options
+    if not isinstance(opts, RemovalOptions):
+        raise TypeError(f"options must be a sim.RemovalOptions; got {type(opts).__name__}")
+    cfg = TrialConfig() if config is None else config
+    if not isinstance(cfg, TrialConfig):
+        raise TypeError(f"config must be a sim.TrialConfig; got {type(cfg).__name__}")
+    pool = resolve_objects(objects)
+    meshes = [s.name for s in pool if s.shape == "mesh"]
+    if meshes:
+        raise ValueError(
+            f"clutter removal takes objects of parts (free neighbours); got meshes {meshes}"
+        )
+    t0 = time.perf_counter()
+    timings = dict(layout=0.0, perception=0.0, choice=0.0, execution=0.0)
+    n_nb = opts.objects_per_round - 1
+    ex = executor_for(pool, cfg.episode, cfg.vectorize, 0, max(1, n_nb), impl=cfg.impl)
+    rng = np.random.default_rng(seed)
+    key = jax.random.key(seed)
+    placer = _Placer(ex.model, opts.home_clearance)
+    layouts = [packed_layout(rng, pool, opts, placer) for _ in range(rounds)]
+    timings["layout"] += time.perf_counter() - t0
+    n = int(rounds)
+    end = ["" for _ in range(n)]
+    for r in range(n):
+        if not layouts[r]:
+            end[r] = "cleared"  # nothing could be placed: nothing to clear
+    fails = np.zeros(n, int)
+    grasps: list[dict] = []
+    last_target = np.zeros(n, int)
+    camera_opts = cfg.camera_options()
+    params = as_arrays(cfg.params)
+    slots = 16
+    C = int(opts.clusters)
+    max_steps = 3 * opts.objects_per_round + 2
+    for step in range(max_steps):
+        active = np.array([end[r] == "" for r in range(n)])
+        if not active.any():
+            break
+        if progress:
+            print(f"step {step + 1}: {int(active.sum())} rounds grasping", flush=True)
+        t_part = time.perf_counter()
+        for r in range(n):
+            if active[r]:
+                on = [i for i, p in enumerate(layouts[r]) if p.status == "on"]
+                last_target[r] = on[0]
+        worlds = layout_worlds(ex.model, _filled(layouts), last_target)
+        timings["layout"] += time.perf_counter() - t_part
+        key, k_cam, k_ex = jax.random.split(key, 3)
+        t_part = time.perf_counter()
+        _, _, extra = perceive_worlds(ex.model, worlds, k_cam, rng, camera_opts)
+        timings["perception"] += time.perf_counter() - t_part
+        t_part = time.perf_counter()
+        idx = np.flatnonzero(active)
+        scenes, real, centres = _cluster_scenes(extra, idx, C, slots)
+        cost, ok = jax.device_get(_chooser(ex)(params, scenes))
+        cost = np.asarray(cost).reshape(len(idx), C)
+        ok = np.asarray(ok).reshape(len(idx), C) & real
+        timings["choice"] += time.perf_counter() - t_part
+        if progress:
+            print(
+                "  clusters found / reachable per round: "
+                + " ".join(f"{int(real[i].sum())}/{int(ok[i].sum())}" for i in range(len(idx))),
+                flush=True,
+            )
+        chosen = {}
+        for i, r in enumerate(idx):
+            if not ok[i].any():
+                end[r] = "no grasp"
+                continue
+            if opts.pick == "cost":
+                c = int(np.argmin(np.where(ok[i], cost[i], np.inf)))
+            else:
+                c = int(np.argmin(np.where(ok[i], centres[i, :, 1], np.inf)))
+            obj, miss = _nearest_on(layouts[r], centres[i, c])
+            last_target[r] = obj
+            chosen[r] = (i * C + c, obj, miss, float(cost[i, c]))
+        if not chosen:
+            continue
+        run = np.array(sorted(chosen))
+        worlds = layout_worlds(ex.model, _filled(layouts), last_target)
+        take = np.array([chosen.get(r, (0,))[0] for r in range(n)])
+        picked = jax.tree.map(lambda x, take=take: x[take], scenes)
+        worlds = dataclasses.replace(worlds, scene=picked)
+        t_part = time.perf_counter()
+        out = jax.device_get(ex(worlds, cfg.params, k_ex, only=run))
+        timings["execution"] += time.perf_counter() - t_part
+        reasons = failure_reasons_of(
+            out.success,
+            out.finite,
+            out.reached,
+            out.unreachable,
+            None,
+            out.held_up,
+            out.object_qpos,
+        )
+        for j, r in enumerate(run):
+            _, obj, miss, c_cost = chosen[r]
+            success = bool(out.success[j])
+            layout = layouts[r]
+            if success:
+                layout[obj].status = "cleared"
+            else:
+                layout[obj].qpos = np.asarray(out.object_qpos[j], np.float64)
+            others = [i for i, p in enumerate(layout) if i != obj and p.status == "on"]
+            for k, i in enumerate(others):
+                layout[i].qpos = np.asarray(out.neighbour_qpos[j, k], np.float64)
+            for p in layout:  # left the workspace or the table (or non-finite): gone
+                q = p.qpos
+                if p.status == "on" and (
+                    not np.all(np.isfinite(q)) or q[2] < TABLE_Z or not opts.contains(q[:2])
+                ):
+                    p.status = "lost"
+            grasps.append(
+                dict(
+                    round=int(r),
+                    step=step,
+                    object=int(obj),
+                    name=layout[obj].spec.name,
+                    success=success,
+                    reason=reasons[j],
+                    cost=c_cost,
+                    miss=miss,
+                    attempts=int(out.attempts[j]),
+                )
+            )
+            fails[r] = 0 if success else fails[r] + 1
+            if not any(p.status == "on" for p in layout):
+                end[r] = "cleared"
+            elif fails[r] >= opts.max_failures:
+                end[r] = "failures"
+    end = [e or "steps" for e in end]
+    return RemovalResults(
+        objects=[[p.spec.name for p in lay] for lay in layouts],
+        status=[[p.status for p in lay] for lay in layouts],
+        grasps=grasps,
+        end=end,
+        seed=int(seed),
+        wall_time_s=time.perf_counter() - t0,
+        device=str(jax.devices()[0].device_kind),
+        options=dict(removal=dataclasses.asdict(opts), episode=dataclasses.asdict(cfg.episode)),
+        timings=timings,
+    )

@@ -1,0 +1,154 @@
+"""Clutter removal on VGN's and GIGA's protocol (``sim.removal``, issue 38): the scaled solids
+against the scaling laws, the packed layouts against MuJoCo C's physics, and a small run's
+bookkeeping. CPU-sized: the episode program is test_sim_neighbours.py's (the same config and
+one neighbour slot), loaded from the persistent cache where that file compiled it."""
+
+import copy
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+import sim  # noqa: F401
+from sim.clutter import disturbance
+from sim.config import TrialConfig, object_slots
+from sim.episode import EpisodeConfig
+from sim.models import arm_hand_model
+from sim.objects import ObjectSpec, resolve_objects
+from sim.removal import (
+    RemovalOptions,
+    _Placer,
+    clutter_removal,
+    layout_worlds,
+    packed_layout,
+    scaled,
+)
+from sim.world import apply_to_model, set_world_qpos
+
+CFG = EpisodeConfig(max_attempts=3, attempt_time=4.5, hold_time=1.0)
+
+
+def test_a_scaled_solid_follows_the_scaling_laws():
+    """Lengths times s: the covariance times s^2, the mass times s^3 (the same density), the
+    moments of inertia times s^5, the resting height times s; the compound's parts resampled
+    (sim.parts.mass_properties on its 2 mm grid), so within the grid's 3%."""
+    s = 0.8
+    for spec in resolve_objects(["Tape roll", "Green Teapot"]) + [
+        ObjectSpec.box(0.1, 0.06, 0.2, 0.3)
+    ]:
+        small = scaled(spec, s)
+        assert small.name == spec.name and small.mass == pytest.approx(spec.mass * s**3)
+        np.testing.assert_allclose(small.size_m, np.multiply(spec.size_m, s))
+        for got, want in (
+            (small.covariance(0.3), s**2 * spec.covariance(0.3)),
+            (small.inertia(), s**5 * spec.inertia()),
+        ):
+            np.testing.assert_allclose(got, want, atol=0.03 * np.abs(want).max())
+        assert small.rest_height == pytest.approx(s * spec.rest_height, rel=0.02)
+    assert scaled(spec, 1.0) is spec
+
+
+@pytest.fixture(scope="module")
+def packed():
+    """Four packed rounds of the paper's objects (5 drawn each) in a model of five bodies."""
+    specs = resolve_objects("table1")
+    model = arm_hand_model(object_slots=object_slots(specs), num_obstacles=0, num_neighbours=4)
+    opts = RemovalOptions()
+    placer = _Placer(model, opts.home_clearance)
+    rng = np.random.default_rng(3)
+    layouts = [packed_layout(rng, specs, opts, placer) for _ in range(4)]
+    return model, opts, layouts
+
+
+def test_packed_objects_stand_apart_and_rest_still_in_mujoco_c(packed):
+    """Each round's objects stand upright in the workspace's inner square, scaled 0.7-0.9; in
+    MuJoCo C no two of them touch and the arm at home touches none (no contact at the start);
+    one second of physics (the arm up out of the way) moves none over 2 mm or 2 degrees, so
+    each stands on the table by itself with its own mass and shape."""
+    model, opts, layouts = packed
+    assert sum(len(lay) for lay in layouts) >= 14  # most of the 20 drawn find a place
+    originals = {s.name: s for s in resolve_objects("table1")}
+    for lay in layouts:
+        for p in lay:
+            ratio = np.divide(p.spec.size_m, originals[p.spec.name].size_m)
+            assert np.allclose(ratio, ratio[0]) and 0.7 <= ratio[0] <= 0.9
+            assert np.all(
+                np.abs(p.qpos[:2] - opts.centre) <= opts.workspace / 2 - opts.place_margin
+            )
+            assert abs(1 - 2 * (p.qpos[4] ** 2 + p.qpos[5] ** 2) - 1) < 1e-9  # upright
+    worlds = layout_worlds(model, layouts, [0] * len(layouts))
+    first_object = model.body("object").id
+    for w, lay in enumerate(layouts):
+        m = apply_to_model(copy.deepcopy(model), worlds, w)
+        d = mujoco.MjData(m)
+        d.qpos[:7] = sim.world.home_qpos(model)
+        set_world_qpos(m, d, worlds, w)
+        mujoco.mj_forward(m, d)
+        bodies = {m.geom_bodyid[g] for c in d.contact[: d.ncon] for g in (c.geom1, c.geom2)}
+        pairs = [(m.geom_bodyid[c.geom1], m.geom_bodyid[c.geom2]) for c in d.contact[: d.ncon]]
+        assert not [p for p in pairs if min(p) > 0], (w, pairs)  # only the table (world body)
+        assert all(b == 0 or b >= first_object for b in bodies)
+        d.qpos[:7] = [math.pi / 2, 0, 0, 0, 0, 0, 0]
+        d.ctrl[:7] = d.qpos[:7]
+        n_nb = len(lay) - 1
+        start = np.asarray(worlds.neighbour_qpos[w], float)[None, :n_nb]
+        o0 = d.qpos[13:20].copy()
+        for _ in range(240):
+            mujoco.mj_step(m, d)
+        end = np.stack([d.qpos[a : a + 7] for a in range(20, 20 + 7 * 4, 7)])[None, :n_nb]
+        moved = disturbance(start, end, np.ones((1, n_nb), bool))
+        assert np.all(moved["displacement"] < 0.002) and np.all(moved["tilt_deg"] < 2.0), w
+        assert np.linalg.norm(d.qpos[13:16] - o0[:3]) < 0.002
+
+
+def test_removal_options_and_inputs_are_checked():
+    with pytest.raises(ValueError, match="pile"):
+        RemovalOptions(scene="pile")
+    with pytest.raises(ValueError, match="objects_per_round"):
+        RemovalOptions(objects_per_round=0)
+    with pytest.raises(ValueError, match="place_margin"):
+        RemovalOptions(workspace=0.1, place_margin=0.08)
+    with pytest.raises(ValueError, match="rounds"):
+        clutter_removal(0, seed=0)
+    with pytest.raises(ValueError, match="seed"):
+        clutter_removal(1, seed=-1)
+    with pytest.raises(TypeError, match="RemovalOptions"):
+        clutter_removal(1, seed=0, options={"scene": "packed"})
+    with pytest.raises(ValueError, match="meshes"):
+        mesh = ObjectSpec(
+            "rock", "mesh", (0.05, 0.05, 0.05), 0.1, mesh=(np.eye(3), np.zeros((1, 3), int))
+        )
+        clutter_removal(1, seed=0, objects=[mesh])
+
+
+def test_a_small_removal_run_keeps_its_books():
+    """Two rounds of two upright objects at their own size (Table I lifts each 98-99%): the
+    grasps are counted as the objects' ends say (a success is a cleared object, GSR and DR from
+    the counts), each round ends for one of the protocol's reasons, and the loop does clear
+    objects."""
+    res = clutter_removal(
+        2,
+        seed=1,
+        objects=["Can of Peas", "Soup Box (Heisse Tasse)", "Peppermint Tea box"],
+        options=RemovalOptions(objects_per_round=2, scale=(1.0, 1.0)),
+        config=TrialConfig(episode=CFG),
+    )
+    t = res.totals()
+    cleared = sum(s.count("cleared") for s in res.status)
+    assert t["successes"] == cleared >= 1
+    assert t["objects"] == sum(len(o) for o in res.objects) >= 3
+    assert t["gsr"] == pytest.approx(cleared / len(res.grasps))
+    assert t["dr"] == pytest.approx(cleared / t["objects"])
+    for r, (objs, status, end) in enumerate(zip(res.objects, res.status, res.end, strict=True)):
+        mine = [g for g in res.grasps if g["round"] == r]
+        assert all(g["name"] == objs[g["object"]] for g in mine)
+        # an object is cleared by exactly one successful grasp of it
+        for i, st in enumerate(status):
+            wins = [g for g in mine if g["object"] == i and g["success"]]
+            assert len(wins) == (st == "cleared")
+        assert end in ("cleared", "no grasp", "failures")
+        if end == "cleared":
+            assert "on" not in status
+        if end == "failures":
+            assert [g["success"] for g in mine[-2:]] == [False, False]
