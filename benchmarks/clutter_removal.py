@@ -117,22 +117,21 @@ def main(
     and a plot (PNG) beside the JSON.
 
     Args:
-        scene: 'packed' (VGN's packed scenes); 'pile' is not built yet.
+        scene: 'packed' (VGN's packed scenes) or 'pile' (dropped into a box, then the box
+            taken away).
         rounds: rounds per seed, all run at once.
         seeds: one run per seed (VGN and GIGA report 5 seeds of 100 rounds).
         gripper: 'pinch3' (the paper's 3-finger hand on the arm); the simulated parallel-jaw
             gripper is not built yet.
         objects: the set drawn from (names, 'table1', 'stand-ins').
         objects_per_round: objects drawn per round (VGN: 5).
-        scale: size factor range (default: the protocol's, 0.7-0.9 for packed).
+        scale: size factor range (default: the protocol's, 0.7-0.9 packed, 0.8-1.0 pile).
         pick: which cluster is grasped: the cheapest reachable grasp ('cost') or the reachable
             cluster nearest the robot ('front').
         json: JSON output; the markdown and the plot are written beside it.
         device: JAX platform (default: JAX's choice).
         impl: MJX's backend.
     """
-    if scene == "pile":
-        raise SystemExit("--scene pile is not built yet: sim.removal runs packed scenes only")
     if gripper == "parallel":
         raise SystemExit(
             "--gripper parallel: the simulated parallel-jaw gripper is not built yet (the planner's "

@@ -25,6 +25,7 @@ hold time), not "an object between the fingers and the opening above 10% after a
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 import time
@@ -56,6 +57,7 @@ from .world import (
     parked_qpos,
     posed_covariance,
     resting_qpos,
+    set_world_qpos,
     size_object,
 )
 
@@ -64,12 +66,13 @@ __all__ = [
     "RemovalResults",
     "clutter_removal",
     "packed_layout",
+    "pile_layout",
     "layout_worlds",
     "scaled",
     "PROTOCOL_SCALE",
 ]
 
-PROTOCOL_SCALE = {"packed": (0.7, 0.9)}
+PROTOCOL_SCALE = {"packed": (0.7, 0.9), "pile": (0.8, 1.0)}
 """The objects' scale factors of VGN's scene generation, by scene."""
 
 
@@ -77,8 +80,10 @@ PROTOCOL_SCALE = {"packed": (0.7, 0.9)}
 class RemovalOptions:
     """A clutter-removal run's scenes and rules (the defaults are VGN's and GIGA's)."""
 
-    scene: Literal["packed"] = "packed"
-    """'packed': upright objects at random yaw, none touching (VGN's "packed" scenes)."""
+    scene: Literal["packed", "pile"] = "packed"
+    """'packed': upright objects at random yaw, none touching (VGN's "packed" scenes); 'pile':
+    objects dropped one by one at random orientations into a box around the workspace, which
+    is then taken away (:func:`pile_layout`)."""
     objects_per_round: int = 5
     """Objects drawn per round (with replacement from the set); one that finds no place is
     left out, so a round may hold fewer (:attr:`RemovalResults.objects`)."""
@@ -106,10 +111,7 @@ class RemovalOptions:
 
     def __post_init__(self):
         if self.scene not in PROTOCOL_SCALE:
-            raise ValueError(
-                f"scene must be one of {sorted(PROTOCOL_SCALE)}; got {self.scene!r} "
-                "('pile' is not built yet)"
-            )
+            raise ValueError(f"scene must be one of {sorted(PROTOCOL_SCALE)}; got {self.scene!r}")
         if not isinstance(self.objects_per_round, (int, np.integer)) or not (
             1 <= self.objects_per_round <= 8
         ):
@@ -192,6 +194,10 @@ class _Placer:
         size_object(spec, slots, m.geom_size, m.geom_pos, m.geom_quat, m.geom_rbound)
         self.d.qpos[qadr : qadr + 7] = qpos
 
+    def clear_of_arm(self, spec: ObjectSpec, qpos) -> bool:
+        """The object at ``qpos`` keeps ``clearance`` from the arm and hand at home."""
+        return self.fits(spec, qpos, [], 0.0)
+
     def fits(self, spec: ObjectSpec, qpos, placed: Sequence[Placed], gap: float) -> bool:
         if len(placed) > len(self.nbs):
             raise ValueError(f"the model holds {len(self.nbs) + 1} objects; got {len(placed) + 1}")
@@ -236,6 +242,123 @@ def packed_layout(
                 placed.append(Placed(spec, q, friction))
                 break
     return placed
+
+
+PILE_DROP_HEIGHT = 0.20
+"""Metres above the table from which a pile's objects are dropped (VGN: 20 cm)."""
+PILE_WALL_HEIGHT = 0.15
+"""Metres: the walls of the box that holds a pile while it forms."""
+
+
+def _walls_xml(opts: RemovalOptions) -> str:
+    """Four thin walls around the workspace (the pile's box), named ``pile_wall{k}``."""
+    cx, cy = opts.centre
+    h, t, H = opts.workspace / 2, 0.005, PILE_WALL_HEIGHT
+    z = TABLE_Z + H / 2
+    walls = [
+        (cx, cy + h + t, h + 2 * t, t),
+        (cx, cy - h - t, h + 2 * t, t),
+        (cx + h + t, cy, t, h),
+        (cx - h - t, cy, t, h),
+    ]
+    return "\n".join(
+        f'<geom name="pile_wall{k}" type="box" pos="{x:g} {y:g} {z:g}" size="{sx:g} {sy:g} {H / 2:g}" '
+        'class="env" rgba="0.8 0.8 0.8 0.3"/>'
+        for k, (x, y, sx, sy) in enumerate(walls)
+    )
+
+
+def _random_quat(rng: np.random.Generator) -> np.ndarray:
+    """A rotation drawn uniformly (w, x, y, z): a normalized 4D Gaussian."""
+    q = rng.normal(size=4)
+    return q / np.linalg.norm(q)
+
+
+class _Dropper:
+    """MuJoCo C's physics of a pile forming: the grasping world (arm up out of the way) with
+    the pile's box around the workspace; the objects in the object body and the neighbours'."""
+
+    def __init__(self, model: mujoco.MjModel, opts: RemovalOptions):
+        from .models import arm_hand_model
+
+        self.opts = opts
+        n_nb = len(neighbour_bodies(model))
+        slots = _slots_of(model)
+        self.model = arm_hand_model(
+            object_slots=slots,
+            num_obstacles=0,
+            num_neighbours=n_nb,
+            extra_worldbody=_walls_xml(opts),
+        )
+        self.walls = [self.model.geom(f"pile_wall{k}").id for k in range(4)]
+        self.nbs = neighbour_bodies(self.model)
+        self.clear = _Placer(model, opts.home_clearance)
+
+    def drop(self, rng: np.random.Generator, objects: list[Placed]) -> list[Placed]:
+        """``objects`` dropped one after the other (1 s each) from :data:`PILE_DROP_HEIGHT` at
+        random orientations over the workspace's middle third, then 1 s more without the box;
+        returns those that came to rest in the workspace, on the table and clear of the arm
+        at home, at their poses."""
+        if not objects:
+            return []
+        from .world import apply_to_model
+
+        m = copy.deepcopy(self.model)
+        w = layout_worlds(m, [objects], [0])
+        apply_to_model(m, w, 0)
+        d = mujoco.MjData(m)
+        d.qpos[:7] = [math.pi / 2, 0, 0, 0, 0, 0, 0]
+        d.ctrl[:7] = d.qpos[:7]
+        set_world_qpos(m, d, w, 0)
+        bodies = [m.body("object").id] + [nb["body"] for nb in self.nbs]
+        qadr = [int(m.jnt_qposadr[m.joint("object").id])] + [nb["qadr"] for nb in self.nbs]
+        dadr = [int(m.jnt_dofadr[m.joint("object").id])] + [nb["dofadr"] for nb in self.nbs]
+        for b in bodies[1 : len(objects)]:  # the later ones wait weightless, parked
+            m.body_gravcomp[b] = 1.0
+        third = self.opts.workspace / 6
+        steps = round(1.0 / m.opt.timestep)
+        for i in range(len(objects)):
+            xy = np.asarray(self.opts.centre) + rng.uniform(-third, third, 2)
+            d.qpos[qadr[i] : qadr[i] + 7] = [*xy, TABLE_Z + PILE_DROP_HEIGHT, *_random_quat(rng)]
+            d.qvel[dadr[i] : dadr[i] + 6] = 0.0
+            m.body_gravcomp[bodies[i]] = 0.0
+            for _ in range(steps):
+                mujoco.mj_step(m, d)
+        m.geom_contype[self.walls] = 0
+        m.geom_conaffinity[self.walls] = 0
+        for _ in range(steps):
+            mujoco.mj_step(m, d)
+        out = []
+        for i, p in enumerate(objects):
+            q = d.qpos[qadr[i] : qadr[i] + 7].copy()
+            q[3:] /= np.linalg.norm(q[3:])
+            if np.all(np.isfinite(q)) and q[2] > TABLE_Z and self.opts.contains(q[:2]):
+                out.append(Placed(p.spec, q, p.friction))
+        return [p for p in out if self.clear.clear_of_arm(p.spec, p.qpos)]
+
+
+def _slots_of(model: mujoco.MjModel):
+    """The :class:`sim.models.ObjectSlots` that ``model``'s object body was built with."""
+    from .models import ObjectSlots
+
+    ids = object_slot_ids(model)
+    return ObjectSlots(**{k: len(v) for k, v in ids.items()})
+
+
+def pile_layout(
+    rng: np.random.Generator, pool: Sequence[ObjectSpec], opts: RemovalOptions, dropper: _Dropper
+) -> list[Placed]:
+    """One pile round: ``opts.objects_per_round`` objects drawn from ``pool`` (with
+    replacement), each scaled, dropped into the box (:meth:`_Dropper.drop`, MuJoCo C); those
+    that end outside the workspace (or too near the arm at home) are left out, as VGN removes
+    them."""
+    lo, hi = opts.scale_range()
+    objects = []
+    for _ in range(opts.objects_per_round):
+        spec = scaled(pool[int(rng.integers(len(pool)))], float(rng.uniform(lo, hi)))
+        parked = parked_qpos(len(objects))
+        objects.append(Placed(spec, parked, spec.friction * float(rng.uniform(0.85, 1.15))))
+    return dropper.drop(rng, objects)
 
 
 def layout_worlds(
@@ -437,6 +560,26 @@ def _cluster_scenes(extra, rounds: np.ndarray, C: int, slots: int):
     return gg.Scene.stack(scenes), real, centres
 
 
+def _quat_conj(q: np.ndarray) -> np.ndarray:
+    return q * np.array([1.0, -1.0, -1.0, -1.0])
+
+
+def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton products of quaternions (w, x, y, z), row by row: ``a * b`` turns by ``b``
+    then ``a`` (MuJoCo's ``mju_mulQuat``)."""
+    aw, ax, ay, az = np.moveaxis(a, -1, 0)
+    bw, bx, by, bz = np.moveaxis(b, -1, 0)
+    return np.stack(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ],
+        axis=-1,
+    )
+
+
 def _nearest_on(layout: Sequence[Placed], xy) -> tuple[int, float]:
     """The object still on the table whose centre lies nearest ``xy`` (horizontally), and how
     far."""
@@ -495,8 +638,12 @@ def clutter_removal(
     ex = executor_for(pool, cfg.episode, cfg.vectorize, 0, max(1, n_nb), impl=cfg.impl)
     rng = np.random.default_rng(seed)
     key = jax.random.key(seed)
-    placer = _Placer(ex.model, opts.home_clearance)
-    layouts = [packed_layout(rng, pool, opts, placer) for _ in range(rounds)]
+    if opts.scene == "pile":
+        dropper = _Dropper(ex.model, opts)
+        layouts = [pile_layout(rng, pool, opts, dropper) for _ in range(rounds)]
+    else:
+        placer = _Placer(ex.model, opts.home_clearance)
+        layouts = [packed_layout(rng, pool, opts, placer) for _ in range(rounds)]
     timings["layout"] += time.perf_counter() - t0
     n = int(rounds)
     end = ["" for _ in range(n)]
@@ -563,14 +710,12 @@ def clutter_removal(
         t_part = time.perf_counter()
         out = jax.device_get(ex(worlds, cfg.params, k_ex, only=run))
         timings["execution"] += time.perf_counter() - t_part
+        # tilted from where it stood (a pile's objects start tilted)
+        start = np.array([layouts[r][chosen[r][1]].qpos for r in run])
+        turned = np.asarray(out.object_qpos, np.float64).copy()
+        turned[:, 3:] = _quat_mul(_quat_conj(start[:, 3:]), turned[:, 3:])
         reasons = failure_reasons_of(
-            out.success,
-            out.finite,
-            out.reached,
-            out.unreachable,
-            None,
-            out.held_up,
-            out.object_qpos,
+            out.success, out.finite, out.reached, out.unreachable, None, out.held_up, turned
         )
         for j, r in enumerate(run):
             _, obj, miss, c_cost = chosen[r]

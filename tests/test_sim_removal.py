@@ -18,10 +18,12 @@ from sim.models import arm_hand_model
 from sim.objects import ObjectSpec, resolve_objects
 from sim.removal import (
     RemovalOptions,
+    _Dropper,
     _Placer,
     clutter_removal,
     layout_worlds,
     packed_layout,
+    pile_layout,
     scaled,
 )
 from sim.world import apply_to_model, set_world_qpos
@@ -102,9 +104,46 @@ def test_packed_objects_stand_apart_and_rest_still_in_mujoco_c(packed):
         assert np.linalg.norm(d.qpos[13:16] - o0[:3]) < 0.002
 
 
+def _rest(model, layout, seconds=1.0):
+    """The layout's objects' free joints at the start and after ``seconds`` of MuJoCo C physics
+    in the episode's model (no box), the arm up out of the way: ``(start, end)``, object first."""
+    worlds = layout_worlds(model, [layout], [0])
+    m = apply_to_model(copy.deepcopy(model), worlds, 0)
+    d = mujoco.MjData(m)
+    d.qpos[:7] = [math.pi / 2, 0, 0, 0, 0, 0, 0]
+    d.ctrl[:7] = d.qpos[:7]
+    set_world_qpos(m, d, worlds, 0)
+    adr = [13 + 7 * k for k in range(len(layout))]
+    start = np.stack([d.qpos[a : a + 7].copy() for a in adr])
+    for _ in range(round(seconds * 240)):
+        mujoco.mj_step(m, d)
+    return start, np.stack([d.qpos[a : a + 7].copy() for a in adr])
+
+
+def test_a_pile_forms_in_the_box_and_rests_without_it(packed):
+    """Objects dropped into the box come to rest in the workspace, some of them tilted or lying
+    on others (a pile, not a packed table); in the episode's model, without the box, another
+    second of MuJoCo C physics moves none over 1 cm (they rest where the protocol says)."""
+    model, _, _ = packed
+    opts = RemovalOptions(scene="pile")
+    dropper = _Dropper(model, opts)
+    rng = np.random.default_rng(0)
+    layouts = [pile_layout(rng, resolve_objects("table1"), opts, dropper) for _ in range(3)]
+    assert sum(len(lay) for lay in layouts) >= 10
+    tilts = []
+    for lay in layouts:
+        for p in lay:
+            assert opts.contains(p.qpos[:2]) and p.qpos[2] > sim.world.TABLE_Z
+        start, end = _rest(model, lay)
+        moved = disturbance(start[None], end[None], np.ones((1, len(lay)), bool))
+        assert np.all(moved["displacement"] < 0.01), moved["displacement"]
+        tilts += list(sim.clutter.tilt_deg(np.tile([1.0, 0, 0, 0], (len(lay), 1)), start[:, 3:]))
+    assert max(tilts) > 45.0  # some lie on their side or lean
+
+
 def test_removal_options_and_inputs_are_checked():
-    with pytest.raises(ValueError, match="pile"):
-        RemovalOptions(scene="pile")
+    with pytest.raises(ValueError, match="scene"):
+        RemovalOptions(scene="heap")
     with pytest.raises(ValueError, match="objects_per_round"):
         RemovalOptions(objects_per_round=0)
     with pytest.raises(ValueError, match="place_margin"):
