@@ -30,9 +30,9 @@ def main(
 
     Args:
         scenes: random clutters, all run at once.
-        objects: objects per clutter (drawn from Table I's cylinders).
+        objects: objects per clutter (drawn from the paper's Table I set, at their own size).
         seed: seed of the layouts, worlds, noise and camera errors.
-        passes: tries per object (a failed object is tried again after the others).
+        passes: failed grasps in a row that end a clutter.
         json: JSON output; the markdown is written beside it.
         device: JAX platform (default: JAX's choice).
         hold_time: seconds each picked object is held up (success: still held at the end).
@@ -58,11 +58,12 @@ def main(
     md = [
         f"# Clearing a cluttered table in simulation on {d['hardware']}",
         "",
-        f"{scenes} random clutters of {objects} of Table I's cylinders, seed {seed}, "
-        f"{passes} pass(es), {d['date']}, jax {jax.__version__}, mujoco {mujoco.__version__}; "
-        f"wall time {res.wall_time_s:.0f} s, compile included. Each pick: head camera capture, "
-        "perceive_frames, plan, MJX execution with felt-contact re-plans; front objects first; "
-        "a picked object leaves the table.",
+        f"{scenes} random clutters of {objects} of Table I's objects, seed {seed}, "
+        f"{passes} failure(s) in a row end a clutter, {d['date']}, jax {jax.__version__}, "
+        f"mujoco {mujoco.__version__}; wall time {res.wall_time_s:.0f} s, compile included. Each "
+        "pick: head camera capture, perceive_frames, plan, MJX execution with felt-contact "
+        "re-plans; the front-most reachable object first; a picked object leaves the table; "
+        "every object a free body (sim.removal).",
         "",
         table,
         "",

@@ -143,7 +143,13 @@ def main(
     import mujoco
 
     import sim
-    from benchmarks.common import device_info, resolve_objects_or_exit, run_facts, write_results
+    from benchmarks.common import (
+        device_info,
+        resolve_objects_or_exit,
+        run_facts,
+        table1_params,
+        write_results,
+    )
     from sim.removal import RemovalOptions, clutter_removal
 
     jax.config.update(
@@ -157,7 +163,8 @@ def main(
     except ValueError as e:
         raise SystemExit(str(e)) from e
     info = device_info()
-    config = sim.TrialConfig(impl=impl)
+    # Table I's execution numbers among free neighbours (nearest contact; the hold in 1/120 s)
+    config = sim.TrialConfig(impl=impl, params=table1_params())
     runs = []
     for seed in seeds:
         res = clutter_removal(rounds, seed=seed, objects=pool, options=opts, config=config)

@@ -7,27 +7,25 @@ down; one or two obstacle cylinders stand on the way between the object and the 
 and the carried object around them. Reported: put down at the place, and contact with an obstacle
 on the way (the model lets the object and the obstacles collide).
 
-Clearing (:func:`clear_tables`, ``benchmarks/clearing.py``): several cylindrical objects stand
+Clearing (:func:`clear_tables`, ``benchmarks/clearing.py``): several of the paper's objects stand
 close together; the robot picks them one after the other, front to back, capturing and perceiving
 the table anew before each pick; a picked object leaves the table, a failed one stays where it
-ended up and is tried again in the next pass. The simulated world has one free body: at each pick
-the target is free and the others are immovable cylinders of their size where they stand.
+ended up. Every object is a free body (the clutter-removal loop, :mod:`sim.removal`): what a
+grasp pushes stays pushed.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import time
 from collections.abc import Sequence
 from typing import Any
 
-import jax
 import mujoco
 import numpy as np
 
 import gaussgrasp as gg
 
-from .config import TrialConfig, check_seed, executor_for
+from .config import TrialConfig
 from .episode import EpisodeConfig, EpisodeParams
 from .objects import ObjectSpec
 from .world import (
@@ -38,7 +36,6 @@ from .world import (
     obstacle_geoms,
     park_obstacle,
     place_obstacle,
-    posed_covariance,
     sample_worlds,
     with_layout,
 )
@@ -48,7 +45,6 @@ __all__ = [
     "CLEARING_OBJECTS",
     "ClearingResults",
     "transport_worlds",
-    "random_layouts",
     "clear_tables",
 ]
 
@@ -140,33 +136,24 @@ def transport_worlds(
     return with_layout(w, obj_q, mocap, size, rbound, gg.Scene.stack(true_scenes))
 
 
-CLEARING_OBJECTS = (
-    "Pringles can",
-    "Coffee can",
-    "Soda can",
-    "Ketchup bottle",
-    "Water bottle",
-    "Mug",
-    "Plastic cup",
-    "Salt shaker",
-)
-"""Table I's cylindrical objects (a standing object is an obstacle cylinder while another is
-picked)."""
+CLEARING_OBJECTS = "table1"
+"""The objects a cleared table is drawn from: the paper's Table I set."""
 
 
 @dataclasses.dataclass
 class ClearingResults:
-    """Per scene and object (in the scene's object order): what happened."""
+    """Per scene and object (in the scene's object order; a scene with fewer objects placed is
+    padded with objects that are neither cleared nor lost nor picked): what happened."""
 
     objects: list[list[str]]
     cleared: np.ndarray
     """``(scene, object)``: picked and held (it leaves the table)."""
     lost: np.ndarray
-    """``(scene, object)``: fell off the table or became non-finite (not tried again)."""
+    """``(scene, object)``: left the workspace or the table, or became non-finite."""
     picks: np.ndarray
     """``(scene, object)``: grasp actions (capture, perceive, plan, execute) spent on it."""
     pick_order: np.ndarray
-    """``(scene, step)``: the object picked at each step (-1: nothing left to try)."""
+    """``(scene, step)``: the object picked at each step (-1: none)."""
     passes: int
     seed: int
     wall_time_s: float
@@ -174,17 +161,19 @@ class ClearingResults:
     options: dict = dataclasses.field(default_factory=dict)
 
     def totals(self) -> dict[str, Any]:
-        n_scenes, n_obj = self.cleared.shape
+        n_scenes, width = self.cleared.shape
         per_scene = self.cleared.sum(1)
+        placed = [len(o) for o in self.objects]
+        n_obj = int(sum(placed))
         return dict(
             scenes=int(n_scenes),
-            objects_per_scene=int(n_obj),
-            objects=int(n_scenes * n_obj),
+            objects_per_scene=int(width),
+            objects=n_obj,
             cleared=int(self.cleared.sum()),
             lost=int(self.lost.sum()),
             mean_cleared_per_scene=float(per_scene.mean()) if n_scenes else 0.0,
-            fully_cleared_scenes=int((per_scene == n_obj).sum()),
-            cleared_histogram=[int((per_scene == k).sum()) for k in range(n_obj + 1)],
+            fully_cleared_scenes=int(sum(c == n for c, n in zip(per_scene, placed, strict=True))),
+            cleared_histogram=[int((per_scene == k).sum()) for k in range(width + 1)],
             picks=int(self.picks.sum()),
             picks_per_cleared=float(self.picks.sum() / max(1, self.cleared.sum())),
         )
@@ -226,180 +215,65 @@ class ClearingResults:
         )
 
 
-def random_layouts(
-    rng: np.random.Generator,
-    radii: np.ndarray,
-    region_x=(-0.15, 0.15),
-    region_y=(0.0, 0.16),
-    gap=(0.015, 0.05),
-) -> np.ndarray:
-    """``(object, 2)`` centres on the table for footprints of ``radii``: inside the region, each
-    footprint at least a random ``gap`` (drawn per object) from those placed before it. Objects
-    are placed one by one (200 draws each); a layout that gets stuck starts again."""
-    radii = np.asarray(radii, np.float64)
-    for _ in range(200):
-        xy: list[np.ndarray] = []
-        for r in radii:
-            g = rng.uniform(*gap)
-            for _ in range(200):
-                p = np.array([rng.uniform(*region_x), rng.uniform(*region_y)])
-                if all(np.linalg.norm(p - q) >= r + radii[k] + g for k, q in enumerate(xy)):
-                    xy.append(p)
-                    break
-            else:
-                break
-        if len(xy) == len(radii):
-            return np.stack(xy)
-    raise ValueError(f"could not lay out {len(radii)} objects in the region; use fewer")
-
-
-def _clearing_worlds(model, specs, target, poses, present, rng, opts) -> Worlds:
-    """One world per scene: object ``target[s]`` free at ``poses[s, target]``, every other
-    present object an immovable upright cylinder of its footprint and height where it stands."""
-    n_scenes, n_obj = present.shape
-    K = opts.num_obstacles
-    flat = [spec for row in specs for spec in row]
-    index = np.array([s * n_obj + int(target[s]) for s in range(n_scenes)])
-    quiet = dataclasses.replace(opts, p_hidden=0.0, max_visible=0)
-    w = sample_worlds(model, flat, index, rng, quiet)
-    mocap, size, rbound = np.array(w.mocap_pos), np.array(w.geom_size), np.array(w.geom_rbound)
-    gids = [obstacle_geoms(model, k) for k in range(K)]
-    q = np.array(w.object_qpos, np.float64)
-    scenes = []
-    for s in range(n_scenes):
-        i = int(target[s])
-        q[s] = poses[s, i]
-        t_cov = posed_covariance(specs[s][i], q[s, 3:])
-        means, covs = [], []
-        others = [j for j in range(n_obj) if j != i and present[s, j]]
-        for k in range(K):
-            park_obstacle(mocap[s], size[s], rbound[s], gids[k], k)
-        for k, j in enumerate(others):
-            r, h = specs[s][j].size_m[0] / 2, specs[s][j].size_m[2]
-            place_obstacle(mocap[s], size[s], rbound[s], gids[k], k, poses[s, j, :2], r, h)
-            means.append(mocap[s, k].copy())
-            covs.append(np.diag([r * r / 4, r * r / 4, h * h / 12]))
-        scenes.append(
-            gg.Scene.create(
-                q[s, :3], t_cov, np.reshape(means, (-1, 3)), np.reshape(covs, (-1, 3, 3)), TABLE_Z
-            )
-        )
-    return with_layout(w, q, mocap, size, rbound, gg.Scene.stack(scenes))
-
-
-def _clearing_args(num_scenes, objects_per_scene, seed, passes, objects, config):
-    """:func:`clear_tables`' arguments checked: ``(pool of ObjectSpec, TrialConfig)``."""
-    from .objects import resolve_objects
-
-    check_seed(seed)
-    if not isinstance(num_scenes, (int, np.integer)) or num_scenes < 1:
-        raise ValueError(f"num_scenes must be a positive integer; got {num_scenes!r}")
-    if not isinstance(objects_per_scene, (int, np.integer)) or objects_per_scene < 2:
-        raise ValueError(f"objects_per_scene must be an integer >= 2; got {objects_per_scene!r}")
-    if not isinstance(passes, (int, np.integer)) or passes < 1:
-        raise ValueError(f"passes must be a positive integer; got {passes!r}")
-    pool = resolve_objects(list(objects))
-    if any(s.shape != "cylinder" for s in pool):
-        bad = [s.name for s in pool if s.shape != "cylinder"]
-        raise ValueError(f"clearing needs cylindrical objects (obstacles are cylinders); got {bad}")
-    if objects_per_scene > len(pool):
-        raise ValueError(
-            f"objects_per_scene={objects_per_scene} > {len(pool)} objects to draw from"
-        )
-    cfg = TrialConfig() if config is None else config
-    if not isinstance(cfg, TrialConfig):
-        raise TypeError(f"config must be a sim.TrialConfig; got {type(cfg).__name__}")
-    return pool, cfg
-
-
 def clear_tables(
     num_scenes: int,
     objects_per_scene: int = 4,
     *,
     seed: int,
     passes: int = 2,
-    objects: Sequence[str] = CLEARING_OBJECTS,
+    objects: str | Sequence[str | ObjectSpec] = CLEARING_OBJECTS,
     progress: bool = False,
     config: TrialConfig | None = None,
 ) -> ClearingResults:
-    """Clear ``num_scenes`` random cluttered tables of ``objects_per_scene`` objects each (drawn
-    from ``objects``, cylinders only), all scenes at once on the device.
+    """Clear ``num_scenes`` random cluttered tables (Sec. VII-B) of ``objects_per_scene``
+    objects each, drawn from ``objects`` at their own size, all scenes at once: the clutter
+    removal loop (:func:`sim.removal.clutter_removal`, every object a free body) with the
+    paper's order, the front-most reachable cluster first. Each step the head camera captures
+    the table, ``perceive_frames`` finds the objects, and the arm executes the grasp (Sec. VI,
+    with felt-contact re-plans); a held object leaves the table, a failed one stays where it
+    ended up, and what the grasp pushed stays pushed. A scene ends when it is clear, when no
+    reachable grasp is left, or after ``passes`` failed grasps in a row. ``config``: the
+    episode's shape and numbers, the camera, ``vectorize`` and ``impl``."""
+    from .removal import RemovalOptions, clutter_removal
 
-    Each step, every scene picks its front-most object (nearest the robot) that is still on the
-    table and has been tried fewer than ``passes`` times: the head camera captures the table,
-    ``perceive_frames`` finds the objects, the one at that object's place is the target and the
-    rest obstacles, the planner plans and the arm executes (Sec. VI, with felt-contact re-plans).
-    A held object leaves the table; a failed one stays where it ended up (a knocked-over object
-    is, while another is picked, an upright cylinder of its footprint there). Steps go on until no
-    scene has an object left to try. ``config``: the episode's shape and numbers, the camera
-    ``vectorize`` and ``impl`` of a :class:`sim.TrialConfig` (its world options are the clearing's own:
-    the closed loop, an obstacle slot for every other object)."""
-    from .camera import perceive_worlds
-
-    pool, cfg = _clearing_args(num_scenes, objects_per_scene, seed, passes, objects, config)
-    t0 = time.perf_counter()
-    rng = np.random.default_rng(seed)
-    key = jax.random.key(seed)
-    K = max(3, objects_per_scene - 1)
-    wopts = WorldOptions(perception="tof", num_obstacles=K)
-    camera_opts = cfg.camera_options(wopts)
-    params = cfg.params
-    ex = executor_for(pool, cfg.episode, cfg.vectorize, K, impl=cfg.impl)
-    n, m = int(num_scenes), int(objects_per_scene)
-    specs = [[pool[j] for j in rng.choice(len(pool), m, replace=False)] for _ in range(n)]
-    poses = np.zeros((n, m, 7))
-    for s in range(n):
-        radii = np.array([sp.radius for sp in specs[s]])
-        xy = random_layouts(rng, radii)
-        for j, sp in enumerate(specs[s]):
-            poses[s, j] = [*xy[j], TABLE_Z + sp.rest_height + 0.0005, 1.0, 0.0, 0.0, 0.0]
-    present = np.ones((n, m), bool)
-    cleared = np.zeros((n, m), bool)
-    lost = np.zeros((n, m), bool)
-    picks = np.zeros((n, m), int)
-    order = []
-    for step in range(m * passes):
-        eligible = present & (picks < passes)
-        if not eligible.any():
-            break
-        # front first: the smallest y (nearest the robot and the camera)
-        target = np.argmin(np.where(eligible, poses[:, :, 1], np.inf), axis=1)
-        active = eligible.any(axis=1)
-        order.append(np.where(active, target, -1))
-        if progress:
-            print(f"step {step + 1}: {int(active.sum())} scenes picking", flush=True)
-        worlds = _clearing_worlds(ex.model, specs, target, poses, present, rng, wopts)
-        key, k_cam, k_ex = jax.random.split(key, 3)
-        scene, found, _ = perceive_worlds(ex.model, worlds, k_cam, rng, camera_opts)
-        worlds = dataclasses.replace(worlds, scene=scene)
-        out = jax.device_get(ex(worlds, params, k_ex))
-        ok = np.asarray(out.success) & np.asarray(found)
-        final = np.asarray(out.object_qpos, np.float64)
-        for s in np.where(active)[0]:
-            i = int(target[s])
-            picks[s, i] += 1
-            if ok[s]:
-                cleared[s, i], present[s, i] = True, False
-                continue
-            q = final[s]
-            # off the table (1.2 x 0.9 m at the origin) or not finite: not tried again
-            off_table = (
-                not np.all(np.isfinite(q)) or q[2] < TABLE_Z or abs(q[0]) > 0.6 or abs(q[1]) > 0.45
-            )
-            if off_table:
-                lost[s, i], present[s, i] = True, False
-            else:
-                poses[s, i] = q
-    pick_order = np.stack(order, 1) if order else np.zeros((n, 0), int)
+    if not isinstance(num_scenes, (int, np.integer)) or num_scenes < 1:
+        raise ValueError(f"num_scenes must be a positive integer; got {num_scenes!r}")
+    if not isinstance(objects_per_scene, (int, np.integer)) or not 2 <= objects_per_scene <= 8:
+        raise ValueError(
+            f"objects_per_scene must be an integer from 2 to 8; got {objects_per_scene!r}"
+        )
+    if not isinstance(passes, (int, np.integer)) or passes < 1:
+        raise ValueError(f"passes must be a positive integer; got {passes!r}")
+    opts = RemovalOptions(
+        objects_per_round=int(objects_per_scene),
+        scale=(1.0, 1.0),
+        pick="front",
+        max_failures=passes,
+    )
+    res = clutter_removal(
+        num_scenes, seed=seed, objects=objects, options=opts, config=config, progress=progress
+    )
+    n, width = len(res.objects), int(objects_per_scene)
+    cleared = np.zeros((n, width), bool)
+    lost = np.zeros((n, width), bool)
+    picks = np.zeros((n, width), int)
+    for s, status in enumerate(res.status):
+        cleared[s, : len(status)] = [st == "cleared" for st in status]
+        lost[s, : len(status)] = [st == "lost" for st in status]
+    steps = 1 + max((g["step"] for g in res.grasps), default=-1)
+    pick_order = np.full((n, steps), -1)
+    for g in res.grasps:
+        picks[g["round"], g["object"]] += 1
+        pick_order[g["round"], g["step"]] = g["object"]
     return ClearingResults(
-        objects=[[sp.name for sp in row] for row in specs],
+        objects=res.objects,
         cleared=cleared,
         lost=lost,
         picks=picks,
         pick_order=pick_order,
         passes=int(passes),
         seed=int(seed),
-        wall_time_s=time.perf_counter() - t0,
-        device=str(jax.devices()[0].device_kind),
-        options=dataclasses.asdict(cfg.episode),
+        wall_time_s=res.wall_time_s,
+        device=res.device,
+        options=res.options,
     )

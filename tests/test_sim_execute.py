@@ -34,7 +34,6 @@ from sim.episode.replan import reach_seeds
 from sim.episode.transit import hand_floor, transit_floor
 from sim.objects import resolve_objects
 from sim.rounds import run_pending
-from sim.tasks import clear_tables
 from sim.world import WorldOptions, sample_worlds
 
 CFG = EpisodeConfig(max_attempts=3, attempt_time=4.5, hold_time=1.0)
@@ -932,28 +931,3 @@ def test_a_candidate_whose_way_in_passes_an_obstacle_is_blocked():
     mask[1] = True  # now the obstacle beside blocks the side candidate's way in too
     scene = dataclasses.replace(scene, obstacle_mask=jnp.asarray(mask))
     assert not np.any(np.asarray(way_in_clear(seeds, scene, jnp.float32(2.0))))
-
-
-def test_clearing_a_small_table_keeps_its_books():
-    """``sim.tasks.clear_tables``, one table of two objects, one pass: every object is picked at
-    most once, a cleared object is never picked again, and the counts add up. Here for its
-    program: the cylinders among three obstacle slots under ``CFG`` are this file's stand-ins'
-    (``executor_for``'s cache: nothing compiles again)."""
-    res = clear_tables(1, 2, seed=2, passes=1, config=sim.TrialConfig(episode=CFG))
-    assert res.cleared.shape == (1, 2) and np.all(res.picks <= 1)
-    assert np.all(res.cleared <= (res.picks == 1)) and not np.any(res.cleared & res.lost)
-    order = res.pick_order[0]
-    picked = order[order >= 0]
-    assert sorted(picked.tolist()) == sorted(set(picked.tolist()))
-    t = res.totals()
-    assert t["cleared"] == int(res.cleared.sum()) and t["objects"] == 2
-    assert sum(t["cleared_histogram"]) == 1
-    assert "cleared" in res.to_markdown()
-    with pytest.raises(ValueError, match="cylindrical"):
-        clear_tables(1, 2, seed=0, objects=["Sponge", "Mug"])
-    with pytest.raises(ValueError, match="objects_per_scene"):
-        clear_tables(1, 1, seed=0)
-    with pytest.raises(TypeError, match="config must be a sim.TrialConfig"):
-        clear_tables(1, 2, seed=0, config=CFG)
-    with pytest.raises(ValueError, match="seed must be a non-negative integer"):
-        clear_tables(1, 2, seed=-3)

@@ -26,6 +26,7 @@ from sim.removal import (
     pile_layout,
     scaled,
 )
+from sim.tasks import clear_tables
 from sim.world import apply_to_model, set_world_qpos
 
 CFG = EpisodeConfig(max_attempts=3, attempt_time=4.5, hold_time=1.0)
@@ -191,3 +192,25 @@ def test_a_small_removal_run_keeps_its_books():
             assert "on" not in status
         if end == "failures":
             assert [g["success"] for g in mine[-2:]] == [False, False]
+
+
+def test_clearing_a_small_table_keeps_its_books():
+    """``sim.tasks.clear_tables`` (Sec. VII-B on the removal loop), one table of two objects,
+    one failure allowed: the picks per object are those of the recorded order, a cleared
+    object was picked and is not also lost, and the counts add up."""
+    res = clear_tables(1, 2, seed=2, passes=1, config=TrialConfig(episode=CFG))
+    assert res.cleared.shape == (1, 2) and not np.any(res.cleared & res.lost)
+    order = res.pick_order[0]
+    picked = order[order >= 0]
+    assert np.all(np.bincount(picked, minlength=2) == res.picks[0])
+    assert np.all(res.picks[0][res.cleared[0]] >= 1)  # a cleared object was picked
+    t = res.totals()
+    assert t["cleared"] == int(res.cleared.sum()) and t["objects"] == len(res.objects[0])
+    assert sum(t["cleared_histogram"]) == 1
+    assert "cleared" in res.to_markdown()
+    with pytest.raises(ValueError, match="objects_per_scene"):
+        clear_tables(1, 1, seed=0)
+    with pytest.raises(TypeError, match="config must be a sim.TrialConfig"):
+        clear_tables(1, 2, seed=0, config=CFG)
+    with pytest.raises(ValueError, match="seed must be a non-negative integer"):
+        clear_tables(1, 2, seed=-3)

@@ -1,6 +1,6 @@
 """Sec. VII's other scenes (sim.tasks): the transport task's worlds and execution, checked
-against MuJoCo C's contacts and the geometry of the way; clearing a cluttered table's worlds and
-options (its run: tests/test_sim_execute.py, on that file's compiled program)."""
+against MuJoCo C's contacts and the geometry of the way (clearing a cluttered table:
+tests/test_sim_removal.py)."""
 
 import dataclasses
 
@@ -17,8 +17,6 @@ from sim.models import arm_hand_model
 from sim.objects import resolve_objects
 from sim.tasks import (
     DROP_POSITION,
-    _clearing_worlds,
-    random_layouts,
     transport_config,
     transport_worlds,
 )
@@ -162,40 +160,6 @@ def test_transport_places_the_object_and_its_contacts_match_mujoco_c():
         c_touch.append(hit)
     agree = np.mean(np.asarray(c_touch) == touch[::4])
     assert np.sum(c_touch) > 0 and agree > 0.95, (np.sum(c_touch), touch.sum(), agree)
-
-
-def test_random_layouts_keep_the_gaps():
-    rng = np.random.default_rng(0)
-    radii = np.array([0.04, 0.03, 0.035, 0.02])
-    for _ in range(20):
-        xy = random_layouts(rng, radii, gap=(0.015, 0.05))
-        d = np.linalg.norm(xy[:, None] - xy[None], axis=-1)
-        need = radii[:, None] + radii[None] + 0.015
-        assert np.all(d[~np.eye(4, dtype=bool)] >= need[~np.eye(4, dtype=bool)])
-        assert np.all((xy[:, 0] >= -0.15) & (xy[:, 0] <= 0.15))
-    with pytest.raises(ValueError, match="lay out"):
-        random_layouts(rng, np.full(12, 0.06))
-
-
-def test_clearing_worlds_hold_the_other_objects_where_they_stand():
-    """A picked object is gone from the next world; the others are obstacle cylinders of their
-    own footprint and height at their place, in the simulation and in what the planner is told."""
-    specs = [resolve_objects(["Mug", "Soda can", "Pringles can"])]
-    m = arm_hand_model()
-    poses = np.zeros((1, 3, 7))
-    for j, (x, y) in enumerate([(-0.1, 0.05), (0.0, 0.0), (0.1, 0.08)]):
-        poses[0, j] = [x, y, TABLE_Z + specs[0][j].height / 2, 1, 0, 0, 0]
-    present = np.array([[True, True, False]])  # the Pringles can was picked
-    opts = WorldOptions(perception="tof", num_obstacles=3)
-    w = _clearing_worlds(m, specs, np.array([1]), poses, present, np.random.default_rng(0), opts)
-    np.testing.assert_allclose(np.asarray(w.object_qpos[0]), poses[0, 1], atol=1e-6)
-    on_table = np.asarray(w.mocap_pos[0])[:, 0] < 4.0
-    assert on_table.sum() == 1  # only the mug stands beside the target
-    k = int(np.argmax(on_table))
-    np.testing.assert_allclose(np.asarray(w.mocap_pos[0, k, :2]), [-0.1, 0.05], atol=1e-6)
-    size = np.asarray(w.geom_size[0, m.geom(f"obstacle{k}").id])
-    np.testing.assert_allclose(size[:2], [0.04, 0.0475], atol=1e-6)  # the mug: 8 x 9.5 cm
-    assert int(np.asarray(w.true_scene.obstacle_mask[0]).sum()) == 1
 
 
 def test_transport_task_options_are_checked():
