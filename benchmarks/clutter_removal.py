@@ -13,19 +13,24 @@ are the paper's objects (scaled as theirs), its 3-finger hand on the arm, MJX
 
 from __future__ import annotations
 
+import dataclasses
+import os
 import sys
 from pathlib import Path
 from typing import Literal
 
-import tyro
-
-if __name__ == "__main__":  # --device before JAX starts
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-    from benchmarks.table1 import _select_device
-
+if __name__ == "__main__":  # --device before JAX starts (it reads JAX_PLATFORMS on import)
     _argv = sys.argv[1:]
     if "--device" in _argv[:-1]:
-        _select_device(_argv[_argv.index("--device") + 1])
+        _dev = _argv[_argv.index("--device") + 1]
+        os.environ["JAX_PLATFORMS"] = {"cpu": "cpu", "gpu": "cuda"}.get(_dev, "")
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import tyro  # noqa: E402
+
+from sim.camera import CameraOptions  # noqa: E402
+
+DEFAULT_CAMERA = CameraOptions()
 
 ANCHORS = {
     "GPD": {"packed": (35.4, 30.7), "pile": (17.7, 9.2)},
@@ -112,6 +117,7 @@ def main(
     json: Path = Path("benchmarks/results/removal.json"),
     device: Literal["cpu", "gpu"] | None = None,
     impl: Literal["jax", "warp"] = "jax",
+    camera: CameraOptions = DEFAULT_CAMERA,
 ) -> None:
     """Run clutter removal over seeds; print the table beside the anchors; write JSON, markdown
     and a plot (PNG) beside the JSON.
@@ -131,6 +137,7 @@ def main(
         json: JSON output; the markdown and the plot are written beside it.
         device: JAX platform (default: JAX's choice).
         impl: MJX's backend.
+        camera: the simulated capture and the perception (``--camera.min-points 20``).
     """
     if gripper == "parallel":
         raise SystemExit(
@@ -164,7 +171,7 @@ def main(
         raise SystemExit(str(e)) from e
     info = device_info()
     # Table I's execution numbers among free neighbours (nearest contact; the hold in 1/120 s)
-    config = sim.TrialConfig(impl=impl, params=table1_params())
+    config = sim.TrialConfig(impl=impl, params=table1_params(), camera=camera)
     runs = []
     for seed in seeds:
         res = clutter_removal(rounds, seed=seed, objects=pool, options=opts, config=config)
@@ -185,6 +192,7 @@ def main(
         scene=scene,
         gripper=gripper,
         objects=list(objects),
+        camera=dataclasses.asdict(camera),
         summary=ours,
         anchors=ANCHORS,
         runs=runs,
@@ -194,7 +202,8 @@ def main(
         f"# Clutter removal ({scene}) on {doc['hardware']}",
         "",
         f"{len(seeds)} seed(s) x {rounds} rounds of up to {objects_per_round} objects from "
-        f"{', '.join(objects)}, scale {opts.scale_range()}, pick '{pick}', impl '{impl}'; "
+        f"{', '.join(objects)}, scale {opts.scale_range()}, pick '{pick}', impl '{impl}', "
+        f"min_points {camera.min_points}; "
         f"{doc['date']}, jax {jax.__version__}, mujoco {mujoco.__version__}; wall time "
         f"{sum(r['wall_time_s'] for r in runs):.0f} s, compile included. The anchors are the GIGA "
         "paper's (their meshes, gripper and simulator): not a like-for-like comparison.",

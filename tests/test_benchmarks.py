@@ -519,3 +519,38 @@ def test_summary_sums_the_files_per_run_and_checks_the_targets(tmp_path: Path, c
         summary.summarize([("y.json", {"runs": {"tof": {"objects": []}}})])
     with pytest.raises(SystemExit, match="cannot read Table I JSON"):
         summary.main((tmp_path / "missing.json",))
+
+
+def test_clutter_removal_summarizes_the_seeds_beside_the_anchors():
+    """GSR and DR per seed from its counts, then their mean and population standard deviation
+    over the seeds (by hand: 50% and 75%, 100% and 50%), in a table under the GIGA paper's
+    rows."""
+    from benchmarks import clutter_removal
+
+    totals = [
+        dict(gsr=2 / 4, dr=2 / 2, grasps=4, successes=2, objects=2),
+        dict(gsr=3 / 4, dr=3 / 6, grasps=4, successes=3, objects=6),
+    ]
+    s = clutter_removal.summarize(totals)
+    assert s["gsr_mean"] == pytest.approx(62.5) and s["gsr_std"] == pytest.approx(12.5)
+    assert s["dr_mean"] == pytest.approx(75.0) and s["dr_std"] == pytest.approx(25.0)
+    assert (s["grasps"], s["successes"], s["objects"], s["seeds"]) == (8, 5, 8, 2)
+    lines = clutter_removal.table("packed", s, "ours")
+    assert lines[2].startswith("| GPD | 35.4 | 30.7 |") and lines[3].startswith("| VGN | 74.5 |")
+    assert lines[-1].startswith("| ours | 62.5 ± 12.5 | 75.0 ± 25.0 |")
+
+
+def test_clutter_removal_runs_as_a_script_and_names_what_is_not_built():
+    """As the README runs it; the simulated parallel-jaw gripper is not built: a clear exit."""
+    import subprocess
+    import sys
+
+    root = Path(__file__).resolve().parents[1]
+    r = subprocess.run(
+        [sys.executable, "benchmarks/clutter_removal.py", "--gripper", "parallel"],
+        cwd=root,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert r.returncode != 0 and "parallel-jaw gripper is not built yet" in r.stderr
