@@ -95,7 +95,7 @@ def _plot(scene: str, ours: dict, label: str, path: Path) -> None:
     fig, ax = plt.subplots(figsize=(8, 4))
     ax.bar(x - 0.2, gsr, 0.4, yerr=err + [ours["gsr_std"]], label="GSR")
     ax.bar(x + 0.2, dr, 0.4, yerr=err + [ours["dr_std"]], label="DR")
-    ax.set_xticks(x, names)
+    ax.set_xticks(x, names, rotation=15, ha="right")
     ax.set_ylabel("%")
     ax.set_ylim(0, 100)
     ax.set_title(f"Clutter removal, {scene} (anchors: GIGA paper; last: measured here)")

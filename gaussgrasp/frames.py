@@ -20,6 +20,7 @@ import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
 from .clusters import grid_components, split_touching_jax
+from .devices import default_chunk, resolve_devices, run_split
 from .plane import fit_plane_and_candidates, plane_priors, ransac_samples
 from .types import MAX_COORDINATE, MIN_STD, check_count, check_number, pytree_dataclass
 
@@ -210,6 +211,8 @@ def perceive_frames(
     split_touching: bool = False,
     crease_angle_deg: float = 45.0,
     min_fragment_fraction: float = 0.1,
+    devices: Any = None,
+    chunk: int | None = None,
 ) -> FramePerception:
     """Perceive organized frames ``(B, H, W, 3)`` (or one ``(H, W, 3)``) on the JAX device.
 
@@ -222,6 +225,10 @@ def perceive_frames(
     0: off) drops the flying pixels of a time-of-flight camera first (:func:`flying_pixels`).
     ``split_touching``, ``crease_angle_deg``, ``min_fragment_fraction``: as in
     :func:`gaussgrasp.perceive` (the crease split, on the device; off by default).
+    ``devices``, ``chunk``: the frames run in chunks of ``chunk`` (default
+    :data:`FRAMES_CHUNK`: 16 on a CPU, 256 on a GPU) split over ``devices`` (default every
+    device; ``1`` one; or a list), as :func:`gaussgrasp.plan_batch` does; inside a traced
+    function the frames run as one batch where the caller's program runs.
     """
     if frames is None or np.iscomplexobj(frames):
         raise TypeError(
@@ -285,7 +292,24 @@ def perceive_frames(
         f32(np.cos(np.radians(crease))),
         f32(frac),
     )
-    out = _batched(max_objects, num_hypotheses, bool(split_touching))(
-        arr.astype(jnp.float32), keys, *scalars
-    )
+    prog = _batched(max_objects, num_hypotheses, bool(split_touching))
+    if isinstance(arr, jax.core.Tracer):  # inside the caller's jit: one batch, its device
+        out = prog(arr.astype(jnp.float32), keys, *scalars)
+    else:
+        devs = resolve_devices(devices)
+        chunk = check_count(
+            "chunk", default_chunk(*FRAMES_CHUNK) if chunk is None else chunk, 1, 1 << 20
+        )
+        out = run_split(
+            lambda rows: prog(rows[0], rows[1], *scalars),
+            (arr.astype(jnp.float32), keys),
+            arr.shape[0],
+            chunk,
+            devs,
+        )
     return jax.tree.map(lambda x: x[0], out) if single else out
+
+
+FRAMES_CHUNK = (16, 256)
+"""Frames one compiled perception call takes by default, on a CPU and on a GPU
+(``perceive_frames``' ``chunk``)."""

@@ -29,6 +29,7 @@ from .cost import (
     row_costs,
     vertical_tilt,
 )
+from .devices import default_chunk, resolve_devices, run_split
 from .gaussian import whitening
 from .hand import hand_points, hand_position, hand_rotation
 from .types import Gaussian, Grasp, HandModel, Scene, check_count, pytree_dataclass
@@ -431,12 +432,35 @@ def plan(scene: Scene, hand: HandModel | None = None, **options: Any) -> Grasp:
     return _plan_jit(scene, hand, params, grid)
 
 
-def plan_batch(scenes: Scene, hand: HandModel | None = None, **options: Any) -> Grasp:
+PLAN_CHUNK = (64, 2048)
+"""Scenes one compiled planner call takes by default, on a CPU and on a GPU (``plan_batch``'s
+``chunk``)."""
+
+
+def plan_batch(
+    scenes: Scene,
+    hand: HandModel | None = None,
+    *,
+    devices: Any = None,
+    chunk: int | None = None,
+    **options: Any,
+) -> Grasp:
     """:func:`plan` for scenes stacked along a leading axis (``Scene.stack``); returns a Grasp
     with the same leading axis. In 'auto' alpha mode the whole batch sweeps continuous alphas if
-    any target is inclined (upright targets still only get alpha in {0, pi/2})."""
+    any target is inclined (upright targets still only get alpha in {0, pi/2}).
+
+    The scenes run in chunks of ``chunk`` (default :data:`PLAN_CHUNK`: 64 on a CPU, 2048 on a
+    GPU), split over ``devices`` (default: every device ``jax.devices()`` lists; ``1``: one;
+    or a list of ``jax.Device``); the result is sharded over them where their number divides
+    the padded batch (:func:`gaussgrasp.devices.run_split`). A scene's grasp depends on the
+    chunk size, never on the device count."""
     hand, params, grid = _setup(scenes, True, hand, dict(options))
-    return _plan_jit(scenes, hand, params, grid)
+    devs = resolve_devices(devices)
+    if chunk is None:
+        chunk = default_chunk(*PLAN_CHUNK)
+    chunk = check_count("chunk", chunk, 1, 1 << 20)
+    n = int(np.shape(scenes.target.mean)[0])
+    return run_split(_plan_jit, scenes, n, chunk, devs, (hand, params, grid))
 
 
 COST_CHUNK = 16384

@@ -76,10 +76,12 @@ def run_batch(
     timings: dict[str, float],
     on_round: Callable[[RoundView], None] | None = None,
     trial_offset: int = 0,
+    devices=None,
 ) -> BatchResult:
     """The rounds of one batch of worlds (``specs``: each world's object; the first ``n_real``
     are trials, the rest padding), from the batch's own ``key`` and ``rng``
-    (:func:`sim.trials.batch_streams`). Adds the parts' seconds to ``timings``."""
+    (:func:`sim.trials.batch_streams`). Adds the parts' seconds to ``timings``. ``devices``:
+    where the episodes run (:meth:`sim.episode.Executor.__call__`)."""
     params, wopts = cfg.params, cfg.world
     bs = len(specs)
     tof = wopts.perception == "tof"
@@ -106,9 +108,9 @@ def run_batch(
                 extra = None
         t_part = time.perf_counter()
         if r == 0:
-            new = jax.device_get(ex(worlds, params, sub))
+            new = jax.device_get(ex(worlds, params, sub, devices=devices))
         else:  # only the failed trials run again (one world at a time: only they run)
-            new = run_pending(ex, worlds, params, sub, out, pending)
+            new = run_pending(ex, worlds, params, sub, out, pending, devices)
         dt = time.perf_counter() - t_part
         timings["execution"] += dt
         timings[f"execution_round_{r + 1}"] = timings.get(f"execution_round_{r + 1}", 0.0) + dt
@@ -198,12 +200,12 @@ def remember_felt_contacts(
     )
 
 
-def run_pending(ex, worlds, params, key, last, pending: np.ndarray):
+def run_pending(ex, worlds, params, key, last, pending: np.ndarray, devices=None):
     """A later round of the whole action: only the ``pending`` worlds (boolean, one per world)
     run again (``Executor(..., only=)``); the others keep ``last``, the previous round's outcome
     (on the host). Returns the outcome of every world, as ``ex`` would."""
     index = np.flatnonzero(pending)
-    part = jax.device_get(ex(worlds, params, key, only=index))
+    part = jax.device_get(ex(worlds, params, key, only=index, devices=devices))
 
     def put(a, b):
         a = np.array(a)

@@ -15,6 +15,8 @@ from collections.abc import Callable, Sequence
 import jax
 import numpy as np
 
+from gaussgrasp.devices import resolve_devices
+
 from .config import TrialConfig, check_seed, executor_for, model_key
 from .objects import ObjectSpec, resolve_objects
 from .results import RoundView, TrialResults
@@ -44,6 +46,7 @@ def run_trials(
     config: TrialConfig | None = None,
     batch_size: int | None = None,
     on_round: Callable[[RoundView], None] | None = None,
+    devices=None,
 ) -> TrialResults:
     """Run ``trials_per_object`` randomized grasp trials of each object.
 
@@ -53,7 +56,11 @@ def run_trials(
     padded; default: all trials of one model at once); each batch draws from streams of its own
     (:func:`batch_streams`), so that two runs of one batch size pair trial by trial whatever
     their rounds, but another batch size gives other worlds after the first batch. ``on_round``: a function called with a
-    :class:`RoundView` after each round of each batch (the results are as without it)."""
+    :class:`RoundView` after each round of each batch (the results are as without it).
+    ``devices``: where the episodes run (default every device ``jax.devices()`` lists, ``1``
+    one, or a list of ``jax.Device``): a batch's worlds are split over them
+    (:meth:`sim.episode.Executor.__call__`); on a CPU each world's outcome is what one device
+    gives it. The camera's perception runs on the default device."""
     if not isinstance(trials_per_object, (int, np.integer)) or trials_per_object < 1:
         raise ValueError(f"trials_per_object must be a positive integer; got {trials_per_object!r}")
     if batch_size is not None and (not isinstance(batch_size, (int, np.integer)) or batch_size < 1):
@@ -64,6 +71,7 @@ def run_trials(
         raise TypeError(f"config must be a sim.TrialConfig; got {type(cfg).__name__}")
     if on_round is not None and not callable(on_round):
         raise TypeError(f"on_round must be a function of a RoundView or None; got {on_round!r}")
+    resolve_devices(devices)  # a bad choice named before anything compiles
     specs = resolve_objects(objects)
     t0 = time.perf_counter()
     make = transport_worlds if cfg.task == "transport" else sample_worlds
@@ -101,6 +109,7 @@ def run_trials(
                 timings,
                 on_round,
                 len(order),
+                devices,
             )
             batches.append(batch)
             order.extend(chunk.tolist())

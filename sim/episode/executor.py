@@ -17,6 +17,8 @@ import numpy as np
 from mujoco import mjx
 from mujoco.mjx._src.types import ConvexMesh
 
+from gaussgrasp.devices import resolve_devices, run_split
+
 from ..meshes import convex_arrays, model_mesh
 from ..world import MODEL_FIELDS, Worlds, geom_aabb
 from .outcome import Outcome, outcome_of, shown_traces, traced
@@ -225,17 +227,24 @@ class Executor:
             )
         return self._warp_data[n]
 
-    def _run(self, worlds: Worlds, p: EpisodeParams, key) -> Outcome:
-        """The vmapped batch: one program for the batch's size."""
-        keys = jax.random.split(key, worlds.object_qpos.shape[0])
+    def _run(self, batch, p: EpisodeParams) -> Outcome:
+        """The vmapped batch ``(worlds, keys)``, a key per world: one program for its size."""
+        worlds, keys = batch
         return jax.vmap(self._episode, in_axes=(0, None, 0))(worlds, p, keys)
 
-    def __call__(self, worlds: Worlds, params: EpisodeParams, key, only=None) -> Outcome:
+    def __call__(
+        self, worlds: Worlds, params: EpisodeParams, key, only=None, devices=None
+    ) -> Outcome:
         """Run every world's episode; returns their outcomes (leading axis: world).
 
         ``only``: indices of the worlds whose outcomes are wanted (in that order), each run
         exactly as in the whole batch (its own key of the batch's). One world after the other
-        (``vectorize='map'``) runs only those; a vmapped batch runs them all and takes those."""
+        (``vectorize='map'``) runs only those; a vmapped batch runs them all and takes those.
+        ``devices``: where the worlds run (:func:`gaussgrasp.devices.resolve_devices`: default
+        every device, ``1`` one, or a list). One world after the other, each device runs its
+        share of the worlds through the one-world program (each world's outcome is what one
+        device gives it); vmapped, each device runs one batch of its share (``impl='warp'``:
+        one device only)."""
         if not isinstance(params, EpisodeParams):
             raise TypeError(
                 f"params must be a sim.episode.EpisodeParams; got {type(params).__name__}"
@@ -253,15 +262,29 @@ class Executor:
             raise ValueError("only: no world to run")
         if index.size and (index.min() < 0 or index.max() >= n):
             raise IndexError(f"only: world indices must lie in [0, {n}); got {index.tolist()}")
+        devs = resolve_devices(devices)
         with jax.default_matmul_precision("highest"):
             if self.vectorize == "vmap":
-                args = (self._warp_start(n),) if self.impl == "warp" else ()
-                out = self._jit(worlds, p, key, *args)
+                if self.impl == "warp":
+                    if len(devs) > 1:
+                        raise ValueError("impl='warp' runs its worlds on one device: devices=1")
+                    out = self._jit(worlds, p, key, self._warp_start(n))
+                else:
+                    keys = jax.random.split(key, n)
+                    chunk = -(-n // len(devs))
+                    out = run_split(self._jit, (worlds, keys), n, chunk, devs, (p,))
                 return out if only is None else jax.tree.map(lambda x: x[index], out)
             # one world after the other through the one-world program: the batch's size does
-            # not recompile
+            # not recompile; the worlds' share of each device in order, the outcomes gathered
+            # on the first
             keys = jax.random.split(key, n)
-            outs = [
-                self._jit_one(jax.tree.map(lambda x, i=i: x[i], worlds), p, keys[i]) for i in index
-            ]
+            outs = []
+            for j, i in enumerate(index):
+                dev = devs[j * len(devs) // len(index)]
+                w_i, p_i, k_i = jax.device_put(
+                    (jax.tree.map(lambda x, i=i: x[i], worlds), p, keys[i]), dev
+                )
+                outs.append(self._jit_one(w_i, p_i, k_i))
+            if len(devs) > 1:
+                outs = jax.device_put(outs, devs[0])
             return jax.tree.map(lambda *xs: jnp.stack(xs), *outs)
