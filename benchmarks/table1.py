@@ -402,6 +402,7 @@ def main(
     objects: tuple[str, ...] = (),
     param: tuple[str, ...] = (),
     batch_size: int | None = TABLE1_BATCH,
+    devices: int | None = None,
 ) -> None:
     """Run Table I in simulation and write its JSON, markdown and plot.
 
@@ -433,6 +434,8 @@ def main(
             :meth:`gaussgrasp.cost.CostParams.create`, e.g. ``--param cost.obstacle_weight=3``.
         batch_size: worlds per compiled batch (``benchmarks.common.TABLE1_BATCH``; None: all at
             once); runs of one batch size draw the same worlds.
+        devices: how many of the visible devices run the episodes (default: all;
+            ``sim.run_trials``' ``devices``).
     """
     import jax
     import mujoco
@@ -475,7 +478,12 @@ def main(
     for label, cfg in plan:
         t0 = time.perf_counter()
         res = sim.run_trials(
-            list(objects) or "table1", trials, seed=seed, batch_size=batch_size, config=cfg
+            list(objects) or "table1",
+            trials,
+            seed=seed,
+            batch_size=batch_size,
+            config=cfg,
+            devices=devices,
         )
         runs[label] = _run_record(res, cfg, overrides, time.perf_counter() - t0)
         t = runs[label]["total"]
