@@ -13,18 +13,16 @@ the same cores: the figures then measure the splitting's overhead, not a speed-u
 
 from __future__ import annotations
 
-import os
 import sys
 import time
 from pathlib import Path
 from typing import Literal
 
 if __name__ == "__main__":  # --device before JAX starts (it reads JAX_PLATFORMS on import)
-    _argv = sys.argv[1:]
-    if "--device" in _argv[:-1]:
-        _dev = _argv[_argv.index("--device") + 1]
-        os.environ["JAX_PLATFORMS"] = {"cpu": "cpu", "gpu": "cuda"}.get(_dev, "")
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from benchmarks.jax_platform import select_from_argv
+
+    select_from_argv(sys.argv[1:])
 
 import tyro  # noqa: E402
 

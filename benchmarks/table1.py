@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 import sys
 import time
 from pathlib import Path
@@ -23,24 +22,15 @@ from typing import Annotated, Literal
 
 import tyro
 
-
-def _select_device(device: str | None) -> None:
-    """The JAX platform; it takes effect only before JAX starts (a script sets it from its
-    arguments before importing ``sim``)."""
-    if device == "cpu":
-        os.environ["JAX_PLATFORMS"] = "cpu"
-    elif device == "gpu":
-        os.environ["JAX_PLATFORMS"] = "cuda"
-
-
 if __name__ == "__main__":  # --device before JAX starts; benchmarks.* importable as a script
-    _argv = sys.argv[1:]
-    if "--device" in _argv[:-1]:
-        _select_device(_argv[_argv.index("--device") + 1])
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from benchmarks.jax_platform import select_from_argv
+
+    select_from_argv(sys.argv[1:])
 
 import sim  # noqa: E402
 from benchmarks.common import TABLE1_BATCH, table1_params  # noqa: E402
+from benchmarks.jax_platform import select as _select_device  # noqa: E402, F401
 from sim.config import TrialConfig  # noqa: E402
 from sim.paper_objects import PAPER_OBJECTS  # noqa: E402
 from sim.world import WorldOptions  # noqa: E402

@@ -47,6 +47,7 @@ from .objects import ObjectSpec, resolve_objects
 from .parts import Part
 from .results import failure_reasons_of
 from .world import (
+    MODEL_FIELDS,
     TABLE_Z,
     Worlds,
     _at_home,
@@ -375,19 +376,7 @@ def layout_worlds(
     obj_dof = int(model.jnt_dofadr[model.joint("object").id])
     rows = {
         name: np.repeat(getattr(model, name)[None], n, 0).astype(np.float64)
-        for name in (
-            "geom_size",
-            "geom_pos",
-            "geom_quat",
-            "geom_rbound",
-            "geom_friction",
-            "body_mass",
-            "body_inertia",
-            "body_iquat",
-            "body_gravcomp",
-            "body_invweight0",
-            "dof_invweight0",
-        )
+        for name in MODEL_FIELDS
     }
     cache: dict = {}
     object_qpos = np.zeros((n, 7))
