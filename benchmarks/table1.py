@@ -24,9 +24,10 @@ import tyro
 
 if __name__ == "__main__":  # --device before JAX starts; benchmarks.* importable as a script
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-    from benchmarks.jax_platform import select_from_argv
+    from benchmarks.jax_platform import join_from_argv, select_from_argv
 
     select_from_argv(sys.argv[1:])
+    join_from_argv(sys.argv[1:])  # several processes: joined before sim starts a backend
 
 import sim  # noqa: E402
 from benchmarks.common import TABLE1_BATCH, table1_params  # noqa: E402
@@ -393,6 +394,10 @@ def main(
     param: tuple[str, ...] = (),
     batch_size: int | None = TABLE1_BATCH,
     devices: int | None = None,
+    coordinator: str | None = None,
+    num_processes: int | None = None,
+    process_id: int | None = None,
+    distributed: bool = False,
 ) -> None:
     """Run Table I in simulation and write its JSON, markdown and plot.
 
@@ -426,10 +431,20 @@ def main(
             once); runs of one batch size draw the same worlds.
         devices: how many of the visible devices run the episodes (default: all;
             ``sim.run_trials``' ``devices``).
+        coordinator: over several processes, ``jax.distributed.initialize``'s coordinator
+            address (``host:port``), with ``num_processes`` and this one's ``process_id``; each
+            process runs its share of the batches and process 0 writes the results.
+        num_processes: see ``coordinator``.
+        process_id: see ``coordinator``.
+        distributed: ``jax.distributed.initialize()`` from the cluster's environment (SLURM,
+            Open MPI), without ``coordinator``.
     """
     import jax
     import mujoco
 
+    from benchmarks.jax_platform import join_processes
+
+    join_processes(coordinator, num_processes, process_id, distributed)  # as a script: joined
     if device is not None and jax.default_backend() != device:
         raise SystemExit(
             f"--device {device}: JAX runs on {jax.default_backend()} (the platform is chosen "
@@ -493,7 +508,10 @@ def main(
             mujoco=mujoco.__version__,
             wall_time_s=time.perf_counter() - t_all,
         )
-        table = _write(json, runs, base, overrides, trials, seed, facts)
+        if jax.process_index() == 0:  # every process has the results; one writes them
+            table = _write(json, runs, base, overrides, trials, seed, facts)
+    if jax.process_index() != 0:
+        return
     print(table)
     if contact := _contact_line(runs):
         print(contact)

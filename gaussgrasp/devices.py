@@ -24,9 +24,9 @@ __all__ = ["resolve_devices", "default_chunk", "run_split"]
 
 
 def resolve_devices(devices: Any = None) -> list:
-    """The devices a batch is split over: ``None`` every device ``jax.devices()`` lists, ``1``
+    """The devices a batch is split over: ``None`` every device of this process (``jax.local_devices()``), ``1``
     (or any positive integer ``n``) the first ``n`` of them, or a sequence of ``jax.Device``."""
-    avail = jax.devices()
+    avail = jax.local_devices()
     if devices is None:
         return list(avail)
     if isinstance(devices, (bool, np.bool_)):

@@ -9,6 +9,7 @@ blind = sim.run_trials("table1", 20, seed=0, config=sim.TrialConfig(
 
 from __future__ import annotations
 
+import pickle
 import time
 from collections.abc import Callable, Sequence
 
@@ -24,7 +25,7 @@ from .rounds import BatchResult, run_batch
 from .tasks import transport_worlds
 from .world import sample_worlds
 
-__all__ = ["run_trials", "batch_streams"]
+__all__ = ["run_trials", "batch_streams", "gather_batches"]
 
 
 def batch_streams(seed: int, batch: int) -> tuple[np.random.Generator, jax.Array]:
@@ -36,6 +37,25 @@ def batch_streams(seed: int, batch: int) -> tuple[np.random.Generator, jax.Array
     if batch == 0:
         return np.random.default_rng(seed), jax.random.key(seed)
     return np.random.default_rng([seed, batch]), jax.random.fold_in(jax.random.key(seed), batch)
+
+
+def gather_batches(mine: dict) -> dict:
+    """Every process's ``{batch number: BatchResult}`` on every process (one process: ``mine``
+    itself): each pickled, padded to the longest and gathered with
+    ``jax.experimental.multihost_utils.process_allgather``."""
+    if jax.process_count() == 1:
+        return mine
+    from jax.experimental import multihost_utils
+
+    blob = np.frombuffer(pickle.dumps(mine), np.uint8)
+    sizes = np.asarray(multihost_utils.process_allgather(np.array([blob.size], np.int64)))
+    buf = np.zeros(int(sizes.max()), np.uint8)
+    buf[: blob.size] = blob
+    blobs = np.asarray(multihost_utils.process_allgather(buf))
+    out: dict = {}
+    for k, n in enumerate(sizes.reshape(-1)):
+        out.update(pickle.loads(blobs[k, : int(n)].tobytes()))
+    return out
 
 
 def run_trials(
@@ -60,7 +80,13 @@ def run_trials(
     ``devices``: where the episodes run (default every device ``jax.devices()`` lists, ``1``
     one, or a list of ``jax.Device``): a batch's worlds are split over them
     (:meth:`sim.episode.Executor.__call__`); on a CPU each world's outcome is what one device
-    gives it. The camera's perception runs on the default device."""
+    gives it. The camera's perception runs on the default device.
+
+    Over several processes (``jax.distributed.initialize()`` first, e.g. one per host of a
+    SLURM job): each runs only its share of the batches (batch ``b`` on process ``b %
+    jax.process_count()``), sampling their worlds from their own streams, and every process
+    returns the whole run's results, the same as one process gives (``timings`` are this
+    process's)."""
     if not isinstance(trials_per_object, (int, np.integer)) or trials_per_object < 1:
         raise ValueError(f"trials_per_object must be a positive integer; got {trials_per_object!r}")
     if batch_size is not None and (not isinstance(batch_size, (int, np.integer)) or batch_size < 1):
@@ -79,8 +105,15 @@ def run_trials(
     groups: dict = {}
     for i, s in enumerate(specs):
         groups.setdefault(model_key(s), []).append(i)
-    batches: list[BatchResult] = []
+    if jax.process_count() > 1:  # the processes' first exchange while they are level (gloo
+        # gives a context 30 s to form; the last one waits as long as the batches take)
+        from jax.experimental import multihost_utils
+
+        multihost_utils.process_allgather(np.zeros(1, np.int32))
+    mine: dict[int, BatchResult] = {}  # this process's batches (all, in one process)
     order: list[int] = []
+    n_batches = 0
+    procs, me = jax.process_count(), jax.process_index()
     for members in groups.values():
         ex = executor_for(
             [specs[i] for i in members],
@@ -93,12 +126,17 @@ def run_trials(
         bs = len(index) if batch_size is None else int(batch_size)
         for start in range(0, len(index), bs):
             chunk = index[start : start + bs]
+            b, offset = n_batches, len(order)
+            n_batches += 1
+            order.extend(chunk.tolist())
+            if b % procs != me:  # another process's batch
+                continue
             padded = np.concatenate([chunk, np.full(bs - len(chunk), chunk[0])])
-            rng, key = batch_streams(seed, len(batches))
+            rng, key = batch_streams(seed, b)
             t_part = time.perf_counter()
             worlds = make(ex.model, specs, padded, rng, cfg.world)
             timings["worlds"] += time.perf_counter() - t_part
-            batch = run_batch(
+            mine[b] = run_batch(
                 ex,
                 worlds,
                 [specs[i] for i in padded],
@@ -108,11 +146,11 @@ def run_trials(
                 rng,
                 timings,
                 on_round,
-                len(order),
+                offset,
                 devices,
             )
-            batches.append(batch)
-            order.extend(chunk.tolist())
+    every = gather_batches(mine)
+    batches = [every[b] for b in range(n_batches)]
     both = jax.tree.map(lambda *xs: np.concatenate(xs), *batches)
     return TrialResults.from_batch(
         both,

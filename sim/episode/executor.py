@@ -125,7 +125,9 @@ class Executor:
         config = EpisodeConfig() if config is None else config
         self.model = model
         self.config = config
-        self.mx = mjx.put_model(model, impl=impl)
+        # on this process's first device (put_model's default, jax.devices()[0], may be another
+        # process's)
+        self.mx = mjx.put_model(model, device=jax.local_devices()[0], impl=impl)
         if mesh:
             # the mesh's collision data at the bounds every mesh world's has (sim.meshes)
             self.mx = self.mx.tree_replace({"_impl.mesh_convex": (_convex(*model_mesh(model)),)})
