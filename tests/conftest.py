@@ -44,10 +44,13 @@ _FIRST = (
     "test_sim_execute.py",  # 430 s
     "test_viz.py",  # 148 s
     "test_demo.py",  # 221 s
+    "test_devices.py",  # 145 s (2026-12-24: a subprocess on 4 forced devices)
     "test_sim_objects.py",  # 144 s
     "test_sim_camera.py",  # 134 s
     "test_sim_neighbours.py",  # 101 s
+    "test_sim_removal.py",  # 100 s (test_sim_neighbours.py's episode program)
     "test_sim_tasks.py",  # 95 s
+    "test_distributed.py",  # 90 s (three table1.py processes)
 )
 
 
