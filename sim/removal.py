@@ -3,7 +3,8 @@ CoRL 2020; GIGA, Jiang et al., RSS 2021), run with the paper's loop: :func:`clut
 
 A round: a few objects stand on the table in a 30 x 30 cm workspace ('packed': upright at a
 random yaw, each scaled by a factor drawn from 0.7-0.9, a placement that touches an object already
-placed or the arm at home drawn again). Until the workspace is empty, no grasp is found, or two
+placed or the arm at home drawn again; 'pile': scaled 0.8-1.0, dropped one by one at random
+orientations into a box around the workspace, which is then taken away). Until the workspace is empty, no grasp is found, or two
 grasps in a row fail, each grasp is the whole action: the head camera captures the table,
 ``perceive_frames`` finds the clusters, the planner plans a grasp of each cluster with the
 others as obstacles, and the cluster whose best reachable grasp costs least is the target; the
@@ -29,6 +30,7 @@ import copy
 import dataclasses
 import math
 import time
+import weakref
 from collections.abc import Sequence
 from typing import Any, Literal
 
@@ -506,10 +508,14 @@ class RemovalResults:
         )
 
 
+_CHOOSERS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+"""The compiled choice per executor (:func:`_chooser`)."""
+
+
 def _chooser(ex):
     """The compiled choice of a grasp for a batch of scenes (``choose``: the planner's seeds,
     the best whose grasp and pre-grasp poses IK reaches from home): ``(cost, reachable)``."""
-    if getattr(ex, "_removal_choose", None) is None:
+    if ex not in _CHOOSERS:
         rig = ex.rig
 
         def f(p, scenes):
@@ -518,8 +524,8 @@ def _chooser(ex):
                 g, ok, _, _ = jax.vmap(lambda sc: choose(p, rig, sc, q))(scenes)
             return g.cost, ok & g.feasible & jnp.isfinite(g.cost)
 
-        ex._removal_choose = jax.jit(f)
-    return ex._removal_choose
+        _CHOOSERS[ex] = jax.jit(f)
+    return _CHOOSERS[ex]
 
 
 def _cluster_scenes(extra, rounds: np.ndarray, C: int, slots: int):

@@ -153,19 +153,20 @@ def test_table1_takes_the_config_tree_from_its_command_line(tmp_path: Path, caps
     assert "tof blind" in doc["runs"]
 
 
-def test_diagnose_runs_as_a_script_and_names_a_bad_argument():
-    """As the README runs it (``python benchmarks/diagnose.py``, no package on the path)."""
+def _script(*args: str):
+    """A benchmark script run as the README runs it (``python benchmarks/NAME.py``, no package
+    on the path), from the repository's root."""
     import subprocess
     import sys
 
     root = Path(__file__).resolve().parents[1]
-    r = subprocess.run(
-        [sys.executable, "benchmarks/diagnose.py", "--trials", "0"],
-        cwd=root,
-        capture_output=True,
-        text=True,
-        timeout=300,
+    return subprocess.run(
+        [sys.executable, *args], cwd=root, capture_output=True, text=True, timeout=300
     )
+
+
+def test_diagnose_runs_as_a_script_and_names_a_bad_argument():
+    r = _script("benchmarks/diagnose.py", "--trials", "0")
     assert r.returncode != 0
     assert "--trials must be at least 1" in r.stderr
 
@@ -541,16 +542,6 @@ def test_clutter_removal_summarizes_the_seeds_beside_the_anchors():
 
 
 def test_clutter_removal_runs_as_a_script_and_names_what_is_not_built():
-    """As the README runs it; the simulated parallel-jaw gripper is not built: a clear exit."""
-    import subprocess
-    import sys
-
-    root = Path(__file__).resolve().parents[1]
-    r = subprocess.run(
-        [sys.executable, "benchmarks/clutter_removal.py", "--gripper", "parallel"],
-        cwd=root,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    """The simulated parallel-jaw gripper is not built: a clear exit."""
+    r = _script("benchmarks/clutter_removal.py", "--gripper", "parallel")
     assert r.returncode != 0 and "parallel-jaw gripper is not built yet" in r.stderr
