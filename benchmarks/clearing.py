@@ -14,7 +14,10 @@ from typing import Literal
 import tyro
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from benchmarks.table1 import _select_device  # noqa: E402
+if __name__ == "__main__":  # --device before JAX starts (it reads JAX_PLATFORMS on import)
+    from benchmarks.jax_platform import select_from_argv
+
+    select_from_argv(sys.argv[1:])
 
 
 def main(
@@ -37,7 +40,6 @@ def main(
         device: JAX platform (default: JAX's choice).
         hold_time: seconds each picked object is held up (success: still held at the end).
     """
-    _select_device(device)
     import jax
     import mujoco
 

@@ -18,7 +18,10 @@ from typing import Literal
 import tyro
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from benchmarks.table1 import _select_device  # noqa: E402
+if __name__ == "__main__":  # --device before JAX starts (it reads JAX_PLATFORMS on import)
+    from benchmarks.jax_platform import select_from_argv
+
+    select_from_argv(sys.argv[1:])
 
 
 def _table(d: dict) -> str:
@@ -67,7 +70,6 @@ def main(
         transport_time: seconds of carrying (then up to 4 s to put it down and withdraw).
         batch_size: worlds per compiled batch (default: all trials at once).
     """
-    _select_device(device)
     import jax
     import mujoco
 
