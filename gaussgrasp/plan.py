@@ -450,7 +450,7 @@ def plan_batch(
     any target is inclined (upright targets still only get alpha in {0, pi/2}).
 
     The scenes run in chunks of ``chunk`` (default :data:`PLAN_CHUNK`: 64 on a CPU, 2048 on a
-    GPU), split over ``devices`` (default: every device ``jax.devices()`` lists; ``1``: one;
+    GPU), split over ``devices`` (default: every device of this process, ``jax.local_devices()``; ``1``: one;
     or a list of ``jax.Device``); the result is sharded over them where their number divides
     the padded batch (:func:`gaussgrasp.devices.run_split`). A scene's grasp depends on the
     chunk size, never on the device count."""

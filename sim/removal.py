@@ -49,17 +49,18 @@ from .objects import ObjectSpec, resolve_objects
 from .parts import Part
 from .results import failure_reasons_of
 from .world import (
-    MODEL_FIELDS,
+    SLOT_FIELDS,
     TABLE_Z,
     Worlds,
     _at_home,
-    _free_body_rows,
     _stack_scenes,
     neighbour_bodies,
     object_slot_ids,
     parked_qpos,
+    per_world_rows,
     posed_covariance,
     resting_qpos,
+    set_free_body,
     set_world_qpos,
     size_object,
 )
@@ -376,10 +377,7 @@ def layout_worlds(
     slots = object_slot_ids(model)
     bid = model.body("object").id
     obj_dof = int(model.jnt_dofadr[model.joint("object").id])
-    rows = {
-        name: np.repeat(getattr(model, name)[None], n, 0).astype(np.float64)
-        for name in MODEL_FIELDS
-    }
+    rows = per_world_rows(model, n)
     cache: dict = {}
     object_qpos = np.zeros((n, 7))
     nb_qpos = np.array([[parked_qpos(k) for k in range(len(nbs))] for _ in range(n)])
@@ -389,17 +387,8 @@ def layout_worlds(
     targets_g, obstacles_g = [], []
 
     def put(w, body, dof, geoms, p: Placed):
-        size_object(
-            p.spec,
-            geoms,
-            *(rows[k][w] for k in ("geom_size", "geom_pos", "geom_quat", "geom_rbound")),
-        )
-        for g in (g for ids in geoms.values() for g in ids):
-            rows["geom_friction"][w, g, 0] = p.friction
-        mass, inertia, iquat, biw, diw = _free_body_rows(model, p.spec, cache, id(p.spec))
-        rows["body_mass"][w, body], rows["body_inertia"][w, body] = mass, inertia
-        rows["body_iquat"][w, body] = iquat
-        rows["body_invweight0"][w, body], rows["dof_invweight0"][w, dof : dof + 6] = biw, diw
+        size_object(p.spec, geoms, *(rows[k][w] for k in SLOT_FIELDS))
+        set_free_body(model, rows, w, body, dof, geoms, p.spec, p.friction, cache, id(p.spec))
 
     for w, (layout, t) in enumerate(zip(layouts, targets, strict=True)):
         t = int(t)
@@ -423,11 +412,7 @@ def layout_worlds(
                 means.append(p.qpos[:3])
                 covs.append(posed_covariance(p.spec, p.qpos[3:]))
             else:
-                size_object(
-                    None,
-                    nb["slots"],
-                    *(rows[k2][w] for k2 in ("geom_size", "geom_pos", "geom_quat", "geom_rbound")),
-                )
+                size_object(None, nb["slots"], *(rows[k][w] for k in SLOT_FIELDS))
                 rows["body_gravcomp"][w, nb["body"]] = 1.0
         obstacles_g.append((means, covs))
     true_scene = _stack_scenes(targets_g, obstacles_g)
@@ -555,26 +540,6 @@ def _cluster_scenes(extra, rounds: np.ndarray, C: int, slots: int):
     return gg.Scene.stack(scenes), real, centres
 
 
-def _quat_conj(q: np.ndarray) -> np.ndarray:
-    return q * np.array([1.0, -1.0, -1.0, -1.0])
-
-
-def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton products of quaternions (w, x, y, z), row by row: ``a * b`` turns by ``b``
-    then ``a`` (MuJoCo's ``mju_mulQuat``)."""
-    aw, ax, ay, az = np.moveaxis(a, -1, 0)
-    bw, bx, by, bz = np.moveaxis(b, -1, 0)
-    return np.stack(
-        [
-            aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-        ],
-        axis=-1,
-    )
-
-
 def _nearest_on(layout: Sequence[Placed], xy) -> tuple[int, float]:
     """The object still on the table whose centre lies nearest ``xy`` (horizontally), and how
     far."""
@@ -585,6 +550,44 @@ def _nearest_on(layout: Sequence[Placed], xy) -> tuple[int, float]:
             if d < dist:
                 best, dist = i, d
     return best, dist
+
+
+def _choose_targets(opts, layouts, idx, ok, cost, centres, end) -> dict:
+    """Per round ``r`` of ``idx`` (row ``i``): the cluster grasped, the cheapest reachable
+    (``pick='cost'``) or the reachable one nearest the robot ('front'), and the object on the
+    table nearest it: ``{r: (flat scene index i * C + c, object, miss in metres, cost)}``. A
+    round with no reachable cluster ends ('no grasp', in ``end``)."""
+    C = ok.shape[1]
+    chosen = {}
+    for i, r in enumerate(idx):
+        if not ok[i].any():
+            end[r] = "no grasp"
+            continue
+        key = cost[i] if opts.pick == "cost" else centres[i, :, 1]
+        c = int(np.argmin(np.where(ok[i], key, np.inf)))
+        obj, miss = _nearest_on(layouts[r], centres[i, c])
+        chosen[r] = (i * C + c, obj, miss, float(cost[i, c]))
+    return chosen
+
+
+def _settle(layout: list[Placed], obj: int, success: bool, object_qpos, neighbour_qpos, opts):
+    """A round's objects after a grasp of ``obj``: a success leaves the table, every other
+    object on it (the target too if it failed) is where the grasp left it (the neighbours in
+    :func:`layout_worlds`' order), and one that left the workspace or the table, or became
+    non-finite, is lost."""
+    if success:
+        layout[obj].status = "cleared"
+    else:
+        layout[obj].qpos = np.asarray(object_qpos, np.float64)
+    others = [i for i, p in enumerate(layout) if i != obj and p.status == "on"]
+    for k, i in enumerate(others):
+        layout[i].qpos = np.asarray(neighbour_qpos[k], np.float64)
+    for p in layout:
+        q = p.qpos
+        if p.status == "on" and (
+            not np.all(np.isfinite(q)) or q[2] < TABLE_Z or not opts.contains(q[:2])
+        ):
+            p.status = "lost"
 
 
 def _filled(layouts: list[list[Placed]]) -> list[list[Placed]]:
@@ -683,18 +686,9 @@ def clutter_removal(
                 + " ".join(f"{int(real[i].sum())}/{int(ok[i].sum())}" for i in range(len(idx))),
                 flush=True,
             )
-        chosen = {}
-        for i, r in enumerate(idx):
-            if not ok[i].any():
-                end[r] = "no grasp"
-                continue
-            if opts.pick == "cost":
-                c = int(np.argmin(np.where(ok[i], cost[i], np.inf)))
-            else:
-                c = int(np.argmin(np.where(ok[i], centres[i, :, 1], np.inf)))
-            obj, miss = _nearest_on(layouts[r], centres[i, c])
+        chosen = _choose_targets(opts, layouts, idx, ok, cost, centres, end)
+        for r, (_, obj, _, _) in chosen.items():
             last_target[r] = obj
-            chosen[r] = (i * C + c, obj, miss, float(cost[i, c]))
         if not chosen:
             continue
         run = np.array(sorted(chosen))
@@ -707,28 +701,21 @@ def clutter_removal(
         timings["execution"] += time.perf_counter() - t_part
         # tilted from where it stood (a pile's objects start tilted)
         start = np.array([layouts[r][chosen[r][1]].qpos for r in run])
-        turned = np.asarray(out.object_qpos, np.float64).copy()
-        turned[:, 3:] = _quat_mul(_quat_conj(start[:, 3:]), turned[:, 3:])
         reasons = failure_reasons_of(
-            out.success, out.finite, out.reached, out.unreachable, None, out.held_up, turned
+            out.success,
+            out.finite,
+            out.reached,
+            out.unreachable,
+            None,
+            out.held_up,
+            out.object_qpos,
+            start_qpos=start,
         )
         for j, r in enumerate(run):
             _, obj, miss, c_cost = chosen[r]
             success = bool(out.success[j])
             layout = layouts[r]
-            if success:
-                layout[obj].status = "cleared"
-            else:
-                layout[obj].qpos = np.asarray(out.object_qpos[j], np.float64)
-            others = [i for i, p in enumerate(layout) if i != obj and p.status == "on"]
-            for k, i in enumerate(others):
-                layout[i].qpos = np.asarray(out.neighbour_qpos[j, k], np.float64)
-            for p in layout:  # left the workspace or the table (or non-finite): gone
-                q = p.qpos
-                if p.status == "on" and (
-                    not np.all(np.isfinite(q)) or q[2] < TABLE_Z or not opts.contains(q[:2])
-                ):
-                    p.status = "lost"
+            _settle(layout, obj, success, out.object_qpos[j], out.neighbour_qpos[j], opts)
             grasps.append(
                 dict(
                     round=int(r),

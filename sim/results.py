@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from .clutter import disturbance
+from .clutter import disturbance, tilt_deg
 from .episode import EpisodeParams, Executor
 from .episode.outcome import TOUCHED_BY
 from .objects import ObjectSpec
@@ -528,15 +528,19 @@ def failure_reasons_of(
     held_up=None,
     object_qpos=None,
     wrong_object=None,
+    start_qpos=None,
 ) -> list[str]:
     """Why each trial failed ('' for a success), the first of :data:`FAILURE_REASONS` that
     applies, from its outcome's arrays (``perceived`` None: every target found; ``held_up``
     None: never held up; ``object_qpos`` None: no tilt known; ``wrong_object`` None: the
-    target found was the target)."""
+    target found was the target; ``start_qpos`` None: the object stood upright at the start,
+    else its tilt is measured from that pose, :func:`sim.clutter.tilt_deg`)."""
     success = np.asarray(success, bool)
     n = len(success)
     tilt = np.zeros(n)
-    if object_qpos is not None:
+    if object_qpos is not None and start_qpos is not None:
+        tilt = tilt_deg(np.asarray(start_qpos, float)[:, 3:], np.asarray(object_qpos, float)[:, 3:])
+    elif object_qpos is not None:
         q = np.asarray(object_qpos, float)
         cos = 1.0 - 2.0 * (q[:, 4] ** 2 + q[:, 5] ** 2)  # the object's z axis against world z
         tilt = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))

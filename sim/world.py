@@ -655,6 +655,33 @@ def _free_body_rows(model: mujoco.MjModel, spec: ObjectSpec, const_cache: dict, 
     return (spec.mass, spec.inertia(), spec.inertia_quat(), *const_cache[key])
 
 
+def per_world_rows(model: mujoco.MjModel, n: int) -> dict[str, np.ndarray]:
+    """:data:`MODEL_FIELDS` of ``model`` repeated for ``n`` worlds (float64, on the host), for
+    each world's objects to be written into."""
+    return {
+        name: np.repeat(getattr(model, name)[None], n, 0).astype(np.float64)
+        for name in MODEL_FIELDS
+    }
+
+
+SLOT_FIELDS = ("geom_size", "geom_pos", "geom_quat", "geom_rbound")
+"""The rows :func:`size_object` writes, in its order."""
+
+
+def set_free_body(
+    model, rows: dict, w: int, body: int, dof: int, geoms, spec, friction, cache, key
+):
+    """World ``w``'s rows (:func:`per_world_rows`) of the free body ``body`` (its free joint's
+    first dof ``dof``) as ``spec``: its geoms' friction (``geoms``: ids by kind), its mass
+    properties and MuJoCo's constraint scaling (:func:`_free_body_rows`, cached per ``key``)."""
+    for g in (g for ids in geoms.values() for g in ids):
+        rows["geom_friction"][w, g, 0] = friction
+    mass, inertia, iquat, biw, diw = _free_body_rows(model, spec, cache, key)
+    rows["body_mass"][w, body], rows["body_inertia"][w, body] = mass, inertia
+    rows["body_iquat"][w, body] = iquat
+    rows["body_invweight0"][w, body], rows["dof_invweight0"][w, dof : dof + 6] = biw, diw
+
+
 def sample_worlds(
     model: mujoco.MjModel,
     specs: list[ObjectSpec],
@@ -690,16 +717,10 @@ def sample_worlds(
         near_home = NeighbourClearance(model, opts.home_clearance) if nbs else None
     bid = model.body("object").id
     obj_dof = int(model.jnt_dofadr[model.joint("object").id])
-    per_world = lambda a: np.repeat(a[None], n, 0).astype(np.float64)  # noqa: E731
-    geom_size, geom_rbound = per_world(model.geom_size), per_world(model.geom_rbound)
-    geom_pos, geom_quat = per_world(model.geom_pos), per_world(model.geom_quat)
-    body_iquat = per_world(model.body_iquat)
-    geom_friction, body_mass = per_world(model.geom_friction), per_world(model.body_mass)
-    body_inertia, body_gravcomp = per_world(model.body_inertia), per_world(model.body_gravcomp)
-    body_invweight0, dof_invweight0 = (
-        per_world(model.body_invweight0),
-        per_world(model.dof_invweight0),
-    )
+    rows = per_world_rows(model, n)
+    geom_size, geom_rbound = rows["geom_size"], rows["geom_rbound"]
+    geom_pos, geom_quat = rows["geom_pos"], rows["geom_quat"]
+    body_gravcomp = rows["body_gravcomp"]
     const_cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
     mesh_cache: dict[int, tuple] = {}
     tri = np.zeros((n, MESH_FACES if has_mesh else 0, 3, 3), np.float32)
@@ -715,13 +736,7 @@ def sample_worlds(
     slot_rows = (geom_size, geom_pos, geom_quat, geom_rbound)
 
     def free_body(w, body, dof, geoms, spec, key, fr):
-        """World ``w``'s rows of a free body: its geoms' friction (``geoms``: by kind), its
-        mass properties and constraint scaling."""
-        for g in (g for ids in geoms.values() for g in ids):
-            geom_friction[w, g, 0] = fr
-        mass, inertia, iquat, biw, diw = _free_body_rows(model, spec, const_cache, key)
-        body_mass[w, body], body_inertia[w, body], body_iquat[w, body] = mass, inertia, iquat
-        body_invweight0[w, body], dof_invweight0[w, dof : dof + 6] = biw, diw
+        set_free_body(model, rows, w, body, dof, geoms, spec, fr, const_cache, key)
 
     for w in range(n):
         si = int(object_index[w])
@@ -792,17 +807,7 @@ def sample_worlds(
     scene = true_scene if opts.perception == "exact" else _stack_scenes(est_t, est_o)
     f32 = lambda a: jnp.asarray(a, jnp.float32)  # noqa: E731
     return Worlds(
-        geom_size=f32(geom_size),
-        geom_pos=f32(geom_pos),
-        geom_quat=f32(geom_quat),
-        geom_rbound=f32(geom_rbound),
-        geom_friction=f32(geom_friction),
-        body_mass=f32(body_mass),
-        body_inertia=f32(body_inertia),
-        body_iquat=f32(body_iquat),
-        body_gravcomp=f32(body_gravcomp),
-        body_invweight0=f32(body_invweight0),
-        dof_invweight0=f32(dof_invweight0),
+        **{name: f32(v) for name, v in rows.items()},
         object_qpos=f32(object_qpos),
         mocap_pos=f32(mocap_pos),
         neighbour_qpos=f32(nb_qpos),

@@ -214,3 +214,19 @@ def test_clearing_a_small_table_keeps_its_books():
         clear_tables(1, 2, seed=0, config=CFG)
     with pytest.raises(ValueError, match="seed must be a non-negative integer"):
         clear_tables(1, 2, seed=-3)
+
+
+def test_a_lying_object_is_knocked_over_only_if_its_tilt_from_its_start_changes():
+    """``failure_reasons_of(start_qpos=...)``: an object lying on its side (90 degrees about x)
+    that only turned about the vertical (180 degrees) was not knocked over; one stood up from
+    lying (back to upright) was; without ``start_qpos`` both count from upright."""
+    from sim.results import failure_reasons_of
+
+    s2 = math.sqrt(0.5)
+    lying = [0.0, 0.0, 0.8, s2, s2, 0.0, 0.0]
+    turned = [0.0, 0.0, 0.8, 0.0, 0.0, s2, s2]  # lying, then 180 degrees about world z
+    upright = [0.0, 0.0, 0.8, 1.0, 0.0, 0.0, 0.0]
+    args = (np.zeros(2, bool), np.ones(2, bool), np.ones(2, bool), np.zeros(2, bool), None, None)
+    got = failure_reasons_of(*args, np.array([turned, upright]), start_qpos=np.array([lying] * 2))
+    assert got[0] != "knocked over" and got[1] == "knocked over"
+    assert failure_reasons_of(*args, np.array([turned, upright])) == ["knocked over", "not lifted"]
