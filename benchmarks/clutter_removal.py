@@ -125,8 +125,9 @@ def main(
             taken away).
         rounds: rounds per seed, all run at once.
         seeds: one run per seed (VGN and GIGA report 5 seeds of 100 rounds).
-        gripper: 'pinch3' (the paper's 3-finger hand on the arm); the simulated parallel-jaw
-            gripper is not built yet.
+        gripper: 'pinch3' (the paper's 3-finger hand on the arm) or 'parallel' (a Franka
+            Hand sized parallel jaw on the arm, ``sim.grippers.ParallelJawDims``, planned with
+            ``gaussgrasp.HandModel.parallel_jaw()``'s points).
         objects: the set drawn from (names, 'table1', 'stand-ins').
         objects_per_round: objects drawn per round (VGN: 5).
         scale: size factor range (default: the protocol's, 0.7-0.9 packed, 0.8-1.0 pile).
@@ -137,11 +138,6 @@ def main(
         impl: MJX's backend.
         camera: the simulated capture and the perception (``--camera.min-points 20``).
     """
-    if gripper == "parallel":
-        raise SystemExit(
-            "--gripper parallel: the simulated parallel-jaw gripper is not built yet (the planner's "
-            "gaussgrasp.HandModel.parallel_jaw() is); use --gripper pinch3"
-        )
     if not seeds:
         raise SystemExit("--seeds needs at least one seed")
     import jax
@@ -169,7 +165,12 @@ def main(
         raise SystemExit(str(e)) from e
     info = device_info()
     # Table I's execution numbers among free neighbours (nearest contact; the hold in 1/120 s)
-    config = sim.TrialConfig(impl=impl, params=table1_params(), camera=camera)
+    config = sim.TrialConfig(
+        impl=impl,
+        params=table1_params(),
+        camera=camera,
+        episode=sim.EpisodeConfig(gripper=gripper),
+    )
     runs = []
     for seed in seeds:
         res = clutter_removal(rounds, seed=seed, objects=pool, options=opts, config=config)

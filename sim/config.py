@@ -128,6 +128,7 @@ def executor_for(
     key = (model_key(specs[0]), slots, config, vectorize, num_obstacles, num_neighbours, impl)
     if key not in _EXECUTORS:
         model = arm_hand_model(
+            hand=config.gripper_dims(),
             object_mesh=mesh,
             object_slots=PRIMITIVE_SLOTS if slots is None else slots,
             num_obstacles=num_obstacles,

@@ -22,6 +22,16 @@ import numpy as np
 
 import gaussgrasp as gg
 
+from .grippers import (
+    FINGER_JOINTS,
+    FINGER_KP,
+    FINGER_KV,
+    SITE_ORDER,
+    Gripper,
+    HandDims,
+    ParallelJawDims,
+)
+
 __all__ = [
     "ObjectSlots",
     "PRIMITIVE_SLOTS",
@@ -30,30 +40,15 @@ __all__ = [
     "FINGER_JOINTS",
     "SITE_ORDER",
     "HandDims",
+    "ParallelJawDims",
+    "Gripper",
+    "FINGER_KP",
+    "FINGER_KV",
     "LWR4",
     "arm_hand_xml",
     "arm_hand_model",
     "hand_model_from_sites",
 ]
-
-
-@dataclasses.dataclass(frozen=True)
-class HandDims:
-    """The pinch hand's dimensions, metres (the same numbers as ``HandModel.create``)."""
-
-    palm_width: float = 0.08
-    finger_length: float = 0.10
-    finger_spread: float = 0.04
-    tip_opening: float = 0.13
-    phalanx_radius: float = 0.009
-
-    def hand_model(self) -> gg.HandModel:
-        return gg.HandModel.create(
-            palm_width=self.palm_width,
-            finger_length=self.finger_length,
-            finger_spread=self.finger_spread,
-            tip_opening=self.tip_opening,
-        )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -72,39 +67,14 @@ class LWR4:
 ARM_KP, ARM_KV = 300.0, 30.0
 """Arm joint impedance: stiffness (N m/rad) and damping (N m s/rad) of the position servos; the
 links are gravity compensated, as the LWR-4 is in its joint impedance mode."""
-FINGER_KP, FINGER_KV = 2.0, 0.05
-"""Finger servos: stiffness (N m/rad) and damping (N m s/rad). The closing torque is limited by the
-controller (it keeps the target within torque / kp of the joint), not by an actuator force range:
-MuJoCo C and MJX treat a clamped servo's implicit damping differently."""
-FINGER_JOINTS = (
-    "thumb_base",
-    "thumb_distal",
-    "finger1_base",
-    "finger1_distal",
-    "finger2_base",
-    "finger2_distal",
-)
-"""The six finger joints, in the order of the actuators and torque sensors after the arm's."""
+
+
+PINCH_HAND = HandDims()
+"""The paper's hand with its default dimensions (every model's gripper unless told)."""
 
 
 def _f(v) -> str:
     return " ".join(f"{x:.6g}" for x in np.atleast_1d(v))
-
-
-def _finger(name: str, base, mid, tip, axis: str, radius: float) -> str:
-    base, mid, tip = (np.asarray(v, float) for v in (base, mid, tip))
-    return f"""
-      <body name="{name}_proximal" pos="{_f(base)}" gravcomp="1">
-        <joint name="{name}_base" type="hinge" axis="{axis}" range="-0.3 1.6" damping="0.05" armature="0.001"/>
-        <geom name="{name}_proximal" type="capsule" fromto="0 0 0 {_f(mid - base)}" size="{radius}" class="robot"/>
-        <site name="{name}_base_site" pos="0 0 0" size="0.004"/>
-        <body name="{name}_distal" pos="{_f(mid - base)}" gravcomp="1">
-          <joint name="{name}_distal" type="hinge" axis="{axis}" range="-0.3 1.6" damping="0.05" armature="0.001"/>
-          <geom name="{name}_distal" type="capsule" fromto="0 0 0 {_f(tip - mid)}" size="{radius}" class="robot"/>
-          <site name="{name}_mid_site" pos="0 0 0" size="0.004"/>
-          <site name="{name}_tip_site" pos="{_f(tip - mid)}" size="0.004"/>
-        </body>
-      </body>"""
 
 
 # per joint: axis, capsule length (to the next joint) from the link lengths, radius factor,
@@ -134,22 +104,6 @@ def _arm_chain(arm: LWR4, tip: str) -> str:
   {xml}
 </body>"""
     return xml
-
-
-def _hand_body(hand: HandDims, arm: LWR4) -> str:
-    """The hand's body: the palm capsule, its site P0 and the three two-phalanx fingers."""
-    pts = np.asarray(hand.hand_model().points, np.float64)
-    thumb = _finger("thumb", pts[1], pts[4], pts[7], "0 1 0", hand.phalanx_radius)
-    f1 = _finger("finger1", pts[2], pts[5], pts[8], "0 -1 0", hand.phalanx_radius)
-    f2 = _finger("finger2", pts[3], pts[6], pts[9], "0 -1 0", hand.phalanx_radius)
-    palm_half = hand.palm_width / 2
-    return f"""
-<body name="hand" pos="0 0 {arm.flange / 2 + arm.palm_offset:g}" gravcomp="1">
-  <geom name="palm" type="capsule" fromto="{-palm_half:g} 0 -0.022 {palm_half:g} 0 -0.022" size="0.022"
-        class="robot"/>
-  <site name="P0" pos="{_f(pts[0])}" size="0.003" rgba="1 0 0 0.5"/>
-  {thumb}{f1}{f2}
-</body>"""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -279,23 +233,19 @@ def _neighbours_xml(num: int, slots: ObjectSlots) -> str:
     )
 
 
-def _actuators_xml(arm: LWR4) -> tuple[str, str, str]:
-    """The arm's and fingers' position servos and the finger joints' torque sensors."""
+def _actuators_xml(arm: LWR4, hand: Gripper) -> tuple[str, str, str]:
+    """The arm's position servos, the gripper's servos and its sensors."""
     lim = [np.radians(v) for v in arm.limits_deg]
     arm_act = "\n".join(
         f'<position name="a{i + 1}" joint="j{i + 1}" kp="{ARM_KP:g}" kv="{ARM_KV:g}" ctrlrange="{-lim[i]:.4f} {lim[i]:.4f}"/>'
         for i in range(7)
     )
-    hand_act = "\n".join(
-        f'<position name="{j}" joint="{j}" kp="{FINGER_KP:g}" kv="{FINGER_KV:g}" ctrlrange="-0.3 1.6"/>'
-        for j in FINGER_JOINTS
-    )
-    sensors = "\n".join(f'<jointactuatorfrc name="{j}_torque" joint="{j}"/>' for j in FINGER_JOINTS)
+    hand_act, sensors = hand.actuators_xml()
     return arm_act, hand_act, sensors
 
 
 def arm_hand_xml(
-    hand: HandDims = HandDims(),
+    hand: Gripper = PINCH_HAND,
     arm: LWR4 = LWR4(),
     base_pos=(0.0, -0.65, 0.75),
     table_height: float = 0.75,
@@ -346,14 +296,14 @@ def arm_hand_xml(
         max_contact_points += 12 * num_neighbours  # each resting neighbour, and what it touches
     if cone not in ("elliptic", "pyramidal"):
         raise ValueError(f"cone must be 'elliptic' or 'pyramidal'; got {cone!r}")
-    arm_chain = _arm_chain(arm, _hand_body(hand, arm))
+    arm_chain = _arm_chain(arm, hand.body_xml(arm.flange / 2 + arm.palm_offset))
     asset, object_geoms = _object_xml(object_mesh, obj_bits, object_slots)
     # a compound's principal axes are turned per world: not compiled as its body's frame (nor
     # as its geoms' frames, above)
     compound = object_mesh is None and object_slots != PRIMITIVE_SLOTS
     inertia_quat = ' quat="1 0.0001 0 0"' if compound else ""
     obstacles = _obstacles_xml(num_obstacles, table_height, object_hits_obstacles)
-    arm_act, hand_act, sensors = _actuators_xml(arm)
+    arm_act, hand_act, sensors = _actuators_xml(arm, hand)
     return f"""
 <mujoco model="lwr4_pinch_hand">
   <compiler autolimits="true" angle="radian"/>
@@ -402,31 +352,19 @@ def arm_hand_model(**kwargs) -> mujoco.MjModel:
     return mujoco.MjModel.from_xml_string(arm_hand_xml(**kwargs))
 
 
-SITE_ORDER = (  # the planner's hand points P0..P9, by site name
-    "P0",
-    "thumb_base_site",
-    "finger1_base_site",
-    "finger2_base_site",
-    "thumb_mid_site",
-    "finger1_mid_site",
-    "finger2_mid_site",
-    "thumb_tip_site",
-    "finger1_tip_site",
-    "finger2_tip_site",
-)
-
-
-def hand_model_from_sites(model: mujoco.MjModel, hand: HandDims = HandDims()) -> gg.HandModel:
-    """The planner's HandModel read off the hand's sites in the open pose (finger joints at 0),
-    in the hand body's frame: the points the planner scores are the ones the simulation moves."""
+def hand_model_from_sites(model: mujoco.MjModel, hand: Gripper = PINCH_HAND) -> gg.HandModel:
+    """The planner's HandModel read off the gripper's sites in the open pose (finger joints at
+    0), in the hand body's frame: the points the planner scores are the ones the simulation
+    moves. ``hand``: the gripper the model was built with (its sites, lengths and charge)."""
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
     hid = model.body("hand").id
     R, p = data.xmat[hid].reshape(3, 3), data.xpos[hid]
-    pts = np.stack([R.T @ (data.site(name).xpos - p) for name in SITE_ORDER])
+    pts = np.stack([R.T @ (data.site(name).xpos - p) for name in hand.site_order])
+    ref = hand.hand_model()
     return gg.HandModel(
         points=jnp.asarray(pts, jnp.float32),
-        finger_length=jnp.asarray(hand.finger_length, jnp.float32),
-        palm_width=jnp.asarray(hand.palm_width, jnp.float32),
-        charge_scale=jnp.asarray(1.0, jnp.float32),  # a pinch hand (HandModel.create)
+        finger_length=ref.finger_length,
+        palm_width=ref.palm_width,
+        charge_scale=ref.charge_scale,
     )

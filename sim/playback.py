@@ -199,7 +199,8 @@ class Playback:
     step_time: np.ndarray
     """``(S,)`` seconds on the timeline at each simulation step."""
     finger_torque: np.ndarray
-    """``(S, 3)``: thumb, finger1, finger2: the larger |filtered torque| of each finger's joints."""
+    """``(S, finger)``: each finger's sensed number (N m, ``Gripper.per_finger``): thumb,
+    finger1, finger2's larger |filtered torque| of their joints; or the two jaws'."""
     phase: np.ndarray
     """``(S,)`` indices into :data:`sim.episode.PHASE_NAMES`."""
     threshold: float
@@ -309,7 +310,7 @@ def execute_scene(
         geom_pos=pos,
         geom_wxyz=wxyz,
         step_time=step_time,
-        finger_torque=np.max(np.abs(filt.reshape(-1, 3, 2)), axis=2),
+        finger_torque=np.asarray(ex.rig.gripper.per_finger(filt)),
         phase=phase,
         threshold=float(params.sensing.torque_threshold),
         sensing_phases=("via", "pre-grasp", "approach"),

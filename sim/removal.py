@@ -45,6 +45,7 @@ from .camera import perceive_worlds
 from .config import TrialConfig, check_seed, executor_for
 from .episode.params import as_arrays
 from .episode.replan import choose
+from .grippers import Gripper
 from .objects import ObjectSpec, resolve_objects
 from .parts import Part
 from .results import failure_reasons_of
@@ -282,13 +283,14 @@ class _Dropper:
     """MuJoCo C's physics of a pile forming: the grasping world (arm up out of the way) with
     the pile's box around the workspace; the objects in the object body and the neighbours'."""
 
-    def __init__(self, model: mujoco.MjModel, opts: RemovalOptions):
+    def __init__(self, model: mujoco.MjModel, opts: RemovalOptions, hand: Gripper):
         from .models import arm_hand_model
 
         self.opts = opts
         n_nb = len(neighbour_bodies(model))
         slots = _slots_of(model)
         self.model = arm_hand_model(
+            hand=hand,
             object_slots=slots,
             num_obstacles=0,
             num_neighbours=n_nb,
@@ -637,7 +639,7 @@ def clutter_removal(
     rng = np.random.default_rng(seed)
     key = jax.random.key(seed)
     if opts.scene == "pile":
-        dropper = _Dropper(ex.model, opts)
+        dropper = _Dropper(ex.model, opts, ex.rig.gripper)
         layouts = [pile_layout(rng, pool, opts, dropper) for _ in range(rounds)]
     else:
         placer = _Placer(ex.model, opts.home_clearance)

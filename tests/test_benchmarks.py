@@ -539,9 +539,3 @@ def test_clutter_removal_summarizes_the_seeds_beside_the_anchors():
     lines = clutter_removal.table("packed", s, "ours")
     assert lines[2].startswith("| GPD | 35.4 | 30.7 |") and lines[3].startswith("| VGN | 74.5 |")
     assert lines[-1].startswith("| ours | 62.5 ± 12.5 | 75.0 ± 25.0 |")
-
-
-def test_clutter_removal_runs_as_a_script_and_names_what_is_not_built():
-    """The simulated parallel-jaw gripper is not built: a clear exit."""
-    r = _script("benchmarks/clutter_removal.py", "--gripper", "parallel")
-    assert r.returncode != 0 and "parallel-jaw gripper is not built yet" in r.stderr

@@ -6,7 +6,7 @@ import pytest
 from mujoco import mjx
 
 import gaussgrasp as gg
-from sim.models import LWR4, HandDims, arm_hand_model, hand_model_from_sites
+from sim.models import LWR4, HandDims, ParallelJawDims, arm_hand_model, hand_model_from_sites
 
 
 def test_hand_sites_are_the_planners_hand_points():
@@ -24,6 +24,55 @@ def test_hand_sites_are_the_planners_hand_points():
     )
 
 
+def test_parallel_jaw_sites_are_the_planners_parallel_jaw_points():
+    for jaw in (ParallelJawDims(), ParallelJawDims(opening=0.06, finger_depth=0.04)):
+        model = arm_hand_model(hand=jaw)
+        hand = hand_model_from_sites(model, jaw)
+        ref = gg.HandModel.parallel_jaw(jaw.opening, jaw.finger_depth, jaw.pad_width)
+        np.testing.assert_allclose(np.asarray(hand.points), np.asarray(ref.points), atol=1e-6)
+        assert float(hand.charge_scale) == pytest.approx(float(ref.charge_scale))
+        assert model.nu == 9 and model.nsensordata == 6  # 7 arm + 2 jaw servos, 2 x 3 forces
+        # the jaws' inner faces are the opening apart (MuJoCo C's distance between them)
+        left, right = model.geom("jaw_left_pad0").id, model.geom("jaw_right_pad0").id
+        data = mujoco.MjData(model)
+        mujoco.mj_forward(model, data)
+        gap = mujoco.mj_geomDistance(model, data, left, right, 1.0, None)
+        assert gap == pytest.approx(jaw.opening, abs=1e-6)
+
+
+def test_a_jaws_force_sensor_reads_what_pushes_it():
+    """``sim.episode.contact.sensor_channels``: each jaw's force sensor less its weight is the
+    force that pushes it (here an applied force, held in MuJoCo C until at rest), in both start
+    configurations of the arm; each jaw's number is its magnitude times the jaw's depth."""
+    from sim.episode import EpisodeConfig
+    from sim.episode.contact import finger_torque, sensor_channels
+    from sim.episode.rig import Rig
+
+    jaw = ParallelJawDims()
+    model = arm_hand_model(hand=jaw)
+    rig = Rig.from_model(model, EpisodeConfig(gripper="parallel"))
+    push = {"jaw_left": [0.0, 0.0, 2.0], "jaw_right": [1.5, 0.5, 0.0]}
+    for q in rig.q_starts:
+        data = mujoco.MjData(model)
+        data.qpos[:7], data.ctrl[:7] = q, q
+        data.qpos[rig.obj_qadr : rig.obj_qadr + 3] = [5.0, 0.0, 1.0]  # out of the way
+        for name, f in push.items():
+            data.xfrc_applied[model.body(name).id, :3] = f
+        for _ in range(480):
+            mujoco.mj_step(model, data)
+        ch = np.asarray(sensor_channels(data, rig)).reshape(2, 3)
+        np.testing.assert_allclose(ch, -np.array(list(push.values())), atol=1e-4)
+        np.testing.assert_allclose(
+            np.asarray(finger_torque(ch.reshape(6), rig.gripper)),
+            [0.05 * np.linalg.norm(f) for f in push.values()],
+            rtol=1e-4,
+        )
+        data.xfrc_applied[:] = 0.0
+        for _ in range(240):
+            mujoco.mj_step(model, data)
+        assert np.abs(np.asarray(sensor_channels(data, rig))).max() < 1e-3  # at rest: nothing
+
+
 def test_arm_has_the_lwr4_link_lengths():
     model = arm_hand_model(base_pos=(0.0, 0.0, 0.0))
     data = mujoco.MjData(model)
@@ -34,11 +83,12 @@ def test_arm_has_the_lwr4_link_lengths():
     assert model.nu == 13 and model.nsensor == 6  # 7 arm + 6 finger actuators, finger torques
 
 
-def test_mjx_rollout_matches_mujoco_c():
-    model = arm_hand_model()
+@pytest.mark.parametrize("hand", [HandDims(), ParallelJawDims()], ids=["pinch3", "parallel"])
+def test_mjx_rollout_matches_mujoco_c(hand):
+    model = arm_hand_model(hand=hand)
     ctrl = np.zeros(model.nu)
     ctrl[:7] = [0.3, 0.5, 0.0, -1.0, 0.0, 0.8, 0.2]
-    ctrl[7:] = 0.5
+    ctrl[7:] = 0.5 if hand.kind == "pinch3" else 0.02  # radians; metres of the jaws' travel
     data = mujoco.MjData(model)
     ref = []
     for _ in range(120):
@@ -55,7 +105,8 @@ def test_mjx_rollout_matches_mujoco_c():
         _, out = jax.jit(lambda d: jax.lax.scan(step, d, None, length=120))(mjx.make_data(mx))
     out, ref = np.asarray(out), np.array(ref)
     assert np.abs(out[:, : model.nq] - ref[:, : model.nq]).max() < 1e-3
-    np.testing.assert_allclose(out[:, model.nq :], ref[:, model.nq :], atol=2e-3)  # finger torques
+    # finger torques (N m) or the jaws' forces (N: weight and inertia)
+    np.testing.assert_allclose(out[:, model.nq :], ref[:, model.nq :], atol=2e-3)
     assert np.all(np.isfinite(out))
 
 

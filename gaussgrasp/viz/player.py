@@ -265,16 +265,20 @@ class PlaybackPanel:
         stride = max(1, len(pb.step_time) // 800)
         n = len(pb.step_time) // stride * stride
         t = pb.step_time[:n].reshape(-1, stride)[:, -1]
-        tau = pb.finger_torque[:n].reshape(-1, stride, 3).max(axis=1)  # keep the peaks
+        nf = pb.finger_torque.shape[1]
+        tau = pb.finger_torque[:n].reshape(-1, stride, nf).max(axis=1)  # keep the peaks
         thr = np.full_like(t, pb.threshold)
         # the whole range: the pinch's and the hold's torques too (0.5-1 N m, 25-50 thresholds)
         self._ymax = 1.1 * max(3.0 * pb.threshold, float(np.max(pb.finger_torque, initial=0.0)))
-        data = (t, tau[:, 0], tau[:, 1], tau[:, 2], thr, self._cursor(t, 0.0))
+        data = (t, *(tau[:, k] for k in range(nf)), thr, self._cursor(t, 0.0))
+        names = ("thumb", "finger 1", "finger 2") if nf == 3 else ("left jaw", "right jaw")
+        colours = ("#1f77b4", "#ff7f0e", "#2ca02c")
         series = (
             {"label": "time (s)"},
-            {"label": "thumb", "stroke": "#1f77b4", "width": 1.5},
-            {"label": "finger 1", "stroke": "#ff7f0e", "width": 1.5},
-            {"label": "finger 2", "stroke": "#2ca02c", "width": 1.5},
+            *(
+                {"label": n, "stroke": c, "width": 1.5}
+                for n, c in zip(names, colours[:nf], strict=True)
+            ),
             {"label": "threshold", "stroke": "#d62728", "width": 1.5, "dash": [6, 4]},
             {"label": "now", "stroke": "#555555", "width": 4},
         )

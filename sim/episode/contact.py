@@ -10,6 +10,8 @@ from jax import Array
 
 import gaussgrasp as gg
 
+from ..grippers import Gripper
+from ..models import PINCH_HAND
 from .params import ContactRules
 from .transit import footprint
 
@@ -17,6 +19,7 @@ __all__ = [
     "contacts_of",
     "penetrating",
     "normal_forces",
+    "sensor_channels",
     "finger_torque",
     "on_target",
     "on_table",
@@ -76,10 +79,23 @@ def normal_forces(d, pyramidal: bool, world=0) -> Array:
     return jnp.where((addr >= 0) & mine, f, 0.0)
 
 
-def finger_torque(filt: Array) -> Array:
-    """``(..., 3)``: each finger's larger |filtered torque| of its two joints (``filt``:
-    ``(..., 6)``, the finger joints in ``sim.models.FINGER_JOINTS``' order)."""
-    return jnp.max(jnp.abs(filt.reshape(filt.shape[:-1] + (3, 2))), axis=-1)
+def sensor_channels(d, rig) -> Array:
+    """``(6,)``: what the gripper's sensors read now. The pinch hand: its six finger joint
+    torques (N m, ``sim.grippers.FINGER_JOINTS``' order). The parallel jaw: each jaw's force
+    (N, world frame: left x y z, right x y z) less the jaw's own weight, which its sensor reads
+    at rest (what is left is what touches the jaw, and the jaw's small inertial forces)."""
+    if not len(rig.jaw_site_ids):
+        return d.sensordata[:6]
+    R = d.site_xmat[rig.jaw_site_ids].reshape(2, 3, 3)
+    f = jnp.einsum("kij,kj->ki", R, d.sensordata[:6].reshape(2, 3))
+    return (f - jnp.array([[0.0, 0.0, rig.jaw_weight]])).reshape(6)
+
+
+def finger_torque(filt: Array, gripper: Gripper = PINCH_HAND) -> Array:
+    """``(..., finger)``: each finger's sensed number, N m, of the filtered channels ``filt``
+    (``(..., 6)``, :func:`sensor_channels`): the pinch hand's larger |torque| of a finger's two
+    joints, a jaw's force magnitude times its depth (``Gripper.per_finger``)."""
+    return gripper.per_finger(filt)
 
 
 def on_target(points, target: gg.Gaussian, margin) -> Array:
@@ -126,15 +142,16 @@ def classify(
 ) -> tuple[Array, Array]:
     """Which fingers felt a collision, and whether a blocked hand begins the pinch where it is.
 
-    ``pressed``: ``(3,)`` fingers whose filtered torque is above the threshold while the hand
-    moves in; ``armed``: those that may report; ``tips``: ``(3, 3)`` fingertips, world;
+    ``pressed``: ``(finger,)`` fingers whose filtered torque is above the threshold while the
+    hand moves in; ``armed``: those that may report; ``tips``: ``(finger, 3)`` fingertips,
+    world;
     ``palm``, ``approach_axis``, ``p_grasp``: the palm now, the grasp's approach axis and its
     palm position; ``blocked``: the palm has been held back on the approach for
-    ``rules.blocked_time``; ``touching``: ``(3,)`` each finger touches an obstacle in the
+    ``rules.blocked_time``; ``touching``: ``(finger,)`` each finger touches an obstacle in the
     simulation (used only by ``rules.oracle``). A press is excused where it is the believed
     target's (:func:`on_target`, unless :func:`nearer_an_obstacle`) or the table's
     (:func:`on_table`); a blocked hand round the target's centre pinches, one that is not
-    counts its press as a collision. Returns ``(hit (3,), pinch_now)``."""
+    counts its press as a collision. Returns ``(hit (finger,), pinch_now)``."""
     c = rules
     on_t = on_target(tips, scene.target, c.target_margin)
     on_t = on_t & ~(c.nearest_contact & nearer_an_obstacle(tips, scene))

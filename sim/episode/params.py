@@ -13,7 +13,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import numbers
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 import jax
 import jax.numpy as jnp
@@ -22,6 +22,8 @@ import tyro
 from gaussgrasp.plan import SearchParams
 
 from .. import control
+from ..grippers import Gripper, ParallelJawDims
+from ..models import PINCH_HAND
 
 __all__ = [
     "BETA_RANGE",
@@ -329,14 +331,27 @@ class EpisodeConfig:
     object_hits_obstacles: bool = False
     """The target collides with the obstacles (always with transport). Off: a target pushed by
     the hand passes through an obstacle behind it, which only the hand touches."""
+    gripper: Literal["pinch3", "parallel"] = "pinch3"
+    """The simulated gripper on the arm: 'pinch3' (the paper's 3-finger hand,
+    :class:`sim.grippers.HandDims`) or 'parallel' (a parallel jaw of ``jaw``'s dimensions)."""
+    jaw: ParallelJawDims = ParallelJawDims()
+    """The parallel jaw's dimensions (with ``gripper='parallel'``; default a Franka Hand's)."""
 
     def __post_init__(self):
         if not (isinstance(self.max_attempts, int) and self.max_attempts >= 1):
             raise ValueError(f"max_attempts must be an integer >= 1; got {self.max_attempts!r}")
+        if self.gripper not in ("pinch3", "parallel"):
+            raise ValueError(f"gripper must be 'pinch3' or 'parallel'; got {self.gripper!r}")
+        if not isinstance(self.jaw, ParallelJawDims):
+            raise TypeError(f"jaw must be a sim.grippers.ParallelJawDims; got {self.jaw!r}")
         for name in ("attempt_time", "replan_interval"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a positive number of seconds; got {v!r}")
+
+    def gripper_dims(self) -> Gripper:
+        """The gripper's record (``gripper``, with ``jaw``'s dimensions for 'parallel')."""
+        return self.jaw if self.gripper == "parallel" else PINCH_HAND
 
     def steps(self, seconds: float, dt: float) -> int:
         """Physics steps of ``seconds`` (at least one)."""

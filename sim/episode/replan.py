@@ -183,7 +183,9 @@ def replan(s: EpisodeState, p: EpisodeParams, rig: Rig, k, vectorized: bool) -> 
         phase=jnp.where(again, jnp.where(ok, Phase.VIA, Phase.STUCK), s.phase).astype(jnp.int32),
         t_phase=jnp.where(again, 0, s.t_phase),
         collided=jnp.where(again, False, s.collided),
-        armed=jnp.where(again, finger_torque(s.filt) < p.sensing.torque_threshold, s.armed),
+        armed=jnp.where(
+            again, finger_torque(s.filt, rig.gripper) < p.sensing.torque_threshold, s.armed
+        ),
         attempts=s.attempts + again,
         unreachable=s.unreachable | (again & ~ok),
     )

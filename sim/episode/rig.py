@@ -12,7 +12,8 @@ import gaussgrasp as gg
 from gaussgrasp.plan import GridConfig, make_grid
 
 from .. import control
-from ..models import FINGER_JOINTS, SITE_ORDER, hand_model_from_sites
+from ..grippers import Gripper
+from ..models import hand_model_from_sites
 from .params import EpisodeConfig
 
 __all__ = ["Rig"]
@@ -23,6 +24,8 @@ class Rig:
     """The model's constants for one episode program (host-side: numpy and Python numbers)."""
 
     config: EpisodeConfig
+    gripper: Gripper
+    """The gripper's record (``config.gripper_dims()``): its joints, fingers and sensing."""
     kin: control.ArmKinematics
     hand: gg.HandModel
     grid: GridConfig
@@ -30,7 +33,14 @@ class Rig:
     """Seconds: the model's time step."""
     site_ids: np.ndarray
     """The planner's hand points P0..P9 as sites (``sim.models.SITE_ORDER``)."""
+    tip_site_ids: np.ndarray
+    """``(finger,)`` the site of each finger's press (``Gripper.tip_sites``)."""
+    jaw_site_ids: np.ndarray
+    """``(2,)`` the parallel jaw's force sensor sites (empty for the pinch hand)."""
+    jaw_weight: float
+    """N: each jaw's weight, which its force sensor reads at rest (0 for the pinch hand)."""
     phalanx_radius: float
+    """How far a fingertip's surface reaches past its site (``Gripper.tip_radius``)."""
     obj_qadr: int
     """The object's free joint in ``qpos``."""
     finger_qadr: np.ndarray
@@ -47,7 +57,8 @@ class Rig:
     hand_geom: np.ndarray
     """The palm's and the phalanges' geoms."""
     finger_geom: np.ndarray
-    """``(3, ngeom)`` each finger's (thumb, finger1, finger2) phalanges."""
+    """``(finger, ngeom)`` each finger's geoms (``Gripper.fingers``: thumb, finger1, finger2;
+    or the two jaws)."""
     finger_or_palm: np.ndarray
     """``(2, ngeom)`` ``hand_geom`` split: the phalanges (whose joint torques the hand senses)
     and the rest, the palm (which no torque senses)."""
@@ -67,21 +78,37 @@ class Rig:
         while mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"neighbour{len(nb_bodies)}") >= 0:
             nb_bodies.append(f"neighbour{len(nb_bodies)}")
         q_starts = control.start_configurations(kin)
+        gripper = config.gripper_dims()
+        missing = [
+            j for j in gripper.joints if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, j) < 0
+        ]
+        if missing:
+            raise ValueError(
+                f"the model has no joints {missing} of the config's gripper {gripper.kind!r}: "
+                "build it with arm_hand_model(hand=config.gripper_dims())"
+            )
         hand = np.array([contype[g] == 2 for g in range(model.ngeom)])
-        fingers = np.array(
-            [[n.startswith(f + "_") for n in names] for f in ("thumb", "finger1", "finger2")]
-        )
+        fingers = np.array([[n.startswith(f + "_") for n in names] for f in gripper.fingers])
+        jaws = [] if gripper.kind == "pinch3" else [f"{j}_ft" for j in gripper.joints]
         phalanx = fingers.any(axis=0)
         return Rig(
             config=config,
+            gripper=gripper,
             kin=kin,
-            hand=hand_model_from_sites(model),
+            hand=hand_model_from_sites(model, gripper),
             grid=make_grid(config.num_candidates, continuous=False),
             dt=float(model.opt.timestep),
-            site_ids=np.array([model.site(n).id for n in SITE_ORDER]),
-            phalanx_radius=float(model.geom_size[model.geom("thumb_distal").id, 0]),
+            site_ids=np.array([model.site(n).id for n in gripper.site_order]),
+            tip_site_ids=np.array([model.site(n).id for n in gripper.tip_sites]),
+            jaw_site_ids=np.array([model.site(n).id for n in jaws], dtype=int),
+            jaw_weight=float(
+                model.body_subtreemass[model.body(gripper.joints[0]).id] * -model.opt.gravity[2]
+                if jaws
+                else 0.0
+            ),
+            phalanx_radius=float(gripper.tip_radius),
             obj_qadr=int(model.jnt_qposadr[model.joint("object").id]),
-            finger_qadr=np.array([model.jnt_qposadr[model.joint(j).id] for j in FINGER_JOINTS]),
+            finger_qadr=np.array([model.jnt_qposadr[model.joint(j).id] for j in gripper.joints]),
             obstacle_geom=np.array([n.startswith(("obstacle", "neighbour")) for n in names]),
             neighbour_geom=np.array(
                 [[n.startswith(f"neighbour{k}_") for n in names] for k in range(len(nb_bodies))],
@@ -118,6 +145,10 @@ class Rig:
         else:
             n += [0, 0]
         return tuple(n)
+
+    @property
+    def num_fingers(self) -> int:
+        return len(self.gripper.fingers)
 
     @property
     def transport(self) -> bool:

@@ -29,7 +29,11 @@ def initial_data(mx, m, w: Worlds, rig: Rig, d0: mjx.Data | None = None) -> mjx.
     qpos = qpos.at[rig.obj_qadr : rig.obj_qadr + 7].set(w.object_qpos)
     for k, a in enumerate(rig.neighbour_qadr):
         qpos = qpos.at[a : a + 7].set(w.neighbour_qpos[k])
-    d = d.replace(qpos=qpos, mocap_pos=w.mocap_pos, ctrl=jnp.concatenate([qpos[:7], jnp.zeros(6)]))
+    d = d.replace(
+        qpos=qpos,
+        mocap_pos=w.mocap_pos,
+        ctrl=jnp.concatenate([qpos[:7], jnp.zeros(len(rig.finger_qadr))]),
+    )
     return mjx.kinematics(m, d)
 
 
@@ -75,9 +79,9 @@ def initial_state(
         joint_mode=no,
         filt=jnp.zeros(6),
         collided=no,
-        armed=jnp.ones(3, bool),
+        armed=jnp.ones(rig.num_fingers, bool),
         collisions=i0,
-        finger_collisions=jnp.zeros(3, jnp.int32),
+        finger_collisions=jnp.zeros(rig.num_fingers, jnp.int32),
         start=pos0,
         reached=no,
         final_start=i0,
@@ -97,7 +101,7 @@ def initial_state(
         touch_steps=None,
         touch=None,
         cmd=Command.zeros(),
-        felt=Felt.zeros(),
+        felt=Felt.zeros(rig.num_fingers),
         pause=None,
     )
     if cfg.record:

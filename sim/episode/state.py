@@ -105,17 +105,18 @@ class Felt:
     """This step's sensing, from the sense stage."""
 
     raw: Array
-    """``(6,)`` the finger joint torques with noise, N m."""
+    """``(6,)`` the sensor channels with noise (:func:`sim.episode.contact.sensor_channels`)."""
     per_finger: Array
-    """``(3,)`` each finger's larger |filtered torque|."""
+    """``(finger,)`` each finger's sensed number, N m (``Gripper.per_finger`` of the filtered
+    channels: the pinch hand's larger |torque| of a finger's two joints)."""
     event: Array
     """A new collision was felt this step."""
     pinch_now: Array
     """A blocked hand round the target begins the pinch where it is."""
 
     @staticmethod
-    def zeros() -> Felt:
-        return Felt(jnp.zeros(6), jnp.zeros(3), jnp.bool_(False), jnp.bool_(False))
+    def zeros(fingers: int = 3) -> Felt:
+        return Felt(jnp.zeros(6), jnp.zeros(fingers), jnp.bool_(False), jnp.bool_(False))
 
 
 @pytree_dataclass
@@ -199,7 +200,7 @@ class EpisodeState:
     """This phase's transit has stalled and goes on in joint space."""
     # sensing
     filt: Array
-    """``(6,)`` the low-pass filtered finger torques."""
+    """``(6,)`` the low-pass filtered sensor channels."""
     collided: Array
     """A collision was felt in this attempt."""
     armed: Array
@@ -207,7 +208,7 @@ class EpisodeState:
     since the last re-plan)."""
     collisions: Array
     finger_collisions: Array
-    """``(3,)`` collision events per finger (thumb, finger1, finger2)."""
+    """``(finger,)`` collision events per finger (thumb, finger1, finger2; or the two jaws)."""
     # the pinch, lift and hold
     start: Array
     """``(3,)`` where the palm was when the pinch began."""
@@ -216,7 +217,8 @@ class EpisodeState:
     final_start: Array
     """The step at which the pinch began."""
     grip: Array
-    """``(6,)`` the finger joints at the pinch's end (the latched grip's reference)."""
+    """``(finger joint,)`` the finger joints at the pinch's end (the latched grip's
+    reference)."""
     z_end: Array
     """The object's height at the end of the hold, metres."""
     z_peak: Array

@@ -17,9 +17,8 @@ from jax import Array
 from mujoco import mjx
 
 from .. import control
-from ..models import FINGER_KP
 from .carry import carry_goal, plan_carry
-from .contact import classify, finger_torque, normal_forces, penetrating
+from .contact import classify, finger_torque, normal_forces, penetrating, sensor_channels
 from .params import EpisodeParams
 from .rig import Rig
 from .state import EpisodeState, Phase, Stage, keep
@@ -28,8 +27,6 @@ from .transit import hand_floor
 __all__ = ["step", "schedule", "command", "physics", "sense", "transition", "account"]
 
 _UP = (0.0, 0.0, 1.0)
-_CLOSED = (1.6, 1.0, 1.6, 1.0, 1.6, 1.0)
-"""The finger joints' fully closed positions, radians (``FINGER_JOINTS``' order)."""
 
 
 def _in_transit(ph) -> Array:
@@ -169,18 +166,18 @@ def command(s: EpisodeState, p: EpisodeParams, rig: Rig) -> EpisodeState:
 
 
 def _grip_targets(s: EpisodeState, p: EpisodeParams, rig: Rig, closing) -> Array:
-    """The finger servos' targets: each joint closes with at most its grip torque (its target
-    within torque/kp of it), the thumb with ``thumb_ratio`` times it; latched (from the lift on),
-    a joint pushed open past where the pinch left it closes with more (a spring)."""
+    """The finger servos' targets: each joint closes with at most its grip effort (its target
+    within effort/kp of it; ``Gripper.efforts``: the pinch hand's thumb with ``thumb_ratio``
+    times the torque); latched (from the lift on), a joint pushed open past where the pinch
+    left it closes with more (a spring)."""
     n_close = rig.lengths()[0]
-    g = p.grip
+    g, gr = p.grip, rig.gripper
     qf = s.d.qpos[rig.finger_qadr]
-    closed = jnp.array(_CLOSED) * s.cmd.close
-    ratio = jnp.concatenate([jnp.full(2, g.thumb_ratio), jnp.ones(4)])
-    torque = g.torque * ratio
+    closed = jnp.asarray(gr.closed, jnp.float32) * s.cmd.close
+    effort = gr.efforts(g.torque, g.thumb_ratio)
     latched = ((s.stage == Stage.HOLDING) & (s.t >= n_close)) | (s.stage == Stage.CARRYING)
     base = jnp.where(latched & g.latch, jnp.maximum(s.grip, qf), qf)
-    return jnp.where(closing, jnp.minimum(closed, base + torque / FINGER_KP), 0.0)
+    return jnp.where(closing, jnp.minimum(closed, base + effort / gr.kp), 0.0)
 
 
 def physics(s: EpisodeState, p: EpisodeParams, rig: Rig, m) -> EpisodeState:
@@ -191,21 +188,25 @@ def physics(s: EpisodeState, p: EpisodeParams, rig: Rig, m) -> EpisodeState:
 
 
 def sense(s: EpisodeState, p: EpisodeParams, rig: Rig) -> EpisodeState:
-    """The six finger joint torques, with noise, low-pass filtered; which fingers felt a
-    collision (:func:`sim.episode.contact.classify`) while the hand moves in; the felt contact's
-    place in ``contacts``. A finger reports again only once its torque has fallen below the
+    """The gripper's six sensor channels (:func:`sim.episode.contact.sensor_channels`: the
+    pinch hand's joint torques, the jaws' forces), with noise, low-pass filtered; each
+    finger's number (:func:`finger_torque`); which fingers felt a collision
+    (:func:`sim.episode.contact.classify`) while the hand moves in; the felt contact's place in
+    ``contacts``. A finger reports again only once its torque has fallen below the
     threshold. Sets ``filt``, ``felt`` and the collision counts."""
     sn, d, ph = p.sensing, s.d, s.phase
     key, sub = jax.random.split(s.key)
-    raw = d.sensordata[:6] + sn.torque_noise * jax.random.normal(sub, (6,))
+    raw = sensor_channels(d, rig) + sn.torque_noise * rig.gripper.noise_scale * jax.random.normal(
+        sub, (6,)
+    )
     a = rig.dt / (sn.filter_tau + rig.dt)
     filt = s.filt + a * (raw - s.filt)
-    per_finger = finger_torque(filt)
+    per_finger = finger_torque(filt, rig.gripper)
     sensing = s.stage == Stage.ATTEMPTING
     pressed = (
         (per_finger > sn.torque_threshold) & sensing & (_in_transit(ph) | (ph == Phase.APPROACH))
     )
-    tips = d.site_xpos[rig.site_ids[7:]]
+    tips = d.site_xpos[rig.tip_site_ids]
     c = p.contact
     blocked = (ph == Phase.APPROACH) & (s.t_held * rig.dt > c.blocked_time) & ~c.oracle
     touching = jnp.any(
@@ -240,7 +241,7 @@ def sense(s: EpisodeState, p: EpisodeParams, rig: Rig) -> EpisodeState:
         collided=s.collided | event,
         armed=s.armed | (per_finger < sn.torque_threshold),
         collisions=s.collisions + event,
-        finger_collisions=s.finger_collisions + (event & (jnp.arange(3) == finger)),
+        finger_collisions=s.finger_collisions + (event & (jnp.arange(rig.num_fingers) == finger)),
     )
 
 
