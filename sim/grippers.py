@@ -197,6 +197,12 @@ class ParallelJawDims:
     """The housing capsule's radius (a Franka Hand's body is about 6 cm thick)."""
     jaw_mass: float = 0.03
     """kg, each jaw."""
+    charge_scale: float | None = 8.0
+    """The planner's delta charge times this (``HandModel.charge_scale``) in the closed loop;
+    None: ``HandModel.parallel_jaw``'s, ``(0.10 / finger_depth)^2`` (4 with 5 cm jaws). 8 by
+    simulation: Table I's 15 objects x 2 dense worlds (seed 3, the camera loop) lifted 9/30
+    with 4, 14/30 with 8, 13/30 with 12; with 4 the palm stops so far out that a side grasp's
+    jaws close in front of the object."""
 
     kind: ClassVar[str] = "parallel"
     joints: ClassVar[tuple[str, ...]] = ("jaw_left", "jaw_right")
@@ -234,6 +240,11 @@ class ParallelJawDims:
                     f"ParallelJawDims.{key} must be a positive number at most "
                     f"{gg.types.MAX_HAND_SIZE:g}; got {v!r}"
                 )
+        c = self.charge_scale
+        if c is not None and not (
+            isinstance(c, (int, float, np.integer, np.floating)) and np.isfinite(c) and c > 0
+        ):
+            raise ValueError(f"ParallelJawDims.charge_scale must be positive or None; got {c!r}")
         if self.pad_width < self.jaw_thickness:
             raise ValueError(
                 f"ParallelJawDims.pad_width ({self.pad_width:g}) must be at least its "
@@ -242,9 +253,12 @@ class ParallelJawDims:
             )
 
     def hand_model(self) -> gg.HandModel:
-        return gg.HandModel.parallel_jaw(
+        hand = gg.HandModel.parallel_jaw(
             opening=self.opening, finger_depth=self.finger_depth, pad_width=self.pad_width
         )
+        if self.charge_scale is None:
+            return hand
+        return dataclasses.replace(hand, charge_scale=jnp.asarray(self.charge_scale, jnp.float32))
 
     @property
     def finger_length(self) -> float:
