@@ -16,9 +16,11 @@ Metrics (over a run's rounds): grasp success rate GSR = successes / grasps execu
 rate DR = successes / objects placed.
 
 Where this differs from VGN's and GIGA's protocol (to say beside their numbers): the objects are
-the paper's (or any made of parts), scaled as theirs, not their 40 test meshes; the paper's
-3-finger hand on the arm approaches from its home pose (a failed approach is a failed grasp),
-not a free-floating Panda gripper spawned 5 cm back along the approach; the camera is the robot's
+the paper's (or any made of parts), scaled as theirs, not their 40 test meshes; the gripper
+(the paper's 3-finger hand, or with ``EpisodeConfig(gripper='parallel')`` a Franka Hand sized
+parallel jaw, :class:`sim.grippers.ParallelJawDims`) is on the arm and approaches from its home
+pose (a failed approach is a failed grasp), not free-floating and spawned 5 cm back along the
+approach; the camera is the robot's
 head camera (the simulated SR4000, about 1.3 m from the workspace at about 50 degrees from the
 vertical), not a view 60 cm away at 60 degrees; success is the paper's (lifted and held for the
 hold time), not "an object between the fingers and the opening above 10% after a 10 cm lift".

@@ -378,3 +378,27 @@ def test_the_backend_switch_refuses_what_it_cannot_run():
     if importlib.util.find_spec("warp") is None:
         with pytest.raises(ModuleNotFoundError, match=r"gaussgrasp\[warp\]"):
             Executor(model, impl="warp")
+
+
+def test_a_gripper_that_cannot_be_built_is_refused_by_name():
+    """``EpisodeConfig.gripper`` / ``jaw`` and ``ParallelJawDims``: a wrong name or dimension is
+    refused before any model is built; a model without the config's gripper is named."""
+    import sim
+    from sim.episode import EpisodeConfig, Executor
+    from sim.grippers import ParallelJawDims
+    from sim.models import arm_hand_model
+
+    with pytest.raises(ValueError, match="gripper must be 'pinch3' or 'parallel'"):
+        EpisodeConfig(gripper="robotiq")
+    with pytest.raises(TypeError, match="jaw must be a sim.grippers.ParallelJawDims"):
+        EpisodeConfig(gripper="parallel", jaw=0.08)
+    with pytest.raises(ValueError, match="ParallelJawDims.opening must be a positive number"):
+        ParallelJawDims(opening=-0.08)
+    with pytest.raises(ValueError, match="ParallelJawDims.finger_depth"):
+        ParallelJawDims(finger_depth=float("nan"))
+    with pytest.raises(ValueError, match="pad_width .* must be at least its jaw_thickness"):
+        ParallelJawDims(pad_width=0.005)
+    with pytest.raises(ValueError, match="charge_scale must be positive or None"):
+        ParallelJawDims(charge_scale=0.0)
+    with pytest.raises(ValueError, match="has no joints .* of the config's gripper 'parallel'"):
+        Executor(arm_hand_model(), sim.EpisodeConfig(gripper="parallel"))
