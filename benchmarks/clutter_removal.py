@@ -27,8 +27,10 @@ if __name__ == "__main__":  # --device before JAX starts (it reads JAX_PLATFORMS
 import tyro  # noqa: E402
 
 from sim.camera import CameraOptions  # noqa: E402
+from sim.grippers import ParallelJawDims  # noqa: E402
 
 DEFAULT_CAMERA = CameraOptions()
+DEFAULT_JAW = ParallelJawDims()
 
 ANCHORS = {
     "GPD": {"packed": (35.4, 30.7), "pile": (17.7, 9.2)},
@@ -116,6 +118,7 @@ def main(
     device: Literal["cpu", "gpu"] | None = None,
     impl: Literal["jax", "warp"] = "jax",
     camera: CameraOptions = DEFAULT_CAMERA,
+    jaw: ParallelJawDims = DEFAULT_JAW,
 ) -> None:
     """Run clutter removal over seeds; print the table beside the anchors; write JSON, markdown
     and a plot (PNG) beside the JSON.
@@ -137,6 +140,7 @@ def main(
         device: JAX platform (default: JAX's choice).
         impl: MJX's backend.
         camera: the simulated capture and the perception (``--camera.min-points 20``).
+        jaw: the parallel jaw's dimensions with ``--gripper parallel`` (``--jaw.opening 0.1``).
     """
     if not seeds:
         raise SystemExit("--seeds needs at least one seed")
@@ -169,7 +173,7 @@ def main(
         impl=impl,
         params=table1_params(),
         camera=camera,
-        episode=sim.EpisodeConfig(gripper=gripper),
+        episode=sim.EpisodeConfig(gripper=gripper, jaw=jaw),
     )
     runs = []
     for seed in seeds:
@@ -190,6 +194,7 @@ def main(
         task="clutter_removal",
         scene=scene,
         gripper=gripper,
+        jaw=dataclasses.asdict(jaw) if gripper == "parallel" else None,
         objects=list(objects),
         camera=dataclasses.asdict(camera),
         summary=ours,
