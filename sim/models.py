@@ -1,15 +1,14 @@
 """MJCF models written by this project: a 7-DoF arm with the KUKA LWR-4's link lengths and a
-3-finger pinch hand whose sites are the planner's hand points (one source of truth).
-
-Work in progress for issue 4 (grasp execution): the models and their agreement with the planner's
-:class:`gaussgrasp.HandModel`; control, sensing and the retry loop come next.
+gripper whose sites are the planner's hand points (one source of truth): the paper's 3-finger
+pinch hand or a parallel jaw (:mod:`sim.grippers`), a table, the target object, fixed
+obstacles and free neighbours.
 
 Frames. The arm's base stands at ``base_pos`` (world, z up; the robot faces +y, matching the
 planner's default beta range). The hand body's frame is the planner's hand frame: origin at the
-palm centre (site ``P0``), +z the approach (out of the flange), +x the closing axis (thumb on -x,
-the two fingers on +x at y = +-spread/2). With all finger joints at 0 the hand is in its open
-pre-grasp shape and the sites ``P0``...``P9`` sit exactly at ``HandModel.create(...)``'s points.
-Finger joints close for positive angles.
+palm centre (site ``P0``), +z the approach (out of the flange), +x the closing axis (the hand's
+thumb on -x, its two fingers on +x at y = +-spread/2; the jaws on -x and +x). With the finger
+joints at 0 the gripper is open and the sites ``P0``...``P9`` sit exactly at its
+``HandModel``'s points. Finger joints close for positive values.
 """
 
 from __future__ import annotations
