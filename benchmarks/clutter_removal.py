@@ -114,6 +114,7 @@ def main(
     objects_per_round: int = 5,
     scale: tuple[float, float] | None = None,
     pick: Literal["cost", "front"] = "cost",
+    view: Literal["head", "side"] = "head",
     json: Path = Path("benchmarks/results/removal.json"),
     device: Literal["cpu", "gpu"] | None = None,
     impl: Literal["jax", "warp"] = "jax",
@@ -136,6 +137,8 @@ def main(
         scale: size factor range (default: the protocol's, 0.7-0.9 packed, 0.8-1.0 pile).
         pick: which cluster is grasped: the cheapest reachable grasp ('cost') or the reachable
             cluster nearest the robot ('front').
+        view: the camera: 'head' (the robot's head camera, about 1.3 m away) or 'side' (GIGA's
+            single side view, 60 cm from the workspace's centre at 60 degrees).
         json: JSON output; the markdown and the plot are written beside it.
         device: JAX platform (default: JAX's choice).
         impl: MJX's backend.
@@ -163,7 +166,7 @@ def main(
     pool = resolve_objects_or_exit(list(objects))
     try:
         opts = RemovalOptions(
-            scene=scene, objects_per_round=objects_per_round, scale=scale, pick=pick
+            scene=scene, objects_per_round=objects_per_round, scale=scale, pick=pick, view=view
         )
     except ValueError as e:
         raise SystemExit(str(e)) from e
@@ -194,6 +197,7 @@ def main(
         task="clutter_removal",
         scene=scene,
         gripper=gripper,
+        view=view,
         jaw=dataclasses.asdict(jaw) if gripper == "parallel" else None,
         objects=list(objects),
         camera=dataclasses.asdict(camera),
@@ -206,7 +210,8 @@ def main(
         f"# Clutter removal ({scene}) on {doc['hardware']}",
         "",
         f"{len(seeds)} seed(s) x {rounds} rounds of up to {objects_per_round} objects from "
-        f"{', '.join(objects)}, scale {opts.scale_range()}, pick '{pick}', impl '{impl}', "
+        f"{', '.join(objects)}, gripper '{gripper}', camera '{view}', scale "
+        f"{opts.scale_range()}, pick '{pick}', impl '{impl}', "
         f"min_points {camera.min_points}; "
         f"{doc['date']}, jax {jax.__version__}, mujoco {mujoco.__version__}; wall time "
         f"{sum(r['wall_time_s'] for r in runs):.0f} s, compile included. The anchors are the GIGA "

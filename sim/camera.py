@@ -58,6 +58,7 @@ __all__ = [
     "WorldGeometry",
     "world_geometry",
     "camera_poses",
+    "side_view",
     "cast_worlds",
     "perceive_worlds",
     "TABLE_AIM",
@@ -78,6 +79,12 @@ class CameraOptions:
     noise: tof.ToFNoise = tof.ToFNoise()
     calibration_deg: tuple[float, float] = (1.0, 2.0)
     """Range of the rotation between the true and the believed camera pose, degrees."""
+    position: tuple[float, float, float] = tuple(float(v) for v in CAMERA_POS)
+    """World position of the camera (default: the robot's head camera, ``CAMERA_POS``, about
+    1.3 m from Table I's region at about 50 degrees from the vertical; :func:`side_view` gives
+    GIGA's view of a workspace)."""
+    aim: tuple[float, float, float] = tuple(float(v) for v in TABLE_AIM)
+    """The point on the table the camera looks at (default :data:`TABLE_AIM`)."""
     view_correction: bool = True
     support: bool = True
     """Objects stand on the table: each Gaussian's vertical extent is from the fitted plane to
@@ -247,11 +254,31 @@ def world_geometry(model: mujoco.MjModel, worlds: Worlds) -> WorldGeometry:
     )
 
 
-def camera_poses(n: int, rng: np.random.Generator, calibration_deg=(1.0, 2.0)):
+def side_view(
+    centre, table_z: float = TABLE_Z, distance: float = 0.6, theta_deg: float = 60.0
+) -> dict[str, tuple[float, float, float]]:
+    """GIGA's single side view of a workspace centred at ``centre`` (x, y) on the table: the
+    camera ``distance`` from it (GIGA: r = 2 x 30 cm), ``theta_deg`` from the vertical (pi / 3),
+    on the robot's side (-y), looking at it. Returns ``position`` and ``aim`` for
+    :class:`CameraOptions`."""
+    th = np.radians(theta_deg)
+    aim = np.array([centre[0], centre[1], table_z], float)
+    pos = aim + distance * np.array([0.0, -np.sin(th), np.cos(th)])
+    return dict(position=tuple(float(v) for v in pos), aim=tuple(float(v) for v in aim))
+
+
+def camera_poses(
+    n: int,
+    rng: np.random.Generator,
+    calibration_deg=(1.0, 2.0),
+    position=CAMERA_POS,
+    aim=TABLE_AIM,
+):
     """``(T_true (n, 4, 4), T_nominal (4, 4))``: the believed pose points the camera from
-    ``CAMERA_POS`` at :data:`TABLE_AIM`; each true pose is it rotated about the camera centre by a
-    random axis and an angle drawn uniformly from ``calibration_deg``."""
-    T_nom = tof.look_at(CAMERA_POS, TABLE_AIM)
+    ``position`` (default ``CAMERA_POS``) at ``aim`` (default :data:`TABLE_AIM`); each true pose
+    is it rotated about the camera centre by a random axis and an angle drawn uniformly from
+    ``calibration_deg``."""
+    T_nom = tof.look_at(np.asarray(position, float), np.asarray(aim, float))
     T_true = np.repeat(T_nom[None], n, 0)
     for i in range(n):
         T_true[i, :3, :3] = random_rotation(rng, calibration_deg) @ T_nom[:3, :3]
@@ -399,7 +426,7 @@ def perceive_worlds(
     the fitted table plane, ``plane_normal . x + plane_offset = 0``; device arrays. More than :data:`PERCEIVE_CHUNK` worlds go in
     chunks, each world as in one call."""
     n = worlds.object_qpos.shape[0]
-    T_true, T_nom = camera_poses(n, rng, opts.calibration_deg)
+    T_true, T_nom = camera_poses(n, rng, opts.calibration_deg, opts.position, opts.aim)
     slots = worlds.scene.obstacle_mask.shape[-1]
     k_noise, k_ransac = jax.random.split(key)
     per_world = dict(

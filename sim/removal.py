@@ -43,7 +43,7 @@ import numpy as np
 
 import gaussgrasp as gg
 
-from .camera import perceive_worlds
+from .camera import perceive_worlds, side_view
 from .config import TrialConfig, check_seed, executor_for
 from .episode.params import as_arrays
 from .episode.replan import choose
@@ -115,8 +115,14 @@ class RemovalOptions:
     """Metres every placed object keeps from the arm and hand at home."""
     clusters: int = 8
     """The clusters considered per grasp (largest first, as ``perceive_frames`` orders them)."""
+    view: Literal["head", "side"] = "head"
+    """The camera: 'head' (the robot's head camera, the config's ``CameraOptions``) or 'side'
+    (GIGA's single side view: 60 cm from the workspace's centre at 60 degrees from the
+    vertical, on the robot's side; :func:`sim.camera.side_view`)."""
 
     def __post_init__(self):
+        if self.view not in ("head", "side"):
+            raise ValueError(f"view must be 'head' or 'side'; got {self.view!r}")
         if self.scene not in PROTOCOL_SCALE:
             raise ValueError(f"scene must be one of {sorted(PROTOCOL_SCALE)}; got {self.scene!r}")
         if not isinstance(self.objects_per_round, (int, np.integer)) or not (
@@ -656,6 +662,8 @@ def clutter_removal(
     grasps: list[dict] = []
     last_target = np.zeros(n, int)
     camera_opts = cfg.camera_options()
+    if opts.view == "side":
+        camera_opts = dataclasses.replace(camera_opts, **side_view(opts.centre))
     params = as_arrays(cfg.params)
     slots = 16
     C = int(opts.clusters)

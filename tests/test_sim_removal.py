@@ -149,6 +149,8 @@ def test_removal_options_and_inputs_are_checked():
         RemovalOptions(objects_per_round=0)
     with pytest.raises(ValueError, match="place_margin"):
         RemovalOptions(workspace=0.1, place_margin=0.08)
+    with pytest.raises(ValueError, match="view must be 'head' or 'side'"):
+        RemovalOptions(view="top")
     with pytest.raises(ValueError, match="rounds"):
         clutter_removal(0, seed=0)
     with pytest.raises(ValueError, match="seed"):
@@ -160,6 +162,32 @@ def test_removal_options_and_inputs_are_checked():
             "rock", "mesh", (0.05, 0.05, 0.05), 0.1, mesh=(np.eye(3), np.zeros((1, 3), int))
         )
         clutter_removal(1, seed=0, objects=[mesh])
+
+
+def test_gigas_side_view_looks_at_the_workspace_from_60_cm_at_60_degrees():
+    """``sim.camera.side_view``: GIGA's camera (r = 2 x 30 cm, theta = pi / 3) on the robot's
+    side; the camera pose built from it points its optical axis (+z) at the workspace's centre
+    and sees the whole 30 cm workspace within the SR4000's field of view."""
+    from sim import tof
+    from sim.camera import camera_poses, side_view
+    from sim.world import TABLE_Z
+
+    v = side_view((0.0, 0.07))
+    pos, aim = np.array(v["position"]), np.array(v["aim"])
+    np.testing.assert_allclose(aim, [0.0, 0.07, TABLE_Z])
+    assert np.linalg.norm(pos - aim) == pytest.approx(0.6)
+    assert math.degrees(math.acos((pos - aim)[2] / 0.6)) == pytest.approx(60.0)
+    assert pos[1] < aim[1]  # the robot's side
+    _, T = camera_poses(1, np.random.default_rng(0), (0.0, 0.0), pos, aim)
+    np.testing.assert_allclose(T[:3, 3], pos)
+    np.testing.assert_allclose(T[:3, :3] @ [0, 0, 1], (aim - pos) / 0.6, atol=1e-9)
+    # the workspace's corners, in the camera frame, inside the SR4000's field of view
+    half = RemovalOptions().workspace / 2
+    for dx in (-half, half):
+        for dy in (-half, half):
+            p = T[:3, :3].T @ (aim + [dx, dy, 0.0] - pos)
+            assert abs(math.degrees(math.atan2(p[0], p[2]))) < tof.SR4000.hfov_deg / 2
+            assert abs(math.degrees(math.atan2(p[1], p[2]))) < tof.SR4000.vfov_deg / 2
 
 
 def test_a_small_removal_run_keeps_its_books():
