@@ -48,6 +48,7 @@ from .config import TrialConfig, check_seed, executor_for
 from .episode.params import as_arrays
 from .episode.replan import choose
 from .grippers import Gripper
+from .models import PINCH_HAND
 from .objects import ObjectSpec, resolve_objects
 from .parts import Part
 from .results import failure_reasons_of
@@ -291,7 +292,7 @@ class _Dropper:
     """MuJoCo C's physics of a pile forming: the grasping world (arm up out of the way) with
     the pile's box around the workspace; the objects in the object body and the neighbours'."""
 
-    def __init__(self, model: mujoco.MjModel, opts: RemovalOptions, hand: Gripper):
+    def __init__(self, model: mujoco.MjModel, opts: RemovalOptions, hand: Gripper = PINCH_HAND):
         from .models import arm_hand_model
 
         self.opts = opts

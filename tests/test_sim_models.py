@@ -1,3 +1,5 @@
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import mujoco
@@ -30,7 +32,10 @@ def test_parallel_jaw_sites_are_the_planners_parallel_jaw_points():
         hand = hand_model_from_sites(model, jaw)
         ref = gg.HandModel.parallel_jaw(jaw.opening, jaw.finger_depth, jaw.pad_width)
         np.testing.assert_allclose(np.asarray(hand.points), np.asarray(ref.points), atol=1e-6)
-        assert float(hand.charge_scale) == pytest.approx(float(ref.charge_scale))
+        # the closed loop's charge (ParallelJawDims.charge_scale, 8), or the preset's with None
+        assert float(hand.charge_scale) == pytest.approx(8.0)
+        preset = dataclasses.replace(jaw, charge_scale=None).hand_model()
+        assert float(preset.charge_scale) == pytest.approx(float(ref.charge_scale))
         assert model.nu == 9 and model.nsensordata == 6  # 7 arm + 2 jaw servos, 2 x 3 forces
         # the jaws' inner faces are the opening apart (MuJoCo C's distance between them)
         left, right = model.geom("jaw_left_pad0").id, model.geom("jaw_right_pad0").id
