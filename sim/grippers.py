@@ -30,8 +30,6 @@ __all__ = [
     "HandDims",
     "ParallelJawDims",
     "Gripper",
-    "GRIPPERS",
-    "gripper_named",
     "FINGER_KP",
     "FINGER_KV",
     "FINGER_JOINTS",
@@ -111,6 +109,9 @@ class HandDims:
     closed: ClassVar[tuple[float, ...]] = (1.6, 1.0, 1.6, 1.0, 1.6, 1.0)
     """The finger joints' fully closed positions, radians."""
     kp: ClassVar[float] = FINGER_KP
+    force_sites: ClassVar[tuple[str, ...]] = ()
+    """Sites of 3-axis force sensors whose readings are corrected for weight (none: the hand
+    senses joint torques)."""
     noise_scale: ClassVar[float] = 1.0
     """``SensingParams.torque_noise`` (N m) times this is each channel's noise (N m)."""
 
@@ -146,7 +147,7 @@ class HandDims:
     def actuators_xml(self) -> tuple[str, str]:
         """``(actuators, sensors)``: the finger joints' position servos and torque sensors."""
         act = "\n".join(
-            f'<position name="{j}" joint="{j}" kp="{FINGER_KP:g}" kv="{FINGER_KV:g}" ctrlrange="-0.3 1.6"/>'
+            f'<position name="{j}" joint="{j}" kp="{self.kp:g}" kv="{FINGER_KV:g}" ctrlrange="-0.3 1.6"/>'
             for j in self.joints
         )
         sensors = "\n".join(
@@ -220,6 +221,8 @@ class ParallelJawDims:
         "jaw_right_tip_site_b",
     )
     tip_sites: ClassVar[tuple[str, ...]] = ("jaw_left_tip_site", "jaw_right_tip_site")
+    force_sites: ClassVar[tuple[str, ...]] = ("jaw_left_ft", "jaw_right_ft")
+    """Each jaw's force sensor site, at its root (``sensor_channels`` takes off its weight)."""
     kp: ClassVar[float] = 300.0
     """N/m: the jaws' position servos (kv 8 N s/m)."""
 
@@ -259,14 +262,6 @@ class ParallelJawDims:
         if self.charge_scale is None:
             return hand
         return dataclasses.replace(hand, charge_scale=jnp.asarray(self.charge_scale, jnp.float32))
-
-    @property
-    def finger_length(self) -> float:
-        return self.finger_depth
-
-    @property
-    def palm_width(self) -> float:
-        return self.opening
 
     @property
     def tip_radius(self) -> float:
@@ -328,7 +323,10 @@ class ParallelJawDims:
             f'<position name="{j}" joint="{j}" kp="{self.kp:g}" kv="8" ctrlrange="0 {top:g}"/>'
             for j in self.joints
         )
-        sensors = "\n".join(f'<force name="{j}_force" site="{j}_ft"/>' for j in self.joints)
+        sensors = "\n".join(
+            f'<force name="{j}_force" site="{s}"/>'
+            for j, s in zip(self.joints, self.force_sites, strict=True)
+        )
         return act, sensors
 
     @property
@@ -352,13 +350,3 @@ class ParallelJawDims:
 
 Gripper = HandDims | ParallelJawDims
 """Either gripper's record."""
-
-GRIPPERS = {"pinch3": HandDims, "parallel": ParallelJawDims}
-"""The grippers by name, each with its default dimensions."""
-
-
-def gripper_named(name: str) -> Gripper:
-    """The default record of the gripper ``name`` ('pinch3' or 'parallel')."""
-    if name not in GRIPPERS:
-        raise ValueError(f"gripper must be one of {sorted(GRIPPERS)}; got {name!r}")
-    return GRIPPERS[name]()

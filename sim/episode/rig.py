@@ -89,7 +89,6 @@ class Rig:
             )
         hand = np.array([contype[g] == 2 for g in range(model.ngeom)])
         fingers = np.array([[n.startswith(f + "_") for n in names] for f in gripper.fingers])
-        jaws = [] if gripper.kind == "pinch3" else [f"{j}_ft" for j in gripper.joints]
         phalanx = fingers.any(axis=0)
         return Rig(
             config=config,
@@ -100,10 +99,11 @@ class Rig:
             dt=float(model.opt.timestep),
             site_ids=np.array([model.site(n).id for n in gripper.site_order]),
             tip_site_ids=np.array([model.site(n).id for n in gripper.tip_sites]),
-            jaw_site_ids=np.array([model.site(n).id for n in jaws], dtype=int),
+            jaw_site_ids=np.array([model.site(n).id for n in gripper.force_sites], dtype=int),
             jaw_weight=float(
-                model.body_subtreemass[model.body(gripper.joints[0]).id] * -model.opt.gravity[2]
-                if jaws
+                model.body_subtreemass[model.site(gripper.force_sites[0]).bodyid[0]]
+                * -model.opt.gravity[2]
+                if gripper.force_sites
                 else 0.0
             ),
             phalanx_radius=float(gripper.tip_radius),
