@@ -172,7 +172,7 @@ def level(mean, cov, n_w, off_w, t, Rl=None):
     it followed by a turn about the vertical."""
     Rl = level_rotation(n_w) if Rl is None else Rl
     mean = t + jnp.einsum("wij,wkj->wki", Rl, mean - t)
-    cov = jnp.einsum("wij,wkjl,wml->wkim", Rl, cov, Rl)
+    cov = jnp.einsum("wij,wkjl,wml->wkim", Rl, cov, Rl, precision="highest")
     p0 = -off_w[:, None] * n_w  # the plane's point nearest the origin (n_w unit)
     p0 = t + jnp.einsum("wij,wj->wi", Rl, p0 - t)
     n_new = jnp.einsum("wij,wj->wi", Rl, n_w)

@@ -560,7 +560,7 @@ def _perceive(
     )
     R, t = T_nom[:3, :3], T_nom[:3, 3]
     mean = mean_c @ R.T + t
-    cov = jnp.einsum("ij,...jk,lk->...il", R, cov_c, R)
+    cov = jnp.einsum("ij,...jk,lk->...il", R, cov_c, R, precision="highest")
     n_w = per.plane_normal @ R.T  # plane n.x + offset = 0 in the camera frame
     off_w = per.plane_offset - jnp.sum(n_w * t, -1)
     no_yaw = jnp.zeros(mean.shape[:1], bool)
@@ -585,6 +585,8 @@ def _perceive(
         lambda: sv.correct_front_view(mean, cov, t, n_w[:, None, :]),
         lambda: (mean, cov),
     )
+    # symmetric to float32's rounding: a GPU's matrix products round the two halves apart
+    cov = 0.5 * (cov + jnp.swapaxes(cov, -1, -2))
     d_h = jnp.linalg.norm(mean[..., :2] - target_true[:, None, :2], axis=-1)
     d_h = jnp.where(per.object_mask, d_h, jnp.inf)
     ti = jnp.argmin(d_h, -1)

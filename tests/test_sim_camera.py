@@ -8,6 +8,7 @@ import jax
 import numpy as np
 import pytest
 
+import gaussgrasp as gg
 from gaussgrasp import single_view as sv
 from gaussgrasp.perception import correct_front_view as correct_np
 from sim import camera, tof
@@ -72,6 +73,11 @@ def test_perceive_worlds_finds_the_targets(setup):
     present = np.asarray(worlds.true_scene.obstacle_mask).sum(-1)
     visible = present - np.asarray(worlds.hidden).sum(-1)
     assert np.all(n_obs <= present) and np.all(n_obs >= visible)
+    # every cluster's covariance is symmetric to the bit, so that a host-side Scene.create (the
+    # clutter-removal loop's) takes it: a GPU's matrix products once rounded the halves apart
+    cov = np.asarray(extra["cluster_cov"])
+    np.testing.assert_array_equal(cov, np.swapaxes(cov, -1, -2))
+    gg.Gaussian.create(np.asarray(extra["cluster_mean"]).reshape(-1, 3), cov.reshape(-1, 3, 3))
     # with no calibration error and no noise what is left of the plain Gaussians (support off)
     # is the single view's bias: the visible front and top faces put the mean 1-3 cm toward the
     # camera and above the solid's centre
