@@ -227,6 +227,10 @@ class Worlds:
     mesh_convex: tuple | None = None
     """A mesh object's MJX collision data (``sim.meshes.convex_arrays``, each with a world axis),
     which replaces the model's in each world; None for a model of part slots."""
+    given_grasp: tuple | None = None
+    """``(position (world, 3), rotation (world, 3, 3))``: a grasp per world chosen by another
+    planner (the palm centre and ``R_world_hand``, :class:`gaussgrasp.Grasp`'s conventions),
+    executed by the first attempt instead of the planner's; None: the planner plans."""
 
 
 def _unit(v):

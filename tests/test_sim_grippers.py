@@ -76,3 +76,28 @@ def test_the_jaw_that_meets_a_planted_neighbour_feels_it(jaw):
         peak = float(np.asarray(blind.neighbour_peak_force)[0, 0])
         moved = disturbance(q, np.asarray(blind.neighbour_qpos), np.ones((1, 1), bool))
         assert peak > 1.0 and bool(moved["moved"][0, 0]), (peak, moved["displacement"])
+
+
+def test_a_grasp_given_by_another_planner_is_the_one_executed(jaw):
+    """``Worlds.given_grasp`` (another planner's grasp, e.g. VGN's): the first attempt executes
+    it, not the planner's. The can's planned grasp moved 1 cm back along its approach (the
+    palm farther out, the 5 cm jaws still round the can) is executed as given and lifts the can;
+    the same grasp 3 m away is unreachable, and nothing is lifted."""
+    ex, w = jaw
+    key = jax.random.key(0)
+    one = jax.tree.map(lambda x: x[:1], w)
+    planned = jax.device_get(ex(one, PAPER_RULE.replace(retry=False), key))
+    pos, R = np.asarray(planned.grasp_position)[0, 0], np.asarray(planned.grasp_rotation)[0, 0]
+    back = pos - 0.01 * R[:, 2]
+    two = jax.tree.map(lambda x: jnp.concatenate([x[:1], x[:1]]), w)
+    given = (
+        jnp.asarray(np.stack([back, back + np.array([3.0, 0.0, 0.0])]), jnp.float32),
+        jnp.asarray(np.stack([R, R]), jnp.float32),
+    )
+    out = jax.device_get(
+        ex(dataclasses.replace(two, given_grasp=given), PAPER_RULE.replace(retry=False), key)
+    )
+    np.testing.assert_allclose(np.asarray(out.grasp_position)[0, 0], back, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(out.grasp_rotation)[0, 0], R, atol=1e-6)
+    assert bool(out.success[0]) and int(out.attempts[0]) == 1, (out.success, out.attempts)
+    assert bool(out.unreachable[1]) and not bool(out.success[1])

@@ -20,7 +20,15 @@ from .rig import Rig
 from .state import EpisodeState, Phase, Stage
 from .transit import repellers
 
-__all__ = ["reach_seeds", "choose", "with_felt_contact", "replan", "attempts_over", "begin_hold"]
+__all__ = [
+    "reach_seeds",
+    "reach_pose",
+    "choose",
+    "with_felt_contact",
+    "replan",
+    "attempts_over",
+    "begin_hold",
+]
 
 
 def reach_seeds(p: EpisodeParams, rig: Rig, scene: gg.Scene, q) -> tuple[gg.Grasp, dict]:
@@ -34,6 +42,16 @@ def reach_seeds(p: EpisodeParams, rig: Rig, scene: gg.Scene, q) -> tuple[gg.Gras
     ``benchmarks/diagnose.py`` prints them for a failed re-plan."""
     a = p.approach
     seeds = plan_seeds(scene, rig.hand, p.search, rig.grid)
+    info = jax.vmap(lambda pos, R: reach_pose(p, rig, pos, R, q))(seeds.position, seeds.rotation)
+    info["ok"] = info["ok"] & jnp.isfinite(seeds.cost)
+    info["clear"] = way_in_clear(seeds, scene, a.clearance)
+    return seeds, info
+
+
+def reach_pose(p: EpisodeParams, rig: Rig, pos, R, q) -> dict:
+    """How well IK reaches the grasp pose ``(pos, R)`` and its pre-grasp pose from the joints
+    ``q`` and from the start configurations (:func:`reach_seeds`' ``info`` for one pose)."""
+    a = p.approach
     starts = jnp.concatenate([q[None], jnp.asarray(rig.q_starts)])
 
     def solve(pos, R):
@@ -59,10 +77,7 @@ def reach_seeds(p: EpisodeParams, rig: Rig, scene: gg.Scene, q) -> tuple[gg.Gras
             pre_rot_err=jnp.min(er2),
         )
 
-    info = jax.vmap(reach)(seeds.position, seeds.rotation)
-    info["ok"] = info["ok"] & jnp.isfinite(seeds.cost)
-    info["clear"] = way_in_clear(seeds, scene, a.clearance)
-    return seeds, info
+    return reach(pos, R)
 
 
 def choose(p: EpisodeParams, rig: Rig, scene: gg.Scene, q):
@@ -155,7 +170,20 @@ def replan(s: EpisodeState, p: EpisodeParams, rig: Rig, k, vectorized: bool) -> 
 
     def chosen():
         g, ok, q_goal, q_pre = choose(p, rig, added, q)
-        return g.position, g.rotation, ok, q_goal, q_pre
+        if s.given is None:
+            return g.position, g.rotation, ok, q_goal, q_pre
+        # another planner's grasp for the first attempt; a felt contact's re-plan is ours
+        g_pos, g_rot = s.given
+        r = reach_pose(p, rig, g_pos, g_rot, q)
+        ok_g = r["ok"] & jnp.all(jnp.isfinite(g_pos)) & jnp.all(jnp.isfinite(g_rot))
+        pick_g = lambda a, b: jnp.where(first, a, b)  # noqa: E731
+        return (
+            pick_g(g_pos, g.position),
+            pick_g(g_rot, g.rotation),
+            pick_g(ok_g, ok),
+            pick_g(r["q_goal"], q_goal),
+            pick_g(r["q_pre"], q_pre),
+        )
 
     if vectorized:
         g_pos, g_rot, ok, q_goal, q_pre = chosen()

@@ -103,6 +103,7 @@ def initial_state(
         cmd=Command.zeros(),
         felt=Felt.zeros(rig.num_fingers),
         pause=None,
+        given=w.given_grasp,
     )
     if cfg.record:
         s = dataclasses.replace(s, pause=paused_traces(s, rig))

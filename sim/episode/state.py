@@ -248,6 +248,10 @@ class EpisodeState:
     felt: Felt
     pause: tuple | None
     """With ``record``: what the traces show of the attempts' time after their end."""
+    given: tuple | None = None
+    """``(position (3,), rotation (3, 3))``: a grasp chosen outside (another planner's, e.g.
+    VGN's: ``Worlds.given_grasp``) that the first attempt executes instead of planning; None:
+    the planner plans."""
 
 
 def keep(done: Array, old, new):
