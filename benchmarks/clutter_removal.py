@@ -9,6 +9,13 @@ The published rows are an anchor, not a like-for-like result: their objects are 
 (not fetchable here), their gripper a free-floating Panda hand, their simulator PyBullet; ours
 are the paper's objects (scaled as theirs), its 3-finger hand on the arm, MJX
 (``sim.removal``'s docstring lists every difference).
+
+VGN beside it, on the same seeded scenes, the same jaw and the same MJX execution (its released
+weights, BSD-3-Clause, ETH Zurich ASL, from a path you give; reading the .pth needs the ``peer``
+extra):
+
+    python benchmarks/clutter_removal.py --planner vgn --gripper parallel \
+        --vgn.weights vgn_conv.pth --vgn.views side --rounds 10 --seeds 0 1 2 3 4
 """
 
 from __future__ import annotations
@@ -28,9 +35,11 @@ import tyro  # noqa: E402
 
 from sim.camera import CameraOptions  # noqa: E402
 from sim.grippers import ParallelJawDims  # noqa: E402
+from sim.peers.planner import VGNOptions  # noqa: E402
 
 DEFAULT_CAMERA = CameraOptions()
 DEFAULT_JAW = ParallelJawDims()
+DEFAULT_VGN = VGNOptions()
 
 ANCHORS = {
     "GPD": {"packed": (35.4, 30.7), "pile": (17.7, 9.2)},
@@ -120,6 +129,8 @@ def main(
     impl: Literal["jax", "warp"] = "jax",
     camera: CameraOptions = DEFAULT_CAMERA,
     jaw: ParallelJawDims = DEFAULT_JAW,
+    planner: Literal["gaussgrasp", "vgn"] = "gaussgrasp",
+    vgn: VGNOptions = DEFAULT_VGN,
 ) -> None:
     """Run clutter removal over seeds; print the table beside the anchors; write JSON, markdown
     and a plot (PNG) beside the JSON.
@@ -144,9 +155,24 @@ def main(
         impl: MJX's backend.
         camera: the simulated capture and the perception (``--camera.min-points 20``).
         jaw: the parallel jaw's dimensions with ``--gripper parallel`` (``--jaw.opening 0.1``).
+        planner: who chooses the grasps: 'gaussgrasp' (its camera, perception and planner) or
+            'vgn' (VGN's released network on its own views, ``--vgn.weights vgn_conv.pth``;
+            needs ``--gripper parallel``), executed the same way.
+        vgn: VGN's weights, views ('side': GIGA's single side view, 'six': VGN's six) and
+            thresholds (``sim.peers.planner.VGNOptions``).
     """
     if not seeds:
         raise SystemExit("--seeds needs at least one seed")
+    if planner == "vgn":
+        if gripper != "parallel":
+            raise SystemExit("--planner vgn plans for a parallel jaw: add --gripper parallel")
+        if not vgn.weights:
+            raise SystemExit(
+                "--planner vgn needs --vgn.weights PATH: VGN's vgn_conv.pth (ethz-asl/vgn "
+                "commit b47ab53, assets/models/), or its .npz (python -m sim.peers.vgn)"
+            )
+        if not Path(vgn.weights).is_file():
+            raise SystemExit(f"--vgn.weights {vgn.weights}: no such file")
     import jax
     import mujoco
 
@@ -180,17 +206,32 @@ def main(
     )
     runs = []
     for seed in seeds:
-        res = clutter_removal(rounds, seed=seed, objects=pool, options=opts, config=config)
+        res = clutter_removal(
+            rounds,
+            seed=seed,
+            objects=pool,
+            options=opts,
+            config=config,
+            peer=vgn if planner == "vgn" else None,
+        )
         t = res.totals()
         print(
             f"seed {seed}: GSR {100 * t['gsr']:.1f}% ({t['successes']}/{t['grasps']}), "
             f"DR {100 * t['dr']:.1f}% of {t['objects']} objects, {res.wall_time_s:.0f} s; "
-            f"round ends {t['round_ends']}; failures {t['failure_reasons']}",
+            f"round ends {t['round_ends']}; failures {t['failure_reasons']}"
+            + (
+                f"; planning {1e3 * res.timings['planning_per_scene_mean']:.0f} ms a scene"
+                if "planning_per_scene_mean" in res.timings
+                else ""
+            ),
             flush=True,
         )
         runs.append(res.to_dict())
     ours = summarize([r["total"] for r in runs])
-    label = f"gaussgrasp ({gripper}, {','.join(objects)})"
+    if planner == "vgn":
+        label = f"VGN, released weights, measured here ({vgn.views} views; {','.join(objects)})"
+    else:
+        label = f"gaussgrasp ({gripper}, {','.join(objects)})"
     lines = table(scene, ours, label)
     print("\n".join(lines))
     doc = dict(
@@ -198,6 +239,8 @@ def main(
         scene=scene,
         gripper=gripper,
         view=view,
+        planner=planner,
+        vgn=dataclasses.asdict(vgn) if planner == "vgn" else None,
         jaw=dataclasses.asdict(jaw) if gripper == "parallel" else None,
         objects=list(objects),
         camera=dataclasses.asdict(camera),
@@ -210,7 +253,9 @@ def main(
         f"# Clutter removal ({scene}) on {doc['hardware']}",
         "",
         f"{len(seeds)} seed(s) x {rounds} rounds of up to {objects_per_round} objects from "
-        f"{', '.join(objects)}, gripper '{gripper}', camera '{view}', scale "
+        f"{', '.join(objects)}, planner '{planner}'"
+        + (f" (VGN's '{vgn.views}' views, its released weights)" if planner == "vgn" else "")
+        + f", gripper '{gripper}', camera '{view}', scale "
         f"{opts.scale_range()}, pick '{pick}', impl '{impl}', "
         f"min_points {camera.min_points}; "
         f"{doc['date']}, jax {jax.__version__}, mujoco {mujoco.__version__}; wall time "

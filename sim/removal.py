@@ -618,6 +618,7 @@ def clutter_removal(
     options: RemovalOptions | None = None,
     config: TrialConfig | None = None,
     progress: bool = False,
+    peer=None,
 ) -> RemovalResults:
     """Run ``rounds`` rounds of clutter removal (see the module docstring), all at once: each
     step captures, perceives, chooses and executes one grasp in every round still going (one
@@ -625,7 +626,10 @@ def clutter_removal(
 
     ``objects``: the set the rounds draw from ('table1', names, :class:`sim.ObjectSpec` s of
     parts). ``config``: the episode's shape and numbers, the camera, ``vectorize`` and ``impl``
-    (its world options are the protocol's own). Returns :class:`RemovalResults`."""
+    (its world options are the protocol's own). ``peer``: a :class:`sim.peers.planner.VGNOptions`
+    to let VGN choose every grasp (its own views and TSDF; the grasp executed blind through the
+    same arm, gripper and MJX program, :attr:`Worlds.given_grasp`) instead of gaussgrasp's
+    perception and planner. Returns :class:`RemovalResults`."""
     check_seed(seed)
     if not isinstance(rounds, (int, np.integer)) or rounds < 1:
         raise ValueError(f"rounds must be a positive integer; got {rounds!r}")
@@ -666,6 +670,12 @@ def clutter_removal(
     if opts.view == "side":
         camera_opts = dataclasses.replace(camera_opts, **side_view(opts.centre))
     params = as_arrays(cfg.params)
+    planner = None
+    if peer is not None:
+        from .peers.planner import VGNPlanner
+
+        planner = VGNPlanner(peer, opts.centre, opts.workspace)
+        timings["planning_per_scene"] = []
     slots = 16
     C = int(opts.clusters)
     max_steps = 3 * opts.objects_per_round + 2
@@ -683,34 +693,22 @@ def clutter_removal(
         worlds = layout_worlds(ex.model, _filled(layouts), last_target)
         timings["layout"] += time.perf_counter() - t_part
         key, k_cam, k_ex = jax.random.split(key, 3)
-        t_part = time.perf_counter()
-        _, _, extra = perceive_worlds(ex.model, worlds, k_cam, rng, camera_opts)
-        timings["perception"] += time.perf_counter() - t_part
-        t_part = time.perf_counter()
-        idx = np.flatnonzero(active)
-        scenes, real, centres = _cluster_scenes(extra, idx, C, slots)
-        cost, ok = jax.device_get(_chooser(ex)(params, scenes))
-        cost = np.asarray(cost).reshape(len(idx), C)
-        ok = np.asarray(ok).reshape(len(idx), C) & real
-        timings["choice"] += time.perf_counter() - t_part
-        if progress:
-            print(
-                "  clusters found / reachable per round: "
-                + " ".join(f"{int(real[i].sum())}/{int(ok[i].sum())}" for i in range(len(idx))),
-                flush=True,
-            )
-        chosen = _choose_targets(opts, layouts, idx, ok, cost, centres, end)
-        for r, (_, obj, _, _) in chosen.items():
-            last_target[r] = obj
+        if planner is not None:
+            t_part = time.perf_counter()
+            chosen, worlds = _peer_step(planner, ex, layouts, active, last_target, end, timings)
+            timings["choice"] += time.perf_counter() - t_part
+            params_run = cfg.params.replace(retry=False)  # VGN's grasp, executed blind
+        else:
+            chosen, worlds = _gaussgrasp_step(
+                ex, worlds, layouts, active, last_target, end, opts, camera_opts, params, C,
+                slots, k_cam, rng, timings, progress,
+            )  # fmt: skip
+            params_run = cfg.params
         if not chosen:
             continue
         run = np.array(sorted(chosen))
-        worlds = layout_worlds(ex.model, _filled(layouts), last_target)
-        take = np.array([chosen.get(r, (0,))[0] for r in range(n)])
-        picked = jax.tree.map(lambda x, take=take: x[take], scenes)
-        worlds = dataclasses.replace(worlds, scene=picked)
         t_part = time.perf_counter()
-        out = jax.device_get(ex(worlds, cfg.params, k_ex, only=run))
+        out = jax.device_get(ex(worlds, params_run, k_ex, only=run))
         timings["execution"] += time.perf_counter() - t_part
         # tilted from where it stood (a pile's objects start tilted)
         start = np.array([layouts[r][chosen[r][1]].qpos for r in run])
@@ -724,30 +722,11 @@ def clutter_removal(
             out.object_qpos,
             start_qpos=start,
         )
-        for j, r in enumerate(run):
-            _, obj, miss, c_cost = chosen[r]
-            success = bool(out.success[j])
-            layout = layouts[r]
-            _settle(layout, obj, success, out.object_qpos[j], out.neighbour_qpos[j], opts)
-            grasps.append(
-                dict(
-                    round=int(r),
-                    step=step,
-                    object=int(obj),
-                    name=layout[obj].spec.name,
-                    success=success,
-                    reason=reasons[j],
-                    cost=c_cost,
-                    miss=miss,
-                    attempts=int(out.attempts[j]),
-                )
-            )
-            fails[r] = 0 if success else fails[r] + 1
-            if not any(p.status == "on" for p in layout):
-                end[r] = "cleared"
-            elif fails[r] >= opts.max_failures:
-                end[r] = "failures"
+        _book(grasps, chosen, run, out, reasons, layouts, opts, fails, end, step)
     end = [e or "steps" for e in end]
+    if planner is not None:
+        per = timings.pop("planning_per_scene")
+        timings["planning_per_scene_mean"] = float(np.mean(per)) if per else 0.0
     return RemovalResults(
         objects=[[p.spec.name for p in lay] for lay in layouts],
         status=[[p.status for p in lay] for lay in layouts],
@@ -759,3 +738,131 @@ def clutter_removal(
         options=dict(removal=dataclasses.asdict(opts), episode=dataclasses.asdict(cfg.episode)),
         timings=timings,
     )
+
+
+def _gaussgrasp_step(
+    ex,
+    worlds,
+    layouts,
+    active,
+    last_target,
+    end,
+    opts,
+    camera_opts,
+    params,
+    C,
+    slots,
+    k_cam,
+    rng,
+    timings,
+    progress,
+):
+    """gaussgrasp's choice for every active round: the camera, the clusters, the planner's
+    cheapest reachable grasp of each (:func:`_choose_targets`). Returns ``(chosen, worlds)``,
+    the worlds with the chosen clusters' scenes."""
+    n = len(layouts)
+    t_part = time.perf_counter()
+    _, _, extra = perceive_worlds(ex.model, worlds, k_cam, rng, camera_opts)
+    timings["perception"] += time.perf_counter() - t_part
+    t_part = time.perf_counter()
+    idx = np.flatnonzero(active)
+    scenes, real, centres = _cluster_scenes(extra, idx, C, slots)
+    cost, ok = jax.device_get(_chooser(ex)(params, scenes))
+    cost = np.asarray(cost).reshape(len(idx), C)
+    ok = np.asarray(ok).reshape(len(idx), C) & real
+    timings["choice"] += time.perf_counter() - t_part
+    if progress:
+        print(
+            "  clusters found / reachable per round: "
+            + " ".join(f"{int(real[i].sum())}/{int(ok[i].sum())}" for i in range(len(idx))),
+            flush=True,
+        )
+    chosen = _choose_targets(opts, layouts, idx, ok, cost, centres, end)
+    for r, (_, obj, _, _) in chosen.items():
+        last_target[r] = obj
+    if not chosen:
+        return chosen, worlds
+    worlds = layout_worlds(ex.model, _filled(layouts), last_target)
+    take = np.array([chosen.get(r, (0,))[0] for r in range(n)])
+    picked = jax.tree.map(lambda x, take=take: x[take], scenes)
+    return chosen, dataclasses.replace(worlds, scene=picked)
+
+
+def _peer_step(planner, ex, layouts, active, last_target, end, timings):
+    """VGN's choice for every active round (:class:`sim.peers.planner.VGNPlanner`): its best
+    grasp, the object on the table nearest the middle of its jaws the target. A round where it
+    detects nothing ends ('no grasp'). Returns ``(chosen, worlds)`` (``chosen`` as
+    :func:`_choose_targets`' with the negated quality as the cost),
+    the worlds carrying the grasps (``given_grasp``) and, as the planner's scene, a small
+    Gaussian at the jaws' middle with no obstacles (VGN knows no objects)."""
+    n = len(layouts)
+    worlds = layout_worlds(ex.model, _filled(layouts), last_target)
+    idx = np.flatnonzero(active)
+    found, per_scene = planner.plan(ex.model, worlds, idx)
+    timings["planning_per_scene"].append(per_scene)
+    depth = float(ex.rig.hand.points[7][2]) if len(ex.rig.hand.points) > 7 else 0.05
+    pos = np.tile(np.array([0.0, 0.07, TABLE_Z + 0.1]), (n, 1))
+    rot = np.tile(np.eye(3), (n, 1, 1))
+    mid = pos.copy()
+    chosen = {}
+    for i, r in enumerate(idx):
+        g = found[i]
+        if g is None:
+            end[r] = "no grasp"
+            continue
+        pos[r], rot[r] = g["position"], g["rotation"]
+        mid[r] = g["position"] + 0.5 * depth * g["rotation"][:, 2]
+        best, dist = -1, math.inf
+        for j, p in enumerate(layouts[r]):
+            if p.status == "on":
+                d = float(np.linalg.norm(p.qpos[:3] - mid[r]))
+                if d < dist:
+                    best, dist = j, d
+        chosen[r] = (i, best, dist, -g["quality"])
+        last_target[r] = best
+    if not chosen:
+        return chosen, worlds
+    worlds = layout_worlds(ex.model, _filled(layouts), last_target)
+    scenes = [
+        gg.Scene.create(
+            mid[r],
+            (0.02**2) * np.eye(3),
+            np.zeros((0, 3)),
+            np.zeros((0, 3, 3)),
+            TABLE_Z,
+            max_obstacles=int(worlds.scene.obstacle_mask.shape[-1]),
+        )
+        for r in range(n)
+    ]
+    f32 = lambda a: jnp.asarray(a, jnp.float32)  # noqa: E731
+    worlds = dataclasses.replace(
+        worlds, scene=gg.Scene.stack(scenes), given_grasp=(f32(pos), f32(rot))
+    )
+    return chosen, worlds
+
+
+def _book(grasps, chosen, run, out, reasons, layouts, opts, fails, end, step):
+    """Each executed grasp's record, the round's objects settled, its end decided."""
+    for j, r in enumerate(run):
+        _, obj, miss, c_cost = chosen[r]
+        success = bool(out.success[j])
+        layout = layouts[r]
+        _settle(layout, obj, success, out.object_qpos[j], out.neighbour_qpos[j], opts)
+        grasps.append(
+            dict(
+                round=int(r),
+                step=step,
+                object=int(obj),
+                name=layout[obj].spec.name,
+                success=success,
+                reason=reasons[j],
+                cost=c_cost,
+                miss=miss,
+                attempts=int(out.attempts[j]),
+            )
+        )
+        fails[r] = 0 if success else fails[r] + 1
+        if not any(p.status == "on" for p in layout):
+            end[r] = "cleared"
+        elif fails[r] >= opts.max_failures:
+            end[r] = "failures"

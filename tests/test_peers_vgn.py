@@ -222,3 +222,88 @@ def test_weights_refusals(tmp_path):
         T.fuse(np.zeros((0, 4, 4)), K, np.eye(4))
     with pytest.raises(ValueError, match="focal"):
         T.fuse(np.zeros((4, 4)), np.zeros((3, 3)), np.eye(4))
+
+
+def test_vgn_frame_becomes_the_hands_and_back():
+    """``vgn_to_hand`` turns VGN's frame (y closing) into the hand's (x closing), and
+    :meth:`gaussgrasp.Grasp.pose` with ``closing='y'`` (the library's documented VGN/GIGA
+    convention) turns it back."""
+    import jax.numpy as jnp
+    from scipy.spatial.transform import Rotation
+
+    import gaussgrasp as gg
+    from sim.peers.planner import vgn_to_hand
+
+    R_vgn = Rotation.from_euler("zyx", [0.7, -0.4, 0.2]).as_matrix()
+    R_hand = vgn_to_hand(R_vgn)
+    np.testing.assert_allclose(R_hand @ R_hand.T, np.eye(3), atol=1e-12)
+    assert np.linalg.det(R_hand) == pytest.approx(1.0)
+    z = jnp.zeros(())
+    g = gg.Grasp(
+        alpha=z,
+        beta=z,
+        delta=z,
+        cost=z,
+        collision_cost=z,
+        position=jnp.zeros(3),
+        rotation=jnp.asarray(R_hand, jnp.float32),
+        finger_points=jnp.zeros((10, 3)),
+        feasible=jnp.bool_(True),
+    )
+    np.testing.assert_allclose(np.asarray(g.pose("y"))[:3, :3], R_vgn, atol=1e-6)
+
+
+def test_vgn_planner_sees_the_table_where_vgn_puts_it(tmp_path):
+    """The planner's side view of a packed round fused into the TSDF: the table's surface (the
+    0.5 crossing) lies 5 cm above the grid's floor, as in VGN's
+    frame (the median column within 1.5 mm); every grasp it returns (random weights here: the plumbing, not VGN's skill) lies
+    inside the workspace with a proper rotation."""
+    from sim.config import executor_for
+    from sim.episode import EpisodeConfig
+    from sim.objects import resolve_objects
+    from sim.peers.planner import VGNOptions, VGNPlanner
+    from sim.removal import RemovalOptions, _Placer, layout_worlds, packed_layout
+
+    np.savez(tmp_path / "w.npz", **_random_weights(3))
+    pool = resolve_objects(["Can of Peas", "Soup Box (Heisse Tasse)"])
+    ex = executor_for(pool, EpisodeConfig(gripper="parallel"), "auto", 0, 2)
+    opts = RemovalOptions(objects_per_round=2)
+    lay = packed_layout(np.random.default_rng(0), pool, opts, _Placer(ex.model, 0.01))
+    w = layout_worlds(ex.model, [lay], [0])
+    pl = VGNPlanner(VGNOptions(weights=str(tmp_path / "w.npz"), resolution=0.25), opts.centre)
+    depth = pl.depth(ex.model, w)
+    assert (
+        depth.shape == (1, 1, 120, 160) and (depth > 0).mean() > 0.7
+    )  # the far rows: past the table
+    grid = T.fuse(depth[0], pl.K, np.linalg.inv(pl.T_world_cam), origin=pl.origin)
+    occupied = (grid > 0.4) & (grid < 0.6)
+    # columns away from the objects (the workspace's corner cells, seen by the camera)
+    cols = [
+        (i, j) for i in range(8, 32, 4) for j in range(4, 36, 4) if not occupied[i, j, 8:].any()
+    ]
+    assert len(cols) > 10
+    heights = []
+    for i, j in cols:  # where the column crosses 0.5, linearly between voxel centres
+        col = grid[i, j, 4:10]
+        cross = (col[:-1] < 0.5) & (col[1:] >= 0.5) & (col[:-1] > 0)
+        if not cross.any():  # in an object's shadow: not seen
+            continue
+        k = int(np.argmax(cross))
+        heights.append((4 + k + 0.5 + (0.5 - col[k]) / (col[k + 1] - col[k])) * vgn.VOXEL)
+    heights = np.array(heights)
+    assert len(heights) > 10
+    # a voxel reads its nearest pixel's depth: at 60 degrees a pixel's depth spans a few mm
+    assert abs(np.median(heights) - 0.05) < 1.5e-3 and np.all(np.abs(heights - 0.05) < 6e-3), (
+        heights
+    )
+    found, per_scene = pl.plan(ex.model, w, [0])
+    assert per_scene > 0 and len(found) == 1
+    g = found[0]
+    if g is not None:
+        lo, hi = pl.origin, pl.origin + vgn.SIZE
+        assert np.all(g["position"] >= lo) and np.all(g["position"] <= hi)
+        assert np.linalg.det(g["rotation"]) == pytest.approx(1.0, abs=1e-6)
+    with pytest.raises(ValueError, match="views"):
+        VGNOptions(views="eight")
+    with pytest.raises(FileNotFoundError):
+        VGNPlanner(VGNOptions(weights=str(tmp_path / "none.pth")), opts.centre)
