@@ -5,7 +5,8 @@ sensing and re-planning (``sim.control``, ``sim.episode``), randomized trials
 (:func:`run_trials` with a :class:`TrialConfig`; ``sim.tasks.transport_config()`` carries the
 object to a place past obstacles), the
 closed loop's camera (``sim.camera``), clearing a cluttered table (``sim.tasks.clear_tables``),
-clutter removal on VGN's and GIGA's protocol (:func:`sim.removal.clutter_removal`),
+clutter removal on VGN's and GIGA's protocol (:func:`sim.removal.clutter_removal`; VGN itself
+beside it, ``sim.peers``),
 one execution kept for playback (``sim.playback``, what ``gaussgrasp viz`` shows) and the demo
 (``sim.demo``). ``sim`` imports
 ``gaussgrasp``; ``gaussgrasp`` imports ``sim`` only inside the viewer's and demo's functions.

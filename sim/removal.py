@@ -24,6 +24,9 @@ approach; the camera is the robot's
 head camera (the simulated SR4000, about 1.3 m from the workspace at about 50 degrees from the
 vertical), not a view 60 cm away at 60 degrees; success is the paper's (lifted and held for the
 hold time), not "an object between the fingers and the opening above 10% after a 10 cm lift".
+
+With ``peer=sim.peers.planner.VGNOptions(weights=...)`` VGN chooses every grasp instead (its own
+views, TSDF, network and detection; :mod:`sim.peers`), executed blind by the same arm and jaw.
 """
 
 from __future__ import annotations
@@ -800,7 +803,7 @@ def _peer_step(planner, ex, layouts, active, last_target, end, timings):
     idx = np.flatnonzero(active)
     found, per_scene = planner.plan(ex.model, worlds, idx)
     timings["planning_per_scene"].append(per_scene)
-    depth = float(ex.rig.hand.points[7][2]) if len(ex.rig.hand.points) > 7 else 0.05
+    depth = float(ex.rig.hand.points[7][2])  # the palm centre to a fingertip, along z
     pos = np.tile(np.array([0.0, 0.07, TABLE_Z + 0.1]), (n, 1))
     rot = np.tile(np.eye(3), (n, 1, 1))
     mid = pos.copy()
