@@ -49,7 +49,7 @@ import gaussgrasp as gg
 from .camera import perceive_worlds, side_view
 from .config import TrialConfig, check_seed, executor_for
 from .episode.params import as_arrays
-from .episode.replan import choose
+from .episode.replan import choose, reach_pose
 from .grippers import Gripper
 from .models import PINCH_HAND
 from .objects import ObjectSpec, resolve_objects
@@ -698,7 +698,9 @@ def clutter_removal(
         key, k_cam, k_ex = jax.random.split(key, 3)
         if planner is not None:
             t_part = time.perf_counter()
-            chosen, worlds = _peer_step(planner, ex, layouts, active, last_target, end, timings)
+            chosen, worlds = _peer_step(
+                planner, ex, layouts, active, last_target, end, timings, params
+            )
             timings["choice"] += time.perf_counter() - t_part
             params_run = cfg.params.replace(retry=False)  # VGN's grasp, executed blind
         else:
@@ -791,50 +793,76 @@ def _gaussgrasp_step(
     return chosen, dataclasses.replace(worlds, scene=picked)
 
 
-def _peer_step(planner, ex, layouts, active, last_target, end, timings):
-    """VGN's choice for every active round (:class:`sim.peers.planner.VGNPlanner`): its best
-    grasp, the object on the table nearest the middle of its jaws the target. A round where it
-    detects nothing ends ('no grasp'). Returns ``(chosen, worlds)`` (``chosen`` as
-    :func:`_choose_targets`' with the negated quality as the cost),
-    the worlds carrying the grasps (``given_grasp``) and, as the planner's scene, a small
-    Gaussian at the jaws' middle with no obstacles (VGN knows no objects)."""
+_REACHERS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+"""The compiled reach check of given poses per executor (:func:`_reacher`)."""
+
+
+def _reacher(ex):
+    """The compiled check of a batch of grasp poses ``(pos (n, 3), R (n, 3, 3))``: whether IK
+    reaches each and its pre-grasp pose from home (``reach_pose``, as :func:`_chooser` checks
+    the planner's)."""
+    if ex not in _REACHERS:
+        rig = ex.rig
+
+        def f(p, pos, R):
+            with jax.numpy_dtype_promotion("standard"), jax.numpy_rank_promotion("allow"):
+                q = jnp.asarray(rig.q_home, jnp.float32)
+                return jax.vmap(lambda a, b: reach_pose(p, rig, a, b, q)["ok"])(pos, R)
+
+        _REACHERS[ex] = jax.jit(f)
+    return _REACHERS[ex]
+
+
+def _peer_step(planner, ex, layouts, active, last_target, end, timings, params):
+    """VGN's choice for every active round (:class:`sim.peers.planner.VGNPlanner`): of its
+    detections, best first, the first whose grasp and pre-grasp poses IK reaches from home (as
+    gaussgrasp's own choice requires of its grasps), and the object on the table nearest the
+    middle of its jaws the target. A round where it detects nothing reachable ends ('no
+    grasp'). Returns ``(chosen, worlds)`` (``chosen`` as :func:`_choose_targets`' with the
+    negated quality as the cost), the worlds carrying the grasps (``given_grasp``) and, as the
+    planner's scene, a small Gaussian at the jaws' middle with no obstacles (VGN knows no
+    objects)."""
     n = len(layouts)
     worlds = layout_worlds(ex.model, _filled(layouts), last_target)
     idx = np.flatnonzero(active)
     found, per_scene = planner.plan(ex.model, worlds, idx)
     timings["planning_per_scene"].append(per_scene)
     depth = float(ex.rig.hand.points[7][2])  # the palm centre to a fingertip, along z
+    cand = [(i, k) for i, g in enumerate(found) if g is not None for k in range(len(g["quality"]))]
+    ok = np.zeros(0, bool)
+    if cand:
+        P = np.stack([found[i]["position"][k] for i, k in cand])
+        Rs = np.stack([found[i]["rotation"][k] for i, k in cand])
+        ok = np.asarray(
+            _reacher(ex)(params, jnp.asarray(P, jnp.float32), jnp.asarray(Rs, jnp.float32))
+        )
     pos = np.tile(np.array([0.0, 0.07, TABLE_Z + 0.1]), (n, 1))
     rot = np.tile(np.eye(3), (n, 1, 1))
     mid = pos.copy()
     chosen = {}
     for i, r in enumerate(idx):
-        g = found[i]
-        if g is None:
+        first = next((k for (j, k), good in zip(cand, ok, strict=True) if j == i and good), None)
+        if first is None:
             end[r] = "no grasp"
             continue
-        pos[r], rot[r] = g["position"], g["rotation"]
-        mid[r] = g["position"] + 0.5 * depth * g["rotation"][:, 2]
+        g = found[i]
+        pos[r], rot[r] = g["position"][first], g["rotation"][first]
+        mid[r] = pos[r] + 0.5 * depth * rot[r][:, 2]
         best, dist = -1, math.inf
         for j, p in enumerate(layouts[r]):
             if p.status == "on":
                 d = float(np.linalg.norm(p.qpos[:3] - mid[r]))
                 if d < dist:
                     best, dist = j, d
-        chosen[r] = (i, best, dist, -g["quality"])
+        chosen[r] = (i, best, dist, -float(g["quality"][first]))
         last_target[r] = best
     if not chosen:
         return chosen, worlds
     worlds = layout_worlds(ex.model, _filled(layouts), last_target)
+    slots = int(worlds.scene.obstacle_mask.shape[-1])
+    none3, none33 = np.zeros((0, 3)), np.zeros((0, 3, 3))
     scenes = [
-        gg.Scene.create(
-            mid[r],
-            (0.02**2) * np.eye(3),
-            np.zeros((0, 3)),
-            np.zeros((0, 3, 3)),
-            TABLE_Z,
-            max_obstacles=int(worlds.scene.obstacle_mask.shape[-1]),
-        )
+        gg.Scene.create(mid[r], (0.02**2) * np.eye(3), none3, none33, TABLE_Z, max_obstacles=slots)
         for r in range(n)
     ]
     f32 = lambda a: jnp.asarray(a, jnp.float32)  # noqa: E731

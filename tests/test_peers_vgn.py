@@ -301,8 +301,10 @@ def test_vgn_planner_sees_the_table_where_vgn_puts_it(tmp_path):
     g = found[0]
     if g is not None:
         lo, hi = pl.origin, pl.origin + vgn.SIZE
+        assert g["position"].shape[1:] == (3,) and g["rotation"].shape[1:] == (3, 3)
         assert np.all(g["position"] >= lo) and np.all(g["position"] <= hi)
-        assert np.linalg.det(g["rotation"]) == pytest.approx(1.0, abs=1e-6)
+        np.testing.assert_allclose(np.linalg.det(g["rotation"]), 1.0, atol=1e-6)
+        assert np.all(np.diff(g["quality"]) <= 0)  # best first
     with pytest.raises(ValueError, match="views"):
         VGNOptions(views="eight")
     with pytest.raises(FileNotFoundError):

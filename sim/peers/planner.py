@@ -119,11 +119,12 @@ class VGNPlanner:
             out.append(np.where(np.isfinite(d), d, 0.0))
         return np.stack(out, 1).astype(np.float32)
 
-    def plan(self, model, worlds, rows) -> tuple[list[dict | None], float]:
-        """For each world of ``rows``: VGN's best grasp as ``dict(position, rotation, width,
-        quality, detections)`` in the world frame (the hand's conventions), or None where it
-        detects nothing; and the planning time per scene (TSDF, network and detection, seconds;
-        the ray cast, the sensor's work, not counted)."""
+    def plan(self, model, worlds, rows, keep: int = 8) -> tuple[list[dict | None], float]:
+        """For each world of ``rows``: VGN's ``keep`` best grasps, best first, as
+        ``dict(position (k, 3), rotation (k, 3, 3), width (k,), quality (k,), detections)`` in
+        the world frame (the hand's conventions), or None where it detects nothing; and the
+        planning time per scene (TSDF, network and detection, seconds; the ray cast, the
+        sensor's work, not counted)."""
         depth = self.depth(model, worlds)[np.asarray(rows)]
         extrinsic = np.linalg.inv(self.T_world_cam)
         t0 = time.perf_counter()
@@ -136,13 +137,13 @@ class VGNPlanner:
             if len(g) == 0:
                 found.append(None)
                 continue
-            R = vgn_to_hand(g.matrices()[0, :3, :3])
+            k = min(keep, len(g))
             found.append(
                 dict(
-                    position=self.origin + g.position[0],
-                    rotation=R,
-                    width=float(g.width[0]),
-                    quality=float(g.quality[0]),
+                    position=self.origin[None] + g.position[:k],
+                    rotation=vgn_to_hand(g.matrices()[:k, :3, :3]),
+                    width=g.width[:k],
+                    quality=g.quality[:k],
                     detections=len(g),
                 )
             )
