@@ -114,6 +114,19 @@ def _plot(scene: str, ours: dict, label: str, path: Path) -> None:
     plt.close(fig)
 
 
+def _check_vgn(gripper: str, vgn: VGNOptions) -> None:
+    """Exit naming what ``--planner vgn`` lacks: the parallel jaw, or the weights' file."""
+    if gripper != "parallel":
+        raise SystemExit("--planner vgn plans for a parallel jaw: add --gripper parallel")
+    if not vgn.weights:
+        raise SystemExit(
+            "--planner vgn needs --vgn.weights PATH: VGN's vgn_conv.pth (ethz-asl/vgn "
+            "commit b47ab53, assets/models/), or its .npz (python -m sim.peers.vgn)"
+        )
+    if not Path(vgn.weights).is_file():
+        raise SystemExit(f"--vgn.weights {vgn.weights}: no such file")
+
+
 def main(
     scene: Literal["packed", "pile"] = "packed",
     rounds: int = 20,
@@ -164,15 +177,7 @@ def main(
     if not seeds:
         raise SystemExit("--seeds needs at least one seed")
     if planner == "vgn":
-        if gripper != "parallel":
-            raise SystemExit("--planner vgn plans for a parallel jaw: add --gripper parallel")
-        if not vgn.weights:
-            raise SystemExit(
-                "--planner vgn needs --vgn.weights PATH: VGN's vgn_conv.pth (ethz-asl/vgn "
-                "commit b47ab53, assets/models/), or its .npz (python -m sim.peers.vgn)"
-            )
-        if not Path(vgn.weights).is_file():
-            raise SystemExit(f"--vgn.weights {vgn.weights}: no such file")
+        _check_vgn(gripper, vgn)
     import jax
     import mujoco
 

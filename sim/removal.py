@@ -554,13 +554,13 @@ def _cluster_scenes(extra, rounds: np.ndarray, C: int, slots: int):
     return gg.Scene.stack(scenes), real, centres
 
 
-def _nearest_on(layout: Sequence[Placed], xy) -> tuple[int, float]:
-    """The object still on the table whose centre lies nearest ``xy`` (horizontally), and how
-    far."""
+def _nearest_on(layout: Sequence[Placed], point, axes: int = 2) -> tuple[int, float]:
+    """The object still on the table whose centre lies nearest ``point`` (horizontally; in 3-D
+    with ``axes=3``), and how far."""
     best, dist = -1, math.inf
     for i, p in enumerate(layout):
         if p.status == "on":
-            d = float(np.hypot(*(p.qpos[:2] - np.asarray(xy)[:2])))
+            d = float(np.linalg.norm(p.qpos[:axes] - np.asarray(point)[:axes]))
             if d < dist:
                 best, dist = i, d
     return best, dist
@@ -699,7 +699,7 @@ def clutter_removal(
         if planner is not None:
             t_part = time.perf_counter()
             chosen, worlds = _peer_step(
-                planner, ex, layouts, active, last_target, end, timings, params
+                planner, ex, worlds, layouts, active, last_target, end, timings, params
             )
             timings["choice"] += time.perf_counter() - t_part
             params_run = cfg.params.replace(retry=False)  # VGN's grasp, executed blind
@@ -813,7 +813,7 @@ def _reacher(ex):
     return _REACHERS[ex]
 
 
-def _peer_step(planner, ex, layouts, active, last_target, end, timings, params):
+def _peer_step(planner, ex, worlds, layouts, active, last_target, end, timings, params):
     """VGN's choice for every active round (:class:`sim.peers.planner.VGNPlanner`): of its
     detections, best first, the first whose grasp and pre-grasp poses IK reaches from home (as
     gaussgrasp's own choice requires of its grasps), and the object on the table nearest the
@@ -823,7 +823,6 @@ def _peer_step(planner, ex, layouts, active, last_target, end, timings, params):
     planner's scene, a small Gaussian at the jaws' middle with no obstacles (VGN knows no
     objects)."""
     n = len(layouts)
-    worlds = layout_worlds(ex.model, _filled(layouts), last_target)
     idx = np.flatnonzero(active)
     found, per_scene = planner.plan(ex.model, worlds, idx)
     timings["planning_per_scene"].append(per_scene)
@@ -848,12 +847,7 @@ def _peer_step(planner, ex, layouts, active, last_target, end, timings, params):
         g = found[i]
         pos[r], rot[r] = g["position"][first], g["rotation"][first]
         mid[r] = pos[r] + 0.5 * depth * rot[r][:, 2]
-        best, dist = -1, math.inf
-        for j, p in enumerate(layouts[r]):
-            if p.status == "on":
-                d = float(np.linalg.norm(p.qpos[:3] - mid[r]))
-                if d < dist:
-                    best, dist = j, d
+        best, dist = _nearest_on(layouts[r], mid[r], axes=3)
         chosen[r] = (i, best, dist, -float(g["quality"][first]))
         last_target[r] = best
     if not chosen:

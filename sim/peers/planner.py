@@ -28,6 +28,8 @@ import time
 from pathlib import Path
 from typing import Literal
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
 from .. import tof
@@ -80,7 +82,8 @@ class VGNPlanner:
         if abs(workspace - vgn.SIZE) > 1e-9:
             raise ValueError(f"VGN's network takes a {vgn.SIZE} m workspace; got {workspace}")
         self.opts = opts
-        self.weights = vgn.load_weights(Path(opts.weights))
+        # on the device once, not at every grasp
+        self.weights = {k: jnp.asarray(v) for k, v in vgn.load_weights(Path(opts.weights)).items()}
         cx, cy = float(centre[0]), float(centre[1])
         self.origin = np.array([cx - vgn.SIZE / 2, cy - vgn.SIZE / 2, TABLE_Z - TABLE_IN_GRID])
         w, h = round(640 * opts.resolution), round(480 * opts.resolution)
@@ -125,7 +128,8 @@ class VGNPlanner:
         the world frame (the hand's conventions), or None where it detects nothing; and the
         planning time per scene (TSDF, network and detection, seconds; the ray cast, the
         sensor's work, not counted)."""
-        depth = self.depth(model, worlds)[np.asarray(rows)]
+        rows = np.asarray(rows)
+        depth = self.depth(model, jax.tree.map(lambda x: x[rows], worlds))  # only those cast
         extrinsic = np.linalg.inv(self.T_world_cam)
         t0 = time.perf_counter()
         grids = np.stack([T.fuse(d, self.K, extrinsic, origin=self.origin) for d in depth])
