@@ -144,6 +144,7 @@ def main(
     jaw: ParallelJawDims = DEFAULT_JAW,
     planner: Literal["gaussgrasp", "vgn"] = "gaussgrasp",
     vgn: VGNOptions = DEFAULT_VGN,
+    hold_time: float = 10.0,
 ) -> None:
     """Run clutter removal over seeds; print the table beside the anchors; write JSON, markdown
     and a plot (PNG) beside the JSON.
@@ -173,6 +174,10 @@ def main(
             needs ``--gripper parallel``), executed the same way.
         vgn: VGN's weights, views ('side': GIGA's single side view, 'six': VGN's six) and
             thresholds (``sim.peers.planner.VGNOptions``).
+        hold_time: seconds the object is held after the 10 cm lift before the grasp is judged:
+            the paper's 10 s by default, stricter than VGN's and GIGA's protocol, which judges
+            right after the lift; with ``--hold-time 1`` an episode lasts 17 simulated seconds
+            instead of 26 (the attempts' 13.5, the close 1, the lift 1.5).
     """
     if not seeds:
         raise SystemExit("--seeds needs at least one seed")
@@ -207,7 +212,7 @@ def main(
         impl=impl,
         params=table1_params(),
         camera=camera,
-        episode=sim.EpisodeConfig(gripper=gripper, jaw=jaw),
+        episode=sim.EpisodeConfig(gripper=gripper, jaw=jaw, hold_time=hold_time),
     )
     runs = []
     for seed in seeds:

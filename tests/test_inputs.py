@@ -380,6 +380,18 @@ def test_the_backend_switch_refuses_what_it_cannot_run():
             Executor(model, impl="warp")
 
 
+@pytest.mark.parametrize("name", ["attempt_time", "close_time", "lift_time", "hold_time"])
+@pytest.mark.parametrize("value", [0.0, -1.0, float("nan"), float("inf")])
+def test_an_episode_stage_without_a_positive_duration_is_refused_by_name(name, value):
+    """``EpisodeConfig``'s stage durations (``clutter_removal.py --hold-time``): zero, negative,
+    NaN or infinite seconds are refused, naming the field, before anything is built."""
+    from sim.episode import EpisodeConfig
+
+    with pytest.raises(ValueError, match=f"{name} must be a positive number of seconds"):
+        EpisodeConfig(**{name: value})
+    assert getattr(EpisodeConfig(**{name: 0.5}), name) == 0.5
+
+
 def test_a_gripper_that_cannot_be_built_is_refused_by_name():
     """``EpisodeConfig.gripper`` / ``jaw`` and ``ParallelJawDims``: a wrong name or dimension is
     refused before any model is built; a model without the config's gripper is named."""

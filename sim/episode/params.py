@@ -344,7 +344,7 @@ class EpisodeConfig:
             raise ValueError(f"gripper must be 'pinch3' or 'parallel'; got {self.gripper!r}")
         if not isinstance(self.jaw, ParallelJawDims):
             raise TypeError(f"jaw must be a sim.grippers.ParallelJawDims; got {self.jaw!r}")
-        for name in ("attempt_time", "replan_interval"):
+        for name in ("attempt_time", "replan_interval", "close_time", "lift_time", "hold_time"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a positive number of seconds; got {v!r}")
