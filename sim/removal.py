@@ -799,15 +799,17 @@ _REACHERS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 def _reacher(ex):
     """The compiled check of a batch of grasp poses ``(pos (n, 3), R (n, 3, 3))``: whether IK
-    reaches each and its pre-grasp pose from home (``reach_pose``, as :func:`_chooser` checks
-    the planner's)."""
+    reaches each and its pre-grasp pose from the home joints themselves (``reach_pose``'s
+    ``ok_here``). A pose that IK reaches only from another start configuration is refused: the
+    controller moves locally from home, and on such poses it stalls short of the pre-grasp
+    ('grasp pose not reached': 6 of VGN's 10 failures on the single small stand-ins)."""
     if ex not in _REACHERS:
         rig = ex.rig
 
         def f(p, pos, R):
             with jax.numpy_dtype_promotion("standard"), jax.numpy_rank_promotion("allow"):
                 q = jnp.asarray(rig.q_home, jnp.float32)
-                return jax.vmap(lambda a, b: reach_pose(p, rig, a, b, q)["ok"])(pos, R)
+                return jax.vmap(lambda a, b: reach_pose(p, rig, a, b, q)["ok_here"])(pos, R)
 
         _REACHERS[ex] = jax.jit(f)
     return _REACHERS[ex]
@@ -815,8 +817,8 @@ def _reacher(ex):
 
 def _peer_step(planner, ex, worlds, layouts, active, last_target, end, timings, params):
     """VGN's choice for every active round (:class:`sim.peers.planner.VGNPlanner`): of its
-    detections, best first, the first whose grasp and pre-grasp poses IK reaches from home (as
-    gaussgrasp's own choice requires of its grasps), and the object on the table nearest the
+    detections, best first, the first whose grasp and pre-grasp poses IK reaches from the home
+    joints (:func:`_reacher`), and the object on the table nearest the
     middle of its jaws the target. A round where it detects nothing reachable ends ('no
     grasp'). Returns ``(chosen, worlds)`` (``chosen`` as :func:`_choose_targets`' with the
     negated quality as the cost), the worlds carrying the grasps (``given_grasp``) and, as the

@@ -258,3 +258,35 @@ def test_a_lying_object_is_knocked_over_only_if_its_tilt_from_its_start_changes(
     got = failure_reasons_of(*args, np.array([turned, upright]), start_qpos=np.array([lying] * 2))
     assert got[0] != "knocked over" and got[1] == "knocked over"
     assert failure_reasons_of(*args, np.array([turned, upright])) == ["knocked over", "not lifted"]
+
+
+def test_a_peers_grasp_that_ik_reaches_only_from_another_start_is_refused():
+    """A peer's grasp (VGN's) is executed from the home joints, where the controller moves
+    locally: ``_reacher`` takes a pose whose grasp and pre-grasp IK reaches from home and
+    refuses one that IK reaches only from the arm's other start configuration (the controller
+    stalled short of such poses: 'grasp pose not reached'). Both poses are the palm's pose at
+    a joint configuration, so an IK solution exists for each."""
+    import jax
+    import jax.numpy as jnp
+
+    from sim import control
+    from sim.config import executor_for
+    from sim.episode.params import as_arrays
+    from sim.episode.replan import reach_pose
+    from sim.removal import _reacher
+
+    ex = executor_for(resolve_objects("Soda can"), EpisodeConfig(gripper="parallel"), "map", 0, 1)
+    rig, p = ex.rig, as_arrays(TrialConfig().params)
+    # joint configurations near the second start's (pointing down, 45 cm above the table)
+    q_elsewhere = [1.3673565, -0.00302785, 0.679338, -1.7500106, -0.3446994, 1.4727272, -0.7657784]
+    q_home_side = [1.505142, -0.3160621, 0.21731624, -1.3425654, 0.8727609, 0.50033075, -0.6398242]
+    poses = [control.forward_kinematics(rig.kin, jnp.asarray(q, jnp.float32))[:2]
+             for q in (q_elsewhere, q_home_side)]  # fmt: skip
+    pos = jnp.stack([a for a, _ in poses])
+    R = jnp.stack([b for _, b in poses])
+    home = jnp.asarray(rig.q_home, jnp.float32)
+    with jax.numpy_dtype_promotion("standard"), jax.numpy_rank_promotion("allow"):
+        info = [reach_pose(p, rig, pos[i], R[i], home) for i in range(2)]
+    assert [bool(r["ok"]) for r in info] == [True, True]  # some start reaches each
+    assert [bool(r["ok_here"]) for r in info] == [False, True]
+    assert np.asarray(_reacher(ex)(p, pos, R)).tolist() == [False, True]
