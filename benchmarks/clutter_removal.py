@@ -145,6 +145,7 @@ def main(
     planner: Literal["gaussgrasp", "vgn"] = "gaussgrasp",
     vgn: VGNOptions = DEFAULT_VGN,
     hold_time: float = 10.0,
+    from_here: bool = False,
 ) -> None:
     """Run clutter removal over seeds; print the table beside the anchors; write JSON, markdown
     and a plot (PNG) beside the JSON.
@@ -178,6 +179,8 @@ def main(
             the paper's 10 s by default, stricter than VGN's and GIGA's protocol, which judges
             right after the lift; with ``--hold-time 1`` an episode lasts 17 simulated seconds
             instead of 26 (the attempts' 13.5, the close 1, the lift 1.5).
+        from_here: gaussgrasp's grasps only where IK reaches them from the arm's current
+            joints (``sim.episode.ApproachParams.from_here``; VGN's grasps always are).
     """
     if not seeds:
         raise SystemExit("--seeds needs at least one seed")
@@ -210,7 +213,7 @@ def main(
     # Table I's execution numbers among free neighbours (nearest contact; the hold in 1/120 s)
     config = sim.TrialConfig(
         impl=impl,
-        params=table1_params(),
+        params=table1_params().replace(**{"approach.from_here": from_here}),
         camera=camera,
         episode=sim.EpisodeConfig(gripper=gripper, jaw=jaw, hold_time=hold_time),
     )

@@ -99,9 +99,16 @@ class ApproachParams:
     """Mahalanobis distance: a candidate whose hand points, moved back 3-12 cm along its approach,
     come this close to a perceived obstacle has its way in blocked; the best reachable candidate
     with a clear way is taken when there is one (:func:`gaussgrasp.plan.way_in_clear`). 0: off."""
+    from_here: bool = False
+    """True: a grasp counts as reachable only if IK reaches it and its pre-grasp pose from the
+    arm's current joints; False: from them or from the arm's other start configuration (the
+    choice then prefers, within 2% of the best cost, a grasp reached from here). The controller
+    moves locally from the current joints, and it stalls short of many poses that IK reaches
+    only from the other start ('grasp pose not reached'). Given grasps (another planner's) are
+    held to the same rule."""
 
     def __post_init__(self):
-        _check(self, positive=("speed", "lag", "windup"))
+        _check(self, positive=("speed", "lag", "windup"), flags=("from_here",))
 
 
 @_params

@@ -85,6 +85,7 @@ def choose(p: EpisodeParams, rig: Rig, scene: gg.Scene, q):
     (:func:`reach_seeds`). Returns ``(grasp, reachable, q_goal, q_pre)``."""
     seeds, info = reach_seeds(p, rig, scene, q)
     ok, ok_here, q_goal, q_pre = info["ok"], info["ok_here"], info["q_goal"], info["q_pre"]
+    ok = jnp.where(p.approach.from_here, ok & ok_here, ok)  # ApproachParams.from_here
     # the first reachable (seeds are sorted by cost), or one as good (within 2% of its cost)
     # that IK reaches from the current joints: the controller starts from there (from another
     # start configuration it can stall at a joint limit on the way). A clear way in first
@@ -175,7 +176,8 @@ def replan(s: EpisodeState, p: EpisodeParams, rig: Rig, k, vectorized: bool) -> 
         # another planner's grasp for the first attempt; a felt contact's re-plan is ours
         g_pos, g_rot = s.given
         r = reach_pose(p, rig, g_pos, g_rot, q)
-        ok_g = r["ok"] & jnp.all(jnp.isfinite(g_pos)) & jnp.all(jnp.isfinite(g_rot))
+        reached = jnp.where(p.approach.from_here, r["ok_here"], r["ok"])
+        ok_g = reached & jnp.all(jnp.isfinite(g_pos)) & jnp.all(jnp.isfinite(g_rot))
         pick_g = lambda a, b: jnp.where(first, a, b)  # noqa: E731
         return (
             pick_g(g_pos, g.position),
