@@ -290,3 +290,58 @@ def test_a_peers_grasp_that_ik_reaches_only_from_another_start_is_refused():
     assert [bool(r["ok"]) for r in info] == [True, True]  # some start reaches each
     assert [bool(r["ok_here"]) for r in info] == [False, True]
     assert np.asarray(_reacher(ex)(p, pos, R)).tolist() == [False, True]
+
+
+@pytest.mark.parametrize(
+    "ok, here, cost, default, from_here",
+    [
+        # the first reachable (the cheapest), unless one within 2% of it is reached from here
+        ([0, 1, 1, 1], [0, 0, 0, 1], [1.0, 2.0, 2.01, 2.1], 1, 3),
+        ([0, 1, 1, 1], [0, 0, 0, 1], [1.0, 2.0, 2.01, 2.03], 3, 3),
+        ([0, 1, 1, 1], [0, 0, 1, 1], [1.0, 2.0, 2.01, 2.03], 2, 2),
+        # from_here: nothing reached from here, nothing reachable
+        ([1, 1, 0, 0], [0, 0, 0, 0], [1.0, 2.0, 3.0, 4.0], 0, None),
+    ],
+)
+def test_from_here_counts_only_the_grasps_ik_reaches_from_the_current_joints(
+    monkeypatch, ok, here, cost, default, from_here
+):
+    """``choose``'s rule over the planner's seeds (best first), with reach information given:
+    by default the first reachable seed, or one as good (within 2% of its cost) reached from
+    the current joints; with ``ApproachParams.from_here`` the first reached from the current
+    joints, or none."""
+    import jax
+    import jax.numpy as jnp
+
+    import gaussgrasp as gg
+    from sim.episode import EpisodeParams
+    from sim.episode import replan as rp
+    from sim.episode.params import as_arrays
+
+    n = len(ok)
+    seeds = gg.Grasp(
+        alpha=jnp.zeros(n),
+        beta=jnp.arange(n, dtype=jnp.float32),
+        delta=jnp.zeros(n),
+        position=jnp.zeros((n, 3)),
+        rotation=jnp.tile(jnp.eye(3), (n, 1, 1)),
+        cost=jnp.asarray(cost, jnp.float32),
+        collision_cost=jnp.zeros(n),
+        finger_points=jnp.zeros((n, 10, 3)),
+        feasible=jnp.ones(n, bool),
+    )
+    info = dict(
+        ok=jnp.asarray(ok, bool),
+        ok_here=jnp.asarray(here, bool),
+        clear=jnp.ones(n, bool),
+        q_goal=jnp.zeros((n, 7)),
+        q_pre=jnp.zeros((n, 7)),
+    )
+    monkeypatch.setattr(rp, "reach_seeds", lambda p, rig, scene, q: (seeds, info))
+    for flag, want in ((False, default), (True, from_here)):
+        p = as_arrays(EpisodeParams().replace(**{"approach.from_here": flag}))
+        with jax.numpy_dtype_promotion("standard"):  # as the episode's program runs it
+            g, reachable, _, _ = rp.choose(p, None, None, None)
+        assert bool(reachable) == (want is not None), flag
+        if want is not None:
+            assert int(g.beta) == want, flag
