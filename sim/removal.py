@@ -802,7 +802,7 @@ def _reacher(ex):
     reaches each and its pre-grasp pose from the home joints themselves (``reach_pose``'s
     ``ok_here``). A pose that IK reaches only from another start configuration is refused: the
     controller moves locally from home, and on such poses it stalls short of the pre-grasp
-    ('grasp pose not reached': 6 of VGN's 10 failures on the single small stand-ins)."""
+    ('grasp pose not reached')."""
     if ex not in _REACHERS:
         rig = ex.rig
 
