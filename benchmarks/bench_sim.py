@@ -59,6 +59,14 @@ def _world(model, n, seed=0):
     return sample_worlds(model, specs, np.arange(n) % len(specs), np.random.default_rng(seed), opts)
 
 
+def _clutter_words() -> str:
+    """What stands around the object in :data:`_SET`'s worlds, for the table's title."""
+    obstacles, neighbours = WorldOptions(clutter=_SET["clutter"]).model_counts()
+    if neighbours:
+        return f"up to {neighbours} free neighbours ('{_SET['clutter']}')"
+    return f"{obstacles} fixed obstacles"
+
+
 def _model(**kwargs) -> mujoco.MjModel:
     """The arm-hand model for :data:`_SET`'s objects and clutter (with ``kwargs``)."""
     specs = resolve_objects(_SET["objects"])
@@ -349,7 +357,8 @@ def _write(json_path, info, model, steps, rows, echo=False):
     json_path.parent.mkdir(parents=True, exist_ok=True)
     json_path.write_text(json.dumps(doc, indent=2))
     md = [
-        f"# bench_sim on {hardware_name(info)}: LWR-4 arm + 3-finger hand + object + 3 obstacles + table, 240 Hz",
+        f"# bench_sim on {hardware_name(info)}: LWR-4 arm + 3-finger hand + object "
+        f"({_SET['objects']}) + {_clutter_words()} + table, 240 Hz",
         "",
         f"Date {doc['date']}, jax {jax.__version__}, mujoco {mujoco.__version__}. "
         "Steps/s counts world-steps (worlds x steps / wall time), compile excluded.",
