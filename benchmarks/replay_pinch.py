@@ -12,9 +12,9 @@ on a CPU: about two minutes a world for the recorded episode (a jitted step per 
 from __future__ import annotations
 
 import copy
-import math
 from dataclasses import dataclass
 
+import jax
 import numpy as np
 import tyro
 
@@ -36,21 +36,28 @@ class Args:
     """Also replay in MJX-Warp (needs ``pip install -e '.[warp]'``)."""
 
 
-def record(ex, w, params, key):
-    """World ``w``'s closed loop under ex's MJX backend, one jitted step per call: per step the
-    state before it (``qpos``, ``qvel``, ``act``, ``mocap``), the controls it applied, its time
-    step factor and its stage after."""
-    import jax
-
+def steppers(ex):
+    """``(init, plan, one)``: ex's episode start, re-plan slot and step (with its time step
+    factor), each jitted once for :func:`record`'s worlds."""
     from sim.episode.replan import replan
     from sim.episode.start import initial_state
-    from sim.episode.state import Stage
     from sim.episode.step import step, step_factor
 
     rig = ex.rig
     init = jax.jit(lambda w, p, k: initial_state(ex.mx, ex.world_model(w), w, p, rig, k))
     plan = jax.jit(lambda s, p, k: replan(s, p, rig, k, False))
     one = jax.jit(lambda s, p, w: (step(s, p, rig, ex.world_model(w)), step_factor(s, p, rig)))
+    return init, plan, one
+
+
+def record(ex, compiled, w, params, key):
+    """World ``w``'s closed loop under ex's MJX backend, one jitted step per call
+    (``compiled``: :func:`steppers`'): per step the state before it (``qpos``, ``qvel``,
+    ``act``, ``mocap``), the controls it applied, its time step factor and its stage after."""
+    from sim.episode.state import Stage
+
+    init, plan, one = compiled
+    rig = ex.rig
     n_slot, _ = rig.slots()
     s = init(w, params, key)
     rec = []
@@ -97,8 +104,8 @@ def replay_c(model, worlds, i, rec):
     return np.array(out)
 
 
+@jax.jit
 def _scan(m, d, ctrl, factor):
-    import jax
     from mujoco import mjx
 
     def body(d, cf):
@@ -112,7 +119,6 @@ def _scan(m, d, ctrl, factor):
 def replay_mjx(m, d, rec):
     """``rec``'s controls through ``mjx.step`` on the MJX model ``m`` from data ``d`` (set to
     ``rec[0]``'s state), in one ``lax.scan``."""
-    import jax
     import jax.numpy as jnp
 
     r0 = rec[0]
@@ -124,17 +130,15 @@ def replay_mjx(m, d, rec):
     )
     ctrl = jnp.asarray(np.stack([r["ctrl"] for r in rec]))
     factor = jnp.asarray(np.array([r["factor"] for r in rec], np.float32))
-    return np.asarray(jax.jit(_scan)(m, d, ctrl, factor))
-
-
-def _tilt_deg(q) -> float:
-    x, y = q[4], q[5]
-    return math.degrees(math.acos(min(1.0, max(-1.0, 1 - 2 * (x * x + y * y)))))
+    return np.asarray(_scan(m, d, ctrl, factor))
 
 
 def summary(name: str, qs: np.ndarray, adr: int, ref: np.ndarray | None, hz: int) -> str:
+    from sim.clutter import tilt_deg
+
     z = qs[:, adr + 2]
-    tilt = np.array([_tilt_deg(q[adr : adr + 7]) for q in qs])
+    upright = np.tile([1.0, 0.0, 0.0, 0.0], (len(qs), 1))
+    tilt = tilt_deg(upright, qs[:, adr + 3 : adr + 7])
     at = [min(int(t * hz), len(qs) - 1) for t in (0.5, 1.0, 2.0)] + [len(qs) - 1]
     line = f"{name:16s} z " + " ".join(f"{z[k]:.3f}" for k in at)
     line += f" | tilt max {tilt.max():3.0f} end {tilt[-1]:3.0f}"
@@ -145,22 +149,26 @@ def summary(name: str, qs: np.ndarray, adr: int, ref: np.ndarray | None, hz: int
 
 
 def main(args: Args) -> None:
-    import jax
     from mujoco import mjx
 
     import sim
     from sim.config import executor_for
-    from sim.episode.executor import warp_fields
     from sim.episode.params import as_arrays
     from sim.episode.state import Stage
     from sim.objects import resolve_objects
     from sim.trials import batch_streams
-    from sim.world import MODEL_FIELDS, WorldOptions, sample_worlds
+    from sim.world import WorldOptions, sample_worlds
 
     opts = WorldOptions(perception="exact", num_obstacles=1, max_visible=0, p_hidden=0.0)
     cfg = sim.TrialConfig(world=opts)
     spec = resolve_objects(list(args.objects[:1]))
     ex = executor_for(spec, cfg.episode, "map", *opts.model_counts())
+    ex_warp = (
+        executor_for(spec, cfg.episode, "vmap", *opts.model_counts(), impl="warp")
+        if args.warp
+        else None
+    )
+    compiled = steppers(ex)
     rng, key = batch_streams(args.seed, 0)
     worlds = sample_worlds(ex.model, spec * args.trials, np.zeros(args.trials, int), rng, opts)
     _, sub, _ = jax.random.split(key, 3)  # run_batch's first round: (key, episode, camera)
@@ -178,7 +186,7 @@ def main(args: Args) -> None:
             jax.numpy_dtype_promotion("standard"),
             jax.numpy_rank_promotion("allow"),
         ):
-            rec = record(ex, w, params, keys[i])
+            rec = record(ex, compiled, w, params, keys[i])
             stages = np.array([r["stage"] for r in rec])
             t0 = int(np.argmax(stages == int(Stage.HOLDING)))
             part = rec[t0 : t0 + int(args.seconds * hz)]
@@ -190,11 +198,10 @@ def main(args: Args) -> None:
             d = mjx.make_data(ex.model)
             print(summary("MJX-JAX", replay_mjx(ex.world_model(w), d, part), adr, ref, hz))
             if args.warp:
-                mw = mjx.put_model(ex.model, impl="warp")
-                mw = mw.tree_replace({n: getattr(w, n) for n in MODEL_FIELDS})
-                mw = mw.tree_replace(warp_fields(ex.model, w))
                 dw = mjx.make_data(ex.model, impl="warp", naconmax=200, njmax=600)
-                print(summary("MJX-Warp", replay_mjx(mw, dw, part), adr, ref, hz))
+                print(
+                    summary("MJX-Warp", replay_mjx(ex_warp.world_model(w), dw, part), adr, ref, hz)
+                )
 
 
 if __name__ == "__main__":
