@@ -21,11 +21,16 @@ def table1_params():
     ``diagnose.py --like-table1`` records): the hold after the lift in 1/120 s steps
     (``benchmarks/results/preregistration_gpu_hold120.md``) and a touch nearer a believed
     neighbour than the target a collision (:attr:`sim.episode.ContactRules.nearest_contact`,
-    chosen by the sweep of 2026-12-24, ``benchmarks/results/sweep36_*``)."""
+    chosen by the sweep of 2026-12-24, ``benchmarks/results/sweep36_*``), and a pinch's torque
+    scaled by the perceived target's size (``GripParams.torque_per_litre``: 1 N m a litre, 0.1
+    to 0.5 N m; exact perception, no clutter, seed 3, 8 worlds each on the 2-core CPU: Paper cup
+    0 -> 3, White Porcelain cup 3 -> 8 lifted, Tape roll, Can of Peas, Nivea Shower gel 8 and
+    Green Teapot 5 unchanged)."""
     from sim.episode import ContactRules, EpisodeParams, GripParams
 
     return EpisodeParams(
-        grip=GripParams(hold_step_factor=2), contact=ContactRules(nearest_contact=True)
+        grip=GripParams(hold_step_factor=2, torque_per_litre=1.0, min_torque=0.1),
+        contact=ContactRules(nearest_contact=True),
     )
 
 

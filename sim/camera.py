@@ -114,8 +114,12 @@ class CameraOptions:
     (15 x 3, seed 5): 36/45, first attempt 34/45, vs 35/45 and 30/45."""
     target_radius: float = 0.10
     """The target is the nearest cluster within this horizontal distance of the true centre."""
-    min_points: int = 40
-    """Smallest cluster, pixels (an 8 cm object at 1.3 m covers ~200 SR4000 pixels)."""
+    min_points: int = 20
+    """Smallest cluster, pixels (an 8 cm object at 1.3 m covers ~200 SR4000 pixels; a 4 cm cup
+    half hidden by a neighbour, 30-40 above the table). Over 240 dense Table I worlds (16 per
+    object, seed 7, 2-core CPU, every target at least half in view): the target not found or
+    another object taken for it in 11 worlds with 40, 1 with 20; perceived obstacles per world
+    2.60 and 2.87 (2.98 neighbours stood there)."""
     flying_jump: float = 0.01
     """Metres: drop the flying (mixed) pixels first (``gaussgrasp.frames.flying_pixels``: a
     range between its two neighbours', this far from each); 0: keep them. The SR4000's mixed

@@ -49,6 +49,7 @@ from .meshes import MESH_FACES, convex_arrays, hull_triangles
 from .models import NEIGHBOUR_PARK, slot_name
 from .objects import ObjectSpec
 from .parts import PART_KINDS, Part, quat_matrix
+from .parts import extent as parts_extent
 
 __all__ = [
     "WorldOptions",
@@ -112,6 +113,15 @@ class WorldOptions:
     """'fixed': the model's obstacle cylinders."""
     p_hidden: float = 0.5
     """Probability of an occluded neighbour (or obstacle) right behind the target."""
+    min_target_visible: float = 0.5
+    """Free neighbours: the share of the target's outline, as the camera sees it, that the
+    visible neighbours standing nearer the camera leave uncovered at least
+    (:func:`target_visible_fraction`); a draw that covers more is drawn again from a stream of
+    its own (the other worlds stay the same), or the neighbour stays parked. 0: no check (the
+    worlds before 2026-12-24's thirtieth session). A target the camera cannot see cannot be
+    perceived: the paper's objects were 'often partially occluded' (its Fig. 3), not hidden.
+    Over 240 dense Table I worlds (16 per object, seed 7, 2-core CPU): targets seen by fewer
+    than 20 pixels 14 without the rule, 0 with it; neighbours per world 2.89 and 2.98."""
     max_visible: int = 1
     """'fixed': visible obstacles, 0..max_visible, uniformly."""
     perception: str = "front_view"
@@ -141,6 +151,8 @@ class WorldOptions:
             )
         if not 0 <= self.p_hidden <= 1:
             raise ValueError(f"p_hidden must be in [0, 1]; got {self.p_hidden}")
+        if not 0 <= self.min_target_visible <= 1:
+            raise ValueError(f"min_target_visible must be in [0, 1]; got {self.min_target_visible}")
         if self.clutter not in (*CLUTTER, "fixed"):
             raise ValueError(
                 f"clutter must be one of {', '.join(map(repr, (*CLUTTER, 'fixed')))}; "
@@ -585,6 +597,46 @@ class NeighbourClearance:
         )
 
 
+def top_height(spec: ObjectSpec) -> float:
+    """Metres from the table to the top of ``spec`` resting on its base."""
+    if spec.shape != "compound":
+        return float(spec.size_m[2])
+    return float(spec.rest_height + parts_extent(spec.parts)[1][2])
+
+
+def _view_box(xy, radius: float, height: float, camera) -> tuple[float, float, float, float]:
+    """``(azimuth lo, hi, elevation lo, hi)``, radians: the box about the image of an upright
+    cylinder (``radius``, ``height`` on the table at ``xy``) from the camera at ``camera``,
+    from the nearest point of its base to the farthest of its top."""
+    v = np.asarray(xy, float) - camera[:2]
+    d = float(np.hypot(*v))
+    az = math.atan2(v[1], v[0])
+    half = math.asin(min(1.0, radius / max(d, 1e-9)))
+    lo = math.atan2(TABLE_Z - camera[2], max(d - radius, 1e-9))
+    hi = math.atan2(TABLE_Z + height - camera[2], d + radius)
+    return az - half, az + half, lo, max(lo, hi)
+
+
+def target_visible_fraction(target, occluders, camera=None, n: int = 16) -> float:
+    """The share of the target's image box (:func:`_view_box`) that no occluder nearer the
+    camera covers. ``target`` and each of ``occluders``: ``(xy, radius, height)`` of an
+    upright cylinder holding the object; an ``n x n`` grid of the target's box is tested
+    against the occluders' boxes (their union), boxes for outlines: an estimate that errs
+    towards covered."""
+    cam = CAMERA_POS if camera is None else np.asarray(camera, float)
+    t = _view_box(*target, cam)
+    d_t = np.hypot(*(np.asarray(target[0], float) - cam[:2]))
+    az = np.linspace(t[0], t[1], n)[:, None]
+    el = np.linspace(t[2], t[3], n)[None, :]
+    covered = np.zeros((n, n), bool)
+    for xy, r, h in occluders:
+        if np.hypot(*(np.asarray(xy, float) - cam[:2])) >= d_t:
+            continue  # behind the target: it hides nothing of it
+        o = _view_box(xy, r, h, cam)
+        covered |= (az >= o[0]) & (az <= o[1]) & (el >= o[2]) & (el <= o[3])
+    return float(1.0 - covered.mean())
+
+
 @dataclasses.dataclass
 class _NeighbourDraw:
     """One world's neighbours as drawn: per active one its slot, object index, free joint and
@@ -597,6 +649,24 @@ class _NeighbourDraw:
     hidden: list[bool]
 
 
+def _neighbour_ok(check, spec, yaw, min_visible: float, target, occluders):
+    """The test a neighbour's draw at ``xy`` must pass (None: any): clear of the arm at home
+    (``check``, a :class:`NeighbourClearance`) and leaving at least ``min_visible`` of the
+    target in view with the neighbours placed before it (:func:`target_visible_fraction`)."""
+    if check is None and min_visible <= 0:
+        return None
+
+    def ok(xy) -> bool:
+        if check is not None and not check(spec, xy, yaw):
+            return False
+        if min_visible <= 0:
+            return True
+        occ = [*occluders, (xy, spec.footprint_radius, top_height(spec))]
+        return target_visible_fraction(target, occ) >= min_visible
+
+    return ok
+
+
 def _draw_neighbours(rng, c: Clutter, opts: WorldOptions, pool, specs, si, check, centre, r_t):
     """One world's neighbours around its target (index ``si``; ``pool``: the indices of the
     objects that may stand beside it): the hidden one behind the target (maybe), then the
@@ -605,6 +675,8 @@ def _draw_neighbours(rng, c: Clutter, opts: WorldOptions, pool, specs, si, check
     view_ang = math.atan2(view[1], view[0])
     draw = _NeighbourDraw([], [], [], [], [])
     placed: list[tuple[np.ndarray, float]] = []
+    target = (centre[:2], r_t, top_height(specs[si]))
+    occluders: list[tuple[np.ndarray, float, float]] = []
     n_vis = int(rng.integers(c.visible[0], c.visible[1] + 1))
     want_hidden = rng.uniform() < opts.p_hidden
     others = [i for i in pool if i != si] or list(pool)
@@ -620,11 +692,12 @@ def _draw_neighbours(rng, c: Clutter, opts: WorldOptions, pool, specs, si, check
             rng_dir, gap = (view_ang - 0.9, view_ang + 0.9), c.hidden_spacing
         else:
             rng_dir, gap = (view_ang + 1.0, view_ang + 2 * math.pi - 1.0), c.spacing
-        ok = None if check is None else (lambda xy, spec=spec, yaw=yaw: check(spec, xy, yaw))
+        ok = _neighbour_ok(check, spec, yaw, opts.min_target_visible, target, occluders)
         p, _ = _place_clear(rng, centre, r_t, r_o, rng_dir, gap, placed, ok)
         if p is None:
             continue  # stays parked
         placed.append((p, r_o))
+        occluders.append((p, r_o, top_height(spec)))
         draw.slot.append(k)
         draw.index.append(ni)
         draw.qpos.append(resting_qpos(spec, p, yaw))

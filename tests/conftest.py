@@ -1,6 +1,7 @@
 """Test configuration: strict dtype and rank promotion (as equinox's tests do), and JAX's
 persistent compilation cache so that CI recompiles as little as possible (shared by the test
-workers of pytest-xdist and by the tests' subprocesses, tests/cache.py)."""
+workers of pytest-xdist, by the tests' subprocesses, tests/cache.py, and by later runs:
+``$GAUSSGRASP_JAX_CACHE``, else ``~/.cache/gaussgrasp/jax-tests``)."""
 
 import os
 import socket
@@ -16,8 +17,13 @@ import pytest
 
 jax.config.update("jax_numpy_dtype_promotion", "strict")
 jax.config.update("jax_numpy_rank_promotion", "raise")
-_cache = os.environ.get(
-    "GAUSSGRASP_JAX_CACHE", os.path.join(os.path.dirname(__file__), "..", ".jax_cache")
+# outside the checkout, so that it outlives a clone: CI on a fresh clone reads the programs an
+# earlier run compiled (as a CI's cached directory does); keyed by each program's HLO, JAX and
+# XLA's versions, so a changed program compiles anew
+_cache = os.environ.get("GAUSSGRASP_JAX_CACHE") or os.path.join(
+    os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"),
+    "gaussgrasp",
+    "jax-tests",
 )
 jax.config.update("jax_compilation_cache_dir", os.path.abspath(_cache))
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)

@@ -65,8 +65,9 @@ SCRIPT = textwrap.dedent(
         world=WorldOptions(perception="exact"),
         episode=EpisodeConfig(max_attempts=1, attempt_time=3.0, hold_time=0.5),
     )
-    a = sim.run_trials(["Soda can", "Mug"], 3, seed=4, config=cfg, devices=1)
-    b = sim.run_trials(["Soda can", "Mug"], 3, seed=4, config=cfg)
+    # one model (its compile is most of this test's time), 5 worlds: the 4 devices split it unevenly
+    a = sim.run_trials(["Soda can"], 5, seed=4, config=cfg, devices=1)
+    b = sim.run_trials(["Soda can"], 5, seed=4, config=cfg)
     for f in ("success", "attempts", "final_height", "contact_points", "obstacle_contact_steps"):
         assert np.array_equal(getattr(a, f), getattr(b, f), equal_nan=True), f
     print("run_trials ok", int(np.sum(a.success)))

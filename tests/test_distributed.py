@@ -1,6 +1,7 @@
 """Table I over two processes (``jax.distributed`` on localhost, CPU collectives through gloo;
 issue 39): each process runs its share of the batches, and process 0 writes the JSON, whose
-trials are those of the same run in one process, trial by trial."""
+trials are those of the same run in one process, trial by trial. One object in two batches (one
+per process): one model, so each process compiles one program."""
 
 import json
 import socket
@@ -12,7 +13,7 @@ from .cache import subprocess_env
 
 ROOT = Path(__file__).resolve().parents[1]
 ARGS = [
-    "--trials", "2", "--seed", "3", "--batch-size", "2", "--objects", "Soda can", "Mug",
+    "--trials", "4", "--seed", "3", "--batch-size", "2", "--objects", "Soda can",
     "--world.perception", "exact", "--world.clutter", "fixed", "--rounds", "1",
     "--episode.max-attempts", "1", "--episode.attempt-time", "3.0", "--episode.hold-time", "0.5",
     "--device", "cpu",

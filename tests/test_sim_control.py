@@ -125,3 +125,28 @@ def test_control_params_reject_bad_values():
         control.ControlParams.create(damping=float("nan"))
     with pytest.raises(ValueError, match="max_speed"):
         control.ControlParams.create(max_speed=-1.0)
+
+
+def test_the_pinch_torque_follows_the_perceived_targets_size():
+    """``GripParams.torque_per_litre``: a Gaussian of a solid box ``w x d x h`` holds ``w d h``
+    litres (its box, ``sqrt(12)^3 sqrt(det cov)``), so the closing torque is that many litres
+    times the rate, within ``min_torque`` and ``torque``; 0: ``torque`` for every size."""
+    from gaussgrasp.objects import solid_covariance
+    from sim.episode import GripParams
+    from sim.episode.step import grip_torque
+
+    g = GripParams(torque=0.5, torque_per_litre=1.0, min_torque=0.1)
+    for dims, want in (
+        ((0.04, 0.04, 0.04), 0.1),
+        ((0.06, 0.06, 0.04), 0.144),
+        ((0.22, 0.12, 0.17), 0.5),
+    ):
+        cov = jnp.asarray(solid_covariance("box", dims), jnp.float32)
+        assert float(grip_torque(cov, g)) == pytest.approx(want, rel=1e-4)
+    cov = jnp.asarray(solid_covariance("box", (0.1, 0.1, 0.2)), jnp.float32)  # 2 litres
+    assert float(grip_torque(cov, GripParams(torque=0.5))) == pytest.approx(0.5)
+    assert float(grip_torque(cov, GripParams(torque=3.0, torque_per_litre=1.0))) == pytest.approx(
+        2.0, rel=1e-4
+    )
+    with pytest.raises(ValueError, match="torque_per_litre"):
+        GripParams(torque_per_litre=-1.0)

@@ -210,3 +210,45 @@ def test_a_lighter_or_heavier_object_falls_at_g_in_mujoco_c_and_warps_subtree_ma
         mujoco.mj_setConst(ref, mujoco.MjData(ref))
         got = np.asarray(subtree_mass(model, np.asarray(worlds.body_mass[w])))
         np.testing.assert_allclose(got, ref.body_subtreemass, rtol=1e-5)
+
+
+def test_dense_neighbours_leave_the_target_in_the_cameras_view():
+    """``WorldOptions.min_target_visible``: among dense neighbours, small Table I targets drawn
+    with the rule are seen by MuJoCo C's ``mj_multiRay`` from the camera (at least half of the
+    pixels that see the target with no neighbour in the world), where the same seed without
+    the rule hides some; the worlds whose first draws passed are the same with and without
+    it."""
+    from sim.camera import camera_poses
+    from sim.config import object_slots
+    from tests.mujoco_c import reference_cast
+
+    specs = resolve_objects("table1")
+    small = [
+        i for i, s in enumerate(specs) if s.name in ("Tape roll", "Paper cup", "Blue Porcelain cup")
+    ]
+    index = np.repeat(small, 6)
+    base = sw.WorldOptions(clutter="dense", perception="exact", p_hidden=0.0)
+    k, nb = base.model_counts()
+    model = arm_hand_model(object_slots=object_slots(specs), num_obstacles=k, num_neighbours=nb)
+    _, T = camera_poses(1, np.random.default_rng(0), (0.0, 0.0))
+    target = model.body("object").id
+
+    def seen(worlds, w, alone=False):
+        if alone:  # every neighbour far off the table
+            q = np.array(worlds.neighbour_qpos)
+            q[w, :, :3] = [5.0, 5.0, 0.1]
+            worlds = dataclasses.replace(worlds, neighbour_qpos=q)
+        _, gid = reference_cast(model, worlds, w, T)
+        return int(np.isin(gid, np.flatnonzero(model.geom_bodyid == target)).sum())
+
+    shares = {}
+    for m in (0.0, 0.5):
+        opts = dataclasses.replace(base, min_target_visible=m)
+        worlds = sw.sample_worlds(model, specs, index, np.random.default_rng(2), opts)
+        shares[m] = worlds, [seen(worlds, w) / seen(worlds, w, True) for w in range(len(index))]
+    (w0, s0), (w5, s5) = shares[0.0], shares[0.5]
+    assert min(s0) < 0.2, s0  # without the rule some target is (nearly) hidden
+    assert min(s5) >= 0.5, s5
+    same = np.all(np.asarray(w0.neighbour_qpos) == np.asarray(w5.neighbour_qpos), axis=(1, 2))
+    assert same.sum() >= len(index) // 2, same
+    np.testing.assert_array_equal(np.asarray(w0.object_qpos), np.asarray(w5.object_qpos))

@@ -208,6 +208,13 @@ class GripParams:
     latch: bool = True
     """From the lift on, a finger joint pushed open past where the pinch left it closes with more
     than its grip torque (a spring); False: a constant torque."""
+    torque_per_litre: float = 0.0
+    """N m per litre of the perceived target (its Gaussian's box, ``sqrt(12)^3 sqrt(det cov)``):
+    with it, each joint closes with ``min(torque, max(min_torque, torque_per_litre x
+    volume))``, a light hand for a small object (a 10 g paper cup is thrown out of a pinch
+    strong enough for a 700 g teapot); 0: ``torque`` for every object."""
+    min_torque: float = 0.1
+    """N m: the least closing torque with ``torque_per_litre``."""
     lift_height: float = 0.10
     """Metres: the lift; success is the object's centre above half of it at the end."""
     hold_step_factor: int = 1

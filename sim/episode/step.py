@@ -165,6 +165,14 @@ def command(s: EpisodeState, p: EpisodeParams, rig: Rig) -> EpisodeState:
     return dataclasses.replace(s, d=d, q_des=q_des, cmd=cmd)
 
 
+def grip_torque(cov, g) -> Array:
+    """N m: the pinch's closing torque for a target of covariance ``cov`` (``GripParams``'
+    ``torque``, scaled by the target's size with ``torque_per_litre``)."""
+    litres = 1e3 * 12.0**1.5 * jnp.sqrt(jnp.maximum(jnp.linalg.det(cov), 0.0))
+    sized = jnp.clip(g.torque_per_litre * litres, g.min_torque, g.torque)
+    return jnp.where(g.torque_per_litre > 0, sized, g.torque)
+
+
 def _grip_targets(s: EpisodeState, p: EpisodeParams, rig: Rig, closing) -> Array:
     """The finger servos' targets: each joint closes with at most its grip effort (its target
     within effort/kp of it; ``Gripper.efforts``: the pinch hand's thumb with ``thumb_ratio``
@@ -174,7 +182,7 @@ def _grip_targets(s: EpisodeState, p: EpisodeParams, rig: Rig, closing) -> Array
     g, gr = p.grip, rig.gripper
     qf = s.d.qpos[rig.finger_qadr]
     closed = jnp.asarray(gr.closed, jnp.float32) * s.cmd.close
-    effort = gr.efforts(g.torque, g.thumb_ratio)
+    effort = gr.efforts(grip_torque(s.scene.target.cov, g), g.thumb_ratio)
     latched = ((s.stage == Stage.HOLDING) & (s.t >= n_close)) | (s.stage == Stage.CARRYING)
     base = jnp.where(latched & g.latch, jnp.maximum(s.grip, qf), qf)
     return jnp.where(closing, jnp.minimum(closed, base + effort / gr.kp), 0.0)
