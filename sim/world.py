@@ -49,7 +49,6 @@ from .meshes import MESH_FACES, convex_arrays, hull_triangles
 from .models import NEIGHBOUR_PARK, slot_name
 from .objects import ObjectSpec
 from .parts import PART_KINDS, Part, quat_matrix
-from .parts import extent as parts_extent
 
 __all__ = [
     "WorldOptions",
@@ -597,13 +596,6 @@ class NeighbourClearance:
         )
 
 
-def top_height(spec: ObjectSpec) -> float:
-    """Metres from the table to the top of ``spec`` resting on its base."""
-    if spec.shape != "compound":
-        return float(spec.size_m[2])
-    return float(spec.rest_height + parts_extent(spec.parts)[1][2])
-
-
 def _view_box(xy, radius: float, height: float, camera) -> tuple[float, float, float, float]:
     """``(azimuth lo, hi, elevation lo, hi)``, radians: the box about the image of an upright
     cylinder (``radius``, ``height`` on the table at ``xy``) from the camera at ``camera``,
@@ -661,7 +653,7 @@ def _neighbour_ok(check, spec, yaw, min_visible: float, target, occluders):
             return False
         if min_visible <= 0:
             return True
-        occ = [*occluders, (xy, spec.footprint_radius, top_height(spec))]
+        occ = [*occluders, (xy, spec.footprint_radius, spec.height)]
         return target_visible_fraction(target, occ) >= min_visible
 
     return ok
@@ -675,7 +667,7 @@ def _draw_neighbours(rng, c: Clutter, opts: WorldOptions, pool, specs, si, check
     view_ang = math.atan2(view[1], view[0])
     draw = _NeighbourDraw([], [], [], [], [])
     placed: list[tuple[np.ndarray, float]] = []
-    target = (centre[:2], r_t, top_height(specs[si]))
+    target = (centre[:2], r_t, specs[si].height)
     occluders: list[tuple[np.ndarray, float, float]] = []
     n_vis = int(rng.integers(c.visible[0], c.visible[1] + 1))
     want_hidden = rng.uniform() < opts.p_hidden
@@ -697,7 +689,7 @@ def _draw_neighbours(rng, c: Clutter, opts: WorldOptions, pool, specs, si, check
         if p is None:
             continue  # stays parked
         placed.append((p, r_o))
-        occluders.append((p, r_o, top_height(spec)))
+        occluders.append((p, r_o, spec.height))
         draw.slot.append(k)
         draw.index.append(ni)
         draw.qpos.append(resting_qpos(spec, p, yaw))

@@ -17,7 +17,7 @@ from sim.clutter import disturbance
 from sim.config import object_slots
 from sim.models import arm_hand_model
 from sim.objects import resolve_objects
-from sim.world import WorldOptions, apply_to_model, sample_worlds, set_world_qpos, top_height
+from sim.world import WorldOptions, apply_to_model, sample_worlds, set_world_qpos
 
 _PAIR = """<mujoco><option gravity="0 0 0"/><worldbody>
 <geom name="floor" type="plane" size="1 1 0.01"/>
@@ -186,7 +186,7 @@ def test_disturbance_reads_mujoco_cs_own_body_poses(dense):
     mujoco.mj_forward(m, d)
     used = np.flatnonzero(np.asarray(worlds.neighbour_index[w]) >= 0)
     # its tallest neighbour: easy to shove over
-    k = int(max(used, key=lambda j: top_height(specs[int(worlds.neighbour_index[w][j])])))
+    k = int(max(used, key=lambda j: specs[int(worlds.neighbour_index[w][j])].height))
     b = m.body(f"neighbour{k}").id
     x0, R0 = d.xpos[b].copy(), d.xmat[b].reshape(3, 3).copy()
     start = np.stack([d.qpos[a : a + 7].copy() for a in range(20, 48, 7)])
