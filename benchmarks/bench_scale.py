@@ -113,12 +113,10 @@ def main(
     import jax
 
     import gaussgrasp as gg
-    from benchmarks.common import device_info, run_facts, write_results
+    from benchmarks.common import compilation_cache, device_info, run_facts, write_results
     from gaussgrasp.plan import make_grid
 
-    jax.config.update(
-        "jax_compilation_cache_dir", str(Path(__file__).resolve().parents[1] / ".jax_cache")
-    )
+    compilation_cache()
     info = device_info()
     batch = _scenes(scenes)
     clouds = jax.device_put(_frames(frames))

@@ -44,13 +44,11 @@ def main(
     import mujoco
 
     import sim
-    from benchmarks.common import device_info, run_facts, write_results
+    from benchmarks.common import compilation_cache, device_info, run_facts, write_results
     from sim.episode import EpisodeConfig
     from sim.tasks import clear_tables
 
-    jax.config.update(
-        "jax_compilation_cache_dir", str(Path(__file__).resolve().parents[1] / ".jax_cache")
-    )
+    compilation_cache()
     info = device_info()
     config = sim.TrialConfig(episode=EpisodeConfig(hold_time=hold_time))
     res = clear_tables(scenes, objects, seed=seed, passes=passes, progress=True, config=config)

@@ -191,6 +191,7 @@ def main(
 
     import sim
     from benchmarks.common import (
+        compilation_cache,
         device_info,
         resolve_objects_or_exit,
         run_facts,
@@ -199,9 +200,7 @@ def main(
     )
     from sim.removal import RemovalOptions, clutter_removal
 
-    jax.config.update(
-        "jax_compilation_cache_dir", str(Path(__file__).resolve().parents[1] / ".jax_cache")
-    )
+    compilation_cache()
     pool = resolve_objects_or_exit(list(objects))
     try:
         opts = RemovalOptions(

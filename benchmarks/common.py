@@ -5,6 +5,7 @@ from __future__ import annotations
 import inspect
 import os
 import platform
+from pathlib import Path
 
 import jax
 
@@ -14,6 +15,18 @@ the pre-registered runs of 2026-12-23 ran in batches of 750 on an 80 GB H100 (15
 out of memory in the perception, which is now chunked, ``sim.camera.PERCEIVE_CHUNK``; the
 execution of 1500 at once is not yet tried). Each batch draws from streams of its own
 (``sim.trials.batch_streams``): another batch size gives other worlds after the first batch."""
+
+
+def compilation_cache() -> Path:
+    """Turn on the benchmarks' persistent compilation cache and return its folder: the one
+    already set is kept (``$JAX_COMPILATION_CACHE_DIR``, which JAX reads itself, or a caller's
+    ``jax.config``, such as the tests' cache when a test calls a script's ``main``); else
+    ``.jax_cache`` in the checkout. Never moves a cache that is set: a script's ``main`` run inside
+    another program would otherwise send that program's later compiles to another folder."""
+    if not jax.config.jax_compilation_cache_dir:
+        here = Path(__file__).resolve().parents[1] / ".jax_cache"
+        jax.config.update("jax_compilation_cache_dir", str(here))
+    return Path(jax.config.jax_compilation_cache_dir)
 
 
 def table1_params():

@@ -112,9 +112,9 @@ def main(per_class: int = 4, seed: int = 0, json_path: Path | None = None, round
     import jax
 
     import sim
+    from benchmarks.common import compilation_cache
 
-    cache = Path(__file__).resolve().parents[1] / ".jax_cache"
-    jax.config.update("jax_compilation_cache_dir", str(cache))
+    compilation_cache()
     with tempfile.TemporaryDirectory() as tmp:
         made = specs(per_class, seed, Path(tmp))
         t0 = time.perf_counter()

@@ -453,6 +453,7 @@ def main(
 
     from benchmarks.common import (
         apply_params,
+        compilation_cache,
         device_info,
         hardware_name,
         parse_exec_params,
@@ -460,8 +461,7 @@ def main(
         sim_versions,
     )
 
-    cache = Path(__file__).resolve().parents[1] / ".jax_cache"
-    jax.config.update("jax_compilation_cache_dir", str(cache))
+    compilation_cache()
     if objects:  # a misspelt name stops here, before any run
         resolve_objects_or_exit(objects)
     overrides = parse_exec_params(param)  # a bad one stops here, before any run

@@ -74,13 +74,11 @@ def main(
     import mujoco
 
     import sim
-    from benchmarks.common import device_info, run_facts, write_results
+    from benchmarks.common import compilation_cache, device_info, run_facts, write_results
     from sim.episode import EpisodeConfig
     from sim.tasks import DROP_POSITION, transport_config
 
-    jax.config.update(
-        "jax_compilation_cache_dir", str(Path(__file__).resolve().parents[1] / ".jax_cache")
-    )
+    compilation_cache()
     info = device_info()
     names = "table1" if objects == "table1" else [s.strip() for s in objects.split(",")]
     t0 = time.perf_counter()

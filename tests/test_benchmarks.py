@@ -6,6 +6,7 @@ import json
 import re
 from pathlib import Path
 
+import jax
 import pytest
 
 from benchmarks import pool_pairs, summary, table1
@@ -186,6 +187,7 @@ def test_table1_writes_a_control_param_as_its_number(tmp_path: Path, monkeypatch
 
     monkeypatch.setattr(sim, "run_trials", fake_run_trials)
     out = tmp_path / "t.json"
+    cache = jax.config.jax_compilation_cache_dir
     table1.main(
         trials=1,
         objects=("Sponge",),
@@ -199,6 +201,9 @@ def test_table1_writes_a_control_param_as_its_number(tmp_path: Path, monkeypatch
         ),
         json=out,
     )
+    # the tests' compilation cache stays where it was (a script's main called in a process
+    # keeps the cache that process set: benchmarks.common.compilation_cache)
+    assert jax.config.jax_compilation_cache_dir == cache
     p = seen["config"].params
     assert float(p.control.repel_margin) == pytest.approx(0.06)
     assert p.contact.target_margin == pytest.approx(0.07)
@@ -539,3 +544,36 @@ def test_clutter_removal_summarizes_the_seeds_beside_the_anchors():
     lines = clutter_removal.table("packed", s, "ours")
     assert lines[2].startswith("| GPD | 35.4 | 30.7 |") and lines[3].startswith("| VGN | 74.5 |")
     assert lines[-1].startswith("| ours | 62.5 ± 12.5 | 75.0 ± 25.0 |")
+
+
+def test_a_script_keeps_the_compilation_cache_it_finds(tmp_path: Path):
+    """``benchmarks.common.compilation_cache``: inside the tests (whose conftest set a cache) a
+    script's ``main`` keeps that cache, so the tests after it still read and write the same
+    folder; a script run alone with none set uses ``.jax_cache`` in the checkout, and one run with
+    ``$JAX_COMPILATION_CACHE_DIR`` uses that."""
+    import os
+    import subprocess
+    import sys
+
+    import jax
+
+    from benchmarks.common import compilation_cache
+
+    before = jax.config.jax_compilation_cache_dir
+    assert before  # tests/conftest.py set it
+    assert compilation_cache() == Path(before)
+    assert jax.config.jax_compilation_cache_dir == before
+    root = Path(__file__).resolve().parents[1]
+    code = "from benchmarks.common import compilation_cache; print(compilation_cache())"
+    env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
+    env["JAX_PLATFORMS"] = "cpu"
+    for extra, want in (
+        ({}, root / ".jax_cache"),
+        ({"JAX_COMPILATION_CACHE_DIR": str(tmp_path)}, tmp_path),
+    ):
+        r = subprocess.run(
+            [sys.executable, "-c", code], cwd=root, env={**env, **extra},
+            capture_output=True, text=True, timeout=120,
+        )  # fmt: skip
+        assert r.returncode == 0, r.stderr[-2000:]
+        assert Path(r.stdout.strip().splitlines()[-1]) == want
