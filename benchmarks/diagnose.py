@@ -32,7 +32,6 @@ import mujoco
 import numpy as np
 import tyro
 
-import gaussgrasp as gg
 import sim
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script: benchmarks.*
@@ -48,7 +47,7 @@ from sim.config import executor_for
 from sim.episode import PHASE_NAMES, EpisodeConfig, EpisodeParams, Phase
 from sim.episode.contact import finger_torque
 from sim.episode.params import as_arrays
-from sim.episode.replan import reach_seeds
+from sim.episode.replan import reach_seeds, with_felt_contact
 from sim.results import RoundView, failure_reasons_of
 from sim.rounds import next_round_worlds, run_pending
 from sim.world import WorldOptions, apply_to_model, sample_worlds
@@ -124,24 +123,20 @@ def _touching(model, data, hand_bodies: set[int]) -> list[str]:
     return sorted(out)
 
 
-def _plans(ex, scene, w: int, phase, qpos, contacts, contact_std: float):
+def _plans(ex, scene, w: int, phase, qpos, contacts, sensing):
     """``(time s, joints, scene)`` of each plan of world ``w``: the first from the home joints and
-    the perceived scene, then one per re-plan (a back-off's end: WAIT -> VIA / STUCK) with the
-    felt contacts so far added as obstacles, as ``Executor``'s slot end does (Eq. 13)."""
+    the perceived scene, then one per re-plan (a back-off's end: WAIT -> the next phase) with the
+    felt contacts so far added as obstacles, as ``Executor``'s slot end does (Eq. 13,
+    ``sim.episode.replan.with_felt_contact``)."""
     one = jax.tree.map(lambda a: np.asarray(a[w]), scene)
     out = [(0.0, np.asarray(ex.rig.q_home), one)]
     p = phase[w]
-    steps = np.flatnonzero((p[:-1] == Phase.WAIT) & np.isin(p[1:], (Phase.VIA, Phase.STUCK)))
+    steps = np.flatnonzero((p[:-1] == Phase.WAIT) & (p[1:] != Phase.WAIT))
     felt = [c for c in contacts[w] if np.all(np.isfinite(c))]
-    mean, cov, mask = one.obstacles.mean.copy(), one.obstacles.cov.copy(), one.obstacle_mask.copy()
+    sc = one
     for t, c in zip(steps, felt[: len(steps)], strict=False):
-        k = int(np.argmin(mask))  # first free slot
-        mean[k], cov[k], mask[k] = c, contact_std**2 * np.eye(3), True
-        sc = gg.Scene(
-            target=one.target,
-            obstacles=gg.Gaussian(mean.copy(), cov.copy()),
-            obstacle_mask=mask.copy(),
-            table_z=one.table_z,
+        sc = jax.device_get(
+            with_felt_contact(sc, c, float(sensing.contact_std), bool(sensing.contact_column))
         )
         out.append(((t + 1) * ex.dt, qpos[w, t + 1, :7], sc))
     return out
@@ -453,9 +448,7 @@ def _explain(args: Args, view: RoundView, reach, show: np.ndarray) -> np.ndarray
                 std = np.sqrt(np.diag(np.asarray(sc.obstacles.cov[w, k])))
                 print(f"    {label} obstacle {k}: at {_cm(rel)} cm, std {_cm(std)} cm")
         if res.unreachable[w] or args.plans:
-            plans = _plans(
-                ex, scene, w, phase, qpos, res.contact_points, float(params.sensing.contact_std)
-            )
+            plans = _plans(ex, scene, w, phase, qpos, res.contact_points, params.sensing)
             _print_reach(reach, params, plans, centre)
         for k, c in enumerate(np.asarray(res.contact_points[w])):
             if np.all(np.isfinite(c)):

@@ -20,6 +20,7 @@ from .camera import perceive_worlds
 from .config import TrialConfig
 from .episode import Executor, Outcome
 from .episode.outcome import combine_rounds
+from .episode.replan import felt_obstacle
 from .objects import ObjectSpec
 from .parts import quat_matrix
 from .results import RoundView, failure_reasons_of
@@ -100,7 +101,11 @@ def run_batch(
             worlds, found, wrong, extra = _perceive(ex, worlds, k_cam, rng, cfg)
             if r > 0 and cfg.remember_contacts:  # what the hand felt, the camera may not see
                 scene = remember_felt_contacts(
-                    worlds.scene, felt, float(params.sensing.contact_std), pending
+                    worlds.scene,
+                    felt,
+                    float(params.sensing.contact_std),
+                    pending,
+                    bool(params.sensing.contact_column),
                 )
                 worlds = dataclasses.replace(worlds, scene=scene)
             timings["perception"] += time.perf_counter() - t_part
@@ -166,10 +171,16 @@ def run_batch(
 
 
 def remember_felt_contacts(
-    scene: gg.Scene, contacts: np.ndarray, std: float, pending: np.ndarray | None = None
+    scene: gg.Scene,
+    contacts: np.ndarray,
+    std: float,
+    pending: np.ndarray | None = None,
+    column: bool = False,
 ) -> gg.Scene:
     """The batched ``scene`` with each world's felt contacts (``contacts (world, k, 3)``, world
-    frame, NaN rows: none) added as obstacle Gaussians of standard deviation ``std`` (Eq. 13) in
+    frame, NaN rows: none) added as obstacle Gaussians of standard deviation ``std`` (Eq. 13;
+    with ``column`` the column below each down to the table,
+    :func:`sim.episode.replan.felt_obstacle`) in
     its first free obstacle slots, in order: a later round's perception sees again what the
     camera saw, not the obstacle the hand felt behind the target (a felt contact is what the
     contact rule took for an obstacle: under the paper's rule also a touch of the target, which
@@ -189,8 +200,8 @@ def remember_felt_contacts(
     for w in np.flatnonzero(pending):
         felt = c[w][np.all(np.isfinite(c[w]), axis=1)]
         free = np.flatnonzero(~mask[w])[: len(felt)]
-        means[w, free] = felt[: len(free)]
-        covs[w, free] = std**2 * np.eye(3)
+        mean, cov = felt_obstacle(felt[: len(free)], float(scene.table_z[w]), std, column)
+        means[w, free], covs[w, free] = np.asarray(mean), np.asarray(cov)
         mask[w, free] = True
     f32 = lambda a: jnp.asarray(a, jnp.float32)  # noqa: E731
     return dataclasses.replace(

@@ -299,6 +299,52 @@ def test_later_rounds_remember_the_felt_contacts_in_free_slots():
         remember_felt_contacts(scene, felt, float("nan"))
 
 
+def test_a_felt_contact_as_a_column_down_to_the_table():
+    """``SensingParams.contact_column``: the felt contact's obstacle (``felt_obstacle``) has the
+    mean and covariance of the column below the contact (sampled here: uniform from the table
+    up to the contact, ``contact_std`` round it horizontally); without it, the paper's Gaussian
+    at the contact. The episode's slot (``with_felt_contact``) and a later round's memory
+    (``remember_felt_contacts``) put the same Gaussian in the scene."""
+    from sim.episode.replan import felt_obstacle, with_felt_contact
+    from sim.rounds import remember_felt_contacts
+
+    rng = np.random.default_rng(0)
+    table_z, std, point = 0.75, 0.015, np.array([0.1, -0.05, 0.87])
+    n = 400_000
+    samples = np.column_stack(
+        [
+            point[0] + std * rng.standard_normal(n),
+            point[1] + std * rng.standard_normal(n),
+            rng.uniform(table_z, point[2], n),
+        ]
+    )
+    mean, cov = (np.asarray(a) for a in felt_obstacle(point, table_z, std, True))
+    np.testing.assert_allclose(mean, samples.mean(0), atol=2e-4)
+    np.testing.assert_allclose(cov, np.cov(samples.T), atol=3e-6)
+    assert np.sqrt(cov[2, 2]) == pytest.approx(0.12 / np.sqrt(12), rel=1e-5)
+    mean, cov = (np.asarray(a) for a in felt_obstacle(point, table_z, std, False))
+    np.testing.assert_allclose(mean, point, atol=1e-7)
+    np.testing.assert_allclose(cov, std**2 * np.eye(3), rtol=1e-6)
+    # at the table: the column is no taller than std, so the std stays
+    low = np.array([0.0, 0.0, 0.755])
+    _, cov = felt_obstacle(low, table_z, std, True)
+    assert np.sqrt(float(cov[2, 2])) == pytest.approx(std, rel=1e-6)
+    scene = gg.Scene(
+        target=gg.Gaussian(jnp.zeros((1, 3)), jnp.broadcast_to(1e-4 * jnp.eye(3), (1, 3, 3))),
+        obstacles=gg.Gaussian(jnp.zeros((1, 2, 3)), jnp.broadcast_to(1e-4 * jnp.eye(3), (1, 2, 3, 3))),
+        obstacle_mask=jnp.asarray([[False, False]]),
+        table_z=jnp.full((1,), table_z),
+    )  # fmt: skip
+    later = remember_felt_contacts(scene, point[None, None], std, column=True)
+    one = jax.tree.map(lambda a: a[0], scene)
+    now = with_felt_contact(one, jnp.asarray(point, jnp.float32), std, True)
+    want_mean, want_cov = felt_obstacle(point, table_z, std, True)
+    for sc in (jax.tree.map(lambda a: a[0], later), now):
+        np.testing.assert_allclose(np.asarray(sc.obstacles.mean)[0], want_mean, atol=1e-6)
+        np.testing.assert_allclose(np.asarray(sc.obstacles.cov)[0], want_cov, atol=1e-8)
+        assert np.asarray(sc.obstacle_mask).tolist() == [True, False]
+
+
 def test_a_stalled_transit_goes_on_in_joint_space():
     """Top-down grasps of the flat Butter box: on the way from the side-approach home the vector
     field can turn the wrist's roll into its limit and hold the hand 1-2 cm off the pre-grasp

@@ -153,9 +153,16 @@ class SensingParams:
     """N m, one sigma, added to every raw torque sample."""
     contact_std: float = 0.015
     """Metres: the std of a felt contact's obstacle Gaussian (Eq. 13)."""
+    contact_column: bool = False
+    """A felt contact's obstacle reaches down to the table: what a finger hits on a tabletop
+    stands on the table, so its Gaussian spans the column from the table to the contact (mean
+    half way, vertical std that column's height over sqrt(12), as a box's; never below
+    ``contact_std``), horizontally ``contact_std``. False: the paper's Gaussian at the finger's
+    position (Eq. 13), which a re-plan's grasp pose, lower than where the finger was stopped on
+    its way in, may not reach: the hand comes down the same way again."""
 
     def __post_init__(self):
-        _check(self, positive=("torque_threshold", "filter_tau"))
+        _check(self, positive=("torque_threshold", "filter_tau"), flags=("contact_column",))
 
 
 @_params

@@ -24,6 +24,7 @@ __all__ = [
     "reach_seeds",
     "reach_pose",
     "choose",
+    "felt_obstacle",
     "with_felt_contact",
     "replan",
     "attempts_over",
@@ -98,11 +99,27 @@ def choose(p: EpisodeParams, rig: Rig, scene: gg.Scene, q):
     return grasp, ok[k], q_goal[k], q_pre[k]
 
 
-def with_felt_contact(sc: gg.Scene, point: Array, std) -> gg.Scene:
-    """``sc`` with a felt contact at ``point`` as an obstacle Gaussian of standard deviation
-    ``std`` in its first free obstacle slot (Eq. 13)."""
+def felt_obstacle(point, table_z, std, column=False) -> tuple[Array, Array]:
+    """The obstacle Gaussian ``(mean, cov)`` of a felt contact at ``point`` (Eq. 13): standard
+    deviation ``std`` round it; with ``column``, the column from the table (``table_z``) up to
+    it, its mean half way and its vertical std the column's height over sqrt(12), never below
+    ``std`` (``SensingParams.contact_column``). Broadcasts over leading axes of ``point`` and
+    ``table_z``."""
+    point = jnp.asarray(point)
+    height = jnp.maximum(point[..., 2] - table_z, 0.0)
+    std_z = jnp.where(column, jnp.maximum(std, height / jnp.sqrt(12.0)), std)
+    z = jnp.where(column, table_z + 0.5 * height, point[..., 2])
+    mean = jnp.concatenate([point[..., :2], z[..., None]], axis=-1)
+    var = jnp.stack([jnp.full_like(std_z, std**2), jnp.full_like(std_z, std**2), std_z**2], -1)
+    i = jnp.arange(3)
+    return mean, jnp.zeros(var.shape + (3,), var.dtype).at[..., i, i].set(var)
+
+
+def with_felt_contact(sc: gg.Scene, point: Array, std, column=False) -> gg.Scene:
+    """``sc`` with a felt contact at ``point`` as an obstacle Gaussian (:func:`felt_obstacle`)
+    in its first free obstacle slot (Eq. 13)."""
     slot_k = jnp.argmin(sc.obstacle_mask)  # first free slot
-    cov = std**2 * jnp.eye(3)
+    point, cov = felt_obstacle(point, sc.table_z, std, column)
     return gg.Scene(
         target=sc.target,
         obstacles=gg.Gaussian(
@@ -165,7 +182,9 @@ def replan(s: EpisodeState, p: EpisodeParams, rig: Rig, k, vectorized: bool) -> 
     felt = s.collided & (s.phase == Phase.WAIT) & (s.attempts < allowed)
     again = attempting & (first | felt)
     sc = s.scene
-    added = with_felt_contact(sc, s.contacts[s.attempts - 1], p.sensing.contact_std)
+    added = with_felt_contact(
+        sc, s.contacts[s.attempts - 1], p.sensing.contact_std, p.sensing.contact_column
+    )
     added = jax.tree.map(lambda a, b: jnp.where(first, a, b), sc, added)
     q = s.d.qpos[:7]  # the first slot: the home joints
 
