@@ -18,6 +18,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 import trimesh
@@ -106,21 +107,43 @@ def specs(per_class: int, seed: int, folder: Path):
     return out
 
 
-def main(per_class: int = 4, seed: int = 0, json_path: Path | None = None, rounds: int = 2) -> None:
+def main(
+    per_class: int = 4,
+    seed: int = 0,
+    json_path: Path | None = None,
+    rounds: int = 2,
+    perception: Literal["tof", "front_view", "exact"] = "tof",
+    clutter: Literal["fixed", "sparse", "dense"] = "fixed",
+) -> None:
     """Run one closed-loop trial of each generated mesh (``per_class`` per class, ``seed``)
-    and print the success per class with the wall time (compile included)."""
+    with Table I's execution numbers (``benchmarks.common.table1_params``) and print the
+    success per class with the wall time (compile included).
+
+    Args:
+        per_class: meshes of each class.
+        seed: seed of the shapes and of the worlds.
+        json_path: JSON output.
+        rounds: rounds of the whole action at most (as Table I's).
+        perception: ``'tof'``: the simulated SR4000 camera and ``perceive_frames`` (Table I's);
+            ``'front_view'`` or ``'exact'``: the Gaussians from the geometry.
+        clutter: the target's surroundings (``sim.world.WorldOptions.clutter``): fixed obstacle
+            cylinders, or free neighbours drawn from the same meshes.
+    """
     import jax
 
     import sim
-    from benchmarks.common import compilation_cache
+    from benchmarks.common import compilation_cache, table1_params
 
     compilation_cache()
+    config = sim.TrialConfig(
+        world=sim.world.WorldOptions(perception=perception, clutter=clutter),
+        rounds=rounds,
+        params=table1_params(),
+    )
     with tempfile.TemporaryDirectory() as tmp:
         made = specs(per_class, seed, Path(tmp))
         t0 = time.perf_counter()
-        res = sim.run_trials(
-            [s for _, s in made], 1, seed=seed, config=sim.TrialConfig(rounds=rounds)
-        )
+        res = sim.run_trials([s for _, s in made], 1, seed=seed, config=config)
         wall = time.perf_counter() - t0
     reasons = res.failure_reasons()
     rows = {}
@@ -147,6 +170,8 @@ def main(per_class: int = 4, seed: int = 0, json_path: Path | None = None, round
                     per_class=per_class,
                     seed=seed,
                     rounds=rounds,
+                    perception=perception,
+                    clutter=clutter,
                     device=jax.devices()[0].device_kind,
                     wall_time_s=round(wall, 1),
                     classes=rows,
