@@ -146,6 +146,7 @@ def main(
     vgn: VGNOptions = DEFAULT_VGN,
     hold_time: float = 10.0,
     from_here: bool = False,
+    devices: int | None = None,
 ) -> None:
     """Run clutter removal over seeds; print the table beside the anchors; write JSON, markdown
     and a plot (PNG) beside the JSON.
@@ -181,6 +182,8 @@ def main(
             instead of 26 (the attempts' 13.5, the close 1, the lift 1.5).
         from_here: gaussgrasp's grasps only where IK reaches them from the arm's current
             joints (``sim.episode.ApproachParams.from_here``; VGN's grasps always are).
+        devices: how many of the visible devices run the episodes (default: all;
+            ``sim.clutter_removal``'s ``devices``).
     """
     if not seeds:
         raise SystemExit("--seeds needs at least one seed")
@@ -225,6 +228,7 @@ def main(
             options=opts,
             config=config,
             peer=vgn if planner == "vgn" else None,
+            devices=devices,
         )
         t = res.totals()
         print(

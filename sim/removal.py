@@ -45,6 +45,7 @@ import mujoco
 import numpy as np
 
 import gaussgrasp as gg
+from gaussgrasp.devices import resolve_devices
 
 from .camera import perceive_worlds, side_view
 from .config import TrialConfig, check_seed, executor_for
@@ -622,6 +623,7 @@ def clutter_removal(
     config: TrialConfig | None = None,
     progress: bool = False,
     peer=None,
+    devices=None,
 ) -> RemovalResults:
     """Run ``rounds`` rounds of clutter removal (see the module docstring), all at once: each
     step captures, perceives, chooses and executes one grasp in every round still going (one
@@ -632,8 +634,12 @@ def clutter_removal(
     (its world options are the protocol's own). ``peer``: a :class:`sim.peers.planner.VGNOptions`
     to let VGN choose every grasp (its own views and TSDF; the grasp executed blind through the
     same arm, gripper and MJX program, :attr:`Worlds.given_grasp`) instead of gaussgrasp's
-    perception and planner. Returns :class:`RemovalResults`."""
+    perception and planner. ``devices``: where each step's episodes run, split over them
+    (:func:`gaussgrasp.devices.resolve_devices`: default every device of this process, ``1``:
+    one; the capture, perception and choice run on the first). Returns
+    :class:`RemovalResults`."""
     check_seed(seed)
+    devs = resolve_devices(devices)  # a bad choice is named before anything runs
     if not isinstance(rounds, (int, np.integer)) or rounds < 1:
         raise ValueError(f"rounds must be a positive integer; got {rounds!r}")
     opts = RemovalOptions() if options is None else options
@@ -713,7 +719,7 @@ def clutter_removal(
             continue
         run = np.array(sorted(chosen))
         t_part = time.perf_counter()
-        out = jax.device_get(ex(worlds, params_run, k_ex, only=run))
+        out = jax.device_get(ex(worlds, params_run, k_ex, only=run, devices=devs))
         timings["execution"] += time.perf_counter() - t_part
         # tilted from where it stood (a pile's objects start tilted)
         start = np.array([layouts[r][chosen[r][1]].qpos for r in run])

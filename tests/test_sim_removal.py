@@ -157,6 +157,10 @@ def test_removal_options_and_inputs_are_checked():
         clutter_removal(1, seed=-1)
     with pytest.raises(TypeError, match="RemovalOptions"):
         clutter_removal(1, seed=0, options={"scene": "packed"})
+    with pytest.raises(ValueError, match=r"devices=9: this process has 1 device"):
+        clutter_removal(1, seed=0, devices=9)
+    with pytest.raises(TypeError, match="devices must be None"):
+        clutter_removal(1, seed=0, devices="gpu")
     with pytest.raises(ValueError, match="meshes"):
         mesh = ObjectSpec(
             "rock", "mesh", (0.05, 0.05, 0.05), 0.1, mesh=(np.eye(3), np.zeros((1, 3), int))
@@ -201,6 +205,7 @@ def test_a_small_removal_run_keeps_its_books():
         objects=["Can of Peas", "Soup Box (Heisse Tasse)", "Peppermint Tea box"],
         options=RemovalOptions(objects_per_round=2, scale=(1.0, 1.0)),
         config=TrialConfig(episode=CFG),
+        devices=1,  # one device, as the default on this machine: the choice reaches the episodes
     )
     t = res.totals()
     cleared = sum(s.count("cleared") for s in res.status)
