@@ -41,6 +41,7 @@ import numpy as np
 
 import gaussgrasp as gg
 from gaussgrasp import single_view as sv
+from gaussgrasp.devices import resolve_devices
 from gaussgrasp.types import MIN_STD, Gaussian
 
 from . import tof
@@ -417,6 +418,8 @@ def perceive_worlds(
     key,
     rng: np.random.Generator,
     opts: CameraOptions = CameraOptions(),
+    devices=None,
+    chunk: int | None = None,
 ):
     """Capture and perceive every world; returns ``(scene, found, extra)``: the planner's scenes
     (world frame, obstacles padded to the worlds' slot count), ``found (world,)`` and a dict with
@@ -427,8 +430,15 @@ def perceive_worlds(
     its cluster's pixels saw the target), how many pixels saw the target in all
     (``target_pixels_seen``), and every cluster as the planner is told it (world frame:
     ``cluster_mean (world, slot + 1, 3)``, ``cluster_cov``; real where ``found_objects``) with
-    the fitted table plane, ``plane_normal . x + plane_offset = 0``; device arrays. More than :data:`PERCEIVE_CHUNK` worlds go in
-    chunks, each world as in one call."""
+    the fitted table plane, ``plane_normal . x + plane_offset = 0``; device arrays. More than
+    ``chunk`` worlds (default :data:`PERCEIVE_CHUNK`) go in chunks, each world as in one call;
+    the chunks are split evenly over ``devices`` in order
+    (:func:`gaussgrasp.devices.resolve_devices`: default every device of this process, ``1``:
+    one), each world computed as on one device, and gathered on the first."""
+    chunk = PERCEIVE_CHUNK if chunk is None else chunk
+    if not isinstance(chunk, (int, np.integer)) or isinstance(chunk, bool) or chunk < 1:
+        raise ValueError(f"chunk must be a positive integer; got {chunk!r}")
+    devs = resolve_devices(devices)
     n = worlds.object_qpos.shape[0]
     T_true, T_nom = camera_poses(n, rng, opts.calibration_deg, opts.position, opts.aim)
     slots = worlds.scene.obstacle_mask.shape[-1]
@@ -468,12 +478,18 @@ def perceive_worlds(
             up_cam,
         )
 
-    if n <= PERCEIVE_CHUNK:
+    if n <= chunk:
         return run(per_world)
+    starts = range(0, n, chunk)
+    per_dev = -(-len(starts) // len(devs))  # chunks per device, the last device's may be fewer
     parts = []
-    for start in range(0, n, PERCEIVE_CHUNK):  # the last chunk padded with its last world
-        take = np.minimum(np.arange(start, start + PERCEIVE_CHUNK), n - 1)
-        parts.append(run(_chunk(per_world, take)))
+    for i, start in enumerate(starts):  # the last chunk padded with its last world
+        rows = _chunk(per_world, np.minimum(np.arange(start, start + chunk), n - 1))
+        if len(devs) > 1:
+            rows = jax.device_put(rows, devs[i // per_dev])
+        parts.append(run(rows))
+    if len(devs) > 1:
+        parts = jax.device_put(parts, devs[0])
     return jax.tree.map(lambda *xs: jnp.concatenate(xs)[:n], *parts)
 
 

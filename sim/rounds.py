@@ -58,9 +58,12 @@ class BatchResult:
     """... in that round, the cluster taken for the target held none of its pixels."""
 
 
-def _perceive(ex: Executor, worlds: Worlds, key, rng, cfg: TrialConfig):
-    """The round's camera frame through the perception: ``(worlds, found, wrong, extra)``."""
-    scene, found, extra = perceive_worlds(ex.model, worlds, key, rng, cfg.camera_options())
+def _perceive(ex: Executor, worlds: Worlds, key, rng, cfg: TrialConfig, devices=None):
+    """The round's camera frame through the perception (its chunks split over ``devices``):
+    ``(worlds, found, wrong, extra)``."""
+    scene, found, extra = perceive_worlds(
+        ex.model, worlds, key, rng, cfg.camera_options(), devices=devices
+    )
     # another object's cluster taken for the target (a stand-in camera: never)
     wrong = np.zeros(len(found), bool) if extra is None else np.asarray(extra["wrong_object"])
     return dataclasses.replace(worlds, scene=scene), np.asarray(found), wrong, extra
@@ -82,7 +85,8 @@ def run_batch(
     """The rounds of one batch of worlds (``specs``: each world's object; the first ``n_real``
     are trials, the rest padding), from the batch's own ``key`` and ``rng``
     (:func:`sim.trials.batch_streams`). Adds the parts' seconds to ``timings``. ``devices``:
-    where the episodes run (:meth:`sim.episode.Executor.__call__`)."""
+    where the episodes run (:meth:`sim.episode.Executor.__call__`) and the perception's chunks
+    (:func:`sim.camera.perceive_worlds`)."""
     params, wopts = cfg.params, cfg.world
     bs = len(specs)
     tof = wopts.perception == "tof"
@@ -98,7 +102,7 @@ def run_batch(
         pending = np.ones(bs, bool) if r == 0 else ~np.asarray(out.success)
         t_part = time.perf_counter()
         if tof:
-            worlds, found, wrong, extra = _perceive(ex, worlds, k_cam, rng, cfg)
+            worlds, found, wrong, extra = _perceive(ex, worlds, k_cam, rng, cfg, devices)
             if r > 0 and cfg.remember_contacts:  # what the hand felt, the camera may not see
                 scene = remember_felt_contacts(
                     worlds.scene,

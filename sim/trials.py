@@ -80,7 +80,8 @@ def run_trials(
     ``devices``: where the episodes run (default every device ``jax.devices()`` lists, ``1``
     one, or a list of ``jax.Device``): a batch's worlds are split over them
     (:meth:`sim.episode.Executor.__call__`); on a CPU each world's outcome is what one device
-    gives it. The camera's perception runs on the default device.
+    gives it. The camera's perception splits its chunks of worlds
+    (:data:`sim.camera.PERCEIVE_CHUNK`) over them the same way.
 
     Over several processes (``jax.distributed.initialize()`` first, e.g. one per host of a
     SLURM job): each runs only its share of the batches (batch ``b`` on process ``b %

@@ -1,7 +1,8 @@
 """Batches split over devices (``gaussgrasp.devices``, issue 39): on four CPU devices (forced
-by ``XLA_FLAGS`` in a subprocess, as JAX's own tests do), ``plan_batch``, ``perceive_frames``
-and ``run_trials`` give what one device gives, bit for bit, and a batch the devices divide
-comes back sharded over them. The bad choices of ``devices`` are named."""
+by ``XLA_FLAGS`` in a subprocess, as JAX's own tests do), ``plan_batch``, ``perceive_frames``,
+``run_trials`` and its camera's ``perceive_worlds`` give what one device gives, bit for bit,
+and a batch the devices divide comes back sharded over them. The bad choices of ``devices``
+are named."""
 
 import subprocess
 import sys
@@ -71,6 +72,24 @@ SCRIPT = textwrap.dedent(
     for f in ("success", "attempts", "final_height", "contact_points", "obstacle_contact_steps"):
         assert np.array_equal(getattr(a, f), getattr(b, f), equal_nan=True), f
     print("run_trials ok", int(np.sum(a.success)))
+
+    # the camera's perception in run_trials: its chunks of worlds split over the devices
+    from sim.camera import CameraOptions, perceive_worlds
+    from sim.config import executor_for
+    from sim.objects import resolve_objects
+    from sim.world import sample_worlds
+    tcfg = sim.TrialConfig()
+    specs = resolve_objects(["Soda can"])
+    ex = executor_for(specs, tcfg.episode, tcfg.vectorize, *tcfg.world.model_counts())
+    worlds = sample_worlds(ex.model, specs, np.zeros(5, int), np.random.default_rng(1), tcfg.world)
+    seen = [
+        perceive_worlds(ex.model, worlds, jax.random.key(2), np.random.default_rng(3),
+                        CameraOptions(), devices=d, chunk=2)
+        for d in (1, 2)
+    ]  # 3 chunks of 2 worlds: 2 on the first device, 1 on the second
+    same(seen[0], seen[1])
+    assert bool(np.all(np.asarray(seen[0][1])))  # every Soda can found
+    print("perceive_worlds ok")
     """
 )
 
@@ -88,7 +107,7 @@ def test_four_devices_give_what_one_gives():
     )
     assert r.returncode == 0, r.stdout + r.stderr[-4000:]
     assert "plan_batch ok" in r.stdout and "perceive_frames ok" in r.stdout
-    assert "run_trials ok" in r.stdout
+    assert "run_trials ok" in r.stdout and "perceive_worlds ok" in r.stdout
 
 
 def test_bad_device_choices_are_named():
