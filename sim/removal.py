@@ -634,9 +634,9 @@ def clutter_removal(
     (its world options are the protocol's own). ``peer``: a :class:`sim.peers.planner.VGNOptions`
     to let VGN choose every grasp (its own views and TSDF; the grasp executed blind through the
     same arm, gripper and MJX program, :attr:`Worlds.given_grasp`) instead of gaussgrasp's
-    perception and planner. ``devices``: where each step's episodes run, split over them
-    (:func:`gaussgrasp.devices.resolve_devices`: default every device of this process, ``1``:
-    one; the capture, perception and choice run on the first). Returns
+    perception and planner. ``devices``: where each step's episodes and the camera's chunks of
+    worlds run, split over them (:func:`gaussgrasp.devices.resolve_devices`: default every
+    device of this process, ``1``: one; the choice runs on the first). Returns
     :class:`RemovalResults`."""
     check_seed(seed)
     devs = resolve_devices(devices)  # a bad choice is named before anything runs
@@ -712,7 +712,7 @@ def clutter_removal(
         else:
             chosen, worlds = _gaussgrasp_step(
                 ex, worlds, layouts, active, last_target, end, opts, camera_opts, params, C,
-                slots, k_cam, rng, timings, progress,
+                slots, k_cam, rng, timings, progress, devs,
             )  # fmt: skip
             params_run = cfg.params
         if not chosen:
@@ -767,13 +767,15 @@ def _gaussgrasp_step(
     rng,
     timings,
     progress,
+    devices=None,
 ):
-    """gaussgrasp's choice for every active round: the camera, the clusters, the planner's
-    cheapest reachable grasp of each (:func:`_choose_targets`). Returns ``(chosen, worlds)``,
-    the worlds with the chosen clusters' scenes."""
+    """gaussgrasp's choice for every active round: the camera (its chunks of worlds split over
+    ``devices``), the clusters, the planner's cheapest reachable grasp of each
+    (:func:`_choose_targets`). Returns ``(chosen, worlds)``, the worlds with the chosen
+    clusters' scenes."""
     n = len(layouts)
     t_part = time.perf_counter()
-    _, _, extra = perceive_worlds(ex.model, worlds, k_cam, rng, camera_opts)
+    _, _, extra = perceive_worlds(ex.model, worlds, k_cam, rng, camera_opts, devices=devices)
     timings["perception"] += time.perf_counter() - t_part
     t_part = time.perf_counter()
     idx = np.flatnonzero(active)
