@@ -866,7 +866,7 @@ def test_the_last_round_tells_whether_its_target_was_perceived(monkeypatch):
 
     rounds_found = iter([[True, False, True, True], [False, True, True, True]])
 
-    def camera(model, worlds, key, rng, opts):
+    def camera(model, worlds, key, rng, opts, devices=None):
         return worlds.scene, jnp.asarray(next(rounds_found)), None
 
     monkeypatch.setattr(rounds, "perceive_worlds", camera)
@@ -887,7 +887,7 @@ def test_a_target_taken_from_another_objects_cluster_fails_as_the_wrong_object(m
     something else; ``TrialResults.wrong_object`` says which."""
     import sim.rounds as rounds
 
-    def camera(model, worlds, key, rng, opts):
+    def camera(model, worlds, key, rng, opts, devices=None):
         found = jnp.ones(BATCH, bool)
         return worlds.scene, found, dict(wrong_object=jnp.asarray([True, False, False, False]))
 
