@@ -42,7 +42,7 @@ import numpy as np
 import gaussgrasp as gg
 from gaussgrasp import single_view as sv
 from gaussgrasp.devices import resolve_devices
-from gaussgrasp.types import MIN_STD, Gaussian
+from gaussgrasp.types import MIN_STD, Gaussian, check_count
 
 from . import tof
 from .world import (
@@ -435,9 +435,7 @@ def perceive_worlds(
     the chunks are split evenly over ``devices`` in order
     (:func:`gaussgrasp.devices.resolve_devices`: default every device of this process, ``1``:
     one), each world computed as on one device, and gathered on the first."""
-    chunk = PERCEIVE_CHUNK if chunk is None else chunk
-    if not isinstance(chunk, (int, np.integer)) or isinstance(chunk, bool) or chunk < 1:
-        raise ValueError(f"chunk must be a positive integer; got {chunk!r}")
+    chunk = check_count("chunk", PERCEIVE_CHUNK if chunk is None else chunk, 1, 1 << 20)
     devs = resolve_devices(devices)
     n = worlds.object_qpos.shape[0]
     T_true, T_nom = camera_poses(n, rng, opts.calibration_deg, opts.position, opts.aim)

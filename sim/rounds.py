@@ -201,11 +201,15 @@ def remember_felt_contacts(
     pending = np.ones(n, bool) if pending is None else np.asarray(pending, bool)
     means = np.array(scene.obstacles.mean, np.float64)
     covs = np.array(scene.obstacles.cov, np.float64)
+    # every contact's Gaussian at once (NaN rows stay NaN and are not taken)
+    felt_mean, felt_cov = (
+        np.asarray(a) for a in felt_obstacle(c, np.asarray(scene.table_z)[:, None], std, column)
+    )
     for w in np.flatnonzero(pending):
-        felt = c[w][np.all(np.isfinite(c[w]), axis=1)]
-        free = np.flatnonzero(~mask[w])[: len(felt)]
-        mean, cov = felt_obstacle(felt[: len(free)], float(scene.table_z[w]), std, column)
-        means[w, free], covs[w, free] = np.asarray(mean), np.asarray(cov)
+        rows = np.flatnonzero(np.all(np.isfinite(c[w]), axis=1))
+        free = np.flatnonzero(~mask[w])[: len(rows)]
+        rows = rows[: len(free)]
+        means[w, free], covs[w, free] = felt_mean[w, rows], felt_cov[w, rows]
         mask[w, free] = True
     f32 = lambda a: jnp.asarray(a, jnp.float32)  # noqa: E731
     return dataclasses.replace(
