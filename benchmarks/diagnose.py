@@ -178,15 +178,18 @@ def _palm_at(m, d, p, t: int, qpos_t, out, w: int, params):
     return a, g_rot, pre, x, turn
 
 
-def _print_timeline(m, d, p, qpos, out, w: int, params, centre, dt: float, hand, tips) -> None:
-    """World ``w``'s palm every 0.25 s of the attempts (``p``: its phases, ``qpos``: its joints):
+def _print_timeline(
+    m, d, p, qpos, out, w: int, params, centre, dt: float, hand, tips, kept
+) -> None:
+    """World ``w``'s palm every 0.25 s of the attempts (``p``: its phases, ``qpos``: its joints,
+    at the trace steps ``kept``, those that are not paused):
     phase, distance to its attempt's pre-grasp pose, rotation from the grasp's, height above the
     target's centre, arm joints at a limit, the object's height and tilt, what the arm and hand
     (the bodies ``hand``) touch, and while they touch the object the fingertips' (the sites
     ``tips``) heights above the object's centre, and each finger's filtered torque (the larger
     of its two joints', mN m; starred above ``params.sensing.torque_threshold``) where one is above it."""
     every = max(1, round(0.25 / dt))
-    per_finger = np.asarray(finger_torque(out.traces["filtered_torque"][w]))  # (step, 3)
+    per_finger = np.asarray(finger_torque(out.traces["filtered_torque"][w][kept]))  # (step, 3)
     threshold = float(params.sensing.torque_threshold)
     ob = m.body("object").id
     lim = m.jnt_range[:7]
@@ -387,6 +390,9 @@ def _explain(args: Args, view: RoundView, reach, show: np.ndarray) -> np.ndarray
     arm_and_hand = {b for b in range(1, model.nbody) if b < model.body("object").id}
     phase = np.asarray(out.traces["phase"])
     qpos = np.asarray(out.traces["qpos"])
+    # the traces repeat the attempts' last state until the attempts' time is up: leave those
+    # steps out, so that the times printed are the world's own (its pinch began at once)
+    paused = np.asarray(out.traces["paused"])
     for w in range(n):
         touch_s = float(np.asarray(out.obstacle_contact_steps)[w]) * ex.dt
         if not (show[w] and pending[w]) or (args.failures_only and res.first_attempt_success[w]):
@@ -415,7 +421,8 @@ def _explain(args: Args, view: RoundView, reach, show: np.ndarray) -> np.ndarray
             f"(-1 none, 0 table, k: cluster k) {dict(zip(lab.tolist(), cnt.tolist(), strict=True))}"
             f"; clusters found {int(np.asarray(extra['found_objects'][w]).sum())}"
         )
-        p = phase[w]
+        kept = np.flatnonzero(~paused[w])
+        p, qpos_w = phase[w][kept], qpos[w][kept]
         cut = np.flatnonzero(np.diff(p)) + 1
         runs = [
             (PHASE_NAMES[p[a]], (b - a) * ex.dt)
@@ -430,7 +437,7 @@ def _explain(args: Args, view: RoundView, reach, show: np.ndarray) -> np.ndarray
             ((p[:-1] == Phase.APPROACH) | (p[1:] == Phase.RETREAT)) & (p[1:] != p[:-1])
         )
         for t in ends:
-            _, g_rot, pre, x, turn = _palm_at(m, d, p, t, qpos[w, t], out, w, params)
+            _, g_rot, pre, x, turn = _palm_at(m, d, p, t, qpos_w[t], out, w, params)
             print(
                 f"    step {t} ({t * ex.dt:.2f} s) {PHASE_NAMES[p[t]]} -> {PHASE_NAMES[p[t + 1]]}: "
                 f"touching {_touching(m, d, arm_and_hand) or 'nothing'}; palm at "
@@ -440,7 +447,8 @@ def _explain(args: Args, view: RoundView, reach, show: np.ndarray) -> np.ndarray
             )
         if args.timeline:
             _print_timeline(
-                m, d, p, qpos[w], out, w, params, centre, ex.dt, arm_and_hand, ex.rig.site_ids[7:]
+                m, d, p, qpos_w, out, w, params, centre, ex.dt, arm_and_hand, ex.rig.site_ids[7:],
+                kept,
             )
         for label, sc in (("true", worlds.true_scene), ("perceived", scene)):
             for k in np.flatnonzero(np.asarray(sc.obstacle_mask[w])):

@@ -139,6 +139,11 @@ def test_transport_places_the_object_and_its_contacts_match_mujoco_c():
     qpos = np.asarray(out.traces["qpos"][1])
     first = int(np.argmax(phase >= Phase.CARRY))
     assert touch.shape[0] == len(phase) - first
+    # the steps shown after the attempts' end only repeat their last state, and are marked
+    paused = np.flatnonzero(np.asarray(out.traces["paused"][1]))
+    assert paused.size and np.array_equal(paused, np.arange(paused[0], paused[-1] + 1))
+    assert np.array_equal(qpos[paused], np.broadcast_to(qpos[paused[0] - 1], qpos[paused].shape))
+    assert not np.array_equal(qpos[paused[-1] + 1], qpos[paused[0] - 1])  # the pinch moves on
     model = apply_to_model(ex.model, w, 1)
     d = mujoco.MjData(model)
     d.mocap_pos[:] = mocap[1]

@@ -104,7 +104,9 @@ class Outcome:
     """Seconds of simulated time at the end (``mjx.Data.time``)."""
     traces: dict | None = _field("first")
     """With ``record``: per-step ``raw_torque``, ``filtered_torque``, ``phase``, ``object_z``,
-    ``qpos`` (and, with transport, ``obstacle_contact``)."""
+    ``qpos`` (and, with transport, ``obstacle_contact``), laid out as if the attempts took all
+    their time: ``paused`` marks the steps that only repeat the attempts' last state
+    (:func:`shown_traces`)."""
 
 
 ROUND_RULES = {
@@ -203,7 +205,9 @@ def traced(s: EpisodeState, rig: Rig) -> tuple:
 
 def shown_traces(s: EpisodeState, rig: Rig, buf) -> dict:
     """The traces as if the attempts took all their time (paused after their end), then the
-    pinch, lift, hold and carry: the buffer's steps from where the pinch began."""
+    pinch, lift, hold and carry: the buffer's steps from where the pinch began. ``paused``:
+    ``(step,)`` the steps that repeat the attempts' last state (the world was already
+    pinching then: nothing waited in the simulation)."""
     n_slot, slots = rig.slots()
     n_final = sum(rig.lengths()[:3])
     n_after = sum(rig.lengths())
@@ -218,6 +222,7 @@ def shown_traces(s: EpisodeState, rig: Rig, buf) -> dict:
         return jnp.where(paused.reshape((-1,) + (1,) * (a.ndim - 1)), pz, a)
 
     traces = {n: shown(a, pz) for n, a, pz in zip(TRACE_NAMES, flat, s.pause, strict=False)}
+    traces["paused"] = paused
     if rig.transport:  # per step of the carry and release
         traces["obstacle_contact"] = flat[5][n_att + n_final :]
     return traces
