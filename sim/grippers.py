@@ -69,7 +69,7 @@ def _f(v) -> str:
     return " ".join(f"{x:.6g}" for x in np.atleast_1d(v))
 
 
-def _finger(name: str, base, mid, tip, axis: str, radius: float) -> str:
+def _finger(name: str, base, mid, tip, axis: str, radius: float, tip_condim: int = 3) -> str:
     base, mid, tip = (np.asarray(v, float) for v in (base, mid, tip))
     return f"""
       <body name="{name}_proximal" pos="{_f(base)}" gravcomp="1">
@@ -78,7 +78,8 @@ def _finger(name: str, base, mid, tip, axis: str, radius: float) -> str:
         <site name="{name}_base_site" pos="0 0 0" size="0.004"/>
         <body name="{name}_distal" pos="{_f(mid - base)}" gravcomp="1">
           <joint name="{name}_distal" type="hinge" axis="{axis}" range="-0.3 1.6" damping="0.05" armature="0.001"/>
-          <geom name="{name}_distal" type="capsule" fromto="0 0 0 {_f(tip - mid)}" size="{radius}" class="robot"/>
+          <geom name="{name}_distal" type="capsule" fromto="0 0 0 {_f(tip - mid)}" size="{radius}" class="robot"
+                condim="{tip_condim}"/>
           <site name="{name}_mid_site" pos="0 0 0" size="0.004"/>
           <site name="{name}_tip_site" pos="{_f(tip - mid)}" size="0.004"/>
         </body>
@@ -96,6 +97,11 @@ class HandDims:
     finger_spread: float = 0.04
     tip_opening: float = 0.13
     phalanx_radius: float = 0.009
+    tip_condim: int = 3
+    """The distal phalanges' contact dimensionality (MuJoCo's ``condim``): 3, sliding friction
+    only (a point contact, about whose normal the object turns freely); 4 adds torsional
+    friction (the geoms' ``friction[1]``, 0.01 m: a soft fingertip's contact patch resisting
+    that turn); 6 also rolling friction. Only the distal phalanges: what a pinch holds with."""
 
     kind: ClassVar[str] = "pinch3"
     joints: ClassVar[tuple[str, ...]] = FINGER_JOINTS
@@ -115,6 +121,14 @@ class HandDims:
     noise_scale: ClassVar[float] = 1.0
     """``SensingParams.torque_noise`` (N m) times this is each channel's noise (N m)."""
 
+    def __post_init__(self):
+        c = self.tip_condim
+        if isinstance(c, bool) or not isinstance(c, (int, np.integer)) or c not in (3, 4, 6):
+            raise ValueError(
+                f"HandDims.tip_condim must be 3, 4 or 6 (the model's elliptic friction cones "
+                f"take no condim 1); got {c!r}"
+            )
+
     def hand_model(self) -> gg.HandModel:
         return gg.HandModel.create(
             palm_width=self.palm_width,
@@ -132,9 +146,10 @@ class HandDims:
         """The hand's body ``z`` above link 7's frame: the palm capsule, its site P0 and the
         three two-phalanx fingers."""
         pts = np.asarray(self.hand_model().points, np.float64)
-        thumb = _finger("thumb", pts[1], pts[4], pts[7], "0 1 0", self.phalanx_radius)
-        f1 = _finger("finger1", pts[2], pts[5], pts[8], "0 -1 0", self.phalanx_radius)
-        f2 = _finger("finger2", pts[3], pts[6], pts[9], "0 -1 0", self.phalanx_radius)
+        r, c = self.phalanx_radius, self.tip_condim
+        thumb = _finger("thumb", pts[1], pts[4], pts[7], "0 1 0", r, c)
+        f1 = _finger("finger1", pts[2], pts[5], pts[8], "0 -1 0", r, c)
+        f2 = _finger("finger2", pts[3], pts[6], pts[9], "0 -1 0", r, c)
         palm_half = self.palm_width / 2
         return f"""
 <body name="hand" pos="0 0 {z:g}" gravcomp="1">

@@ -8,6 +8,7 @@ import pytest
 from mujoco import mjx
 
 import gaussgrasp as gg
+from sim.episode import EpisodeConfig
 from sim.models import LWR4, HandDims, ParallelJawDims, arm_hand_model, hand_model_from_sites
 
 
@@ -119,6 +120,24 @@ def test_mjx_rollout_matches_mujoco_c(hand):
 def test_bad_hand_dims(bad):
     with pytest.raises(ValueError, match="palm_width"):
         HandDims(**bad).hand_model()
+
+
+def test_fingertips_contact_dimensionality_reaches_the_model():
+    """``HandDims.tip_condim`` sets the distal phalanges' condim (only theirs), through the
+    episode's config into the model the executors build; a condim the model cannot take is
+    refused by name."""
+    hand = EpisodeConfig(hand=HandDims(tip_condim=4)).gripper_dims()
+    model = arm_hand_model(hand=hand)
+    distal = {model.geom(f"{f}_distal").id for f in HandDims.fingers}
+    assert {int(model.geom_condim[g]) for g in distal} == {4}
+    assert {int(model.geom_condim[g]) for g in range(model.ngeom) if g not in distal} == {3}
+    mjx_model = mjx.put_model(model)  # MJX takes the mixed condims
+    assert sorted(set(np.asarray(mjx_model.geom_condim).tolist())) == [3, 4]
+    for bad in (1, 2, 4.0, True):
+        with pytest.raises(ValueError, match="tip_condim"):
+            HandDims(tip_condim=bad)
+    with pytest.raises(TypeError, match="hand must be a sim.grippers.HandDims"):
+        EpisodeConfig(hand=ParallelJawDims())
 
 
 def test_importing_sim_prints_nothing():

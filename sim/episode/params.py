@@ -22,7 +22,7 @@ import tyro
 from gaussgrasp.plan import SearchParams
 
 from .. import control
-from ..grippers import Gripper, ParallelJawDims
+from ..grippers import Gripper, HandDims, ParallelJawDims
 from ..models import PINCH_HAND
 
 __all__ = [
@@ -357,6 +357,9 @@ class EpisodeConfig:
     :class:`sim.grippers.HandDims`) or 'parallel' (a parallel jaw of ``jaw``'s dimensions)."""
     jaw: ParallelJawDims = ParallelJawDims()
     """The parallel jaw's dimensions (with ``gripper='parallel'``; default a Franka Hand's)."""
+    hand: HandDims = PINCH_HAND
+    """The 3-finger hand's record (with ``gripper='pinch3'``): its fingertips' ``tip_condim``
+    (its sizes are the planner's ``HandModel``'s)."""
 
     def __post_init__(self):
         if not (isinstance(self.max_attempts, int) and self.max_attempts >= 1):
@@ -365,14 +368,16 @@ class EpisodeConfig:
             raise ValueError(f"gripper must be 'pinch3' or 'parallel'; got {self.gripper!r}")
         if not isinstance(self.jaw, ParallelJawDims):
             raise TypeError(f"jaw must be a sim.grippers.ParallelJawDims; got {self.jaw!r}")
+        if not isinstance(self.hand, HandDims):
+            raise TypeError(f"hand must be a sim.grippers.HandDims; got {self.hand!r}")
         for name in ("attempt_time", "replan_interval", "close_time", "lift_time", "hold_time"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a positive number of seconds; got {v!r}")
 
     def gripper_dims(self) -> Gripper:
-        """The gripper's record (``gripper``, with ``jaw``'s dimensions for 'parallel')."""
-        return self.jaw if self.gripper == "parallel" else PINCH_HAND
+        """The gripper's record (``gripper``: ``hand`` for 'pinch3', ``jaw`` for 'parallel')."""
+        return self.jaw if self.gripper == "parallel" else self.hand
 
     def steps(self, seconds: float, dt: float) -> int:
         """Physics steps of ``seconds`` (at least one)."""
