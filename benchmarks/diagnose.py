@@ -447,7 +447,17 @@ def _explain(args: Args, view: RoundView, reach, show: np.ndarray) -> np.ndarray
             )
         if args.timeline:
             _print_timeline(
-                m, d, p, qpos_w, out, w, params, centre, ex.dt, arm_and_hand, ex.rig.site_ids[7:],
+                m,
+                d,
+                p,
+                qpos_w,
+                out,
+                w,
+                params,
+                centre,
+                ex.dt,
+                arm_and_hand,
+                ex.rig.site_ids[7:],
                 kept,
             )
         for label, sc in (("true", worlds.true_scene), ("perceived", scene)):
