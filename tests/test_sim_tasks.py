@@ -140,10 +140,18 @@ def test_transport_places_the_object_and_its_contacts_match_mujoco_c():
     first = int(np.argmax(phase >= Phase.CARRY))
     assert touch.shape[0] == len(phase) - first
     # the steps shown after the attempts' end only repeat their last state, and are marked
-    paused = np.flatnonzero(np.asarray(out.traces["paused"][1]))
-    assert paused.size and np.array_equal(paused, np.arange(paused[0], paused[-1] + 1))
-    assert np.array_equal(qpos[paused], np.broadcast_to(qpos[paused[0] - 1], qpos[paused].shape))
-    assert not np.array_equal(qpos[paused[-1] + 1], qpos[paused[0] - 1])  # the pinch moves on
+    n_att = int(np.prod(ex.rig.slots()))
+    for k in range(2):
+        paused = np.flatnonzero(np.asarray(out.traces["paused"][k]))
+        q_k = np.asarray(out.traces["qpos"][k])
+        # what is left is every step the world ran (its own count)
+        assert len(q_k) - paused.size == int(out.steps[k])
+        if paused.size:  # one run up to the attempts' end, repeating the step before it
+            assert np.array_equal(paused, np.arange(paused[0], n_att))
+            assert np.array_equal(
+                q_k[paused], np.broadcast_to(q_k[paused[0] - 1], q_k[paused].shape)
+            )
+            assert not np.array_equal(q_k[n_att], q_k[paused[0] - 1])  # the pinch moves on
     model = apply_to_model(ex.model, w, 1)
     d = mujoco.MjData(model)
     d.mocap_pos[:] = mocap[1]
