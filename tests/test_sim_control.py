@@ -150,3 +150,49 @@ def test_the_pinch_torque_follows_the_perceived_targets_size():
     )
     with pytest.raises(ValueError, match="torque_per_litre"):
         GripParams(torque_per_litre=-1.0)
+
+
+def test_preshape_opens_the_fingertips_past_the_believed_width():
+    """``GripParams.preshape``: the base joints open just enough that each fingertip (MuJoCo C's
+    forward kinematics of the hand at those joints) clears the believed target's 2-sigma
+    half-width across the hand's opening by the margin; none for a narrow target, at most
+    ``max_preshape``, and none without the flag or on a parallel jaw."""
+    from types import SimpleNamespace
+
+    from sim.episode import EpisodeConfig, GripParams
+    from sim.episode.step import preshape
+    from sim.models import HandDims
+
+    hand = HandDims()
+    model = arm_hand_model(hand=hand)
+    rig = SimpleNamespace(gripper=hand)
+    turn = Rotation.from_euler("z", 90, degrees=True).as_matrix()  # the opening along world y
+    g = GripParams(preshape=True, preshape_margin=0.01)
+    p = SimpleNamespace(grip=g)
+    d = mujoco.MjData(model)
+    qadr = [model.jnt_qposadr[model.joint(j).id] for j in hand.joints]
+    for half_width in (0.04, 0.06, 0.08):
+        std = half_width / 2
+        cov = jnp.diag(jnp.array([0.01**2, std**2, 0.05**2], jnp.float32))
+        s = SimpleNamespace(
+            R_grasp=jnp.asarray(turn, jnp.float32),
+            scene=SimpleNamespace(target=SimpleNamespace(cov=cov)),
+        )
+        q = np.asarray(preshape(s, p, rig))
+        assert np.all(q[1::2] == 0.0) and np.all(q[::2] <= 0.0)
+        d.qpos[:] = 0.0
+        d.qpos[qadr] = q
+        mujoco.mj_forward(model, d)
+        R, p0 = d.site("P0").xmat.reshape(3, 3), d.site("P0").xpos
+        tips = [(R.T @ (d.site(t).xpos - p0))[0] for t in hand.tip_sites]
+        clear = min(abs(x) for x in tips) - hand.phalanx_radius
+        if half_width + 0.01 <= hand.tip_opening / 2 - hand.phalanx_radius:
+            assert np.all(q == 0.0)  # narrow: straight
+        elif -q[0] < g.max_preshape:
+            assert clear == pytest.approx(half_width + 0.01, abs=2e-3)
+        else:
+            assert -q[0] == pytest.approx(g.max_preshape)
+            assert clear < half_width + 0.01
+    assert np.all(np.asarray(preshape(s, SimpleNamespace(grip=GripParams()), rig)) == 0.0)
+    jaw = SimpleNamespace(gripper=EpisodeConfig(gripper="parallel").gripper_dims())
+    assert np.all(np.asarray(preshape(s, p, jaw)) == 0.0)

@@ -222,6 +222,14 @@ class GripParams:
     strong enough for a 700 g teapot); 0: ``torque`` for every object."""
     min_torque: float = 0.1
     """N m: the least closing torque with ``torque_per_litre``."""
+    preshape: bool = False
+    """Before the pinch, open the 3-finger hand's base joints outward as far as the believed
+    target's width across the hand needs (:func:`sim.episode.step.preshape`): a straight hand's
+    fingertips clear 11.2 cm, less than the Green Teapot's 12 cm body. False: straight."""
+    preshape_margin: float = 0.01
+    """Metres: with ``preshape``, each fingertip's clearance past the target's 2-sigma width."""
+    max_preshape: float = 0.3
+    """Radians: with ``preshape``, the most a base joint opens (the joints' range ends at -0.3)."""
     lift_height: float = 0.10
     """Metres: the lift; success is the object's centre above half of it at the end."""
     hold_step_factor: int = 1
@@ -229,7 +237,7 @@ class GripParams:
     4; the hand holds still then). 1: every step 1/240 s, which ``record`` needs."""
 
     def __post_init__(self):
-        _check(self, flags=("latch",))
+        _check(self, flags=("latch", "preshape"))
         f = self.hold_step_factor
         if isinstance(f, bool) or (_known(f) and not (isinstance(f, int) and 1 <= f <= 4)):
             raise ValueError(

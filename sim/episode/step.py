@@ -185,7 +185,27 @@ def _grip_targets(s: EpisodeState, p: EpisodeParams, rig: Rig, closing) -> Array
     effort = gr.efforts(grip_torque(s.scene.target.cov, g), g.thumb_ratio)
     latched = ((s.stage == Stage.HOLDING) & (s.t >= n_close)) | (s.stage == Stage.CARRYING)
     base = jnp.where(latched & g.latch, jnp.maximum(s.grip, qf), qf)
-    return jnp.where(closing, jnp.minimum(closed, base + effort / gr.kp), 0.0)
+    return jnp.where(closing, jnp.minimum(closed, base + effort / gr.kp), preshape(s, p, rig))
+
+
+def preshape(s: EpisodeState, p: EpisodeParams, rig: Rig) -> Array:
+    """``(6,)`` the finger servos' targets before the pinch: straight (0), or with
+    ``GripParams.preshape`` the pinch hand's base joints opened outward (negative angles, at
+    most ``max_preshape``) just enough that its fingertips, ``finger_length`` out, clear the
+    believed target's width across the hand's opening (its 2-sigma extent along the grasp's x
+    axis, where the thumb opposes the fingers) by ``preshape_margin`` each side. A parallel
+    jaw: 0 (its jaws open fully)."""
+    gr = rig.gripper
+    if gr.kind != "pinch3":
+        return jnp.zeros(len(gr.joints))
+    g = p.grip
+    x = s.R_grasp[:, 0]
+    half_width = 2.0 * jnp.sqrt(jnp.maximum(x @ s.scene.target.cov @ x, 0.0))
+    inner = gr.tip_opening / 2 - gr.phalanx_radius  # a straight fingertip's clearance
+    gap = jnp.maximum(half_width + g.preshape_margin - inner, 0.0)
+    angle = jnp.minimum(jnp.arcsin(jnp.minimum(gap / gr.finger_length, 1.0)), g.max_preshape)
+    opened = jnp.where(g.preshape, -angle, 0.0)
+    return jnp.array([1.0, 0.0, 1.0, 0.0, 1.0, 0.0]) * opened
 
 
 def physics(s: EpisodeState, p: EpisodeParams, rig: Rig, m) -> EpisodeState:
