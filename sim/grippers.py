@@ -175,6 +175,18 @@ class HandDims:
         ``thumb_ratio`` (``GripParams``)."""
         return torque * jnp.concatenate([jnp.full(2, thumb_ratio), jnp.ones(4)])
 
+    def open_targets(self, half_width, margin, max_angle):
+        """``(6,)`` the finger servos' targets that open the hand for a target ``half_width``
+        (metres) across its opening (its x axis, where the thumb opposes the fingers): the base
+        joints turned outward (negative, at most ``max_angle`` radians) just enough that the
+        fingertips, ``finger_length`` out, clear it by ``margin`` each side; 0 where a straight
+        hand's tips already do."""
+        inner = self.tip_opening / 2 - self.phalanx_radius  # a straight fingertip's clearance
+        gap = jnp.maximum(half_width + margin - inner, 0.0)
+        angle = jnp.minimum(jnp.arcsin(jnp.minimum(gap / self.finger_length, 1.0)), max_angle)
+        base = jnp.array([j.endswith("_base") for j in self.joints], jnp.float32)
+        return -angle * base
+
     def per_finger(self, channels):
         """``(..., 3)``: each finger's larger |torque| of its two joints (``channels``:
         ``(..., 6)``, the joints in ``FINGER_JOINTS``' order)."""
@@ -355,6 +367,12 @@ class ParallelJawDims:
         symmetric: ``thumb_ratio`` is the pinch hand's)."""
         del thumb_ratio
         return jnp.full(2, torque / self.finger_depth)
+
+    def open_targets(self, half_width, margin, max_angle):
+        """``(2,)`` the jaws' servo targets before the grasp: 0, fully open (the arguments are
+        the pinch hand's :meth:`HandDims.open_targets`')."""
+        del half_width, margin, max_angle
+        return jnp.zeros(len(self.joints))
 
     def per_finger(self, channels):
         """``(..., 2)``: each jaw's force magnitude (``channels`` ``(..., 6)``: each jaw's force

@@ -189,23 +189,16 @@ def _grip_targets(s: EpisodeState, p: EpisodeParams, rig: Rig, closing) -> Array
 
 
 def preshape(s: EpisodeState, p: EpisodeParams, rig: Rig) -> Array:
-    """``(6,)`` the finger servos' targets before the pinch: straight (0), or with
-    ``GripParams.preshape`` the pinch hand's base joints opened outward (negative angles, at
-    most ``max_preshape``) just enough that its fingertips, ``finger_length`` out, clear the
-    believed target's width across the hand's opening (its 2-sigma extent along the grasp's x
-    axis, where the thumb opposes the fingers) by ``preshape_margin`` each side. A parallel
-    jaw: 0 (its jaws open fully)."""
-    gr = rig.gripper
-    if gr.kind != "pinch3":
-        return jnp.zeros(len(gr.joints))
+    """The finger servos' targets before the pinch: straight (0), or with
+    ``GripParams.preshape`` the gripper opened for the believed target's 2-sigma half-width
+    across the hand's opening (along the grasp's x axis, where the thumb opposes the fingers)
+    plus ``preshape_margin`` (``Gripper.open_targets``: the pinch hand's base joints turned
+    outward, at most ``max_preshape``; a parallel jaw fully open as always)."""
     g = p.grip
     x = s.R_grasp[:, 0]
     half_width = 2.0 * jnp.sqrt(jnp.maximum(x @ s.scene.target.cov @ x, 0.0))
-    inner = gr.tip_opening / 2 - gr.phalanx_radius  # a straight fingertip's clearance
-    gap = jnp.maximum(half_width + g.preshape_margin - inner, 0.0)
-    angle = jnp.minimum(jnp.arcsin(jnp.minimum(gap / gr.finger_length, 1.0)), g.max_preshape)
-    opened = jnp.where(g.preshape, -angle, 0.0)
-    return jnp.array([1.0, 0.0, 1.0, 0.0, 1.0, 0.0]) * opened
+    opened = rig.gripper.open_targets(half_width, g.preshape_margin, g.max_preshape)
+    return jnp.where(g.preshape, opened, 0.0)
 
 
 def physics(s: EpisodeState, p: EpisodeParams, rig: Rig, m) -> EpisodeState:
