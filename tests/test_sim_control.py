@@ -196,3 +196,49 @@ def test_preshape_opens_the_fingertips_past_the_believed_width():
     assert np.all(np.asarray(preshape(s, SimpleNamespace(grip=GripParams()), rig)) == 0.0)
     jaw = SimpleNamespace(gripper=EpisodeConfig(gripper="parallel").gripper_dims())
     assert np.all(np.asarray(preshape(s, p, jaw)) == 0.0)
+
+
+def test_the_hand_opening_for_the_preshape_is_not_felt():
+    """The pre-shape's opening (``sim.episode.step.opening``, driven step by step in MuJoCo C
+    with its targets fed back as the last step's) reaches the opened hand and keeps every
+    finger's filtered joint torque below the collision threshold; the same opening as one step
+    would be felt (0.25 N m), which the ramp exists to prevent."""
+    from types import SimpleNamespace
+
+    from sim.episode import GripParams, SensingParams
+    from sim.episode.step import opening, preshape
+    from sim.models import HandDims
+
+    hand = HandDims()
+    model = arm_hand_model(hand=hand)
+    dt = model.opt.timestep
+    sn = SensingParams()
+    turn = Rotation.from_euler("z", 90, degrees=True).as_matrix()
+    cov = jnp.diag(jnp.array([0.01**2, 0.06**2, 0.05**2], jnp.float32))  # 12 cm across
+    rig = SimpleNamespace(gripper=hand, finger_qadr=np.arange(6), dt=dt)
+    fingers = [model.actuator(j).id for j in hand.joints]
+
+    def peak_torque(ramp: bool) -> tuple[float, np.ndarray, np.ndarray]:
+        p = SimpleNamespace(grip=GripParams(preshape=True, preshape_rate=0.2 if ramp else 1e6))
+        d = mujoco.MjData(model)
+        mujoco.mj_forward(model, d)
+        d.ctrl[:7] = d.qpos[:7]
+        filt, peak, a = np.zeros(6), 0.0, dt / (sn.filter_tau + dt)
+        for _ in range(int(2.0 / dt)):
+            s = SimpleNamespace(
+                R_grasp=jnp.asarray(turn, jnp.float32),
+                scene=SimpleNamespace(target=SimpleNamespace(cov=cov)),
+                d=SimpleNamespace(ctrl=jnp.asarray(d.ctrl, jnp.float32)),
+            )
+            d.ctrl[fingers] = np.asarray(opening(s, p, rig))
+            mujoco.mj_step(model, d)
+            filt += a * (d.sensordata[:6] - filt)
+            peak = max(peak, float(np.max(np.abs(filt))))
+        return peak, np.asarray(d.ctrl[fingers]), np.asarray(preshape(s, p, rig))
+
+    peak, reached, target = peak_torque(ramp=True)
+    assert target[0] < -0.2  # a wide target: the base joints open far
+    np.testing.assert_allclose(reached, target, atol=1e-6)
+    assert peak < 0.75 * sn.torque_threshold
+    step_peak, _, _ = peak_torque(ramp=False)
+    assert step_peak > 5 * sn.torque_threshold

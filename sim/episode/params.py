@@ -230,6 +230,11 @@ class GripParams:
     """Metres: with ``preshape``, each fingertip's clearance past the target's 2-sigma width."""
     max_preshape: float = 0.3
     """Radians: with ``preshape``, the most a base joint opens (the joints' range ends at -0.3)."""
+    preshape_rate: float = 0.2
+    """rad/s: with ``preshape``, the fingers' servo targets move toward the opened hand at most
+    this fast, so that the hand's own opening is not felt as a collision: a finger servo moving
+    at rate r loads its joint with about its damping times r (0.05 N m s/rad x 0.2 rad/s =
+    0.01 N m, half of ``SensingParams.torque_threshold``); a step to 0.3 rad reads 0.25 N m."""
     lift_height: float = 0.10
     """Metres: the lift; success is the object's centre above half of it at the end."""
     hold_step_factor: int = 1
@@ -237,7 +242,7 @@ class GripParams:
     4; the hand holds still then). 1: every step 1/240 s, which ``record`` needs."""
 
     def __post_init__(self):
-        _check(self, flags=("latch", "preshape"))
+        _check(self, positive=("preshape_rate",), flags=("latch", "preshape"))
         f = self.hold_step_factor
         if isinstance(f, bool) or (_known(f) and not (isinstance(f, int) and 1 <= f <= 4)):
             raise ValueError(

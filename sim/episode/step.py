@@ -185,7 +185,18 @@ def _grip_targets(s: EpisodeState, p: EpisodeParams, rig: Rig, closing) -> Array
     effort = gr.efforts(grip_torque(s.scene.target.cov, g), g.thumb_ratio)
     latched = ((s.stage == Stage.HOLDING) & (s.t >= n_close)) | (s.stage == Stage.CARRYING)
     base = jnp.where(latched & g.latch, jnp.maximum(s.grip, qf), qf)
-    return jnp.where(closing, jnp.minimum(closed, base + effort / gr.kp), preshape(s, p, rig))
+    return jnp.where(closing, jnp.minimum(closed, base + effort / gr.kp), opening(s, p, rig))
+
+
+def opening(s: EpisodeState, p: EpisodeParams, rig: Rig) -> Array:
+    """The finger servos' targets while the hand moves in: :func:`preshape`'s, reached from
+    the last step's targets at most ``GripParams.preshape_rate`` per second with the pre-shape
+    (the hand's own opening stays below the torque threshold); straight at once without."""
+    target = preshape(s, p, rig)
+    last = s.d.ctrl[-len(rig.finger_qadr) :]
+    most = p.grip.preshape_rate * rig.dt
+    ramped = last + jnp.clip(target - last, -most, most)
+    return jnp.where(p.grip.preshape, ramped, target)
 
 
 def preshape(s: EpisodeState, p: EpisodeParams, rig: Rig) -> Array:
