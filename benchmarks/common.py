@@ -38,11 +38,14 @@ def table1_params():
     scaled by the perceived target's size (``GripParams.torque_per_litre``: 1 N m a litre, 0.1
     to 0.5 N m; exact perception, no clutter, seed 3, 8 worlds each on the 2-core CPU: Paper cup
     0 -> 3, White Porcelain cup 3 -> 8 lifted, Tape roll, Can of Peas, Nivea Shower gel 8 and
-    Green Teapot 5 unchanged)."""
+    Green Teapot 5 unchanged), and the hand pre-shaped for the believed width
+    (``GripParams.preshape``, opening at ``preshape_rate``: lifted 1100 against 1069 of 1500,
+    p = 0.0075, neighbours undisturbed 1210 against 1206; seed 23 on one H200,
+    ``benchmarks/results/preregistration_issue35_preshape_ramp_result.md``)."""
     from sim.episode import ContactRules, EpisodeParams, GripParams
 
     return EpisodeParams(
-        grip=GripParams(hold_step_factor=2, torque_per_litre=1.0, min_torque=0.1),
+        grip=GripParams(hold_step_factor=2, torque_per_litre=1.0, min_torque=0.1, preshape=True),
         contact=ContactRules(nearest_contact=True),
     )
 

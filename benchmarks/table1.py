@@ -281,7 +281,9 @@ def table1_config() -> TrialConfig:
     (:attr:`sim.episode.ContactRules.nearest_contact`, chosen by the sweep in
     ``benchmarks/results/sweep36_*``: among dense neighbours more clean successes and fewer
     disturbed than the 8 cm margin alone; ``--params.contact.no-nearest-contact``: the runs
-    before 2026-12-24)."""
+    before 2026-12-24), and the hand pre-shaped for the believed width
+    (``GripParams.preshape``, ``benchmarks/results/preregistration_issue35_preshape_ramp.md``;
+    ``--params.grip.no-preshape``: the runs before 2026-12-25)."""
     return TrialConfig(
         world=WorldOptions(perception="tof", clutter="dense"),
         rounds=2,
