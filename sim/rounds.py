@@ -69,6 +69,79 @@ def _perceive(ex: Executor, worlds: Worlds, key, rng, cfg: TrialConfig, devices=
     return dataclasses.replace(worlds, scene=scene), np.asarray(found), wrong, extra
 
 
+@dataclasses.dataclass
+class _Seen:
+    """What the camera found over a batch's rounds (perception 'tof'; all None otherwise):
+    this round's target ``found`` and ``wrong`` object (a cluster holding none of its pixels),
+    the first round's ``first``, and each world's ``last`` and ``last_wrong`` of the last round
+    it ran."""
+
+    found: np.ndarray | None = None
+    wrong: np.ndarray | None = None
+    first: np.ndarray | None = None
+    last: np.ndarray | None = None
+    last_wrong: np.ndarray | None = None
+
+    def ran(self, r: int, pending: np.ndarray) -> None:
+        """This round's frame counts for the worlds that ran it (all in the first)."""
+        if self.found is None:
+            return
+        if r == 0:
+            self.first, self.last, self.last_wrong = (
+                self.found,
+                self.found.copy(),
+                self.wrong.copy(),
+            )
+        else:
+            self.last = np.where(pending, self.found, self.last)
+            self.last_wrong = np.where(pending, self.wrong, self.last_wrong)
+
+    def grasped_on_purpose(self, new: Outcome) -> Outcome:
+        """``new`` with no success where the camera did not find the target: a target it did not
+        see cannot be grasped on purpose."""
+        if self.found is None:
+            return new
+        return dataclasses.replace(
+            new,
+            success=np.asarray(new.success) & self.found,
+            first_attempt_success=np.asarray(new.first_attempt_success) & self.found,
+        )
+
+
+def _perceive_round(
+    ex: Executor, worlds: Worlds, key, rng, cfg: TrialConfig, felt, pending, r, seen, devices
+):
+    """The round's capture and perception (perception 'tof'; else the worlds as they are),
+    with the felt contacts of earlier rounds added to the pending worlds' scenes
+    (``TrialConfig.remember_contacts``). Sets ``seen.found`` and ``seen.wrong``; returns
+    ``(worlds, extra)`` (the frames' clouds, or None)."""
+    if cfg.world.perception != "tof":
+        return worlds, None
+    worlds, seen.found, seen.wrong, extra = _perceive(ex, worlds, key, rng, cfg, devices)
+    if r > 0 and cfg.remember_contacts:  # what the hand felt, the camera may not see
+        sn = cfg.params.sensing
+        scene = remember_felt_contacts(
+            worlds.scene, felt, float(sn.contact_std), pending, bool(sn.contact_column)
+        )
+        worlds = dataclasses.replace(worlds, scene=scene)
+    return worlds, extra
+
+
+def _timed(timings: dict[str, float], name: str, t0: float) -> float:
+    """Adds the seconds since ``t0`` to ``timings[name]``; returns them."""
+    dt = time.perf_counter() - t0
+    timings[name] = timings.get(name, 0.0) + dt
+    return dt
+
+
+def _execute_round(ex: Executor, worlds: Worlds, params, key, out, pending, r, devices):
+    """Round ``r``'s episodes, on the host: every world in the first round, after it only the
+    ``pending`` (failed) ones (:func:`run_pending`; ``out``: the rounds so far)."""
+    if r == 0:
+        return jax.device_get(ex(worlds, params, key, devices=devices))
+    return run_pending(ex, worlds, params, key, out, pending, devices)
+
+
 def run_batch(
     ex: Executor,
     worlds: Worlds,
@@ -87,72 +160,50 @@ def run_batch(
     (:func:`sim.trials.batch_streams`). Adds the parts' seconds to ``timings``. ``devices``:
     where the episodes run (:meth:`sim.episode.Executor.__call__`) and the perception's chunks
     (:func:`sim.camera.perceive_worlds`)."""
-    params, wopts = cfg.params, cfg.world
-    bs = len(specs)
-    tof = wopts.perception == "tof"
-    out, used = None, np.ones(bs, int)
+    params, bs = cfg.params, len(specs)
+    out, used, seen = None, np.ones(bs, int), _Seen()
     felt = np.zeros((bs, 0, 3))  # every round's felt contacts (world, contact, 3), NaN: none
     neighbour_start = np.asarray(worlds.neighbour_qpos)
-    found = wrong = last_found = last_wrong = first_found = None
     for r in range(cfg.rounds):
         if r > 0:  # the failed trials start again from where their object ended up
-            worlds = next_round_worlds(worlds, out.object_qpos, specs, wopts, out.neighbour_qpos)
-        key, sub, k_cam = jax.random.split(key, 3)
-        extra = None
-        pending = np.ones(bs, bool) if r == 0 else ~np.asarray(out.success)
-        t_part = time.perf_counter()
-        if tof:
-            worlds, found, wrong, extra = _perceive(ex, worlds, k_cam, rng, cfg, devices)
-            if r > 0 and cfg.remember_contacts:  # what the hand felt, the camera may not see
-                scene = remember_felt_contacts(
-                    worlds.scene,
-                    felt,
-                    float(params.sensing.contact_std),
-                    pending,
-                    bool(params.sensing.contact_column),
-                )
-                worlds = dataclasses.replace(worlds, scene=scene)
-            timings["perception"] += time.perf_counter() - t_part
-            if on_round is None:  # the frames' clouds: not held on device through the run
-                extra = None
-        t_part = time.perf_counter()
-        if r == 0:
-            new = jax.device_get(ex(worlds, params, sub, devices=devices))
-        else:  # only the failed trials run again (one world at a time: only they run)
-            new = run_pending(ex, worlds, params, sub, out, pending, devices)
-        dt = time.perf_counter() - t_part
-        timings["execution"] += dt
-        timings[f"execution_round_{r + 1}"] = timings.get(f"execution_round_{r + 1}", 0.0) + dt
-        if tof:
-            if r == 0:
-                first_found, last_found, last_wrong = found, found.copy(), wrong.copy()
-            else:  # the worlds that ran this round: this frame's
-                last_found = np.where(pending, found, last_found)
-                last_wrong = np.where(pending, wrong, last_wrong)
-            # a target the camera did not find cannot be grasped on purpose
-            new = dataclasses.replace(
-                new,
-                success=np.asarray(new.success) & found,
-                first_attempt_success=np.asarray(new.first_attempt_success) & found,
+            worlds = next_round_worlds(
+                worlds, out.object_qpos, specs, cfg.world, out.neighbour_qpos
             )
+        key, sub, k_cam = jax.random.split(key, 3)
+        pending = np.ones(bs, bool) if r == 0 else ~np.asarray(out.success)
+        t0 = time.perf_counter()
+        worlds, extra = _perceive_round(
+            ex, worlds, k_cam, rng, cfg, felt, pending, r, seen, devices
+        )
+        if cfg.world.perception == "tof":
+            _timed(timings, "perception", t0)
+        if on_round is None:  # the frames' clouds: not held on device through the run
+            extra = None
+        t0 = time.perf_counter()
+        new = _execute_round(ex, worlds, params, sub, out, pending, r, devices)
+        timings["execution"] += _timed(timings, f"execution_round_{r + 1}", t0)
+        seen.ran(r, pending)
+        new = seen.grasped_on_purpose(new)
         felt = np.concatenate([felt, np.asarray(new.contact_points, np.float64)], axis=1)
         if on_round is not None:
             trial = np.full(bs, -1)
             trial[:n_real] = trial_offset + np.arange(n_real)
-            view = RoundView(r, ex, params, trial, specs, worlds, pending.copy(), new, found, extra)
-            on_round(view)
+            on_round(
+                RoundView(
+                    r, ex, params, trial, specs, worlds, pending.copy(), new, seen.found, extra
+                )
+            )
         if r == 0:
-            out = new
-            first_push = np.asarray(new.obstacle_impulse)
+            out, first_push = new, np.asarray(new.obstacle_impulse)
             first_failure = failure_reasons_of(
                 new.success,
                 new.finite,
                 new.reached,
                 new.unreachable,
-                found,
+                seen.found,
                 new.held_up,
                 new.object_qpos,
-                wrong,
+                seen.wrong,
             )
         else:
             used = used + pending
@@ -160,18 +211,17 @@ def run_batch(
         if np.all(np.asarray(out.success)[:n_real]):
             break
     cut = lambda a: None if a is None else np.asarray(a)[:n_real]  # noqa: E731
-    result = BatchResult(
+    return BatchResult(
         outcome=jax.tree.map(cut, out),
         rounds=cut(used),
         first_round_failure=cut(np.asarray(first_failure)),
         first_round_obstacle_impulse=cut(first_push),
         neighbour_start=cut(neighbour_start),
         neighbour_index=cut(worlds.neighbour_index),
-        perceived=cut(first_found),
-        last_perceived=cut(last_found),
-        wrong_object=cut(last_wrong),
+        perceived=cut(seen.first),
+        last_perceived=cut(seen.last),
+        wrong_object=cut(seen.last_wrong),
     )
-    return result
 
 
 def remember_felt_contacts(
