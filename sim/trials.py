@@ -88,29 +88,14 @@ def run_trials(
     jax.process_count()``), sampling their worlds from their own streams, and every process
     returns the whole run's results, the same as one process gives (``timings`` are this
     process's)."""
-    if not isinstance(trials_per_object, (int, np.integer)) or trials_per_object < 1:
-        raise ValueError(f"trials_per_object must be a positive integer; got {trials_per_object!r}")
-    if batch_size is not None and (not isinstance(batch_size, (int, np.integer)) or batch_size < 1):
-        raise ValueError(f"batch_size must be a positive integer or None; got {batch_size!r}")
-    check_seed(seed)
-    cfg = TrialConfig() if config is None else config
-    if not isinstance(cfg, TrialConfig):
-        raise TypeError(f"config must be a sim.TrialConfig; got {type(cfg).__name__}")
-    if on_round is not None and not callable(on_round):
-        raise TypeError(f"on_round must be a function of a RoundView or None; got {on_round!r}")
-    resolve_devices(devices)  # a bad choice named before anything compiles
+    cfg = _checked_run(trials_per_object, batch_size, seed, config, on_round, devices)
     specs = resolve_objects(objects)
     t0 = time.perf_counter()
-    make = transport_worlds if cfg.task == "transport" else sample_worlds
     timings = dict(worlds=0.0, perception=0.0, execution=0.0)
     groups: dict = {}
     for i, s in enumerate(specs):
         groups.setdefault(model_key(s), []).append(i)
-    if jax.process_count() > 1:  # the processes' first exchange while they are level (gloo
-        # gives a context 30 s to form; the last one waits as long as the batches take)
-        from jax.experimental import multihost_utils
-
-        multihost_utils.process_allgather(np.zeros(1, np.int32))
+    _level_processes()
     mine: dict[int, BatchResult] = {}  # this process's batches (all, in one process)
     order: list[int] = []
     n_batches = 0
@@ -130,26 +115,10 @@ def run_trials(
             b, offset = n_batches, len(order)
             n_batches += 1
             order.extend(chunk.tolist())
-            if b % procs != me:  # another process's batch
-                continue
-            padded = np.concatenate([chunk, np.full(bs - len(chunk), chunk[0])])
-            rng, key = batch_streams(seed, b)
-            t_part = time.perf_counter()
-            worlds = make(ex.model, specs, padded, rng, cfg.world)
-            timings["worlds"] += time.perf_counter() - t_part
-            mine[b] = run_batch(
-                ex,
-                worlds,
-                [specs[i] for i in padded],
-                len(chunk),
-                cfg,
-                key,
-                rng,
-                timings,
-                on_round,
-                offset,
-                devices,
-            )
+            if b % procs == me:  # else another process's batch
+                mine[b] = _one_batch(
+                    ex, specs, chunk, bs, b, offset, seed, cfg, timings, on_round, devices
+                )
     every = gather_batches(mine)
     batches = [every[b] for b in range(n_batches)]
     both = jax.tree.map(lambda *xs: np.concatenate(xs), *batches)
@@ -162,4 +131,46 @@ def run_trials(
         device=str(jax.devices()[0].device_kind),
         timings=timings,
         all_specs=specs,
+    )
+
+
+def _checked_run(trials_per_object, batch_size, seed, config, on_round, devices) -> TrialConfig:
+    """:func:`run_trials`' arguments checked before anything compiles; its config (default
+    :class:`TrialConfig`)."""
+    if not isinstance(trials_per_object, (int, np.integer)) or trials_per_object < 1:
+        raise ValueError(f"trials_per_object must be a positive integer; got {trials_per_object!r}")
+    if batch_size is not None and (not isinstance(batch_size, (int, np.integer)) or batch_size < 1):
+        raise ValueError(f"batch_size must be a positive integer or None; got {batch_size!r}")
+    check_seed(seed)
+    cfg = TrialConfig() if config is None else config
+    if not isinstance(cfg, TrialConfig):
+        raise TypeError(f"config must be a sim.TrialConfig; got {type(cfg).__name__}")
+    if on_round is not None and not callable(on_round):
+        raise TypeError(f"on_round must be a function of a RoundView or None; got {on_round!r}")
+    resolve_devices(devices)  # a bad choice named before anything compiles
+    return cfg
+
+
+def _level_processes() -> None:
+    """Over several processes, their first exchange while they are level (gloo gives a context
+    30 s to form; the last one waits as long as the batches take)."""
+    if jax.process_count() > 1:
+        from jax.experimental import multihost_utils
+
+        multihost_utils.process_allgather(np.zeros(1, np.int32))
+
+
+def _one_batch(ex, specs, chunk, bs, b, offset, seed, cfg, timings, on_round, devices):
+    """Batch ``b``: the trials ``chunk`` (indices into ``specs``, padded to ``bs`` worlds with
+    its first), its worlds drawn from its own streams (:func:`batch_streams`), through
+    :func:`sim.rounds.run_batch`; ``offset``: its first trial's index in the run."""
+    padded = np.concatenate([chunk, np.full(bs - len(chunk), chunk[0])])
+    rng, key = batch_streams(seed, b)
+    make = transport_worlds if cfg.task == "transport" else sample_worlds
+    t_part = time.perf_counter()
+    worlds = make(ex.model, specs, padded, rng, cfg.world)
+    timings["worlds"] += time.perf_counter() - t_part
+    batch_specs = [specs[i] for i in padded]
+    return run_batch(
+        ex, worlds, batch_specs, len(chunk), cfg, key, rng, timings, on_round, offset, devices
     )
