@@ -638,34 +638,14 @@ def clutter_removal(
     worlds run, split over them (:func:`gaussgrasp.devices.resolve_devices`: default every
     device of this process, ``1``: one; the choice runs on the first). Returns
     :class:`RemovalResults`."""
-    check_seed(seed)
-    devs = resolve_devices(devices)  # a bad choice is named before anything runs
-    if not isinstance(rounds, (int, np.integer)) or rounds < 1:
-        raise ValueError(f"rounds must be a positive integer; got {rounds!r}")
-    opts = RemovalOptions() if options is None else options
-    if not isinstance(opts, RemovalOptions):
-        raise TypeError(f"options must be a sim.RemovalOptions; got {type(opts).__name__}")
-    cfg = TrialConfig() if config is None else config
-    if not isinstance(cfg, TrialConfig):
-        raise TypeError(f"config must be a sim.TrialConfig; got {type(cfg).__name__}")
-    pool = resolve_objects(objects)
-    meshes = [s.name for s in pool if s.shape == "mesh"]
-    if meshes:
-        raise ValueError(
-            f"clutter removal takes objects of parts (free neighbours); got meshes {meshes}"
-        )
+    opts, cfg, pool, devs = _checked_removal(rounds, seed, objects, options, config, devices)
     t0 = time.perf_counter()
     timings = dict(layout=0.0, perception=0.0, choice=0.0, execution=0.0)
     n_nb = opts.objects_per_round - 1
     ex = executor_for(pool, cfg.episode, cfg.vectorize, 0, max(1, n_nb), impl=cfg.impl)
     rng = np.random.default_rng(seed)
     key = jax.random.key(seed)
-    if opts.scene == "pile":
-        dropper = _Dropper(ex.model, opts, ex.rig.gripper)
-        layouts = [pile_layout(rng, pool, opts, dropper) for _ in range(rounds)]
-    else:
-        placer = _Placer(ex.model, opts.home_clearance)
-        layouts = [packed_layout(rng, pool, opts, placer) for _ in range(rounds)]
+    layouts = _draw_layouts(ex, rng, pool, opts, int(rounds))
     timings["layout"] += time.perf_counter() - t0
     n = int(rounds)
     end = ["" for _ in range(n)]
@@ -721,18 +701,7 @@ def clutter_removal(
         t_part = time.perf_counter()
         out = jax.device_get(ex(worlds, params_run, k_ex, only=run, devices=devs))
         timings["execution"] += time.perf_counter() - t_part
-        # tilted from where it stood (a pile's objects start tilted)
-        start = np.array([layouts[r][chosen[r][1]].qpos for r in run])
-        reasons = failure_reasons_of(
-            out.success,
-            out.finite,
-            out.reached,
-            out.unreachable,
-            None,
-            out.held_up,
-            out.object_qpos,
-            start_qpos=start,
-        )
+        reasons = _grasp_failures(out, chosen, run, layouts)
         _book(grasps, chosen, run, out, reasons, layouts, opts, fails, end, step)
     end = [e or "steps" for e in end]
     if planner is not None:
@@ -748,6 +717,54 @@ def clutter_removal(
         device=str(jax.devices()[0].device_kind),
         options=dict(removal=dataclasses.asdict(opts), episode=dataclasses.asdict(cfg.episode)),
         timings=timings,
+    )
+
+
+def _checked_removal(rounds, seed, objects, options, config, devices):
+    """:func:`clutter_removal`'s arguments checked before anything runs: ``(options, config,
+    the object pool, the devices)``."""
+    check_seed(seed)
+    devs = resolve_devices(devices)  # a bad choice is named before anything runs
+    if not isinstance(rounds, (int, np.integer)) or rounds < 1:
+        raise ValueError(f"rounds must be a positive integer; got {rounds!r}")
+    opts = RemovalOptions() if options is None else options
+    if not isinstance(opts, RemovalOptions):
+        raise TypeError(f"options must be a sim.RemovalOptions; got {type(opts).__name__}")
+    cfg = TrialConfig() if config is None else config
+    if not isinstance(cfg, TrialConfig):
+        raise TypeError(f"config must be a sim.TrialConfig; got {type(cfg).__name__}")
+    pool = resolve_objects(objects)
+    meshes = [s.name for s in pool if s.shape == "mesh"]
+    if meshes:
+        raise ValueError(
+            f"clutter removal takes objects of parts (free neighbours); got meshes {meshes}"
+        )
+    return opts, cfg, pool, devs
+
+
+def _draw_layouts(ex, rng, pool, opts: RemovalOptions, rounds: int) -> list:
+    """Every round's objects and their poses, drawn from ``rng`` round after round: dropped
+    into a box and settled (``'pile'``) or placed upright apart (``'packed'``)."""
+    if opts.scene == "pile":
+        dropper = _Dropper(ex.model, opts, ex.rig.gripper)
+        return [pile_layout(rng, pool, opts, dropper) for _ in range(rounds)]
+    placer = _Placer(ex.model, opts.home_clearance)
+    return [packed_layout(rng, pool, opts, placer) for _ in range(rounds)]
+
+
+def _grasp_failures(out, chosen, run, layouts) -> np.ndarray:
+    """Why each grasp of ``run`` failed ('' where it lifted), its object's tilt counted from
+    where it stood (a pile's objects start tilted)."""
+    start = np.array([layouts[r][chosen[r][1]].qpos for r in run])
+    return failure_reasons_of(
+        out.success,
+        out.finite,
+        out.reached,
+        out.unreachable,
+        None,
+        out.held_up,
+        out.object_qpos,
+        start_qpos=start,
     )
 
 
