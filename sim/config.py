@@ -18,7 +18,14 @@ from .models import COMPOUND_SLOTS, PRIMITIVE_SLOTS, ObjectSlots, arm_hand_model
 from .objects import ObjectSpec
 from .world import WorldOptions
 
-__all__ = ["TrialConfig", "executor_for", "check_seed", "model_key", "object_slots"]
+__all__ = [
+    "TrialConfig",
+    "executor_for",
+    "check_seed",
+    "checked_config",
+    "model_key",
+    "object_slots",
+]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -145,3 +152,12 @@ def check_seed(seed) -> None:
     generators both take it)."""
     if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer; got {seed!r}")
+
+
+def checked_config(config) -> TrialConfig:
+    """``config``, or the default :class:`TrialConfig` for None; a ``TypeError`` naming what it
+    is otherwise."""
+    cfg = TrialConfig() if config is None else config
+    if not isinstance(cfg, TrialConfig):
+        raise TypeError(f"config must be a sim.TrialConfig; got {type(cfg).__name__}")
+    return cfg

@@ -48,7 +48,7 @@ import gaussgrasp as gg
 from gaussgrasp.devices import resolve_devices
 
 from .camera import perceive_worlds, side_view
-from .config import TrialConfig, check_seed, executor_for
+from .config import TrialConfig, check_seed, checked_config, executor_for
 from .episode.params import as_arrays
 from .episode.replan import choose, reach_pose
 from .grippers import Gripper
@@ -730,9 +730,7 @@ def _checked_removal(rounds, seed, objects, options, config, devices):
     opts = RemovalOptions() if options is None else options
     if not isinstance(opts, RemovalOptions):
         raise TypeError(f"options must be a sim.RemovalOptions; got {type(opts).__name__}")
-    cfg = TrialConfig() if config is None else config
-    if not isinstance(cfg, TrialConfig):
-        raise TypeError(f"config must be a sim.TrialConfig; got {type(cfg).__name__}")
+    cfg = checked_config(config)
     pool = resolve_objects(objects)
     meshes = [s.name for s in pool if s.shape == "mesh"]
     if meshes:

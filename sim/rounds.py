@@ -58,17 +58,6 @@ class BatchResult:
     """... in that round, the cluster taken for the target held none of its pixels."""
 
 
-def _perceive(ex: Executor, worlds: Worlds, key, rng, cfg: TrialConfig, devices=None):
-    """The round's camera frame through the perception (its chunks split over ``devices``):
-    ``(worlds, found, wrong, extra)``."""
-    scene, found, extra = perceive_worlds(
-        ex.model, worlds, key, rng, cfg.camera_options(), devices=devices
-    )
-    # another object's cluster taken for the target (a stand-in camera: never)
-    wrong = np.zeros(len(found), bool) if extra is None else np.asarray(extra["wrong_object"])
-    return dataclasses.replace(worlds, scene=scene), np.asarray(found), wrong, extra
-
-
 @dataclasses.dataclass
 class _Seen:
     """What the camera found over a batch's rounds (perception 'tof'; all None otherwise):
@@ -109,22 +98,39 @@ class _Seen:
 
 
 def _perceive_round(
-    ex: Executor, worlds: Worlds, key, rng, cfg: TrialConfig, felt, pending, r, seen, devices
+    ex: Executor,
+    worlds: Worlds,
+    key,
+    rng,
+    cfg: TrialConfig,
+    felt,
+    pending,
+    r,
+    seen,
+    timings,
+    devices,
 ):
-    """The round's capture and perception (perception 'tof'; else the worlds as they are),
-    with the felt contacts of earlier rounds added to the pending worlds' scenes
-    (``TrialConfig.remember_contacts``). Sets ``seen.found`` and ``seen.wrong``; returns
-    ``(worlds, extra)`` (the frames' clouds, or None)."""
+    """The round's camera frame through the perception (perception 'tof', its chunks split over
+    ``devices``; else the worlds as they are), with the felt contacts of earlier rounds added to
+    the pending worlds' scenes (``TrialConfig.remember_contacts``). Sets ``seen.found`` and
+    ``seen.wrong``, adds its seconds to ``timings['perception']``; returns ``(worlds, extra)``
+    (the frames' clouds, or None)."""
     if cfg.world.perception != "tof":
         return worlds, None
-    worlds, seen.found, seen.wrong, extra = _perceive(ex, worlds, key, rng, cfg, devices)
+    t0 = time.perf_counter()
+    scene, found, extra = perceive_worlds(
+        ex.model, worlds, key, rng, cfg.camera_options(), devices=devices
+    )
+    seen.found = np.asarray(found)
+    # another object's cluster taken for the target (a stand-in camera: never)
+    seen.wrong = np.zeros(len(found), bool) if extra is None else np.asarray(extra["wrong_object"])
     if r > 0 and cfg.remember_contacts:  # what the hand felt, the camera may not see
         sn = cfg.params.sensing
         scene = remember_felt_contacts(
-            worlds.scene, felt, float(sn.contact_std), pending, bool(sn.contact_column)
+            scene, felt, float(sn.contact_std), pending, bool(sn.contact_column)
         )
-        worlds = dataclasses.replace(worlds, scene=scene)
-    return worlds, extra
+    _timed(timings, "perception", t0)
+    return dataclasses.replace(worlds, scene=scene), extra
 
 
 def _timed(timings: dict[str, float], name: str, t0: float) -> float:
@@ -171,12 +177,9 @@ def run_batch(
             )
         key, sub, k_cam = jax.random.split(key, 3)
         pending = np.ones(bs, bool) if r == 0 else ~np.asarray(out.success)
-        t0 = time.perf_counter()
         worlds, extra = _perceive_round(
-            ex, worlds, k_cam, rng, cfg, felt, pending, r, seen, devices
+            ex, worlds, k_cam, rng, cfg, felt, pending, r, seen, timings, devices
         )
-        if cfg.world.perception == "tof":
-            _timed(timings, "perception", t0)
         if on_round is None:  # the frames' clouds: not held on device through the run
             extra = None
         t0 = time.perf_counter()

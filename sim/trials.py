@@ -18,7 +18,7 @@ import numpy as np
 
 from gaussgrasp.devices import resolve_devices
 
-from .config import TrialConfig, check_seed, executor_for, model_key
+from .config import TrialConfig, check_seed, checked_config, executor_for, model_key
 from .objects import ObjectSpec, resolve_objects
 from .results import RoundView, TrialResults
 from .rounds import BatchResult, run_batch
@@ -142,9 +142,7 @@ def _checked_run(trials_per_object, batch_size, seed, config, on_round, devices)
     if batch_size is not None and (not isinstance(batch_size, (int, np.integer)) or batch_size < 1):
         raise ValueError(f"batch_size must be a positive integer or None; got {batch_size!r}")
     check_seed(seed)
-    cfg = TrialConfig() if config is None else config
-    if not isinstance(cfg, TrialConfig):
-        raise TypeError(f"config must be a sim.TrialConfig; got {type(cfg).__name__}")
+    cfg = checked_config(config)
     if on_round is not None and not callable(on_round):
         raise TypeError(f"on_round must be a function of a RoundView or None; got {on_round!r}")
     resolve_devices(devices)  # a bad choice named before anything compiles
