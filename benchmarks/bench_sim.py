@@ -28,6 +28,7 @@ from sim.config import object_slots  # noqa: E402
 from sim.episode import EpisodeConfig, EpisodeParams, Executor  # noqa: E402
 from sim.episode.executor import warp_fields  # noqa: E402
 from sim.episode.start import initial_data  # noqa: E402
+from sim.grippers import HandDims  # noqa: E402
 from sim.models import arm_hand_model  # noqa: E402
 from sim.objects import resolve_objects  # noqa: E402
 from sim.world import (  # noqa: E402
@@ -49,6 +50,8 @@ VARIANTS = {  # name: (arm_hand_model keyword arguments, matmul precision)
     "iter4": (dict(solver_iterations=4), "highest"),
     "precision-default": ({}, "default"),
     "fast": (dict(cone="pyramidal", max_contact_points=8, solver_iterations=4), "default"),
+    "tipcondim4": (dict(hand=HandDims(tip_condim=4)), "highest"),
+    "tipcondim6": (dict(hand=HandDims(tip_condim=6)), "highest"),
 }
 
 
