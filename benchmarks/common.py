@@ -50,6 +50,18 @@ def table1_params():
     )
 
 
+def table1_hand():
+    """Table I's 3-finger hand (:func:`benchmarks.table1.table1_config`'s, which ``diagnose.py
+    --like-table1`` records): the paper's dimensions with torsional friction at the fingertips
+    (``HandDims.tip_condim = 4``: lifted 1160 against 1069 of 1500, p = 1e-9, every neighbour
+    left in place 1227 against 1194, p = 0.007; seed 24 on one H100,
+    ``benchmarks/results/preregistration_issue35_tipcondim_result.md``). The library's default
+    stays condim 3."""
+    from sim.grippers import HandDims
+
+    return HandDims(tip_condim=4)
+
+
 def cpu_facts(cpuinfo: str) -> dict:
     """Model name, family / model numbers and the widest vector instructions of the first CPU in
     ``/proc/cpuinfo``'s text (keys missing from it are left out): machines of one "model name"

@@ -40,6 +40,7 @@ from benchmarks.common import (  # noqa: E402
     apply_params,
     parse_exec_params,
     resolve_objects_or_exit,
+    table1_hand,
     table1_params,
 )
 from sim.camera import CameraOptions, cast_worlds, perceive_worlds, world_geometry
@@ -300,7 +301,7 @@ def _like_table1(args: Args, specs) -> None:
         seed=args.seed,
         config=sim.TrialConfig(
             world=WorldOptions(perception="tof", clutter=args.clutter, p_hidden=args.p_hidden),
-            episode=EpisodeConfig(record=True),
+            episode=EpisodeConfig(record=True, hand=table1_hand()),
             # Table I's numbers but the hold, recorded in 1/240 s steps
             params=apply_params(
                 parse_exec_params(args.param),

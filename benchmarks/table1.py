@@ -30,9 +30,10 @@ if __name__ == "__main__":  # --device before JAX starts; benchmarks.* importabl
     join_from_argv(sys.argv[1:])  # several processes: joined before sim starts a backend
 
 import sim  # noqa: E402
-from benchmarks.common import TABLE1_BATCH, table1_params  # noqa: E402
+from benchmarks.common import TABLE1_BATCH, table1_hand, table1_params  # noqa: E402
 from benchmarks.jax_platform import select as _select_device  # noqa: E402, F401
 from sim.config import TrialConfig  # noqa: E402
+from sim.episode import EpisodeConfig  # noqa: E402
 from sim.paper_objects import PAPER_OBJECTS  # noqa: E402
 from sim.world import WorldOptions  # noqa: E402
 
@@ -283,9 +284,13 @@ def table1_config() -> TrialConfig:
     disturbed than the 8 cm margin alone; ``--params.contact.no-nearest-contact``: the runs
     before 2026-12-24), and the hand pre-shaped for the believed width
     (``GripParams.preshape``, ``benchmarks/results/preregistration_issue35_preshape_ramp.md``;
-    ``--params.grip.no-preshape``: the runs before 2026-12-25)."""
+    ``--params.grip.no-preshape``: the runs before 2026-12-25), and the fingertips' torsional
+    friction (:func:`benchmarks.common.table1_hand`,
+    ``benchmarks/results/preregistration_issue35_tipcondim.md``; ``--episode.hand.tip-condim 3``:
+    the point contacts of the runs before 2026-12-25 07:00 UTC)."""
     return TrialConfig(
         world=WorldOptions(perception="tof", clutter="dense"),
+        episode=EpisodeConfig(hand=table1_hand()),
         rounds=2,
         params=table1_params(),
     )

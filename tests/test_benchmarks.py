@@ -149,9 +149,13 @@ def test_table1_takes_the_config_tree_from_its_command_line(tmp_path: Path, caps
     assert cfg.world.p_hidden == 1.0 and cfg.rounds == 3 and cfg.params.retry is False
     assert cfg.params.contact.target_margin == 0.05
     assert cfg.params.grip.hold_step_factor == 2  # table1's default hold, the rest as given
+    assert cfg.episode.hand.tip_condim == 4  # table1's fingertips (benchmarks.common.table1_hand)
     doc = json.loads(out.read_text())
     assert doc["config"]["world"]["p_hidden"] == 1.0 and doc["rounds"] == 3
+    assert doc["config"]["episode"]["hand"]["tip_condim"] == 4
     assert "tof blind" in doc["runs"]
+    tyro.cli(table1.main, args=[*args, "--episode.hand.tip-condim", "3"])  # the point contacts
+    assert seen["config"].episode.hand.tip_condim == 3
 
 
 def _script(*args: str):
