@@ -49,6 +49,7 @@ from sim.episode import PHASE_NAMES, EpisodeConfig, EpisodeParams, Phase
 from sim.episode.contact import finger_torque
 from sim.episode.params import as_arrays
 from sim.episode.replan import reach_seeds, with_felt_contact
+from sim.grippers import HandDims
 from sim.results import RoundView, failure_reasons_of
 from sim.rounds import next_round_worlds, run_pending
 from sim.world import WorldOptions, apply_to_model, sample_worlds
@@ -95,6 +96,10 @@ class Args:
     p_hidden: float = 0.5
     """Probability of an occluded obstacle right behind the target
     (``sim.world.WorldOptions.p_hidden``; 1: every world), as ``table1.py --world.p-hidden``."""
+    tip_condim: int | None = None
+    """The fingertips' contact dimensionality (``sim.grippers.HandDims.tip_condim``): default 3
+    (the library's) in diagnose's own worlds, Table I's (``benchmarks.common.table1_hand``: 4)
+    with ``--like-table1``, as ``table1.py --episode.hand.tip-condim``."""
     param: tuple[str, ...] = ()
     """``PATH=VALUE`` for :class:`sim.episode.EpisodeParams` by its dotted path, e.g.
     ``--param contact.target_margin=0.06``; ``control.NAME=VALUE`` for
@@ -243,6 +248,7 @@ def diagnose(args: Args) -> None:
         raise SystemExit(f"--rounds must be at least 1; got {args.rounds}")
     if not 0.0 <= args.p_hidden <= 1.0:  # also NaN
         raise SystemExit(f"--p-hidden must be in [0, 1]; got {args.p_hidden}")
+    _hand(args, HandDims())  # a bad --tip-condim stops here
     specs = resolve_objects_or_exit(args.objects)
     params = parse_params(args.param)
     if args.like_table1:
@@ -250,7 +256,7 @@ def diagnose(args: Args) -> None:
         return
     rounds = 1 if args.rounds is None else args.rounds
     wopts = WorldOptions(perception="tof", clutter=args.clutter, p_hidden=args.p_hidden)
-    config = EpisodeConfig(record=True)
+    config = EpisodeConfig(record=True, hand=_hand(args, HandDims()))
     for spec in specs:
         # each object's worlds from its own stream: the same whichever objects are listed
         rng = np.random.default_rng([args.seed, zlib.crc32(spec.name.encode())])
@@ -272,6 +278,16 @@ def diagnose(args: Args) -> None:
             pending &= ~success
             if not pending.any():
                 break
+
+
+def _hand(args: Args, default: HandDims) -> HandDims:
+    """``default`` with ``--tip-condim`` where given (``HandDims`` checks it)."""
+    if args.tip_condim is None:
+        return default
+    try:
+        return dataclasses.replace(default, tip_condim=args.tip_condim)
+    except ValueError as e:
+        raise SystemExit(f"--tip-condim: {e}") from e
 
 
 def _like_table1(args: Args, specs) -> None:
@@ -301,7 +317,7 @@ def _like_table1(args: Args, specs) -> None:
         seed=args.seed,
         config=sim.TrialConfig(
             world=WorldOptions(perception="tof", clutter=args.clutter, p_hidden=args.p_hidden),
-            episode=EpisodeConfig(record=True, hand=table1_hand()),
+            episode=EpisodeConfig(record=True, hand=_hand(args, table1_hand())),
             # Table I's numbers but the hold, recorded in 1/240 s steps
             params=apply_params(
                 parse_exec_params(args.param),

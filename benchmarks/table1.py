@@ -474,17 +474,7 @@ def main(
     overrides = parse_exec_params(param)  # a bad one stops here, before any run
     base = dataclasses.replace(config, params=apply_params(overrides, config.params))
     info = device_info()
-    tag = base.world.perception + ("" if base.params.retry else " blind")
-    ablations, others = comparisons(base)
-    known = dict(ablations + others)
-    plan = [(tag, base)]
-    if ablation:
-        plan += ablations
-    if variants:
-        plan += others
-    for item in compare:
-        plan.append(_compare_run(item, known, base))
-    plan = list(dict(plan).items())
+    plan = _run_plan(base, ablation, variants, compare)  # a bad --compare stops here
     runs: dict[str, dict] = {}
     t_all = time.perf_counter()
     for label, cfg in plan:
@@ -498,15 +488,7 @@ def main(
             devices=devices,
         )
         runs[label] = _run_record(res, cfg, overrides, time.perf_counter() - t0)
-        t = runs[label]["total"]
-        print(
-            f"{label}: {t['successes']}/{t['trials']} success, "
-            f"{t['first_attempt_successes']}/{t['trials']} first attempt, "
-            f"{runs[label]['wall_time_s']:.1f} s (compile included; "
-            + ", ".join(f"{k} {v:.1f} s" for k, v in runs[label]["timings_s"].items())
-            + ")",
-            flush=True,
-        )
+        print(_run_line(label, runs[label]), flush=True)
         facts = dict(
             info=info,
             hardware=hardware_name(info),
@@ -525,6 +507,36 @@ def main(
     if paired := _paired_table(runs):
         print(paired)
     print(f"wrote {json}, {json.with_suffix('.md')}, {json.with_suffix('.png')}")
+
+
+def _run_plan(
+    base: TrialConfig, ablation: bool, variants: bool, compare: tuple[str, ...]
+) -> list[tuple[str, TrialConfig]]:
+    """The runs of one call, in order, each label once: the main run (labelled by its
+    perception, 'blind' added without re-plans), then :func:`comparisons`' ablations and
+    variants where asked, then each ``--compare`` item (:func:`_compare_run`)."""
+    tag = base.world.perception + ("" if base.params.retry else " blind")
+    ablations, others = comparisons(base)
+    known = dict(ablations + others)
+    plan = [(tag, base)]
+    if ablation:
+        plan += ablations
+    if variants:
+        plan += others
+    plan += [_compare_run(item, known, base) for item in compare]
+    return list(dict(plan).items())
+
+
+def _run_line(label: str, run: dict) -> str:
+    """One run's line as it ends: lifted, first attempt, its wall time and where it went."""
+    t = run["total"]
+    return (
+        f"{label}: {t['successes']}/{t['trials']} success, "
+        f"{t['first_attempt_successes']}/{t['trials']} first attempt, "
+        f"{run['wall_time_s']:.1f} s (compile included; "
+        + ", ".join(f"{k} {v:.1f} s" for k, v in run["timings_s"].items())
+        + ")"
+    )
 
 
 def _compare_run(item: str, known: dict, base: TrialConfig) -> tuple[str, TrialConfig]:
@@ -614,10 +626,31 @@ def _write(json_path: Path, runs, base: TrialConfig, overrides, trials, seed, fa
     )
     json_path.parent.mkdir(parents=True, exist_ok=True)
     json_path.write_text(_json_dumps(doc))
-    said = ", ".join(f"{k}={_num(v)}" for k, v in overrides.items())
     md = [
         f"# Table I in simulation on {facts['hardware']}",
         "",
+        _intro(base, overrides, trials, seed, facts, doc["date"]),
+        "",
+        table,
+        "",
+        _failure_table(runs),
+        "",
+    ]
+    if contact := _contact_line(runs):
+        md += [contact, ""]
+    if paired := _paired_table(runs):
+        md += [paired, ""]
+    json_path.with_suffix(".md").write_text("\n".join(md))
+    _plot(runs, json_path.with_suffix(".png"))
+    return table
+
+
+def _intro(base: TrialConfig, overrides: dict, trials: int, seed: int, facts: dict, date) -> str:
+    """The markdown's first paragraph: what was run (the main run's options that differ from
+    Table I's usual ones), when, on what, and the legend of the run labels."""
+    world, hold = base.world, base.params.grip.hold_step_factor
+    said = ", ".join(f"{k}={_num(v)}" for k, v in overrides.items())
+    return (
         f"{trials} trials per object, seed {seed}, "
         + (
             f"a hidden obstacle with probability {world.p_hidden:g}, "
@@ -636,23 +669,11 @@ def _write(json_path: Path, runs, base: TrialConfig, overrides, trials, seed, fa
             else "fixed obstacle cylinders, "
         )
         + f"the hold in steps of {hold}/240 s, "
-        + f"{doc['date']}, jax {facts['jax']}, mujoco {facts['mujoco']}; wall time "
+        + f"{date}, jax {facts['jax']}, mujoco {facts['mujoco']}; wall time "
         f"{facts['wall_time_s']:.0f} s, compile included. "
         + _LEGEND
-        + (f" Every run with EpisodeParams {said}." if overrides else ""),
-        "",
-        table,
-        "",
-        _failure_table(runs),
-        "",
-    ]
-    if contact := _contact_line(runs):
-        md += [contact, ""]
-    if paired := _paired_table(runs):
-        md += [paired, ""]
-    json_path.with_suffix(".md").write_text("\n".join(md))
-    _plot(runs, json_path.with_suffix(".png"))
-    return table
+        + (f" Every run with EpisodeParams {said}." if overrides else "")
+    )
 
 
 _LEGEND = (

@@ -65,6 +65,8 @@ def test_diagnose_rejects_bad_arguments_before_running(capsys):
         diagnose.diagnose(diagnose.Args(rounds=0))
     with pytest.raises(SystemExit, match="--p-hidden must be in"):
         diagnose.diagnose(diagnose.Args(p_hidden=-0.1))
+    with pytest.raises(SystemExit, match="--tip-condim: HandDims.tip_condim must be 3, 4 or 6"):
+        diagnose.diagnose(diagnose.Args(tip_condim=5))
     assert capsys.readouterr().out == ""  # nothing ran
 
 
@@ -376,6 +378,7 @@ def test_diagnose_like_table1_runs_the_trials_table1_runs(tmp_path: Path, monkey
     # the same episode but for the recording, and the hold: table1.py's in 1/120 s steps, the
     # recorded one in 1/240 s
     assert dataclasses.replace(c_t.episode, record=True) == c_d.episode
+    assert c_d.episode.hand.tip_condim == 4  # Table I's fingertips
     hold = lambda c: c.params.grip.hold_step_factor  # noqa: E731
     assert (hold(c_t), hold(c_d)) == (2, 1)
     p_t = c_t.params.replace(**{"grip.hold_step_factor": 1})
