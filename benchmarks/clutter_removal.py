@@ -189,8 +189,6 @@ def main(
         raise SystemExit("--seeds needs at least one seed")
     if planner == "vgn":
         _check_vgn(gripper, vgn)
-    import jax
-    import mujoco
 
     import sim
     from benchmarks.common import (
@@ -198,6 +196,7 @@ def main(
         device_info,
         resolve_objects_or_exit,
         run_facts,
+        table1_hand,
         table1_params,
         write_results,
     )
@@ -213,11 +212,14 @@ def main(
         raise SystemExit(str(e)) from e
     info = device_info()
     # Table I's execution numbers among free neighbours (nearest contact; the hold in 1/120 s)
+    # and its 3-finger hand (the fingertips' torsional friction)
     config = sim.TrialConfig(
         impl=impl,
         params=table1_params().replace(**{"approach.from_here": from_here}),
         camera=camera,
-        episode=sim.EpisodeConfig(gripper=gripper, jaw=jaw, hold_time=hold_time),
+        episode=sim.EpisodeConfig(
+            gripper=gripper, jaw=jaw, hand=table1_hand(), hold_time=hold_time
+        ),
     )
     runs = []
     for seed in seeds:
@@ -230,24 +232,10 @@ def main(
             peer=vgn if planner == "vgn" else None,
             devices=devices,
         )
-        t = res.totals()
-        print(
-            f"seed {seed}: GSR {100 * t['gsr']:.1f}% ({t['successes']}/{t['grasps']}), "
-            f"DR {100 * t['dr']:.1f}% of {t['objects']} objects, {res.wall_time_s:.0f} s; "
-            f"round ends {t['round_ends']}; failures {t['failure_reasons']}"
-            + (
-                f"; planning {1e3 * res.timings['planning_per_scene_mean']:.0f} ms a scene"
-                if "planning_per_scene_mean" in res.timings
-                else ""
-            ),
-            flush=True,
-        )
+        print(_seed_line(seed, res), flush=True)
         runs.append(res.to_dict())
     ours = summarize([r["total"] for r in runs])
-    if planner == "vgn":
-        label = f"VGN, released weights, measured here ({vgn.views} views; {','.join(objects)})"
-    else:
-        label = f"gaussgrasp ({gripper}, {','.join(objects)})"
+    label = _row_label(planner, vgn, gripper, objects)
     lines = table(scene, ours, label)
     print("\n".join(lines))
     doc = dict(
@@ -268,21 +256,54 @@ def main(
     md = [
         f"# Clutter removal ({scene}) on {doc['hardware']}",
         "",
-        f"{len(seeds)} seed(s) x {rounds} rounds of up to {objects_per_round} objects from "
-        f"{', '.join(objects)}, planner '{planner}'"
-        + (f" (VGN's '{vgn.views}' views, its released weights)" if planner == "vgn" else "")
-        + f", gripper '{gripper}', camera '{view}', scale "
-        f"{opts.scale_range()}, pick '{pick}', impl '{impl}', "
-        f"min_points {camera.min_points}; "
-        f"{doc['date']}, jax {jax.__version__}, mujoco {mujoco.__version__}; wall time "
-        f"{sum(r['wall_time_s'] for r in runs):.0f} s, compile included. The anchors are the GIGA "
-        "paper's (their meshes, gripper and simulator): not a like-for-like comparison.",
+        _intro(doc, opts, seeds, rounds, objects, planner, vgn, gripper, impl, camera, runs),
         "",
         *lines,
         "",
     ]
     write_results(json, doc, md)
     _plot(scene, ours, label, json.with_suffix(".png"))
+
+
+def _seed_line(seed: int, res) -> str:
+    """One seed's line as it ends: GSR, DR, its time, how the rounds ended, why grasps failed
+    and, where measured, the planning time a scene."""
+    t = res.totals()
+    return (
+        f"seed {seed}: GSR {100 * t['gsr']:.1f}% ({t['successes']}/{t['grasps']}), "
+        f"DR {100 * t['dr']:.1f}% of {t['objects']} objects, {res.wall_time_s:.0f} s; "
+        f"round ends {t['round_ends']}; failures {t['failure_reasons']}"
+        + (
+            f"; planning {1e3 * res.timings['planning_per_scene_mean']:.0f} ms a scene"
+            if "planning_per_scene_mean" in res.timings
+            else ""
+        )
+    )
+
+
+def _row_label(planner: str, vgn: VGNOptions, gripper: str, objects: tuple[str, ...]) -> str:
+    """Our row's label in the table beside the anchors."""
+    if planner == "vgn":
+        return f"VGN, released weights, measured here ({vgn.views} views; {','.join(objects)})"
+    return f"gaussgrasp ({gripper}, {','.join(objects)})"
+
+
+def _intro(doc, opts, seeds, rounds, objects, planner, vgn, gripper, impl, camera, runs) -> str:
+    """The markdown's first paragraph: what ran, on what, when, and what the anchors are."""
+    import jax
+    import mujoco
+
+    return (
+        f"{len(seeds)} seed(s) x {rounds} rounds of up to {opts.objects_per_round} objects from "
+        f"{', '.join(objects)}, planner '{planner}'"
+        + (f" (VGN's '{vgn.views}' views, its released weights)" if planner == "vgn" else "")
+        + f", gripper '{gripper}', camera '{opts.view}', scale "
+        f"{opts.scale_range()}, pick '{opts.pick}', impl '{impl}', "
+        f"min_points {camera.min_points}; "
+        f"{doc['date']}, jax {jax.__version__}, mujoco {mujoco.__version__}; wall time "
+        f"{sum(r['wall_time_s'] for r in runs):.0f} s, compile included. The anchors are the GIGA "
+        "paper's (their meshes, gripper and simulator): not a like-for-like comparison."
+    )
 
 
 if __name__ == "__main__":

@@ -368,138 +368,195 @@ def _round(spec, ex, params, worlds, rng, key, pending, r: int, last=None) -> Ro
     )
 
 
+@dataclasses.dataclass
+class _Record:
+    """One round's record, as :func:`_explain`'s printers read it (numpy arrays, per world)."""
+
+    view: RoundView
+    res: object
+    """The round's outcome on the host (``jax.device_get``)."""
+    reasons: list
+    """Each world's failure reason ('' where lifted)."""
+    seen: np.ndarray
+    """Per pixel, the geom the true camera's ray hit."""
+    labels: np.ndarray
+    """Per pixel, its perceived label (-1 none, 0 table, k: cluster k)."""
+    phase: np.ndarray
+    qpos: np.ndarray
+    paused: np.ndarray
+    """The recorded steps that repeat the attempts' last state until their time is up."""
+    arm_and_hand: set
+    """The bodies of the arm and the hand."""
+
+
 def _explain(args: Args, view: RoundView, reach, show: np.ndarray) -> np.ndarray:
     """Print the round's trials ``show`` (boolean per world; less those ``--failures-only`` /
     ``--touched-only`` leave out; ``--like-table1`` names each by its Table I index, else by its
     world); returns each world's success."""
-    ex, params, worlds, out, r = view.executor, view.params, view.worlds, view.outcome, view.round
-    model, scene, extra, found = ex.model, worlds.scene, view.camera, view.perceived
-    n = len(view.specs)
-    # what each pixel truly saw (the same rays from the true camera poses)
+    rec = _record(view)
+    res, pending = rec.res, view.ran
+    if not args.like_table1:
+        _print_round_header(view, res)
+    for w in range(len(view.specs)):
+        touch_s = float(np.asarray(view.outcome.obstacle_contact_steps)[w]) * view.executor.dt
+        if not (show[w] and pending[w]) or (args.failures_only and res.first_attempt_success[w]):
+            continue
+        if args.touched_only and touch_s == 0:
+            continue
+        _print_world(args, rec, reach, w, touch_s)
+    return res.success
+
+
+def _record(view: RoundView) -> _Record:
+    """What :func:`_explain` prints from: the outcome, the failure reasons, what each pixel
+    truly saw (the same rays from the true camera poses) and the recorded traces."""
+    model, worlds, extra, out = view.executor.model, view.worlds, view.camera, view.outcome
     _, seen = cast_worlds(world_geometry(model, worlds), extra["T_true"])
-    seen, labels = np.asarray(seen), np.asarray(extra["labels"])
-    target_geoms = [model.geom("object_box").id, model.geom("object_cyl").id]
     res = jax.device_get(out)  # the round's outcome, numpy arrays
     reasons = failure_reasons_of(
         res.success,
         res.finite,
         res.reached,
         res.unreachable,
-        found,
+        view.perceived,
         res.held_up,
         res.object_qpos,
         np.asarray(extra["wrong_object"]),
     )
-    pending = view.ran
-    if not args.like_table1:
-        name = view.specs[0].name
-        if r == 0:
-            print(
-                f"\n## {name}: {int(res.success.sum())}/{n} lifted, "
-                f"first attempt {int(res.first_attempt_success.sum())}"
-            )
-        else:
-            print(
-                f"\n## {name}, round {r + 1}: {int(res.success[pending].sum())} of the "
-                f"{int(pending.sum())} trials not lifted before lifted, first attempt "
-                f"{int(res.first_attempt_success[pending].sum())}"
-            )
-    arm_and_hand = {b for b in range(1, model.nbody) if b < model.body("object").id}
-    phase = np.asarray(out.traces["phase"])
-    qpos = np.asarray(out.traces["qpos"])
+    return _Record(
+        view=view,
+        res=res,
+        reasons=reasons,
+        seen=np.asarray(seen),
+        labels=np.asarray(extra["labels"]),
+        phase=np.asarray(out.traces["phase"]),
+        qpos=np.asarray(out.traces["qpos"]),
+        paused=np.asarray(out.traces["paused"]),
+        arm_and_hand={b for b in range(1, model.nbody) if b < model.body("object").id},
+    )
+
+
+def _print_round_header(view: RoundView, res) -> None:
+    """The object's line for diagnose's own worlds: lifted and first attempt (a later round:
+    of the trials it ran)."""
+    name, n, pending = view.specs[0].name, len(view.specs), view.ran
+    if view.round == 0:
+        print(
+            f"\n## {name}: {int(res.success.sum())}/{n} lifted, "
+            f"first attempt {int(res.first_attempt_success.sum())}"
+        )
+    else:
+        print(
+            f"\n## {name}, round {view.round + 1}: {int(res.success[pending].sum())} of the "
+            f"{int(pending.sum())} trials not lifted before lifted, first attempt "
+            f"{int(res.first_attempt_success[pending].sum())}"
+        )
+
+
+def _print_world(args: Args, rec: _Record, reach, w: int, touch_s: float) -> None:
+    """One trial, explained (the module's docstring lists what)."""
+    view, res = rec.view, rec.res
+    ex, params, worlds, out = view.executor, view.params, view.worlds, view.outcome
+    model, scene = ex.model, worlds.scene
+    hidden = np.flatnonzero(np.asarray(worlds.hidden[w])).tolist() or "none"
+    centre = np.asarray(worlds.true_scene.target.mean[w])
+    err = np.linalg.norm(np.asarray(scene.target.mean[w]) - centre)
+    who = f"trial {view.trial[w]} ({view.specs[w].name})" if args.like_table1 else f"world {w}"
+    print(
+        f"- {who}: {'OK ' if res.success[w] else 'FAIL'} "
+        f"{'first' if res.first_attempt_success[w] else '     '} attempts "
+        f"{res.attempts[w]} collisions {res.collisions[w]} fingers "
+        f"{res.finger_collisions[w].tolist()} hidden obstacle {hidden} perceived "
+        f"{bool(view.perceived[w])} centre error {100 * err:.1f} cm reached "
+        f"{bool(res.reached[w])} unreachable {bool(res.unreachable[w])} final height "
+        f"{100 * res.object_height[w]:.1f} cm obstacle contact {touch_s:.2f} s (pushed "
+        f"{float(out.obstacle_impulse[w]):.1f} N s, hardest "
+        f"{float(out.obstacle_peak_force[w]):.1f} N)"
+        + (f" reason: {rec.reasons[w]}" if rec.reasons[w] else "")
+    )
+    target_geoms = [model.geom("object_box").id, model.geom("object_cyl").id]
+    on_target = np.isin(rec.seen[w], target_geoms)
+    lab, cnt = np.unique(rec.labels[w][on_target], return_counts=True)
+    print(
+        f"    target pixels seen {int(on_target.sum())}, by perceived label "
+        f"(-1 none, 0 table, k: cluster k) {dict(zip(lab.tolist(), cnt.tolist(), strict=True))}"
+        f"; clusters found {int(np.asarray(view.camera['found_objects'][w]).sum())}"
+    )
     # the traces repeat the attempts' last state until the attempts' time is up: leave those
     # steps out, so that the times printed are the world's own (its pinch began at once)
-    paused = np.asarray(out.traces["paused"])
-    for w in range(n):
-        touch_s = float(np.asarray(out.obstacle_contact_steps)[w]) * ex.dt
-        if not (show[w] and pending[w]) or (args.failures_only and res.first_attempt_success[w]):
-            continue
-        if args.touched_only and touch_s == 0:
-            continue
-        hidden = np.flatnonzero(np.asarray(worlds.hidden[w])).tolist() or "none"
-        centre = np.asarray(worlds.true_scene.target.mean[w])
-        err = np.linalg.norm(np.asarray(scene.target.mean[w]) - centre)
-        who = f"trial {view.trial[w]} ({view.specs[w].name})" if args.like_table1 else f"world {w}"
+    kept = np.flatnonzero(~rec.paused[w])
+    p, qpos_w = rec.phase[w][kept], rec.qpos[w][kept]
+    m = apply_to_model(model, worlds, w)
+    d = mujoco.MjData(m)
+    d.mocap_pos[:] = np.asarray(worlds.mocap_pos[w])
+    _print_phases(rec, m, d, w, p, qpos_w, centre)
+    if args.timeline:
+        _print_timeline(
+            m,
+            d,
+            p,
+            qpos_w,
+            out,
+            w,
+            params,
+            centre,
+            ex.dt,
+            rec.arm_and_hand,
+            ex.rig.site_ids[7:],
+            kept,
+        )
+    for label, sc in (("true", worlds.true_scene), ("perceived", scene)):
+        for k in np.flatnonzero(np.asarray(sc.obstacle_mask[w])):
+            rel = np.asarray(sc.obstacles.mean[w, k]) - centre
+            std = np.sqrt(np.diag(np.asarray(sc.obstacles.cov[w, k])))
+            print(f"    {label} obstacle {k}: at {_cm(rel)} cm, std {_cm(std)} cm")
+    if res.unreachable[w] or args.plans:
+        plans = _plans(ex, scene, w, rec.phase, rec.qpos, res.contact_points, params.sensing)
+        _print_reach(reach, params, plans, centre)
+    for k, c in enumerate(np.asarray(res.contact_points[w])):
+        if np.all(np.isfinite(c)):
+            rel = c - centre
+            print(f"    attempt {k + 1}: felt at {_cm(rel)} cm from the target's centre")
+    _print_end(rec, m, d, w)
+
+
+def _print_phases(rec: _Record, m, d, w: int, p, qpos_w, centre) -> None:
+    """The phases with their durations, and what the arm and hand touched where each approach
+    ended and each back-off began (the palm against that attempt's pre-grasp pose)."""
+    ex, params, out = rec.view.executor, rec.view.params, rec.view.outcome
+    cut = np.flatnonzero(np.diff(p)) + 1
+    runs = [
+        (PHASE_NAMES[p[a]], (b - a) * ex.dt)
+        for a, b in zip(np.r_[0, cut], np.r_[cut, len(p)], strict=True)
+    ]
+    print("    phases: " + ", ".join(f"{n} {s:.2f} s" for n, s in runs))
+    # the steps that end an approach or start a back-off (a felt collision)
+    ends = np.flatnonzero(
+        ((p[:-1] == Phase.APPROACH) | (p[1:] == Phase.RETREAT)) & (p[1:] != p[:-1])
+    )
+    for t in ends:
+        _, g_rot, pre, x, turn = _palm_at(m, d, p, t, qpos_w[t], out, w, params)
         print(
-            f"- {who}: {'OK ' if res.success[w] else 'FAIL'} "
-            f"{'first' if res.first_attempt_success[w] else '     '} attempts "
-            f"{res.attempts[w]} collisions {res.collisions[w]} fingers "
-            f"{res.finger_collisions[w].tolist()} hidden obstacle {hidden} perceived {bool(found[w])} "
-            f"centre error {100 * err:.1f} cm reached {bool(res.reached[w])} unreachable "
-            f"{bool(res.unreachable[w])} final height {100 * res.object_height[w]:.1f} cm "
-            f"obstacle contact {touch_s:.2f} s (pushed {float(out.obstacle_impulse[w]):.1f} N s, "
-            f"hardest {float(out.obstacle_peak_force[w]):.1f} N)"
-            + (f" reason: {reasons[w]}" if reasons[w] else "")
+            f"    step {t} ({t * ex.dt:.2f} s) {PHASE_NAMES[p[t]]} -> {PHASE_NAMES[p[t + 1]]}: "
+            f"touching {_touching(m, d, rec.arm_and_hand) or 'nothing'}; palm at "
+            f"{_cm(x - centre)} cm, {100 * np.linalg.norm(x - pre):.1f} cm from the "
+            f"pre-grasp pose {_cm(pre - centre)} cm (approach axis "
+            f"{np.round(g_rot[:, 2], 2).tolist()}), {turn:.0f} degrees from its rotation"
         )
-        on_target = np.isin(seen[w], target_geoms)
-        lab, cnt = np.unique(labels[w][on_target], return_counts=True)
-        print(
-            f"    target pixels seen {int(on_target.sum())}, by perceived label "
-            f"(-1 none, 0 table, k: cluster k) {dict(zip(lab.tolist(), cnt.tolist(), strict=True))}"
-            f"; clusters found {int(np.asarray(extra['found_objects'][w]).sum())}"
-        )
-        kept = np.flatnonzero(~paused[w])
-        p, qpos_w = phase[w][kept], qpos[w][kept]
-        cut = np.flatnonzero(np.diff(p)) + 1
-        runs = [
-            (PHASE_NAMES[p[a]], (b - a) * ex.dt)
-            for a, b in zip(np.r_[0, cut], np.r_[cut, len(p)], strict=True)
-        ]
-        print("    phases: " + ", ".join(f"{n} {s:.2f} s" for n, s in runs))
-        m = apply_to_model(model, worlds, w)
-        d = mujoco.MjData(m)
-        d.mocap_pos[:] = np.asarray(worlds.mocap_pos[w])
-        # the steps that end an approach or start a back-off (a felt collision)
-        ends = np.flatnonzero(
-            ((p[:-1] == Phase.APPROACH) | (p[1:] == Phase.RETREAT)) & (p[1:] != p[:-1])
-        )
-        for t in ends:
-            _, g_rot, pre, x, turn = _palm_at(m, d, p, t, qpos_w[t], out, w, params)
-            print(
-                f"    step {t} ({t * ex.dt:.2f} s) {PHASE_NAMES[p[t]]} -> {PHASE_NAMES[p[t + 1]]}: "
-                f"touching {_touching(m, d, arm_and_hand) or 'nothing'}; palm at "
-                f"{_cm(x - centre)} cm, {100 * np.linalg.norm(x - pre):.1f} cm from the "
-                f"pre-grasp pose {_cm(pre - centre)} cm (approach axis "
-                f"{np.round(g_rot[:, 2], 2).tolist()}), {turn:.0f} degrees from its rotation"
-            )
-        if args.timeline:
-            _print_timeline(
-                m,
-                d,
-                p,
-                qpos_w,
-                out,
-                w,
-                params,
-                centre,
-                ex.dt,
-                arm_and_hand,
-                ex.rig.site_ids[7:],
-                kept,
-            )
-        for label, sc in (("true", worlds.true_scene), ("perceived", scene)):
-            for k in np.flatnonzero(np.asarray(sc.obstacle_mask[w])):
-                rel = np.asarray(sc.obstacles.mean[w, k]) - centre
-                std = np.sqrt(np.diag(np.asarray(sc.obstacles.cov[w, k])))
-                print(f"    {label} obstacle {k}: at {_cm(rel)} cm, std {_cm(std)} cm")
-        if res.unreachable[w] or args.plans:
-            plans = _plans(ex, scene, w, phase, qpos, res.contact_points, params.sensing)
-            _print_reach(reach, params, plans, centre)
-        for k, c in enumerate(np.asarray(res.contact_points[w])):
-            if np.all(np.isfinite(c)):
-                rel = c - centre
-                print(f"    attempt {k + 1}: felt at {_cm(rel)} cm from the target's centre")
-        # fingertips in the object's frame at the end of the recording
-        d.qpos[:] = qpos[w, -1]
-        mujoco.mj_forward(m, d)
-        ob = m.body("object").id
-        R, x = d.xmat[ob].reshape(3, 3), d.xpos[ob]
-        tips = (d.site_xpos[ex.rig.site_ids[7:]] - x) @ R
-        print(
-            f"    end: fingertips in the object's frame (cm) {[_cm(t) for t in tips]}"
-            f" touching {_touching(m, d, arm_and_hand) or 'nothing'}"
-        )
-    return res.success
+
+
+def _print_end(rec: _Record, m, d, w: int) -> None:
+    """The fingertips in the object's frame at the end of the recording, and what the arm and
+    hand touch there."""
+    d.qpos[:] = rec.qpos[w, -1]
+    mujoco.mj_forward(m, d)
+    ob = m.body("object").id
+    R, x = d.xmat[ob].reshape(3, 3), d.xpos[ob]
+    tips = (d.site_xpos[rec.view.executor.rig.site_ids[7:]] - x) @ R
+    print(
+        f"    end: fingertips in the object's frame (cm) {[_cm(t) for t in tips]}"
+        f" touching {_touching(m, d, rec.arm_and_hand) or 'nothing'}"
+    )
 
 
 if __name__ == "__main__":

@@ -553,6 +553,61 @@ def test_clutter_removal_summarizes_the_seeds_beside_the_anchors():
     assert lines[-1].startswith("| ours | 62.5 ± 12.5 | 75.0 ± 25.0 |")
 
 
+def test_clutter_removal_writes_each_seed_beside_the_anchors(tmp_path: Path, monkeypatch, capsys):
+    """``clutter_removal.py``'s main over two seeds of a stand-in for ``sim.clutter_removal``
+    (its results made by hand): the run it asks for (Table I's numbers and hand, the options
+    given), each seed's line, the JSON's summary of the two (2/3 and 1/1 grasps: GSR 66.7 and
+    100, mean 83.3), and the markdown beside it."""
+    import sim.removal
+    from benchmarks import clutter_removal
+    from sim.removal import RemovalResults
+
+    asked = []
+
+    def fake_removal(rounds, seed, objects, options, config, peer, devices):
+        asked.append((rounds, seed, options, config, peer))
+        ok = [True, False, True] if seed == 3 else [True]
+        grasps = [
+            dict(
+                round=0,
+                step=k,
+                object=k,
+                name="Tape roll",
+                success=v,
+                reason="" if v else "dropped",
+            )
+            for k, v in enumerate(ok)
+        ]
+        return RemovalResults(
+            objects=[["Tape roll"] * 4],
+            status=[["cleared"] * 2 + ["on"] * 2],
+            grasps=grasps,
+            end=["failures"],
+            seed=seed,
+            wall_time_s=1.5,
+            device="cpu",
+            timings={"planning_per_scene_mean": 0.004},
+        )
+
+    monkeypatch.setattr(sim.removal, "clutter_removal", fake_removal)
+    out = tmp_path / "removal.json"
+    clutter_removal.main(
+        rounds=2, seeds=(3, 4), objects=("Tape roll",), objects_per_round=4, json=out, hold_time=1.0
+    )
+    said = capsys.readouterr().out
+    assert "seed 3: GSR 66.7% (2/3), DR 50.0% of 4 objects" in said and "planning 4 ms" in said
+    assert "seed 4: GSR 100.0% (1/1)" in said
+    (rounds, seed, options, config, peer), _ = asked
+    assert (rounds, seed, options.objects_per_round, peer) == (2, 3, 4, None)
+    assert config.episode.hand.tip_condim == 4 and config.episode.hold_time == 1.0
+    assert config.params.grip.preshape is True  # Table I's numbers
+    doc = json.loads(out.read_text())
+    assert doc["summary"]["gsr_mean"] == pytest.approx(250 / 3) and len(doc["runs"]) == 2
+    md = out.with_suffix(".md").read_text()
+    assert "2 seed(s) x 2 rounds of up to 4 objects from Tape roll" in md
+    assert "| gaussgrasp (pinch3, Tape roll) | 83.3 ± 16.7 |" in md
+
+
 def test_a_script_keeps_the_compilation_cache_it_finds(tmp_path: Path):
     """``benchmarks.common.compilation_cache``: inside the tests (whose conftest set a cache) a
     script's ``main`` keeps that cache, so the tests after it still read and write the same
