@@ -659,12 +659,7 @@ def clutter_removal(
     if opts.view == "side":
         camera_opts = dataclasses.replace(camera_opts, **side_view(opts.centre))
     params = as_arrays(cfg.params)
-    planner = None
-    if peer is not None:
-        from .peers.planner import VGNPlanner
-
-        planner = VGNPlanner(peer, opts.centre, opts.workspace)
-        timings["planning_per_scene"] = []
+    planner = _peer_planner(peer, opts, timings)
     slots = 16
     C = int(opts.clusters)
     max_steps = 3 * opts.objects_per_round + 2
@@ -675,10 +670,7 @@ def clutter_removal(
         if progress:
             print(f"step {step + 1}: {int(active.sum())} rounds grasping", flush=True)
         t_part = time.perf_counter()
-        for r in range(n):
-            if active[r]:
-                on = [i for i, p in enumerate(layouts[r]) if p.status == "on"]
-                last_target[r] = on[0]
+        _first_standing(layouts, active, last_target)
         worlds = layout_worlds(ex.model, _filled(layouts), last_target)
         timings["layout"] += time.perf_counter() - t_part
         key, k_cam, k_ex = jax.random.split(key, 3)
@@ -718,6 +710,24 @@ def clutter_removal(
         options=dict(removal=dataclasses.asdict(opts), episode=dataclasses.asdict(cfg.episode)),
         timings=timings,
     )
+
+
+def _peer_planner(peer, opts: RemovalOptions, timings: dict):
+    """VGN's planner on the workspace where ``peer`` asks for it (and a list in ``timings`` for
+    its planning time per scene), else None: gaussgrasp chooses."""
+    if peer is None:
+        return None
+    from .peers.planner import VGNPlanner
+
+    timings["planning_per_scene"] = []
+    return VGNPlanner(peer, opts.centre, opts.workspace)
+
+
+def _first_standing(layouts: list[list[Placed]], active: np.ndarray, last_target: np.ndarray):
+    """In each active round, ``last_target`` := its first object still on the table (the world's
+    target slot; the rest are its neighbours), in place."""
+    for r in np.flatnonzero(active):
+        last_target[r] = next(i for i, p in enumerate(layouts[r]) if p.status == "on")
 
 
 def _checked_removal(rounds, seed, objects, options, config, devices):
