@@ -256,7 +256,7 @@ def main(
     md = [
         f"# Clutter removal ({scene}) on {doc['hardware']}",
         "",
-        _intro(doc, opts, seeds, rounds, objects, planner, vgn, gripper, impl, camera, runs),
+        _intro(doc, opts, rounds, impl),
         "",
         *lines,
         "",
@@ -288,18 +288,20 @@ def _row_label(planner: str, vgn: VGNOptions, gripper: str, objects: tuple[str, 
     return f"gaussgrasp ({gripper}, {','.join(objects)})"
 
 
-def _intro(doc, opts, seeds, rounds, objects, planner, vgn, gripper, impl, camera, runs) -> str:
-    """The markdown's first paragraph: what ran, on what, when, and what the anchors are."""
+def _intro(doc: dict, opts, rounds: int, impl: str) -> str:
+    """The markdown's first paragraph, from the run's ``doc`` (its seeds' runs, planner, gripper,
+    objects and camera) and options: what ran, on what, when, and what the anchors are."""
     import jax
     import mujoco
 
+    runs, vgn = doc["runs"], doc["vgn"]
     return (
-        f"{len(seeds)} seed(s) x {rounds} rounds of up to {opts.objects_per_round} objects from "
-        f"{', '.join(objects)}, planner '{planner}'"
-        + (f" (VGN's '{vgn.views}' views, its released weights)" if planner == "vgn" else "")
-        + f", gripper '{gripper}', camera '{opts.view}', scale "
+        f"{len(runs)} seed(s) x {rounds} rounds of up to {opts.objects_per_round} objects from "
+        f"{', '.join(doc['objects'])}, planner '{doc['planner']}'"
+        + (f" (VGN's '{vgn['views']}' views, its released weights)" if vgn else "")
+        + f", gripper '{doc['gripper']}', camera '{opts.view}', scale "
         f"{opts.scale_range()}, pick '{opts.pick}', impl '{impl}', "
-        f"min_points {camera.min_points}; "
+        f"min_points {doc['camera']['min_points']}; "
         f"{doc['date']}, jax {jax.__version__}, mujoco {mujoco.__version__}; wall time "
         f"{sum(r['wall_time_s'] for r in runs):.0f} s, compile included. The anchors are the GIGA "
         "paper's (their meshes, gripper and simulator): not a like-for-like comparison."
