@@ -397,8 +397,9 @@ def _explain(args: Args, view: RoundView, reach, show: np.ndarray) -> np.ndarray
     res, pending = rec.res, view.ran
     if not args.like_table1:
         _print_round_header(view, res)
+    touch = np.asarray(res.obstacle_contact_steps) * view.executor.dt  # seconds, per world
     for w in range(len(view.specs)):
-        touch_s = float(np.asarray(view.outcome.obstacle_contact_steps)[w]) * view.executor.dt
+        touch_s = float(touch[w])
         if not (show[w] and pending[w]) or (args.failures_only and res.first_attempt_success[w]):
             continue
         if args.touched_only and touch_s == 0:
